@@ -1,0 +1,93 @@
+"""Lie derivatives and Sontag's universal formula for a control-Lyapunov function.
+
+For a control-affine system ``x' = f(x) + h(x) u`` and a CLF ``V(x)``:
+
+- eq (6): ``V' = L_f V + L_h V u`` with ``L_f V = dV/dx f`` (scalar) and
+  ``L_h V = dV/dx h`` (a 1 x m row);
+- eq (8), Sontag's formula with the weight ``R`` (the general form of the
+  paper's ``R = rho I`` print, see ``EQUATIONS.md``), with ``m = L_f V`` and
+  ``n = (L_h V)^T``::
+
+      u1 = -R^-1 n (m + sqrt(m^2 + r(x) n^T R^-1 n)) / (n^T R^-1 n),  n != 0
+      u1 = 0,                                                          n == 0
+
+  which gives ``V' = -sqrt(m^2 + r n^T R^-1 n) <= 0``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import sympy as sm
+
+__all__ = ["lie_derivatives", "sontag_law", "sontag_vdot"]
+
+
+def _column(x) -> sm.Matrix:
+    m = sm.Matrix(x)
+    return m if m.cols == 1 else m.T
+
+
+def lie_derivatives(f, h, V: sm.Expr, x: Sequence) -> tuple[sm.Expr, sm.Matrix]:
+    """Return ``(L_f V, L_h V)`` for ``x' = f(x) + h(x) u``.
+
+    Parameters
+    ----------
+    f : sequence or Matrix (n)
+        Drift vector field.
+    h : Matrix (n x m)
+        Input matrix; a sequence of n entries is taken as one input column.
+    V : Expr
+        Lyapunov-function candidate in the symbols ``x``.
+    x : sequence of Symbol (n)
+        The state.
+
+    Returns
+    -------
+    LfV : Expr
+    LhV : Matrix (1 x m)
+    """
+    x = _column(x)
+    f = _column(f)
+    h = sm.Matrix(h)
+    if h.rows != x.rows and h.cols == x.rows and h.rows == 1:
+        h = h.T
+    if f.rows != x.rows or h.rows != x.rows:
+        raise ValueError(
+            f"shapes: x has {x.rows} entries but f has {f.rows} and h has {h.rows} rows"
+        )
+    grad = sm.Matrix([V]).jacobian(x)
+    return (grad * f)[0, 0], grad * h
+
+
+def sontag_law(LfV: sm.Expr, LhV, r: sm.Expr, R) -> sm.Matrix:
+    """Sontag's formula (8) as a symbolic column (a ``Piecewise`` at ``n = 0``).
+
+    Parameters
+    ----------
+    LfV : Expr
+        ``m(x) = L_f V``.
+    LhV : Matrix (1 x m) or sequence
+        ``L_h V``; ``n = (L_h V)^T``.
+    r : Expr
+        State weight ``r(x) >= 0`` of the cost (5).
+    R : Matrix (m x m)
+        Input weight, symmetric positive definite.
+    """
+    n = _column(LhV)
+    R = sm.Matrix(R)
+    if R.shape != (n.rows, n.rows):
+        raise ValueError(f"R must be {n.rows} x {n.rows}, got {R.shape}")
+    r_inv = R.inv()
+    q = (n.T * r_inv * n)[0, 0]
+    gain = (LfV + sm.sqrt(LfV**2 + r * q)) / q
+    return sm.Matrix(
+        [sm.Piecewise((0, sm.Eq(q, 0)), (-gain * e, True)) for e in (r_inv * n)]
+    )
+
+
+def sontag_vdot(LfV: sm.Expr, LhV, r: sm.Expr, R) -> sm.Expr:
+    """``V'`` under Sontag's law: ``-sqrt(m^2 + r n^T R^-1 n)`` (for ``n != 0``)."""
+    n = _column(LhV)
+    q = (n.T * sm.Matrix(R).inv() * n)[0, 0]
+    return -sm.sqrt(LfV**2 + r * q)

@@ -1,0 +1,215 @@
+"""The robot as a ``control.NonlinearIOSystem`` (eqs (43)–(46), Section 3.3).
+
+The right-hand side is generated from the Gibbs–Appell model of
+:mod:`symbolic.wmr_model`; nothing here restates an equation of motion.
+
+Time-varying parts of Section 3.3 are parameters of the block:
+
+- from ``plant_uncertainty_time`` (s) the mass properties ``M``, ``I``, ``I_w``
+  (and ``I_wd``) are multiplied by ``plant_uncertainty_scale`` (the paper's
+  "25 % uncertainty"; its sign is an open point, the default is +25 %);
+- from ``plant_friction_time`` (s) the friction of eq (68),
+  ``d1 = F_C sgn(v) + B v``, acts either as a force at O
+  (``plant_friction_mode = "force"``, d1 in N, the paper's text), as a
+  resisting torque d1 in N m on each wheel (``"wheel_torque"``, another
+  reading), or not at all (``"none"``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import control as ct
+import numpy as np
+
+from symbolic.codegen import GeneratedFunction, generate
+from symbolic.wmr_model import WMRVariant, friction_law, wmr_model
+from wmr_control.parameters import Param, ParamSet
+
+__all__ = [
+    "STATE_NAMES",
+    "INPUT_NAMES",
+    "plant_parameters",
+    "plant_functions",
+    "wmr_plant",
+]
+
+STATE_NAMES = ("x", "y", "psi", "v", "psidot")
+INPUT_NAMES = ("tau_R", "tau_L")
+ACCELERATION_NAMES = ("v_dot", "psidot_dot")
+
+#: Table 2 of the paper, and the physical meaning of every model symbol.
+PHYSICAL = {
+    "l": Param("l", 0.065, "m", "distance from O (axle midpoint) to G, Table 2"),
+    "d": Param("d", 0.145, "m", "half the distance between the wheels, Table 2"),
+    "r": Param("r", 0.08, "m", "wheel radius, Table 2"),
+    "M": Param("M", 6.64, "kg", "total mass MTot, Table 2"),
+    "I": Param("I", 0.06363, "kg m^2", "yaw inertia ITot about G, Table 2"),
+    "I_w": Param("I_w", 0.0008, "kg m^2", "each wheel's inertia about its axle, Table 2"),
+    "I_wd": Param("I_wd", 0.0004, "kg m^2", "each wheel's inertia about a diameter (variant)", "nonnegative"),
+    "m_p": Param("m_p", 1.0, "kg", "payload point mass (variant)", "nonnegative"),
+    "p_x": Param("p_x", 0.10, "m", "payload position ahead of O (variant)", "real"),
+    "p_y": Param("p_y", 0.05, "m", "payload position left of O (variant)", "real"),
+    "m_c": Param("m_c", 0.3, "kg", "caster point mass (variant)", "nonnegative"),
+    "c_x": Param("c_x", -0.15, "m", "caster position ahead of O (variant)", "real"),
+    "c_y": Param("c_y", 0.0, "m", "caster position left of O (variant)", "real"),
+    "r_R": Param("r_R", 0.08, "m", "right wheel radius (variant)"),
+    "r_L": Param("r_L", 0.079, "m", "left wheel radius (variant)"),
+}
+
+#: Symbols scaled by the mass-property uncertainty of Section 3.3.
+MASS_PROPERTIES = ("M", "I", "I_w", "I_wd")
+
+SCENARIO_PARAMS = (
+    Param("uncertainty_time", 5.0, "s", "time from which the mass properties are off, Sec. 3.3", "nonnegative"),
+    Param("uncertainty_scale", 1.25, "-", "factor on M, I, I_w from then on (1.25 = +25 %)", "scale"),
+    Param("friction_time", 8.0, "s", "time from which the friction (68) acts, Sec. 3.3", "nonnegative"),
+    Param("friction_FC", 1.5, "N or N m", "Coulomb friction F_C of eq (68)", "nonnegative"),
+    Param("friction_B", 0.8, "N s/m or N m s/m", "viscous coefficient B of eq (68)", "nonnegative"),
+    Param("friction_v_eps", 1e-3, "m/s", "width of sat(v/v_eps) replacing sgn(v) in (68)"),
+    Param(
+        "friction_mode", "force", "-", "how d1 acts: force at O, torque on each wheel, or none",
+        "choice", ("force", "wheel_torque", "none"),
+    ),
+)
+
+
+def plant_parameters(variant: WMRVariant = WMRVariant()) -> ParamSet:
+    """The plant's parameters (prefix ``plant_``) for a variant."""
+    names = list(wmr_model(variant).parameters)
+    return ParamSet("plant", [PHYSICAL[n] for n in names] + list(SCENARIO_PARAMS))
+
+
+@dataclass(frozen=True)
+class PlantFunctions:
+    """Generated numeric functions of one robot variant.
+
+    Attributes
+    ----------
+    rhs : GeneratedFunction
+        ``(x, y, psi, v, psidot, tau_R, tau_L, F_f, tau_f, *parameters)`` to
+        ``[x', y', psi', v', psidot']``.
+    friction : GeneratedFunction
+        ``(v, F_C, B, v_eps)`` to ``d1`` of eq (68).
+    parameter_names : tuple of str
+        The order of the physical parameters in ``rhs``.
+    """
+
+    rhs: GeneratedFunction
+    friction: GeneratedFunction
+    parameter_names: tuple
+
+
+@lru_cache(maxsize=None)
+def plant_functions(variant: WMRVariant = WMRVariant()) -> PlantFunctions:
+    """Generate (once per process and variant) the plant's numeric functions."""
+    model = wmr_model(variant)
+    rates = model.to_plain(model.pose_rates.col_join(model.accelerations))
+    names = tuple(model.parameters)
+    args = (
+        *model.state_symbols(),
+        *(model.inputs[k] for k in ("tau_R", "tau_L", "F_f", "tau_f")),
+        *(model.parameters[n] for n in names),
+    )
+    rhs = generate("wmr_rhs", rates, args)
+    d1, sym = friction_law()
+    friction = generate("friction_d1", [d1], [sym[k] for k in ("v", "F_C", "B", "v_eps")])
+    return PlantFunctions(rhs, friction, names)
+
+
+def wmr_plant(
+    params: dict | None = None,
+    *,
+    variant: WMRVariant = WMRVariant(),
+    accelerations: bool = False,
+    name: str = "wmr",
+) -> ct.NonlinearIOSystem:
+    """The wheeled mobile robot as a python-control block.
+
+    Parameters
+    ----------
+    params : dict, optional
+        Overrides of the defaults, by prefixed key (``plant_M``) or bare name
+        (``M``). Defaults: Table 2, Section 3.3. See :func:`plant_parameters`.
+    variant : WMRVariant, optional
+        Physics options (payload, caster, wheel diametral inertia, unequal radii).
+    accelerations : bool, optional
+        Also output the accelerations ``v_dot`` (m/s^2) and ``psidot_dot``
+        (rad/s^2), an ideal accelerometer. They depend on the torques
+        (feed-through); off by default.
+    name : str, optional
+        The block's name, ``"wmr"`` by default.
+
+    Returns
+    -------
+    NonlinearIOSystem
+        States and outputs ``x, y`` (m), ``psi`` (rad), ``v`` (m/s),
+        ``psidot`` (rad/s); inputs ``tau_R, tau_L`` (N m).
+
+    Examples
+    --------
+    >>> plant = wmr_plant()
+    >>> [round(float(v), 4) for v in plant.dynamics(0.0, [0, 0, 0, 1.0, 0], [1.0, 1.0])]
+    [1.0, 0.0, 0.0, 3.6284, 0.0]
+    """
+    if not isinstance(variant, WMRVariant):
+        raise TypeError(f"variant must be a WMRVariant, got {variant!r}")
+    pset = plant_parameters(variant)
+    defaults = pset.defaults(params)
+    fns = plant_functions(variant)
+    rhs_fn, friction_fn = fns.rhs.scalar, fns.friction.scalar
+    names = fns.parameter_names
+    scaled = [n in MASS_PROPERTIES for n in names]
+
+    def prepare(values: dict):
+        base = [values[n] for n in names]
+        off = [v * values["uncertainty_scale"] if s else v for v, s in zip(base, scaled)]
+        return (
+            base, off, values["uncertainty_time"], values["friction_time"],
+            values["friction_mode"], values["friction_FC"], values["friction_B"],
+            values["friction_v_eps"],
+        )
+
+    resolve = pset.resolver()
+    cache: list = [None, None]
+
+    def prepared(params: dict):
+        if params is not cache[0]:
+            cache[0], cache[1] = params, prepare(resolve(params))
+        return cache[1]
+
+    def rates(t: float, x, u, params: dict) -> list:
+        if len(x) != 5:
+            raise ValueError(
+                f"x: the state of {name!r} has 5 entries {STATE_NAMES}, got shape {np.shape(x)}"
+            )
+        if len(u) != 2:
+            raise ValueError(
+                f"u: the input of {name!r} has 2 entries {INPUT_NAMES}, got shape {np.shape(u)}"
+            )
+        base, off, t_unc, t_fric, mode, f_c, b, v_eps = prepared(params)
+        xs = x.tolist() if hasattr(x, "tolist") else list(x)
+        f_f = tau_f = 0.0
+        if t >= t_fric and mode != "none":
+            d1 = friction_fn(xs[3], f_c, b, v_eps)[0]
+            if mode == "force":
+                f_f = d1
+            else:
+                tau_f = d1
+        p = off if t >= t_unc else base
+        return rhs_fn(*xs, float(u[0]), float(u[1]), f_f, tau_f, *p)
+
+    outputs = list(STATE_NAMES)
+    outfcn = None
+    if accelerations:
+        outputs += list(ACCELERATION_NAMES)
+
+        def outfcn(t, x, u, params):
+            r = rates(t, x, u, params)
+            return [*x, r[3], r[4]]
+
+    return ct.nlsys(
+        rates, outfcn, inputs=list(INPUT_NAMES), outputs=outputs,
+        states=list(STATE_NAMES), name=name, params=defaults,
+    )
