@@ -6,21 +6,76 @@
   for the odd-over-odd exponents of eqs (12)–(15); it never takes a fractional
   power of a negative number.
 
-Both are written as SymPy expressions (a ``Piecewise`` and ``sign*Abs``) so that
-they can be differentiated and generated like every other equation.
+``sat`` is a SymPy function (:class:`Sat`) rather than a ``Piecewise``: it
+differentiates to :class:`SatSlope`, prints to ``min``/``max`` (``math``) and
+``clip`` (NumPy), and stays cheap to build inside large expressions (a
+``Piecewise`` would try to simplify its conditions on every construction).
 """
 
 from __future__ import annotations
 
 import sympy as sm
 
-__all__ = ["sat", "sig", "abs_pow"]
+__all__ = ["Sat", "SatSlope", "sat", "sig", "abs_pow"]
+
+
+class SatSlope(sm.Function):
+    """Derivative of :class:`Sat`: 1 inside ``|z| < 1``, 0 outside."""
+
+    nargs = 1
+    is_real = True
+
+    @classmethod
+    def eval(cls, z):
+        if z.is_Number:
+            return sm.S.One if abs(z) < 1 else sm.S.Zero
+        return None
+
+    def fdiff(self, argindex=1):
+        return sm.S.Zero
+
+    def _pythoncode(self, printer):
+        z = printer._print(self.args[0])
+        return f"(1.0 if abs({z}) < 1.0 else 0.0)"
+
+    def _numpycode(self, printer):
+        z = printer._print(self.args[0])
+        return f"numpy.where(numpy.abs({z}) < 1.0, 1.0, 0.0)"
+
+    _lambdacode = _pythoncode
+
+
+class Sat(sm.Function):
+    """Unit saturation ``min(1, max(-1, z))``."""
+
+    nargs = 1
+    is_real = True
+
+    @classmethod
+    def eval(cls, z):
+        if z.is_Number:
+            return sm.Max(-1, sm.Min(1, z))
+        if z.could_extract_minus_sign():
+            return -cls(-z)
+        return None
+
+    def fdiff(self, argindex=1):
+        return SatSlope(self.args[0])
+
+    def _pythoncode(self, printer):
+        z = printer._print(self.args[0])
+        return f"min(1.0, max(-1.0, {z}))"
+
+    def _numpycode(self, printer):
+        z = printer._print(self.args[0])
+        return f"numpy.clip({z}, -1.0, 1.0)"
+
+    _lambdacode = _pythoncode
 
 
 def sat(x: sm.Expr, width: sm.Expr = sm.S.One) -> sm.Expr:
     """Unit saturation of ``x / width``: ``-1``, ``x / width`` or ``1``."""
-    z = x / width
-    return sm.Piecewise((-1, z < -1), (1, z > 1), (z, True))
+    return Sat(x / width)
 
 
 def sig(x: sm.Expr, power: sm.Expr) -> sm.Expr:

@@ -80,7 +80,10 @@ def sontag_law(LfV: sm.Expr, LhV, r: sm.Expr, R) -> sm.Matrix:
         raise ValueError(f"R must be {n.rows} x {n.rows}, got {R.shape}")
     r_inv = R.inv()
     q = (n.T * r_inv * n)[0, 0]
-    gain = (LfV + sm.sqrt(LfV**2 + r * q)) / q
+    # The n = 0 branch must also be safe in generated code, where common
+    # subexpressions are computed before the Piecewise picks a branch.
+    q_safe = sm.Piecewise((1, sm.Eq(q, 0)), (q, True))
+    gain = (LfV + sm.sqrt(LfV**2 + r * q)) / q_safe
     return sm.Matrix(
         [sm.Piecewise((0, sm.Eq(q, 0)), (-gain * e, True)) for e in (r_inv * n)]
     )

@@ -28,7 +28,7 @@ import sympy.physics.mechanics as me
 
 from symbolic.gibbs_appell import GibbsAppellMethod
 
-__all__ = ["WMRVariant", "WMRModel", "wmr_model"]
+__all__ = ["WMRVariant", "WMRModel", "wmr_model", "friction_law", "velocity_dynamics"]
 
 
 @dataclass(frozen=True)
@@ -128,7 +128,6 @@ def _solve(mass: sm.Matrix, forcing: sm.Matrix) -> sm.Matrix:
     return (mass.adjugate() * forcing) / mass.det()
 
 
-@lru_cache(maxsize=None)
 def wmr_model(variant: WMRVariant = WMRVariant()) -> WMRModel:
     """Derive the robot's equations of motion by the Gibbs–Appell method.
 
@@ -147,11 +146,19 @@ def wmr_model(variant: WMRVariant = WMRVariant()) -> WMRModel:
     >>> m = wmr_model()
     >>> m.mass_matrix
     Matrix([
-    [2*I_w/r**2 + M,                       0],
+    [2*I_w/r**2 + M,                            0],
     [             0, I + 2*I_w*d**2/r**2 + M*l**2]])
     """
     if not isinstance(variant, WMRVariant):
         raise TypeError(f"variant must be a WMRVariant, got {variant!r}")
+    # Cache on the variant itself: an lru_cache on wmr_model would key
+    # wmr_model(), wmr_model(WMRVariant()) and wmr_model(variant=...) apart
+    # and derive the same robot up to three times.
+    return _derive(variant)
+
+
+@lru_cache(maxsize=None)
+def _derive(variant: WMRVariant) -> WMRModel:
     t = me.dynamicsymbols._t
     x, y, psi, th_r, th_l = me.dynamicsymbols("x y psi theta_R theta_L")
     v, w = me.dynamicsymbols("v_O omega")
@@ -261,3 +268,33 @@ def friction_law() -> tuple[sm.Expr, dict]:
 
     v, f_c, b, v_eps = sm.symbols("v F_C B v_eps", real=True)
     return f_c * sat(v, v_eps) + b * v, {"v": v, "F_C": f_c, "B": b, "v_eps": v_eps}
+
+
+def velocity_dynamics(model: WMRModel) -> tuple[sm.Matrix, sm.Matrix, tuple]:
+    """The dynamic loop in the control-affine form (2), eqs (64)–(67).
+
+    With ``x = (v, psidot)`` and the inputs ``U1 = tau_R + tau_L``,
+    ``U2 = tau_R - tau_L``, the model's accelerations (friction set to zero:
+    the controller's nominal model) are written ``x' = f(x) + h(x) U``.
+
+    Returns
+    -------
+    f : Matrix (2)
+    h : Matrix (2 x 2)
+    x : tuple of Symbol
+        ``(v, psidot)``, the plain symbols of :meth:`WMRModel.state_symbols`.
+    """
+    u1, u2 = sm.symbols("U1 U2", real=True)
+    tau = model.inputs
+    accel = model.to_plain(model.accelerations).xreplace(
+        {
+            tau["tau_R"]: (u1 + u2) / 2,
+            tau["tau_L"]: (u1 - u2) / 2,
+            tau["F_f"]: 0,
+            tau["tau_f"]: 0,
+        }
+    )
+    accel = sm.simplify(accel)
+    h = accel.jacobian([u1, u2])
+    f = sm.simplify(accel.xreplace({u1: 0, u2: 0}))
+    return f, sm.simplify(h), tuple(model.state_symbols()[3:])

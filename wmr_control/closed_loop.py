@@ -1,0 +1,168 @@
+"""The paper's two-loop architecture (Fig. 5), joined by ``control.interconnect``.
+
+::
+
+    reference ──► posture_error ──► kinematic ──► dynamic ──► actuator ──► wmr
+        ▲              ▲  (q1,q2,q3)  (v_d, psidot_d,  (tau_*_cmd)  (tau_R,    │
+        │              │               and x_d')                    tau_L)     │
+        │              └──────────── x, y, psi ◄───────────────────────────────┤
+        │                              v, psidot (and v_dot, psidot_dot) ◄─────┘
+    metrics integrates q1², q2², q3², tau_R², tau_L² (Table 3)
+
+Blocks are connected by signal name, so any dynamic controller with inputs
+among ``v, psidot, v_d, psidot_d, v_d_dot, psidot_d_dot, v_dot, psidot_dot``
+and outputs ``tau_R_cmd, tau_L_cmd`` can take the OASMC's place.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import control as ct
+import numpy as np
+
+from symbolic.wmr_model import WMRVariant
+from wmr_control.actuator import actuator_saturation
+from wmr_control.asmc import wmr_asmc
+from wmr_control.composite import wmr_oasmc
+from wmr_control.kinematic import kinematic_controller
+from wmr_control.metrics import cost_integrals
+from wmr_control.plant import wmr_plant
+from wmr_control.reference import posture_error_block, reference_generator
+
+__all__ = ["CONTROLLERS", "closed_loop", "initial_state"]
+
+CONTROLLERS = ("oasmc", "asmc")
+
+
+def _dynamic_block(controller, *, params, variant, tracking, sdot, switching):
+    if isinstance(controller, ct.NonlinearIOSystem):
+        return controller
+    if controller == "oasmc":
+        return wmr_oasmc(params, variant=variant, tracking=tracking, sdot=sdot)
+    if controller == "asmc":
+        return wmr_asmc(params, variant=variant, switching=switching)
+    raise ValueError(
+        f"controller = {controller!r} is invalid: use one of {CONTROLLERS} or a "
+        "NonlinearIOSystem with outputs tau_R_cmd, tau_L_cmd"
+    )
+
+
+def closed_loop(
+    path="sim1",
+    *,
+    controller="oasmc",
+    params: Mapping | None = None,
+    plant_variant: WMRVariant = WMRVariant(),
+    controller_variant: WMRVariant = WMRVariant(),
+    tracking: str = "feedforward",
+    sdot: str = "measured",
+    switching: str = "sat",
+    horizon: float = 60.0,
+    name: str = "wmr_closed_loop",
+) -> ct.InterconnectedSystem:
+    """Build the closed loop of Fig. 5.
+
+    Parameters
+    ----------
+    path : str or pair
+        The reference path (see :func:`wmr_control.reference.reference_generator`).
+    controller : {"oasmc", "asmc"} or NonlinearIOSystem
+        The dynamic controller.
+    params : dict, optional
+        Parameter overrides for every block, by prefixed key (``plant_*``,
+        ``kin_*``, ``oasmc_*``, ``asmc_*``, ``nominal_*``, ``act_*``).
+    plant_variant, controller_variant : WMRVariant, optional
+        The true robot and the one the dynamic controller believes in.
+    tracking, sdot : str
+        OASMC options (see :mod:`symbolic.composite_law`).
+    switching : {"sat", "sgn"}
+        ASMC switching function.
+    horizon : float
+        Time span (s) on which the path is checked.
+    name : str
+
+    Returns
+    -------
+    InterconnectedSystem
+        No external inputs; every block output is a system output, by name.
+    """
+    params = dict(params or {})
+    by_prefix = {}
+    for key, value in params.items():
+        by_prefix.setdefault(key.split("_", 1)[0], {})[key] = value
+    dynamic = _dynamic_block(
+        controller, params={**by_prefix.get("oasmc", {}), **by_prefix.get("asmc", {}),
+                            **by_prefix.get("nominal", {})},
+        variant=controller_variant, tracking=tracking, sdot=sdot, switching=switching,
+    )
+    needs_accel = any(lbl in dynamic.input_labels for lbl in ("v_dot", "psidot_dot"))
+    blocks = [
+        reference_generator(path, horizon=horizon),
+        posture_error_block(),
+        kinematic_controller(by_prefix.get("kin")),
+        dynamic,
+        actuator_saturation(by_prefix.get("act")),
+        wmr_plant(by_prefix.get("plant"), variant=plant_variant, accelerations=needs_accel),
+        cost_integrals(),
+    ]
+    missing = [s for s in ("tau_R_cmd", "tau_L_cmd") if s not in dynamic.output_labels]
+    if missing:
+        raise ValueError(f"controller: the dynamic controller must output {missing}")
+    outputs = []
+    for blk in blocks:
+        outputs += [o for o in blk.output_labels if o not in outputs]
+    sys = ct.interconnect(blocks, inplist=[], outlist=outputs, outputs=outputs, name=name)
+    sys.blocks = {blk.name: blk for blk in blocks}
+    return sys
+
+
+def initial_state(system: ct.InterconnectedSystem, plant_state, params: Mapping | None = None,
+                  s0: str = "zero") -> np.ndarray:
+    """The closed loop's initial state from the robot's.
+
+    Parameters
+    ----------
+    system : InterconnectedSystem
+        From :func:`closed_loop`.
+    plant_state : sequence of 5 floats
+        ``(x, y, psi, v, psidot)`` of the robot at t = 0.
+    params : dict, optional
+        The simulation's parameter overrides (for the gains' floors).
+    s0 : {"zero", "paper"}
+        ``"zero"``: the integral sliding variable starts at s(0) = 0 (the
+        usual integral sliding mode, no reaching phase); ``"paper"``: eq (9)
+        literally, the integral starting at zero so s(0) = a x(0).
+
+    Returns
+    -------
+    ndarray
+        The state vector, ordered as ``system.state_labels``.
+    """
+    if s0 not in ("zero", "paper"):
+        raise ValueError(f"s0 = {s0!r} is invalid: allowed values are ('zero', 'paper')")
+    plant_state = np.asarray(plant_state, dtype=float).reshape(-1)
+    if plant_state.size != 5 or not np.all(np.isfinite(plant_state)):
+        raise ValueError(
+            f"plant_state: need 5 finite values (x, y, psi, v, psidot), got {plant_state.tolist()}"
+        )
+    values = dict(system.params)
+    values.update(params or {})
+    x0 = np.zeros(system.nstates)
+    index = {lbl: i for i, lbl in enumerate(system.state_labels)}
+    blocks = system.blocks
+    for lbl, val in zip(("x", "y", "psi", "v", "psidot"), plant_state):
+        x0[index[f"wmr_{lbl}"]] = val
+    x0[index["reference_psir_int"]] = blocks["reference"].initial_heading
+    for k in ("K1", "K2"):
+        x0[index[f"kinematic_{k}"]] = values["kin_sigma"]
+    names = {blk.name for blk in blocks.values()}
+    if "oasmc" in names:
+        x0[index["oasmc_mu"]] = values["oasmc_sigma"]
+        if s0 == "zero":
+            x0[index["oasmc_z_v"]] = plant_state[3]
+            x0[index["oasmc_z_psidot"]] = plant_state[4]
+    if "asmc" in names:
+        for k in ("K_v", "K_psidot"):
+            x0[index[f"asmc_{k}"]] = values["asmc_sigma"]
+    return x0

@@ -1,0 +1,289 @@
+"""The composite optimal–robust controller (OASMC) of Section 2 as a block.
+
+:func:`composite_controller` builds it for *any* control-affine system
+``x' = f(x) + h(x) u`` given symbolically; :func:`wmr_oasmc` is the paper's
+instance, fed the ``f`` and ``h`` of eqs (64)–(67) generated from the
+Gibbs–Appell model (nothing retyped). The law itself is
+:func:`symbolic.composite_law.composite_law`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from functools import lru_cache
+
+import control as ct
+import numpy as np
+import sympy as sm
+
+from symbolic.codegen import generate
+from symbolic.composite_law import SDOT_MODES, TRACKING_MODES, composite_law
+from symbolic.wmr_model import WMRVariant, velocity_dynamics, wmr_model
+from wmr_control.errors import SimulationError
+from wmr_control.parameters import Param, ParamSet
+from wmr_control.plant import PHYSICAL
+
+__all__ = ["composite_controller", "composite_parameters", "wmr_oasmc", "WMR_ALLOCATION"]
+
+#: Wheel torques from (U1, U2) = (tau_R + tau_L, tau_R - tau_L).
+WMR_ALLOCATION = ((0.5, 0.5), (0.5, -0.5))
+
+
+def composite_parameters(n: int, m: int, prefix: str = "oasmc") -> ParamSet:
+    """Design parameters of the composite law (eq (70) defaults), prefixed."""
+    return ParamSet(
+        prefix,
+        [
+            Param("alpha", 9, "-", "numerator of the terminal exponent alpha/beta, eqs (12)-(13)", "odd"),
+            Param("beta", 7, "-", "denominator of alpha/beta; 1 < alpha/beta < 1.5, eq (13)", "odd"),
+            Param("lambda", 0.5, "s^(alpha/beta)", "terminal sliding weight lambda > 0, eq (12)"),
+            Param("delta", 2.0, "1/s", "proportional reaching rate delta, eqs (17)-(18)"),
+            Param("Xi", 0.5, "1/s", "adaptation rate of mu, eq (21)"),
+            Param("sigma", 0.8, "-", "floor (and floor rate) of mu, eq (21)"),
+            Param("varsigma", 0.08, "units of s", "threshold of (21): mu grows while |s| > varsigma"),
+            Param("width", 0.02, "units of s", "width of sat((|s|-varsigma)/width) replacing sgn in (21)"),
+            Param("band", 0.01, "-", "band above sigma over which (21)'s floor switch is blended"),
+            Param("phi", 0.05, "units of I", "boundary layer of sat(I/phi) replacing sgn(I), Remark 1"),
+            Param("T_f", 0.01, "s", "time constant of the s' differentiator (sdot='filter' only)"),
+            Param("Q", np.eye(n), "-", "state weight of r(e) = e^T Q e, eq (5); symmetric >= 0", "matrix"),
+            Param("R", 10.0 * np.eye(m), "-", "input weight of eq (5); symmetric > 0", "matrix"),
+            Param("a", np.eye(m, n), "-", "sliding-variable matrix a of eq (9); a h invertible", "matrix"),
+        ],
+    )
+
+
+def _check_design(prefix: str, p: Mapping) -> None:
+    ratio = p["alpha"] / p["beta"]
+    if not 1.0 < ratio < 1.5:
+        raise ValueError(
+            f"{prefix}_alpha/{prefix}_beta = {p['alpha']}/{p['beta']} = {ratio:.4g} is invalid: "
+            "eq (13) needs 1 < alpha/beta < 1.5"
+        )
+    for key in ("Q", "R"):
+        mat = p[key]
+        if not np.allclose(mat, mat.T):
+            raise ValueError(f"{prefix}_{key} = {mat.tolist()} is invalid: must be symmetric")
+    if np.linalg.eigvalsh(p["R"]).min() <= 0:
+        raise ValueError(f"{prefix}_R = {p['R'].tolist()} is invalid: must be positive definite")
+    if np.linalg.eigvalsh(p["Q"]).min() < -1e-12:
+        raise ValueError(f"{prefix}_Q = {p['Q'].tolist()} is invalid: must be positive semi-definite")
+
+
+@lru_cache(maxsize=32)
+def _generated_law(f, h, x, lyapunov, tracking, sdot, name):
+    law = composite_law(f, h, x, lyapunov=lyapunov, tracking=tracking, sdot=sdot)
+    exprs = list(law["outputs"]) + list(law["rates"])
+    return law, generate(f"{name}_law", exprs, law["args"])
+
+
+def composite_controller(
+    f,
+    h,
+    x: Sequence[sm.Symbol],
+    *,
+    x_names: Sequence[str],
+    u_names: Sequence[str],
+    nominal: Mapping[sm.Symbol, float] | None = None,
+    output_matrix=None,
+    output_names: Sequence[str] | None = None,
+    lyapunov: Callable | None = None,
+    tracking: str = "feedforward",
+    sdot: str = "measured",
+    params: dict | None = None,
+    prefix: str = "oasmc",
+    nominal_prefix: str = "nominal",
+    name: str = "oasmc",
+) -> ct.NonlinearIOSystem:
+    """Composite CLF (Sontag) + NTSMC controller for ``x' = f(x) + h(x) u``.
+
+    Parameters
+    ----------
+    f, h : Matrix
+        Nominal drift (n) and input matrix (n x m), SymPy, in the symbols ``x``
+        and the nominal parameters.
+    x : sequence of Symbol
+        The state symbols.
+    x_names, u_names : sequence of str
+        Signal names of the state (read from the plant) and of ``u``.
+    nominal : dict, optional
+        Values of the nominal parameters (every free symbol of ``f``, ``h``
+        other than ``x``); keys ``{nominal_prefix}_{symbol}`` in ``params``.
+    output_matrix : array (k x m), optional
+        Maps ``u`` to the block's actuator outputs (default identity).
+    output_names : sequence of str, optional
+        Names of those outputs (default ``{u}_cmd``).
+    lyapunov : callable, optional
+        ``V(e)`` of the tracking error (default ``e^T e / 2``).
+    tracking : {"feedforward", "sontag"}
+    sdot : {"measured", "filter"}
+        See :mod:`symbolic.composite_law`.
+    params : dict, optional
+        Overrides of the design parameters (:func:`composite_parameters`).
+    prefix, nominal_prefix, name : str
+
+    Returns
+    -------
+    NonlinearIOSystem
+        Inputs: ``x_names``, then ``{x}_d``, ``{x}_d_dot`` and (``sdot="measured"``)
+        ``{x}_dot``. States: ``z_{x}`` (the integral of the nominal rate,
+        start it at the initial state so that ``s(0) = 0``), ``u2_{u}``,
+        ``mu`` (start at ``sigma``), and ``w_{i}`` for the filter. Outputs: the
+        actuator outputs, ``u1_{u}``, ``u2_{u}``, ``s_{i}``, ``sdot_{i}``,
+        ``I_{i}``, ``mu``.
+
+    Examples
+    --------
+    A double-integrator-like velocity loop ``x' = -c x + b u``:
+
+    >>> xs = sm.symbols("x1", real=True)
+    >>> b, c = sm.symbols("b c", positive=True)
+    >>> ctrl = composite_controller([-c * xs], [[b]], [xs], x_names=["x1"], u_names=["u"],
+    ...                             nominal={b: 2.0, c: 1.0}, params={"R": [[1.0]]})
+    >>> ctrl.input_labels
+    ['x1', 'x1_d', 'x1_d_dot', 'x1_dot']
+    """
+    if tracking not in TRACKING_MODES:
+        raise ValueError(f"tracking = {tracking!r} is invalid: allowed values are {TRACKING_MODES}")
+    if sdot not in SDOT_MODES:
+        raise ValueError(f"sdot = {sdot!r} is invalid: allowed values are {SDOT_MODES}")
+    law, generated = _generated_law(
+        sm.ImmutableMatrix(f), sm.ImmutableMatrix(h), tuple(x), lyapunov, tracking, sdot, name
+    )
+    n, m = law["sizes"]
+    x_names, u_names = list(x_names), list(u_names)
+    if len(x_names) != n or len(u_names) != m:
+        raise ValueError(f"x_names needs {n} names and u_names {m}, got {x_names}, {u_names}")
+    nominal = dict(nominal or {})
+    model_syms = law["symbols"]["model"]
+    missing = [s.name for s in model_syms if s not in nominal]
+    if missing:
+        raise ValueError(f"nominal: give a value for every model parameter; missing {missing}")
+    out_mat = np.eye(m) if output_matrix is None else np.asarray(output_matrix, dtype=float)
+    if out_mat.ndim != 2 or out_mat.shape[1] != m:
+        raise ValueError(f"output_matrix must have {m} columns, got shape {out_mat.shape}")
+    out_names = list(output_names) if output_names is not None else [f"{u}_cmd" for u in u_names]
+    if len(out_names) != out_mat.shape[0]:
+        raise ValueError(f"output_names needs {out_mat.shape[0]} names, got {out_names}")
+
+    design = composite_parameters(n, m, prefix)
+    model_params = ParamSet(
+        nominal_prefix,
+        [
+            PHYSICAL[s.name] if s.name in PHYSICAL and float(PHYSICAL[s.name].default) == float(nominal[s])
+            else Param(s.name, float(nominal[s]), "", f"nominal value of {s.name}", "real")
+            for s in model_syms
+        ],
+    )
+    defaults = {**design.defaults(params), **model_params.defaults()}
+    if params:
+        extra = {k: v for k, v in params.items() if k.startswith(nominal_prefix + "_")}
+        defaults.update(model_params.defaults(extra))
+    _check_design(prefix, design.resolver()(defaults))
+
+    fn = generated.scalar
+    n_out = 5 * m + 1
+    design_resolve, model_resolve = design.resolver(), model_params.resolver()
+    design_names = ("alpha", "beta", "lambda", "delta", "Xi", "sigma", "varsigma", "width", "band", "phi", "T_f")
+    cache: list = [None, None]
+
+    def tail(params):
+        if params is not cache[0]:
+            p = design_resolve(params)
+            _check_design(prefix, p)
+            mp = model_resolve(params)
+            cache[0] = params
+            cache[1] = (
+                *(float(p[k]) for k in design_names),
+                *p["Q"].ravel().tolist(), *p["R"].ravel().tolist(), *p["a"].ravel().tolist(),
+                *(mp[s.name] for s in model_syms),
+            )
+        return cache[1]
+
+    memo: list = [None, None, None]
+
+    def evaluate(time, xs, us, params):
+        key = (*xs, *us)
+        if key == memo[0] and params is memo[2]:
+            return memo[1]
+        out = fn(*us, *xs, *tail(params))
+        if not abs(out[5 * m]) > 1e-12:
+            raise SimulationError(
+                f"{name}: a h(x) is singular (det = {out[5 * m]:.3g}); eq (20) needs it invertible",
+                time=float(time), signal=f"u2 of {name}",
+            )
+        memo[0], memo[1], memo[2] = key, out, params
+        return out
+
+    def output(time, xstate, u, params):
+        xs, us = xstate.tolist(), u.tolist()
+        out = evaluate(time, xs, us, params)
+        u_total = out[m:2 * m]
+        act = (out_mat @ np.asarray(u_total)).tolist() if output_matrix is not None else u_total
+        u2 = xs[n:n + m]
+        return [*act, *out[:m], *u2, *out[2 * m:5 * m], xs[n + m]]
+
+    def rates(time, xstate, u, params):
+        return evaluate(time, xstate.tolist(), u.tolist(), params)[n_out:]
+
+    s_names = x_names if m == n else [str(i + 1) for i in range(m)]
+    inputs = (
+        x_names + [f"{v}_d" for v in x_names] + [f"{v}_d_dot" for v in x_names]
+        + ([f"{v}_dot" for v in x_names] if sdot == "measured" else [])
+    )
+    states = (
+        [f"z_{v}" for v in x_names] + [f"u2_{u}" for u in u_names] + ["mu"]
+        + ([f"w_{v}" for v in s_names] if sdot == "filter" else [])
+    )
+    outputs = (
+        out_names + [f"u1_{u}" for u in u_names] + [f"u2_{u}" for u in u_names]
+        + [f"s_{v}" for v in s_names] + [f"sdot_{v}" for v in s_names]
+        + [f"I_{v}" for v in s_names] + ["mu"]
+    )
+    sys = ct.nlsys(
+        rates, output, inputs=inputs, outputs=outputs, states=states, name=name, params=defaults,
+    )
+    sys.law = law
+    return sys
+
+
+def wmr_oasmc(
+    params: dict | None = None,
+    *,
+    variant: WMRVariant = WMRVariant(),
+    tracking: str = "feedforward",
+    sdot: str = "measured",
+    name: str = "oasmc",
+) -> ct.NonlinearIOSystem:
+    """The paper's dynamic controller (OASMC) for the robot, Section 3.2.2.
+
+    The nominal model is eqs (64)–(67), generated from the Gibbs–Appell model of
+    ``variant`` (the paper's robot by default) with the Table 2 values under
+    the keys ``nominal_*``; ``u = (U1, U2) = (tau_R + tau_L, tau_R - tau_L)``.
+
+    Parameters
+    ----------
+    params : dict, optional
+        Design overrides (``oasmc_*``, eq (70) defaults; ``R = 10 I``,
+        ``Q = I``, ``a = I``) and nominal-model overrides (``nominal_*``).
+    variant : WMRVariant, optional
+        The robot the controller *believes* in.
+    tracking, sdot : str
+        See :mod:`symbolic.composite_law`.
+    name : str
+
+    Returns
+    -------
+    NonlinearIOSystem
+        Inputs ``v, psidot, v_d, psidot_d, v_d_dot, psidot_d_dot`` (and
+        ``v_dot, psidot_dot`` when ``sdot="measured"``); outputs
+        ``tau_R_cmd, tau_L_cmd`` (N m), ``u1_U1, u1_U2, u2_U1, u2_U2``,
+        ``s_v, s_psidot, sdot_v, sdot_psidot, I_v, I_psidot, mu``.
+    """
+    f, h, x = velocity_dynamics(wmr_model(variant))
+    model_syms = sorted((f.free_symbols | h.free_symbols) - set(x), key=lambda s: s.name)
+    nominal = {s: PHYSICAL[s.name].default for s in model_syms}
+    return composite_controller(
+        f, h, x, x_names=["v", "psidot"], u_names=["U1", "U2"], nominal=nominal,
+        output_matrix=WMR_ALLOCATION, output_names=["tau_R_cmd", "tau_L_cmd"],
+        tracking=tracking, sdot=sdot, params=params, prefix="oasmc", name=name,
+    )

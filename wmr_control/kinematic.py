@@ -1,0 +1,120 @@
+"""The kinematic adaptive sliding-mode controller, eqs (57)–(60) with (21).
+
+The law is generated from :func:`symbolic.kinematic_smc.kinematic_law`. The
+block's states are the adaptive gains ``K1, K2``; its outputs are the desired
+velocities ``v_d, psidot_d`` (the paper's u1, u2) and their exact time
+derivatives ``v_d_dot, psidot_d_dot`` (chain rule along the error dynamics
+(54)–(56) with the robot's actual velocities), which the dynamic controller
+needs as ``x_d'``.
+
+The denominator of (60), ``1 + vr q1 / (1 + (q2 vr)^2)``, vanishes when
+``vr q1 = -(1 + (q2 vr)^2)``; the block raises :class:`SimulationError` (with
+the time) when its magnitude falls below ``kin_min_denominator`` rather than
+divide by nearly zero.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import control as ct
+
+from symbolic.codegen import generate
+from symbolic.kinematic_smc import kinematic_law
+from wmr_control.errors import SimulationError
+from wmr_control.parameters import Param, ParamSet
+
+__all__ = ["KINEMATIC_PARAMS", "kinematic_controller"]
+
+KINEMATIC_INPUTS = (
+    "q1", "q2", "q3", "vr", "vr_dot", "psidot_r", "vr_ddot", "psidot_r_dot", "v", "psidot",
+)
+KINEMATIC_OUTPUTS = ("v_d", "psidot_d", "v_d_dot", "psidot_d_dot", "s1", "s2", "K1", "K2")
+
+KINEMATIC_PARAMS = ParamSet(
+    "kin",
+    [
+        Param("phi", 0.05, "m or rad", "boundary-layer width of sat(s/phi) replacing sgn (Remark 1)"),
+        Param("Xi", 0.5, "1/s", "adaptation rate Xi of (21) for K1, K2 (the paper's (70) value)"),
+        Param("sigma", 0.8, "m/s or rad/s", "floor and floor rate sigma of (21) for K1, K2"),
+        Param("varsigma", 0.08, "m or rad", "threshold varsigma of (21): K grows while |s| > varsigma"),
+        Param("width", 0.02, "m or rad", "width of sat((|s|-varsigma)/width) replacing sgn in (21)"),
+        Param("band", 0.01, "m/s or rad/s", "band above sigma over which (21)'s floor switch is blended"),
+        Param("min_denominator", 1e-3, "-", "smallest |1 + vr q1/(1+(q2 vr)^2)| of (60) accepted"),
+        Param(
+            "derivative", "exact", "-", "x_d' for the dynamic loop: exact chain rule, or zero",
+            "choice", ("exact", "none"),
+        ),
+    ],
+)
+
+
+@lru_cache(maxsize=None)
+def _kinematic_function():
+    law = kinematic_law()
+    exprs = list(law["outputs"]) + list(law["gain_rates"])
+    return generate("kinematic_asmc", exprs, law["args"])
+
+
+def kinematic_controller(params: dict | None = None, *, name: str = "kinematic") -> ct.NonlinearIOSystem:
+    """The kinematic adaptive SMC as a python-control block.
+
+    Parameters
+    ----------
+    params : dict, optional
+        Overrides of :data:`KINEMATIC_PARAMS` (keys ``kin_*`` or bare names).
+    name : str, optional
+
+    Returns
+    -------
+    NonlinearIOSystem
+        Inputs ``q1, q2, q3, vr, vr_dot, psidot_r, vr_ddot, psidot_r_dot, v,
+        psidot``; states ``K1, K2``; outputs ``v_d`` (m/s), ``psidot_d``
+        (rad/s), ``v_d_dot``, ``psidot_d_dot``, ``s1``, ``s2``, ``K1``, ``K2``.
+        Start the gains at ``kin_sigma`` (the floor of (21)) unless you know
+        better.
+
+    Examples
+    --------
+    On the reference (zero error) the desired velocities are the reference's:
+
+    >>> kin = kinematic_controller()
+    >>> y = kin.output(0, [0.8, 0.8], [0, 0, 0, 1.2, 0.0, 0.3, 0.0, 0.0, 1.2, 0.3])
+    >>> [round(float(v), 6) for v in y[:2]]
+    [1.2, 0.3]
+    """
+    defaults = KINEMATIC_PARAMS.defaults(params)
+    fn = _kinematic_function().scalar
+    resolve = KINEMATIC_PARAMS.resolver()
+    memo: list = [None, None, None]
+
+    def evaluate(time, x, u, params):
+        key = (x[0], x[1], *u)
+        if key == memo[0] and params is memo[2]:
+            return memo[1]
+        p = resolve(params)
+        out = fn(
+            *u, x[0], x[1], p["phi"], p["Xi"], p["sigma"], p["varsigma"], p["width"], p["band"]
+        )
+        if not abs(out[6]) >= p["min_denominator"]:
+            raise SimulationError(
+                f"kinematic law (60): denominator 1 + vr q1/(1 + (q2 vr)^2) = {out[6]:.3g} "
+                f"(|.| < kin_min_denominator = {p['min_denominator']:g})",
+                time=float(time), signal="psidot_d",
+            )
+        if p["derivative"] == "none":
+            out[2] = out[3] = 0.0
+        memo[0], memo[1], memo[2] = key, out, params
+        return out
+
+    def output(time, x, u, params):
+        out = evaluate(time, x.tolist(), u.tolist(), params)
+        return [*out[:6], x[0], x[1]]
+
+    def rates(time, x, u, params):
+        return evaluate(time, x.tolist(), u.tolist(), params)[7:9]
+
+    return ct.nlsys(
+        rates, output, inputs=list(KINEMATIC_INPUTS), outputs=list(KINEMATIC_OUTPUTS),
+        states=["K1", "K2"], name=name, params=defaults,
+    )

@@ -1,0 +1,200 @@
+"""The reference generator (eq (71)) and the posture error (eqs (47)–(48)).
+
+Both are generated from :mod:`symbolic.reference` and
+:mod:`symbolic.kinematic_smc`; this module only arranges them as blocks.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from functools import lru_cache
+
+import control as ct
+import numpy as np
+import sympy as sm
+
+from symbolic.codegen import generate
+from symbolic.kinematic_smc import posture_error
+from symbolic.reference import (
+    DERIVATIVE_SYMBOLS,
+    REFERENCE_SIGNALS,
+    reference_expressions,
+    reference_formulas,
+    sim1_path,
+    sim2_path,
+    t,
+)
+from wmr_control.errors import SimulationError
+
+__all__ = [
+    "PATHS",
+    "REFERENCE_SIGNALS",
+    "posture_error_block",
+    "ref_initial_heading",
+    "reference_generator",
+]
+
+#: The paper's built-in paths.
+PATHS = {"sim1": sim1_path, "sim2": sim2_path}
+
+
+@lru_cache(maxsize=None)
+def _symbolic_reference(xr: sm.Expr, yr: sm.Expr):
+    exprs = reference_expressions(xr, yr)
+    return generate("reference", [exprs[k] for k in REFERENCE_SIGNALS], [t])
+
+
+@lru_cache(maxsize=None)
+def _formula_function():
+    return generate("reference_formulas", reference_formulas(), DERIVATIVE_SYMBOLS)
+
+
+def _path_function(path) -> tuple[Callable, Callable, str]:
+    """Scalar and vectorized functions ``t -> the 8 reference signals``."""
+    if isinstance(path, str):
+        if path not in PATHS:
+            raise ValueError(f"path = {path!r} is invalid: built-in paths are {tuple(PATHS)}")
+        fn = _symbolic_reference(*PATHS[path]())
+        return fn.scalar, fn.vectorized, path
+    if isinstance(path, Sequence) and len(path) == 2 and all(isinstance(p, sm.Expr) for p in path):
+        fn = _symbolic_reference(sm.sympify(path[0]), sm.sympify(path[1]))
+        return fn.scalar, fn.vectorized, f"({path[0]}, {path[1]})"
+    if (
+        isinstance(path, Sequence)
+        and len(path) == 2
+        and all(isinstance(p, Sequence) and len(p) == 4 and all(map(callable, p)) for p in path)
+    ):
+        formulas = _formula_function()
+        xs, ys = path
+
+        def scalar(time: float) -> list:
+            values = []
+            for k in range(4):
+                values += [float(xs[k](time)), float(ys[k](time))]
+            return formulas.scalar(*values)
+
+        def vectorized(times):
+            return np.array([scalar(tt) for tt in np.atleast_1d(times)]).T
+
+        return scalar, vectorized, "callables"
+    raise TypeError(
+        "path must be 'sim1', 'sim2', a pair of SymPy expressions of t "
+        "(symbolic.reference.t), or a pair of 4-sequences of callables "
+        "(x, x', x'', x''') and (y, y', y'', y''')"
+    )
+
+
+def reference_generator(
+    path="sim1",
+    *,
+    horizon: float = 60.0,
+    min_speed: float = 1e-6,
+    name: str = "reference",
+) -> ct.NonlinearIOSystem:
+    """The reference robot of a path, eq (71).
+
+    Parameters
+    ----------
+    path : str or pair
+        ``"sim1"`` (eq (69)), ``"sim2"`` (eq (72)), a pair ``(xr, yr)`` of SymPy
+        expressions of :data:`symbolic.reference.t`, or a pair of 4-sequences
+        of callables ``(x, x', x'', x''')`` and ``(y, y', y'', y''')``.
+    horizon : float, optional
+        The path is checked on ``[0, horizon]`` (s): a speed below
+        ``min_speed`` there (heading undefined) is refused.
+    min_speed : float, optional
+        Smallest admissible reference speed (m/s); also checked while simulating.
+    name : str, optional
+
+    Returns
+    -------
+    NonlinearIOSystem
+        No inputs; one state ``psir_int`` (the integral of ``psidot_r``, which
+        picks the branch of ``atan2`` so that ``psir`` is continuous); outputs
+        ``xr, yr`` (m), ``psir`` (rad), ``vr`` (m/s), ``vr_dot`` (m/s^2),
+        ``psidot_r`` (rad/s), ``vr_ddot`` (m/s^3), ``psidot_r_dot`` (rad/s^2).
+
+    Examples
+    --------
+    >>> ref = reference_generator("sim1")
+    >>> y = ref.output(0.0, [ref_initial_heading(ref)], [])
+    >>> [round(float(v), 4) for v in y[:4]]
+    [0.0, 0.0, 1.1071, 1.3416]
+    """
+    if not (np.isfinite(horizon) and horizon > 0):
+        raise ValueError(f"horizon = {horizon!r} is invalid: must be > 0 (s)")
+    if not (np.isfinite(min_speed) and min_speed > 0):
+        raise ValueError(f"min_speed = {min_speed!r} is invalid: must be > 0 (m/s)")
+    scalar, vectorized, label = _path_function(path)
+    grid = np.linspace(0.0, horizon, int(min(200_000, max(2_001, horizon * 1000))) )
+    with np.errstate(all="ignore"):
+        speeds = np.asarray(vectorized(grid))[3]
+    bad = ~(np.isfinite(speeds) & (speeds >= min_speed))
+    if bad.any():
+        t_bad = float(grid[np.argmax(bad)])
+        raise ValueError(
+            f"path {label}: the reference speed vanishes (vr = {speeds[np.argmax(bad)]:.3g} m/s "
+            f"< min_speed = {min_speed:g}) at t = {t_bad:.4f} s, where the heading is undefined"
+        )
+
+    def evaluate(time: float) -> list:
+        values = scalar(float(time))
+        if not values[3] >= min_speed:
+            raise SimulationError(
+                f"reference speed vr = {values[3]:.3g} m/s below min_speed; heading undefined",
+                time=float(time), signal="vr",
+            )
+        return values
+
+    two_pi = 2.0 * np.pi
+
+    def output(time, x, u, params):
+        values = evaluate(time)
+        wrapped = values[2]
+        values[2] = wrapped + two_pi * round((float(x[0]) - wrapped) / two_pi)
+        return values
+
+    def rates(time, x, u, params):
+        return [evaluate(time)[5]]
+
+    sys = ct.nlsys(
+        rates, output, inputs=0, outputs=list(REFERENCE_SIGNALS), states=["psir_int"],
+        name=name,
+    )
+    sys.initial_heading = float(scalar(0.0)[2])
+    return sys
+
+
+def ref_initial_heading(reference: ct.NonlinearIOSystem) -> float:
+    """The heading ``psir(0)`` (rad): the initial state of the reference block."""
+    return reference.initial_heading
+
+
+@lru_cache(maxsize=None)
+def _posture_function():
+    q, args = posture_error()
+    return generate("posture_error", q, args)
+
+
+def posture_error_block(name: str = "posture_error") -> ct.NonlinearIOSystem:
+    """The posture error of O in the robot frame, eqs (47)–(48).
+
+    Inputs ``xr, yr, psir, x, y, psi``; outputs ``q1`` (m, along the robot's
+    axis), ``q2`` (m, to its left), ``q3`` (rad, ``psir - psi`` wrapped to
+    (-pi, pi]). Static (no state).
+
+    Examples
+    --------
+    >>> blk = posture_error_block()
+    >>> [round(float(v), 3) for v in blk.output(0, [], [1.0, 0.0, 0.0, 0.0, 0.0, np.pi / 2])]
+    [0.0, -1.0, -1.571]
+    """
+    fn = _posture_function().scalar
+
+    def output(time, x, u, params):
+        return fn(*u.tolist())
+
+    return ct.nlsys(
+        None, output, inputs=["xr", "yr", "psir", "x", "y", "psi"],
+        outputs=["q1", "q2", "q3"], name=name,
+    )
