@@ -66,6 +66,9 @@ def kinematic_law() -> dict:
         ``outputs`` : Matrix — ``[v_d, psidot_d, v_d_dot, psidot_d_dot, s1, s2,
         D60]`` (``D60`` the denominator of (60));
         ``gain_rates`` : Matrix — ``[K1', K2']`` by (21);
+        ``pose_args``, ``pose_outputs``, ``pose_gain_rates`` — the same law
+        with the posture error in front: arguments ``xr yr psir vr … x y psi v
+        psidot K1 …``, outputs ``[q1, q2, q3, v_d, …, D60]``;
         ``lyapunov_rate`` : Expr — ``V'`` of (62) along (54)–(56) with the
         robot following ``(v_d, psidot_d)`` exactly (for eq (63)).
     """
@@ -118,7 +121,15 @@ def kinematic_law() -> dict:
     outputs = sm.Matrix(
         [u1, u2, total_derivative(u1), total_derivative(u2), s1, s2, denominator]
     )
+    # The same law fed by the pose: the posture error (47)-(48) in front.
+    q_of_pose, pose_args = posture_error()
+    xr, yr, psir, x, y, psi = pose_args
+    pose_map = dict(zip(q, q_of_pose))
+    pose_law_args = (xr, yr, psir, vr, vr_dot, psidot_r, vr_ddot, psidot_r_dot, x, y, psi, *args[8:])
     return {
+        "pose_args": pose_law_args,
+        "pose_outputs": sm.Matrix.vstack(q_of_pose, outputs.xreplace(pose_map)),
+        "pose_gain_rates": gain_rates.xreplace(pose_map),
         "args": args,
         "outputs": outputs,
         "gain_rates": gain_rates,

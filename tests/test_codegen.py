@@ -30,7 +30,7 @@ CASES = {
 
 
 def _reference(exprs, args, point):
-    sub = dict(zip(args, point))
+    sub = dict(zip(args, point, strict=True))
     return [float(sm.sympify(e).evalf(30, subs=sub)) for e in exprs]
 
 

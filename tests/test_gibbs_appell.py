@@ -23,7 +23,7 @@ def _pendulum():
     q, u = me.dynamicsymbols("q u")
     m, g, L = sm.symbols("m g L", positive=True)
     N = me.ReferenceFrame("N")
-    O = me.Point("O")
+    O = me.Point("O")  # noqa: E741 (the textbook name)
     O.set_vel(N, 0)
     P = O.locatenew("P", L * sm.sin(q) * N.x - L * sm.cos(q) * N.y)
     P.set_vel(N, P.pos_from(O).dt(N))  # in q', replaced through the kd_eqs
@@ -77,7 +77,7 @@ def test_particle_polar_spring_closed_form():
     N = me.ReferenceFrame("N")
     A = N.orientnew("A", "Axis", [th, N.z])  # radial frame
     A.set_ang_vel(N, uth * N.z)
-    O = me.Point("O")
+    O = me.Point("O")  # noqa: E741 (the textbook name)
     O.set_vel(N, 0)
     P = O.locatenew("P", rho * A.x)
     P.set_vel(N, ur * A.x + rho * uth * A.y)
@@ -133,11 +133,9 @@ def test_rigid_body_euler_equations(with_torque):
     assert is_zero_matrix(ga.forcing - expected)
     # the generalized forces are the torque's body components
     assert is_zero_matrix(ga.generalized_forces - sm.Matrix(tq))
-    # the kinematic part is the inverse of the 123 kinematics (w in terms of q')
+    # the solved kinematics q' = f(q, w) satisfy the 123 kinematic equations
     qd_map = ga.kindiffdict()
-    B = body.frame
-    w_from_q = B.ang_vel_in(N)  # overridden by set_ang_vel: check via the kd_eqs
-    assert w_from_q == w1 * B.x + w2 * B.y + w3 * B.z
+    assert set(qd_map) == {x.diff(t) for x in q}
     for eq in kd:
         assert sm.simplify(eq.xreplace(qd_map)) == 0
 
@@ -163,8 +161,8 @@ def test_rigid_body_energy_is_conserved_numerically(rng):
     ga.form_equations([body])
     acc = ga.mass_matrix.LUsolve(ga.forcing)
     ws = sm.symbols("a b c")
-    vals = dict(zip(inertias, (1.0, 2.0, 3.5)))
-    f = sm.lambdify([ws], list(acc.xreplace(dict(zip(w, ws))).xreplace(vals)))
+    vals = dict(zip(inertias, (1.0, 2.0, 3.5), strict=True))
+    f = sm.lambdify([ws], list(acc.xreplace(dict(zip(w, ws, strict=True))).xreplace(vals)))
     w0 = rng.uniform(-1, 1, 3)
     sol = solve_ivp(lambda _t, y: f(y), (0, 5), w0, rtol=1e-11, atol=1e-12)
     Ivec = np.array([1.0, 2.0, 3.5])
@@ -233,9 +231,7 @@ def _rolling_disc_fixed_contact():
 @pytest.fixture(scope="module")
 def rolling_disc():
     N, q, u, consts, kd, cons, bodies, loads = _rolling_disc()
-    ga = GibbsAppellMethod(
-        N, q, u[:3], kd_eqs=kd, u_dependent=u[3:], velocity_constraints=cons
-    )
+    ga = GibbsAppellMethod(N, q, u[:3], kd_eqs=kd, u_dependent=u[3:], velocity_constraints=cons)
     ga.form_equations(bodies, loads)
     km = me.KanesMethod(N, q, u[:3], kd_eqs=kd, u_dependent=u[3:], velocity_constraints=cons)
     km.kanes_equations(bodies, loads)

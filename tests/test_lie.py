@@ -41,7 +41,7 @@ def test_lie_derivatives_by_hand(n, m, rng):
     x, f, h, V, _ = _random_system(rng, n, m)
     LfV, LhV = lie_derivatives(f, h, V, x)
     grad = [sm.diff(V, xi) for xi in x]
-    assert sm.simplify(LfV - sum(g * fi for g, fi in zip(grad, f))) == 0
+    assert sm.simplify(LfV - sum(g * fi for g, fi in zip(grad, f, strict=True))) == 0
     assert LhV.shape == (1, m)
     for j in range(m):
         assert sm.simplify(LhV[0, j] - sum(grad[i] * h[i, j] for i in range(n))) == 0
@@ -108,7 +108,8 @@ def test_scalar_r_equal_rho_i_is_the_papers_print():
     paper = -(m_ + sm.sqrt(m_**2 + rx * nn / rho)) / nn * sm.Matrix([n1, n2])
     for k in range(2):
         assert isinstance(u1[k], sm.Piecewise)
-        general = u1[k].args[-1][0]  # the n != 0 branch
+        # the n != 0 branch of every Piecewise (the last, "otherwise" one)
+        general = u1[k].replace(lambda e: isinstance(e, sm.Piecewise), lambda e: e.args[-1][0])
         assert sm.simplify(general - paper[k]) == 0
 
 
@@ -118,3 +119,25 @@ def test_shape_errors():
         lie_derivatives([x1, x2, 1], sm.Matrix([1, 0]), x1**2, [x1, x2])
     with pytest.raises(ValueError, match="R must be"):
         sontag_law(x1, [x1, x2], 1, sm.eye(3))
+
+
+def test_generated_sontag_law_is_zero_at_n_zero():
+    """In generated code (cse evaluates shared subexpressions before the branch)
+    the law must give 0 at n = 0, not a NaN or a ZeroDivisionError, in both forms."""
+    from symbolic.codegen import generate
+
+    m_, n1, n2, rx = sm.symbols("m n1 n2 r", real=True)
+    R = sm.Matrix([[2, 0.5], [0.5, 1]])
+    fn = generate("u1", sontag_law(m_, [n1, n2], rx, R), (m_, n1, n2, rx))
+    assert fn.scalar(-0.3, 0.0, 0.0, 1.0) == [0.0, 0.0]
+    # NumPy's select evaluates every branch (a harmless divide-by-zero warning)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = fn.vectorized(np.array([-0.3, 0.4]), np.zeros(2), np.zeros(2), np.ones(2))
+    np.testing.assert_array_equal(out, np.zeros((2, 2)))
+    # and away from n = 0 it is the formula
+    point = (0.4, 0.3, -1.1, 2.0)
+    want = np.array(
+        sontag_law(m_, [n1, n2], rx, R).subs(dict(zip((m_, n1, n2, rx), point, strict=True))),
+        dtype=float,
+    )
+    np.testing.assert_allclose(fn.scalar(*point), want.ravel(), rtol=1e-12)

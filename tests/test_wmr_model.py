@@ -15,7 +15,7 @@ from symbolic.wmr_model import WMRVariant, friction_law, wmr_model
 t = me.dynamicsymbols._t
 
 # The paper's symbols (plain: the comparison goes by name).
-l, d, r, M, I, Iw = sm.symbols("l d r M I I_w")
+l, d, r, M, I, Iw = sm.symbols("l d r M I I_w")  # noqa: E741 (the paper's names)
 tau_R, tau_L, F_f, tau_f = sm.symbols("tau_R tau_L F_f tau_f")
 vO, psid = me.dynamicsymbols("v_O omega")  # the library's names for v_O and psi'
 PAPER = (l, d, r, M, I, Iw, tau_R, tau_L, F_f, tau_f)
@@ -87,14 +87,14 @@ def test_gibbs_function_is_eq_35(paper_model):
     acc = [vO.diff(t), psid.diff(t)]
     # replace the derivatives by symbols to differentiate and expand safely
     a = sm.symbols("a_v a_w")
-    diff = (S - S35).xreplace(dict(zip(acc, a)))
+    diff = (S - S35).xreplace(dict(zip(acc, a, strict=True)))
     for ai in a:
         assert sm.simplify(diff.diff(ai)) == 0
         for aj in a:
             assert sm.simplify(diff.diff(ai, aj)) == 0
     assert not sm.expand(sm.simplify(diff)).has(*a)
     # and S itself does depend on both (a test that can fail)
-    S_sym = S.xreplace(dict(zip(acc, a)))
+    S_sym = S.xreplace(dict(zip(acc, a, strict=True)))
     assert all(sm.simplify(S_sym.diff(ai)) != 0 for ai in a)
 
 
@@ -116,7 +116,9 @@ def test_paper_derivation_41_42_gives_43_46():
     mass = eqs.jacobian(a)
     forcing = -eqs.xreplace({a[0]: 0, a[1]: 0})
     assert is_zero_matrix(mass - sm.diag(M + 2 * Iw / r**2, M * l**2 + I + 2 * Iw * d**2 / r**2))
-    T = sm.Matrix([(tau_R + tau_L) / r + M * l * psid**2, d * (tau_R - tau_L) / r - M * l * vO * psid])
+    T = sm.Matrix(
+        [(tau_R + tau_L) / r + M * l * psid**2, d * (tau_R - tau_L) / r - M * l * vO * psid]
+    )
     assert is_zero_matrix(forcing - T)
 
 
@@ -181,7 +183,7 @@ def kane_wmr(variant: WMRVariant):
         return p
 
     r_O = x * N.x + y * N.y
-    O = point("O", r_O)
+    O = point("O", r_O)  # noqa: E741
     G = point("G", r_O + l * B.x)
     C_R = point("C_R", r_O - d * B.y)
     C_L = point("C_L", r_O + d * B.y)

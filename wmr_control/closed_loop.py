@@ -2,11 +2,14 @@
 
 ::
 
-    reference ──► posture_error ──► kinematic ──► dynamic ──► actuator ──► wmr
-        ▲              ▲  (q1,q2,q3)  (v_d, psidot_d,  (tau_*_cmd)  (tau_R,    │
-        │              │               and x_d')                    tau_L)     │
-        │              └──────────── x, y, psi ◄───────────────────────────────┤
-        │                              v, psidot (and v_dot, psidot_dot) ◄─────┘
+    reference ──► kinematic ──────► dynamic ──────► actuator ──► wmr
+                  (q1,q2,q3;        (tau_*_cmd)      (tau_R,      │
+                   v_d, psidot_d,                    tau_L)       │
+                   and x_d')                                      │
+                     ▲    x, y, psi, v, psidot                    │
+                     └──────────────────────────◄─────────────────┤
+                         v, psidot (and v_dot, psidot_dot) ◄──────┘
+                         to the dynamic controller
     metrics integrates q1², q2², q3², tau_R², tau_L² (Table 3)
 
 Blocks are connected by signal name, so any dynamic controller with inputs
@@ -25,10 +28,11 @@ from symbolic.wmr_model import WMRVariant
 from wmr_control.actuator import actuator_saturation
 from wmr_control.asmc import wmr_asmc
 from wmr_control.composite import wmr_oasmc
+from wmr_control.interconnect import sorted_interconnect
 from wmr_control.kinematic import kinematic_controller
 from wmr_control.metrics import cost_integrals
 from wmr_control.plant import wmr_plant
-from wmr_control.reference import posture_error_block, reference_generator
+from wmr_control.reference import reference_generator
 
 __all__ = ["CONTROLLERS", "closed_loop", "initial_state"]
 
@@ -99,7 +103,6 @@ def closed_loop(
     needs_accel = any(lbl in dynamic.input_labels for lbl in ("v_dot", "psidot_dot"))
     blocks = [
         reference_generator(path, horizon=horizon),
-        posture_error_block(),
         kinematic_controller(by_prefix.get("kin")),
         dynamic,
         actuator_saturation(by_prefix.get("act")),
@@ -112,7 +115,7 @@ def closed_loop(
     outputs = []
     for blk in blocks:
         outputs += [o for o in blk.output_labels if o not in outputs]
-    sys = ct.interconnect(blocks, inplist=[], outlist=outputs, outputs=outputs, name=name)
+    sys = sorted_interconnect(blocks, inplist=[], outlist=outputs, outputs=outputs, name=name)
     sys.blocks = {blk.name: blk for blk in blocks}
     return sys
 

@@ -243,6 +243,9 @@ def composite_controller(
         rates, output, inputs=inputs, outputs=outputs, states=states, name=name, params=defaults,
     )
     sys.law = law
+    # The actuator outputs do not depend on the measured acceleration (only
+    # s', I do): lets a sorted interconnection evaluate this block first.
+    sys.weak_inputs = tuple(f"{v}_dot" for v in x_names) if sdot == "measured" else ()
     return sys
 
 

@@ -27,9 +27,12 @@ from wmr_control.parameters import Param, ParamSet
 __all__ = ["KINEMATIC_PARAMS", "kinematic_controller"]
 
 KINEMATIC_INPUTS = (
-    "q1", "q2", "q3", "vr", "vr_dot", "psidot_r", "vr_ddot", "psidot_r_dot", "v", "psidot",
+    "xr", "yr", "psir", "vr", "vr_dot", "psidot_r", "vr_ddot", "psidot_r_dot",
+    "x", "y", "psi", "v", "psidot",
 )
-KINEMATIC_OUTPUTS = ("v_d", "psidot_d", "v_d_dot", "psidot_d_dot", "s1", "s2", "K1", "K2")
+KINEMATIC_OUTPUTS = (
+    "q1", "q2", "q3", "v_d", "psidot_d", "v_d_dot", "psidot_d_dot", "s1", "s2", "K1", "K2",
+)
 
 KINEMATIC_PARAMS = ParamSet(
     "kin",
@@ -52,12 +55,12 @@ KINEMATIC_PARAMS = ParamSet(
 @lru_cache(maxsize=None)
 def _kinematic_function():
     law = kinematic_law()
-    exprs = list(law["outputs"]) + list(law["gain_rates"])
-    return generate("kinematic_asmc", exprs, law["args"])
+    exprs = list(law["pose_outputs"]) + list(law["pose_gain_rates"])
+    return generate("kinematic_asmc", exprs, law["pose_args"])
 
 
 def kinematic_controller(params: dict | None = None, *, name: str = "kinematic") -> ct.NonlinearIOSystem:
-    """The kinematic adaptive SMC as a python-control block.
+    """The kinematic adaptive SMC, with the posture error (47)–(48) in front.
 
     Parameters
     ----------
@@ -68,9 +71,13 @@ def kinematic_controller(params: dict | None = None, *, name: str = "kinematic")
     Returns
     -------
     NonlinearIOSystem
-        Inputs ``q1, q2, q3, vr, vr_dot, psidot_r, vr_ddot, psidot_r_dot, v,
-        psidot``; states ``K1, K2``; outputs ``v_d`` (m/s), ``psidot_d``
-        (rad/s), ``v_d_dot``, ``psidot_d_dot``, ``s1``, ``s2``, ``K1``, ``K2``.
+        Inputs: the reference ``xr, yr, psir, vr, vr_dot, psidot_r, vr_ddot,
+        psidot_r_dot`` and the robot's ``x, y, psi, v, psidot``; states ``K1,
+        K2``; outputs ``q1, q2, q3`` (the posture error, the same function as
+        :func:`wmr_control.reference.posture_error_block`; computing it here
+        saves the loop one pass of signal propagation), ``v_d`` (m/s),
+        ``psidot_d`` (rad/s), ``v_d_dot``, ``psidot_d_dot``, ``s1``, ``s2``,
+        ``K1``, ``K2``.
         Start the gains at ``kin_sigma`` (the floor of (21)) unless you know
         better.
 
@@ -79,8 +86,9 @@ def kinematic_controller(params: dict | None = None, *, name: str = "kinematic")
     On the reference (zero error) the desired velocities are the reference's:
 
     >>> kin = kinematic_controller()
-    >>> y = kin.output(0, [0.8, 0.8], [0, 0, 0, 1.2, 0.0, 0.3, 0.0, 0.0, 1.2, 0.3])
-    >>> [round(float(v), 6) for v in y[:2]]
+    >>> ref = [0.0, 0.0, 0.0, 1.2, 0.0, 0.3, 0.0, 0.0]
+    >>> y = kin.output(0, [0.8, 0.8], ref + [0.0, 0.0, 0.0, 1.2, 0.3])
+    >>> [round(float(v), 6) for v in y[3:5]]
     [1.2, 0.3]
     """
     defaults = KINEMATIC_PARAMS.defaults(params)
@@ -96,23 +104,23 @@ def kinematic_controller(params: dict | None = None, *, name: str = "kinematic")
         out = fn(
             *u, x[0], x[1], p["phi"], p["Xi"], p["sigma"], p["varsigma"], p["width"], p["band"]
         )
-        if not abs(out[6]) >= p["min_denominator"]:
+        if not abs(out[9]) >= p["min_denominator"]:
             raise SimulationError(
-                f"kinematic law (60): denominator 1 + vr q1/(1 + (q2 vr)^2) = {out[6]:.3g} "
+                f"kinematic law (60): denominator 1 + vr q1/(1 + (q2 vr)^2) = {out[9]:.3g} "
                 f"(|.| < kin_min_denominator = {p['min_denominator']:g})",
                 time=float(time), signal="psidot_d",
             )
         if p["derivative"] == "none":
-            out[2] = out[3] = 0.0
+            out[5] = out[6] = 0.0
         memo[0], memo[1], memo[2] = key, out, params
         return out
 
     def output(time, x, u, params):
         out = evaluate(time, x.tolist(), u.tolist(), params)
-        return [*out[:6], x[0], x[1]]
+        return [*out[:9], x[0], x[1]]
 
     def rates(time, x, u, params):
-        return evaluate(time, x.tolist(), u.tolist(), params)[7:9]
+        return evaluate(time, x.tolist(), u.tolist(), params)[10:12]
 
     return ct.nlsys(
         rates, output, inputs=list(KINEMATIC_INPUTS), outputs=list(KINEMATIC_OUTPUTS),

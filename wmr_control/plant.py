@@ -205,11 +205,19 @@ def wmr_plant(
     if accelerations:
         outputs += list(ACCELERATION_NAMES)
 
-        def outfcn(t, x, u, params):
-            r = rates(t, x, u, params)
-            return [*x, r[3], r[4]]
+        memo: list = [None, None, None]
 
-    return ct.nlsys(
+        def outfcn(t, x, u, params):
+            key = (t, *x.tolist(), *u.tolist())
+            if key != memo[0] or params is not memo[2]:
+                r = rates(t, x, u, params)
+                memo[0], memo[1], memo[2] = key, [*key[1:6], r[3], r[4]], params
+            return memo[1]
+
+    sys = ct.nlsys(
         rates, outfcn, inputs=list(INPUT_NAMES), outputs=outputs,
         states=list(STATE_NAMES), name=name, params=defaults,
     )
+    # Only the accelerations depend on the torques (for sorted interconnection).
+    sys.feedthrough_outputs = ACCELERATION_NAMES if accelerations else ()
+    return sys

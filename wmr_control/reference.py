@@ -148,10 +148,16 @@ def reference_generator(
 
     two_pi = 2.0 * np.pi
 
+    memo: list = [None, None]
+
     def output(time, x, u, params):
+        key = (time, float(x[0]))
+        if key == memo[0]:
+            return memo[1]
         values = evaluate(time)
         wrapped = values[2]
-        values[2] = wrapped + two_pi * round((float(x[0]) - wrapped) / two_pi)
+        values[2] = wrapped + two_pi * round((key[1] - wrapped) / two_pi)
+        memo[0], memo[1] = key, values
         return values
 
     def rates(time, x, u, params):
