@@ -386,21 +386,21 @@ def test_variant_must_be_a_wmrvariant():
 
 
 # -- known bugs in wmr_control/plant.py (reported; strict: they flip to failures once fixed) --
-@pytest.mark.xfail(
-    strict=True,
-    reason="plant.py: bare names are accepted by wmr_plant(params=) but silently "
-    "ignored at simulation time (the resolver only looks up 'plant_'-prefixed keys)",
-)
 def test_bare_name_at_simulation_time_is_not_ignored():
-    with pytest.raises(ValueError, match="M"):
+    with pytest.raises(ValueError, match="plant_M"):
         wmr_plant().dynamics(0.0, np.zeros(5), [0, 0], params={"M": -1.0})
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="plant.py: lru_cache on plant_functions keys plant_functions() and "
-    "plant_functions(WMRVariant()) apart, so the same code is generated twice",
-)
+def test_misspelt_prefixed_key_at_simulation_time_is_refused():
+    with pytest.raises(ValueError, match="plant_foo"):
+        wmr_plant().dynamics(0.0, np.zeros(5), [0, 0], params={"plant_foo": 3.0})
+
+
+def test_nan_state_is_refused():
+    with pytest.raises(ValueError, match="'v'"):
+        wmr_plant().dynamics(0.0, [0, 0, 0, np.nan, 0], [1.0, 1.0])
+
+
 def test_plant_functions_cached_per_variant():
     from wmr_control.plant import plant_functions
 

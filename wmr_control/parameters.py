@@ -153,6 +153,7 @@ class ParamSet:
         def resolve(params: Mapping) -> dict:
             if params is last[0]:
                 return last[1]
+            self.check_keys(params)
             values = {}
             for p in self.params:
                 key = self.key(p.name)
@@ -161,6 +162,23 @@ class ParamSet:
             return values
 
         return resolve
+
+    def check_keys(self, params: Mapping) -> None:
+        """Refuse a misspelt key of this block and a bare name that would be
+        silently ignored (python-control gives every block the whole dict)."""
+        head = self.prefix + "_"
+        names = {p.name for p in self.params}
+        for key in params:
+            if not isinstance(key, str):
+                continue
+            if key.startswith(head) and key not in self._by_key:
+                raise ValueError(
+                    f"unknown parameter {key!r}; the {self.prefix!r} block knows {sorted(self._by_key)}"
+                )
+            if key in names:
+                raise ValueError(
+                    f"parameter {key!r} needs its block prefix here: use {self.key(key)!r}"
+                )
 
     def table(self) -> list[tuple[str, Any, str, str]]:
         """Rows ``(key, default, unit, doc)`` for documentation."""

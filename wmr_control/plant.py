@@ -20,6 +20,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 
+import math
+
 import control as ct
 import numpy as np
 
@@ -41,7 +43,7 @@ ACCELERATION_NAMES = ("v_dot", "psidot_dot")
 
 #: Table 2 of the paper, and the physical meaning of every model symbol.
 PHYSICAL = {
-    "l": Param("l", 0.065, "m", "distance from O (axle midpoint) to G, Table 2"),
+    "l": Param("l", 0.065, "m", "distance from O (axle midpoint) ahead to G, Table 2", "real"),
     "d": Param("d", 0.145, "m", "half the distance between the wheels, Table 2"),
     "r": Param("r", 0.08, "m", "wheel radius, Table 2"),
     "M": Param("M", 6.64, "kg", "total mass MTot, Table 2"),
@@ -101,9 +103,15 @@ class PlantFunctions:
     parameter_names: tuple
 
 
-@lru_cache(maxsize=None)
 def plant_functions(variant: WMRVariant = WMRVariant()) -> PlantFunctions:
     """Generate (once per process and variant) the plant's numeric functions."""
+    if not isinstance(variant, WMRVariant):
+        raise TypeError(f"variant must be a WMRVariant, got {variant!r}")
+    return _generate_plant(variant)
+
+
+@lru_cache(maxsize=None)
+def _generate_plant(variant: WMRVariant) -> PlantFunctions:
     model = wmr_model(variant)
     rates = model.to_plain(model.pose_rates.col_join(model.accelerations))
     names = tuple(model.parameters)
@@ -190,6 +198,9 @@ def wmr_plant(
             )
         base, off, t_unc, t_fric, mode, f_c, b, v_eps = prepared(params)
         xs = x.tolist() if hasattr(x, "tolist") else list(x)
+        if not all(map(math.isfinite, xs)):
+            bad = [n for n, v in zip(STATE_NAMES, xs) if not math.isfinite(v)]
+            raise ValueError(f"x: the state of {name!r} must be finite; NaN or inf in {bad}")
         f_f = tau_f = 0.0
         if t >= t_fric and mode != "none":
             d1 = friction_fn(xs[3], f_c, b, v_eps)[0]

@@ -1,0 +1,73 @@
+"""The paper's two simulations (Section 3.3) and their Table 3 values."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+__all__ = ["Scenario", "SCENARIOS", "PAPER_TABLE3", "get_scenario"]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One experiment of Section 3.3.
+
+    Attributes
+    ----------
+    name : str
+    path : str or pair
+        The reference path (see :func:`wmr_control.reference.reference_generator`).
+    plant_state : tuple of 5 floats
+        The robot at t = 0: ``x, y`` (m), ``psi`` (rad), ``v`` (m/s), ``psidot`` (rad/s).
+    t_final : float
+        Final time (s). The paper does not state it (an open point); 20 s
+        covers the uncertainty (5 s) and friction (8 s) events and about two
+        periods of Simulation I's figure-eight.
+    description : str
+    params : dict
+        Parameter overrides specific to the scenario (none for the paper's).
+    """
+
+    name: str
+    path: object
+    plant_state: tuple
+    t_final: float = 20.0
+    description: str = ""
+    params: dict = field(default_factory=dict)
+
+
+SCENARIOS = {
+    "sim1": Scenario(
+        "sim1", "sim1", (-0.3, -0.1, math.radians(30.0), 1.0, 0.0),
+        description="Simulation I: xr = sin(0.6 t), yr = sin(1.2 t), eq (69)",
+    ),
+    "sim2": Scenario(
+        "sim2", "sim2", (0.2, -0.1, math.radians(45.0), 0.1, 0.0),
+        description="Simulation II: the rippled circle of eq (72)",
+    ),
+}
+
+#: Table 3 of the paper: integrals over [0, t_f].
+PAPER_TABLE3 = {
+    "sim1": {
+        "oasmc": {"int_q1_sq": 0.0019, "int_q2_sq": 0.131, "int_q3_sq": 0.0254,
+                  "int_tauR_sq": 48.975, "int_tauL_sq": 50.498},
+        "asmc": {"int_q1_sq": 0.0220, "int_q2_sq": 0.014, "int_q3_sq": 0.0272,
+                 "int_tauR_sq": 798.215, "int_tauL_sq": 768.637},
+    },
+    "sim2": {
+        "oasmc": {"int_q1_sq": 0.0026, "int_q2_sq": 0.1620, "int_q3_sq": 0.0186,
+                  "int_tauR_sq": 25.201, "int_tauL_sq": 28.975},
+        "asmc": {"int_q1_sq": 0.0025, "int_q2_sq": 0.1885, "int_q3_sq": 0.0242,
+                 "int_tauR_sq": 361.8294, "int_tauL_sq": 339.6624},
+    },
+}
+
+
+def get_scenario(name: str | Scenario) -> Scenario:
+    """A scenario by name (``"sim1"``, ``"sim2"``) or the scenario itself."""
+    if isinstance(name, Scenario):
+        return name
+    if name not in SCENARIOS:
+        raise ValueError(f"scenario = {name!r} is invalid: allowed values are {tuple(SCENARIOS)}")
+    return SCENARIOS[name]

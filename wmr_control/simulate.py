@@ -1,0 +1,300 @@
+"""Running the closed loop: switching times, solver settings, failures.
+
+:func:`simulate` wraps ``control.input_output_response``:
+
+- it integrates piecewise between the plant's switching times (the
+  uncertainty at 5 s and the friction at 8 s), so the adaptive solver never
+  steps across a jump of the right-hand side;
+- it reports numerical trouble — a singular denominator, a non-finite or
+  diverging state, a solver failure — as :class:`SimulationError` with the
+  time and the signal;
+- ``method="rk4"`` integrates with the classical fixed-step Runge–Kutta
+  method (Simulink's ``ode4``), for laws with a true ``sgn`` whose switching
+  would make an adaptive solver's step collapse: the switch is then evaluated
+  at the stated step ``fixed_step``.
+
+:func:`run_scenario` builds and runs one of the paper's experiments.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import control as ct
+import numpy as np
+
+from wmr_control.closed_loop import closed_loop, initial_state
+from wmr_control.errors import SimulationError
+from wmr_control.metrics import METRIC_NAMES
+from wmr_control.scenarios import get_scenario
+
+__all__ = ["SimulationResult", "simulate", "run_scenario", "DEFAULT_SOLVER"]
+
+#: Default solver settings: converged Table 3 values (docs/design.md).
+DEFAULT_SOLVER = {"method": "RK45", "rtol": 1e-6, "atol": 1e-8}
+DIVERGENCE_LIMIT = 1e6
+
+
+@dataclass
+class SimulationResult:
+    """Signals of one simulation, by name, with the settings that produced it.
+
+    Attributes
+    ----------
+    time : ndarray
+    signals : dict of str to ndarray
+        Every output of the closed loop (``q1``, ``tau_R``, ``s_v``, ``mu`` …).
+    states : dict of str to ndarray
+    settings : dict
+        Everything needed to run it again (scenario, controller, params, solver).
+    rhs_calls : int
+        Right-hand-side evaluations by the solver.
+    wall_time : float
+        Seconds.
+    """
+
+    time: np.ndarray
+    signals: dict
+    states: dict
+    settings: dict = field(default_factory=dict)
+    rhs_calls: int = 0
+    wall_time: float = 0.0
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name not in self.signals:
+            raise KeyError(f"no signal {name!r}; available: {sorted(self.signals)}")
+        return self.signals[name]
+
+    @property
+    def metrics(self) -> dict:
+        """Table 3: the integrals at the final time."""
+        return {k: float(self.signals[k][-1]) for k in METRIC_NAMES if k in self.signals}
+
+
+def _check_state(system, times, states, start: int = 0) -> None:
+    bad = ~np.isfinite(states) | (np.abs(states) > DIVERGENCE_LIMIT)
+    if bad.any():
+        col = int(np.argmax(bad.any(axis=0)))
+        row = int(np.argmax(bad[:, col]))
+        what = "non-finite" if not np.isfinite(states[row, col]) else "diverging"
+        raise SimulationError(
+            f"{what} state {states[row, col]!r} (|x| limit {DIVERGENCE_LIMIT:g})",
+            time=float(times[col]), signal=system.state_labels[row],
+        )
+
+
+def _breaks(system, t_final: float, params: Mapping) -> list:
+    values = dict(system.params)
+    values.update(params)
+    points = [0.0]
+    for key in ("plant_uncertainty_time", "plant_friction_time"):
+        tb = float(values.get(key, math.inf))
+        if 0.0 < tb < t_final:
+            points.append(tb)
+    return sorted(set(points)) + [t_final]
+
+
+def _rk4(system, t0, t1, x0, step, t_out):
+    """Classical RK4 on a fixed step; states at ``t_out`` (which lie on the grid)."""
+    n = max(1, int(round((t1 - t0) / step)))
+    h = (t1 - t0) / n
+    x = np.array(x0, dtype=float)
+    empty = np.zeros(0)
+    rhs = system._rhs
+    out_idx = np.rint((np.asarray(t_out) - t0) / h).astype(int)
+    states = np.empty((x.size, len(t_out)))
+    k_out = 0
+    for k in range(n + 1):
+        while k_out < len(out_idx) and out_idx[k_out] == k:
+            states[:, k_out] = x
+            k_out += 1
+        if k == n:
+            break
+        t = t0 + k * h
+        k1 = rhs(t, x, empty)
+        k2 = rhs(t + h / 2, x + h / 2 * k1, empty)
+        k3 = rhs(t + h / 2, x + h / 2 * k2, empty)
+        k4 = rhs(t + h, x + h * k3, empty)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        if not np.all(np.isfinite(x)):
+            _check_state(system, [t + h], x[:, None])
+    return states
+
+
+def simulate(
+    system: ct.InterconnectedSystem,
+    x0,
+    t_final: float,
+    *,
+    params: Mapping | None = None,
+    dt: float = 0.01,
+    method: str = DEFAULT_SOLVER["method"],
+    rtol: float = DEFAULT_SOLVER["rtol"],
+    atol: float = DEFAULT_SOLVER["atol"],
+    fixed_step: float = 1e-3,
+    settings: Mapping | None = None,
+) -> SimulationResult:
+    """Simulate a closed loop without inputs from ``x0`` over ``[0, t_final]``.
+
+    Parameters
+    ----------
+    system : InterconnectedSystem
+        E.g. from :func:`wmr_control.closed_loop.closed_loop`.
+    x0 : array
+        Initial state (:func:`wmr_control.closed_loop.initial_state`).
+    t_final : float
+        Final time (s), > 0.
+    params : dict, optional
+        Parameter overrides, as for ``input_output_response``.
+    dt : float
+        Output sampling step (s); the Table 3 integrals are solver states and
+        do not depend on it.
+    method : str
+        A ``scipy.integrate.solve_ivp`` method (``"RK45"``, ``"LSODA"`` …) or
+        ``"rk4"`` (fixed step ``fixed_step``).
+    rtol, atol : float
+        Tolerances of the adaptive solvers.
+    fixed_step : float
+        Step (s) of ``method="rk4"``.
+    settings : dict, optional
+        Stored in the result (for repeating it).
+
+    Returns
+    -------
+    SimulationResult
+
+    Raises
+    ------
+    SimulationError
+        With the time and the signal, on a singular denominator, a
+        non-finite or diverging state, or a solver failure.
+    """
+    for key, value, low in (("t_final", t_final, 0.0), ("dt", dt, 0.0), ("rtol", rtol, 0.0),
+                            ("atol", atol, 0.0), ("fixed_step", fixed_step, 0.0)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > low):
+            raise ValueError(f"{key} = {value!r} is invalid: must be a finite number > {low:g}")
+    if dt > t_final:
+        raise ValueError(f"dt = {dt!r} is invalid: must be <= t_final = {t_final!r}")
+    params = dict(params or {})
+    x0 = np.asarray(x0, dtype=float).reshape(-1)
+    if x0.size != system.nstates:
+        raise ValueError(f"x0: expected {system.nstates} states {system.state_labels}, got {x0.size}")
+    _check_state(system, [0.0], x0[:, None])
+    breaks = _breaks(system, t_final, params)
+    n_out = int(round(t_final / dt))
+    grid = np.linspace(0.0, t_final, n_out + 1)
+    calls = [0]
+    rhs = system._rhs
+
+    def counted(t, x, u):
+        calls[0] += 1
+        return rhs(t, x, u)
+
+    times, states = [], []
+    start = _time.perf_counter()
+    system._rhs = counted
+    try:
+        x_seg = x0
+        for k, (ta, tb) in enumerate(zip(breaks[:-1], breaks[1:])):
+            inner = grid[(grid > ta + 1e-12) & (grid < tb - 1e-12)]
+            t_seg = np.concatenate([[ta], inner, [tb]])
+            if method == "rk4":
+                system._update_params(params)
+                seg_states = _rk4(system, ta, tb, x_seg, fixed_step, t_seg)
+            else:
+                resp = ct.input_output_response(
+                    system, t_seg, 0, x_seg, params=params, solve_ivp_method=method,
+                    solve_ivp_kwargs={"rtol": rtol, "atol": atol}, return_x=True,
+                )
+                if not resp.success:
+                    raise SimulationError(
+                        f"solver {method} failed: {resp.message}",
+                        time=float(resp.time[-1]) if len(resp.time) else ta, signal=None,
+                    )
+                seg_states = np.asarray(resp.states).reshape(system.nstates, -1)
+            _check_state(system, t_seg, seg_states)
+            keep = slice(0, None) if k == 0 else slice(1, None)
+            times.append(t_seg[keep])
+            states.append(seg_states[:, keep])
+            x_seg = seg_states[:, -1]
+    finally:
+        del system._rhs
+    wall = _time.perf_counter() - start
+    time_all = np.concatenate(times)
+    state_all = np.concatenate(states, axis=1)
+    system._update_params(params)
+    empty = np.zeros(0)
+    outputs = np.empty((system.noutputs, time_all.size))
+    for i, (t, x) in enumerate(zip(time_all, state_all.T)):
+        outputs[:, i] = system._out(t, x, empty)
+    signals = dict(zip(system.output_labels, outputs))
+    state_map = dict(zip(system.state_labels, state_all))
+    info = {"t_final": t_final, "dt": dt, "method": method, "rtol": rtol, "atol": atol,
+            "fixed_step": fixed_step if method == "rk4" else None, "params": params,
+            "breaks": breaks}
+    info.update(settings or {})
+    return SimulationResult(time_all, signals, state_map, info, calls[0], wall)
+
+
+def run_scenario(
+    scenario="sim1",
+    controller="oasmc",
+    *,
+    params: Mapping | None = None,
+    t_final: float | None = None,
+    s0: str = "zero",
+    tracking: str = "feedforward",
+    sdot: str = "measured",
+    switching: str = "sat",
+    dt: float = 0.01,
+    method: str | None = None,
+    rtol: float = DEFAULT_SOLVER["rtol"],
+    atol: float = DEFAULT_SOLVER["atol"],
+    fixed_step: float = 1e-3,
+) -> SimulationResult:
+    """Run one of the paper's experiments (Section 3.3).
+
+    Parameters
+    ----------
+    scenario : {"sim1", "sim2"} or Scenario
+    controller : {"oasmc", "asmc"} or NonlinearIOSystem
+    params : dict, optional
+        Overrides for any block (``plant_*``, ``kin_*``, ``oasmc_*`` …).
+    t_final : float, optional
+        Default: the scenario's (20 s).
+    s0 : {"zero", "paper"}
+        Initial integral sliding variable (:func:`initial_state`).
+    tracking, sdot, switching : str
+        Controller options (:func:`wmr_control.closed_loop.closed_loop`).
+    dt, method, rtol, atol, fixed_step
+        As :func:`simulate`; ``method`` defaults to ``"rk4"`` for the ``sgn``
+        ASMC and ``"RK45"`` otherwise.
+
+    Returns
+    -------
+    SimulationResult
+
+    Examples
+    --------
+    >>> res = run_scenario("sim1", "oasmc", t_final=2.0)
+    >>> sorted(res.metrics)
+    ['int_q1_sq', 'int_q2_sq', 'int_q3_sq', 'int_tauL_sq', 'int_tauR_sq']
+    """
+    sc = get_scenario(scenario)
+    t_final = sc.t_final if t_final is None else t_final
+    params = {**sc.params, **dict(params or {})}
+    if method is None:
+        method = "rk4" if (controller == "asmc" and switching == "sgn") else DEFAULT_SOLVER["method"]
+    system = closed_loop(
+        sc.path, controller=controller, params=params, tracking=tracking, sdot=sdot,
+        switching=switching, horizon=max(t_final, 1.0),
+    )
+    x0 = initial_state(system, sc.plant_state, params, s0=s0)
+    label = controller if isinstance(controller, str) else controller.name
+    settings = {"scenario": sc.name, "controller": label, "s0": s0, "tracking": tracking,
+                "sdot": sdot, "switching": switching, "plant_state": list(sc.plant_state)}
+    return simulate(system, x0, t_final, params=params, dt=dt, method=method, rtol=rtol,
+                    atol=atol, fixed_step=fixed_step, settings=settings)
