@@ -52,6 +52,63 @@ def _derive(args: argparse.Namespace) -> int:
     return 0
 
 
+def _reproduce(args: argparse.Namespace) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from wmr_control.errors import SimulationError
+    from wmr_control.progress import ProgressBar
+    from wmr_control.reproduce import RUNS, reproduce, table3_text
+
+    bar = ProgressBar(len(RUNS))
+    try:
+        out = reproduce(args.out, args.json, t_final=args.t_final, progress=bar.update)
+    except (SimulationError, ValueError) as exc:
+        print(f"\nwmr-control reproduce: a simulation failed: {exc}", file=sys.stderr)
+        return 1
+    print("Table 3 (integrals over [0, t_f]): ours, the paper's, ours/paper")
+    print(table3_text(out))
+    runs = out["settings"]["runs"]
+    total = sum(r["wall_time_s"] for r in runs.values())
+    print(f"\n4 simulations, {total:.2f} s of integration; settings in --json")
+    if args.out:
+        print(f"figures written to {args.out}/")
+        for path in out["settings"]["figures"]:
+            print(f"  {path}")
+    if args.json:
+        print(f"metrics and settings written to {args.json}")
+    return 0
+
+
+def _sensitivity(args: argparse.Namespace) -> int:
+    import json
+
+    from wmr_control.errors import SimulationError
+    from wmr_control.progress import ProgressBar
+    from wmr_control.sensitivity import VARIANTS, count_runs, sensitivity, sensitivity_text
+
+    variants = VARIANTS
+    if args.only:
+        wanted = {"defaults", *args.only.split(",")}
+        variants = tuple(v for v in VARIANTS if v.name in wanted)
+        unknown = wanted - {v.name for v in variants}
+        if unknown:
+            raise SystemExit(f"--only: unknown variant(s) {sorted(unknown)}; "
+                             f"known: {[v.name for v in VARIANTS]}")
+    bar = ProgressBar(count_runs(variants))
+    try:
+        rows = sensitivity(variants, progress=bar.update)
+    except (SimulationError, ValueError) as exc:
+        print(f"\nwmr-control sensitivity: a simulation failed: {exc}", file=sys.stderr)
+        return 1
+    print(sensitivity_text(rows))
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(rows, fh, indent=2)
+        print(f"rows written to {args.json}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="wmr-control",
@@ -66,6 +123,17 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"comma-separated variant options: {', '.join(VARIANT_FLAGS)}",
     )
     p.set_defaults(func=_derive)
+
+    p = sub.add_parser("reproduce", help="run Simulations I and II with OASMC and ASMC: Table 3, Figs 6-11")
+    p.add_argument("--out", metavar="DIR", default="results", help="folder for the PNG figures (default: results)")
+    p.add_argument("--json", metavar="FILE", help="write the metrics and settings as JSON")
+    p.add_argument("--t-final", type=float, default=None, metavar="S", help="final time (s), default 20")
+    p.set_defaults(func=_reproduce)
+
+    p = sub.add_parser("sensitivity", help="how each open choice moves the Table 3 numbers")
+    p.add_argument("--json", metavar="FILE", help="write the rows as JSON")
+    p.add_argument("--only", metavar="NAMES", help="comma-separated variant names (defaults always run)")
+    p.set_defaults(func=_sensitivity)
     return parser
 
 

@@ -121,7 +121,7 @@ def closed_loop(
 
 
 def initial_state(system: ct.InterconnectedSystem, plant_state, params: Mapping | None = None,
-                  s0: str = "zero") -> np.ndarray:
+                  s0: str = "zero", gain0: float | None = None) -> np.ndarray:
     """The closed loop's initial state from the robot's.
 
     Parameters
@@ -136,6 +136,9 @@ def initial_state(system: ct.InterconnectedSystem, plant_state, params: Mapping 
         ``"zero"``: the integral sliding variable starts at s(0) = 0 (the
         usual integral sliding mode, no reaching phase); ``"paper"``: eq (9)
         literally, the integral starting at zero so s(0) = a x(0).
+    gain0 : float, optional
+        Initial value of every adaptive gain (K1, K2, mu, K_v, K_psidot);
+        default: each gain's floor sigma (no prior knowledge of the bounds).
 
     Returns
     -------
@@ -144,6 +147,8 @@ def initial_state(system: ct.InterconnectedSystem, plant_state, params: Mapping 
     """
     if s0 not in ("zero", "paper"):
         raise ValueError(f"s0 = {s0!r} is invalid: allowed values are ('zero', 'paper')")
+    if gain0 is not None and not (np.isfinite(gain0) and gain0 > 0):
+        raise ValueError(f"gain0 = {gain0!r} is invalid: must be > 0")
     plant_state = np.asarray(plant_state, dtype=float).reshape(-1)
     if plant_state.size != 5 or not np.all(np.isfinite(plant_state)):
         raise ValueError(
@@ -158,14 +163,14 @@ def initial_state(system: ct.InterconnectedSystem, plant_state, params: Mapping 
         x0[index[f"wmr_{lbl}"]] = val
     x0[index["reference_psir_int"]] = blocks["reference"].initial_heading
     for k in ("K1", "K2"):
-        x0[index[f"kinematic_{k}"]] = values["kin_sigma"]
+        x0[index[f"kinematic_{k}"]] = gain0 or values["kin_sigma"]
     names = {blk.name for blk in blocks.values()}
     if "oasmc" in names:
-        x0[index["oasmc_mu"]] = values["oasmc_sigma"]
+        x0[index["oasmc_mu"]] = gain0 or values["oasmc_sigma"]
         if s0 == "zero":
             x0[index["oasmc_z_v"]] = plant_state[3]
             x0[index["oasmc_z_psidot"]] = plant_state[4]
     if "asmc" in names:
         for k in ("K_v", "K_psidot"):
-            x0[index[f"asmc_{k}"]] = values["asmc_sigma"]
+            x0[index[f"asmc_{k}"]] = gain0 or values["asmc_sigma"]
     return x0

@@ -34,7 +34,7 @@ from wmr_control.scenarios import get_scenario
 __all__ = ["SimulationResult", "simulate", "run_scenario", "DEFAULT_SOLVER"]
 
 #: Default solver settings: converged Table 3 values (docs/design.md).
-DEFAULT_SOLVER = {"method": "RK45", "rtol": 1e-6, "atol": 1e-8}
+DEFAULT_SOLVER = {"method": "RK45", "rtol": 1e-5, "atol": 1e-7}
 DIVERGENCE_LIMIT = 1e6
 
 
@@ -246,6 +246,7 @@ def run_scenario(
     params: Mapping | None = None,
     t_final: float | None = None,
     s0: str = "zero",
+    gain0: float | None = None,
     tracking: str = "feedforward",
     sdot: str = "measured",
     switching: str = "sat",
@@ -267,6 +268,8 @@ def run_scenario(
         Default: the scenario's (20 s).
     s0 : {"zero", "paper"}
         Initial integral sliding variable (:func:`initial_state`).
+    gain0 : float, optional
+        Initial value of the adaptive gains (default: their floors sigma).
     tracking, sdot, switching : str
         Controller options (:func:`wmr_control.closed_loop.closed_loop`).
     dt, method, rtol, atol, fixed_step
@@ -292,9 +295,10 @@ def run_scenario(
         sc.path, controller=controller, params=params, tracking=tracking, sdot=sdot,
         switching=switching, horizon=max(t_final, 1.0),
     )
-    x0 = initial_state(system, sc.plant_state, params, s0=s0)
+    x0 = initial_state(system, sc.plant_state, params, s0=s0, gain0=gain0)
     label = controller if isinstance(controller, str) else controller.name
-    settings = {"scenario": sc.name, "controller": label, "s0": s0, "tracking": tracking,
+    settings = {"scenario": sc.name, "controller": label, "s0": s0, "gain0": gain0,
+                "tracking": tracking,
                 "sdot": sdot, "switching": switching, "plant_state": list(sc.plant_state)}
     return simulate(system, x0, t_final, params=params, dt=dt, method=method, rtol=rtol,
                     atol=atol, fixed_step=fixed_step, settings=settings)

@@ -1,0 +1,146 @@
+"""The paper's experiment end to end: both scenarios, both controllers, Table 3.
+
+:func:`reproduce` runs Simulations I and II with the OASMC and the ASMC,
+returns the Table 3 integrals with the paper's values and their ratios, and
+optionally writes the figures and a JSON file with the settings used.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+from collections.abc import Mapping
+from pathlib import Path
+
+import control
+import numpy as np
+import scipy
+import sympy
+
+from wmr_control.metrics import METRIC_NAMES, METRIC_UNITS
+from wmr_control.scenarios import PAPER_TABLE3
+from wmr_control.simulate import DEFAULT_SOLVER, SimulationResult, run_scenario
+
+__all__ = ["reproduce", "table3_text", "RUNS"]
+
+RUNS = (("sim1", "oasmc"), ("sim1", "asmc"), ("sim2", "oasmc"), ("sim2", "asmc"))
+LABELS = {
+    "int_q1_sq": "int q1^2 dt",
+    "int_q2_sq": "int q2^2 dt",
+    "int_q3_sq": "int q3^2 dt",
+    "int_tauR_sq": "int tauR^2 dt",
+    "int_tauL_sq": "int tauL^2 dt",
+}
+
+
+def reproduce(
+    out_dir: str | Path | None = None,
+    json_path: str | Path | None = None,
+    *,
+    t_final: float | None = None,
+    params: Mapping | None = None,
+    progress=None,
+    **options,
+) -> dict:
+    """Run the four simulations of Table 3.
+
+    Parameters
+    ----------
+    out_dir : path, optional
+        Where to write the PNG figures (none if omitted).
+    json_path : path, optional
+        Where to write the metrics and settings as JSON.
+    t_final : float, optional
+        Final time (s); the scenarios' default (20 s) if omitted.
+    params : dict, optional
+        Parameter overrides for every run.
+    progress : callable, optional
+        Called with a label after each run.
+    **options
+        Passed to :func:`wmr_control.simulate.run_scenario` (``s0``,
+        ``tracking``, ``sdot``, ``switching``, ``rtol`` …).
+
+    Returns
+    -------
+    dict
+        ``{"sim1": {"oasmc": {...}, "asmc": {...}}, "sim2": {...},
+        "settings": {...}}`` and, under ``"results"``, the
+        :class:`SimulationResult` objects (not written to JSON).
+    """
+    results: dict = {}
+    metrics: dict = {}
+    settings: dict = {}
+    for scenario, controller in RUNS:
+        res = run_scenario(scenario, controller, params=params, t_final=t_final, **options)
+        results.setdefault(scenario, {})[controller] = res
+        metrics.setdefault(scenario, {})[controller] = res.metrics
+        settings[f"{scenario}/{controller}"] = _jsonable(res.settings) | {
+            "rhs_calls": res.rhs_calls, "wall_time_s": round(res.wall_time, 3),
+        }
+        if progress is not None:
+            progress(f"{scenario} {controller}")
+    figures = []
+    if out_dir is not None:
+        from wmr_control.plots import scenario_figures
+
+        for scenario, by_ctrl in results.items():
+            figures += [str(p) for p in scenario_figures(by_ctrl, scenario, out_dir)]
+    payload = {
+        **metrics,
+        "settings": {
+            "runs": settings,
+            "solver_defaults": DEFAULT_SOLVER,
+            "paper_table3": PAPER_TABLE3,
+            "versions": {
+                "python": platform.python_version(), "control": control.__version__,
+                "numpy": np.__version__, "scipy": scipy.__version__, "sympy": sympy.__version__,
+            },
+            "figures": figures,
+        },
+    }
+    if json_path is not None:
+        Path(json_path).parent.mkdir(parents=True, exist_ok=True)
+        Path(json_path).write_text(json.dumps(payload, indent=2))
+    payload["results"] = results
+    return payload
+
+
+def _jsonable(value):
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, SimulationResult):  # pragma: no cover - not expected in settings
+        return None
+    return value if isinstance(value, (str, int, float, bool, type(None))) else repr(value)
+
+
+def table3_text(metrics: Mapping) -> str:
+    """Table 3 as text: ours, the paper's, and ours / paper for each entry."""
+    lines = []
+    header = f"{'quantity':<16}{'unit':<11}" + "".join(
+        f"{s + ' ' + c:>30}" for s, c in RUNS
+    )
+    lines.append(header)
+    lines.append(" " * 27 + "".join(f"{'ours  paper  ratio':>30}" for _ in RUNS))
+    for key, unit in zip(METRIC_NAMES, METRIC_UNITS):
+        row = f"{LABELS[key]:<16}{unit:<11}"
+        for scenario, controller in RUNS:
+            ours = metrics[scenario][controller][key]
+            paper = PAPER_TABLE3[scenario][controller][key]
+            row += f"{ours:>12.4g} {paper:>8.4g} {ours / paper:>7.3g}".rjust(30)
+        lines.append(row)
+    for scenario in ("sim1", "sim2"):
+        ours = {c: sum(metrics[scenario][c][k] for k in ("int_tauR_sq", "int_tauL_sq"))
+                for c in ("oasmc", "asmc")}
+        paper = {c: sum(PAPER_TABLE3[scenario][c][k] for k in ("int_tauR_sq", "int_tauL_sq"))
+                 for c in ("oasmc", "asmc")}
+        lines.append(
+            f"{scenario}: control effort ASMC / OASMC = {ours['asmc'] / ours['oasmc']:.3g} "
+            f"(paper: {paper['asmc'] / paper['oasmc']:.3g})"
+        )
+    return "\n".join(lines)

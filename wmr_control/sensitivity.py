@@ -1,0 +1,148 @@
+"""How the paper's open points move Table 3 (``wmr-control sensitivity``).
+
+Each :class:`Variant` changes one open choice from its documented default
+(``docs/design.md``); :func:`sensitivity` runs every variant on both scenarios
+and both controllers (or the one it concerns) and reports each Table 3 entry
+and its change from the defaults.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from wmr_control.metrics import METRIC_NAMES
+from wmr_control.reproduce import RUNS
+from wmr_control.simulate import run_scenario
+
+__all__ = ["Variant", "VARIANTS", "sensitivity", "sensitivity_text"]
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One alternative to a default choice.
+
+    Attributes
+    ----------
+    name : str
+    open_point : str
+        Which open point of ``EQUATIONS.md`` it concerns.
+    options : dict
+        Keyword arguments of :func:`run_scenario` (``tracking``, ``sdot``, ``s0`` …).
+    params : dict
+        Parameter overrides.
+    controllers : tuple of str
+        The controllers it applies to.
+    """
+
+    name: str
+    open_point: str
+    options: dict = field(default_factory=dict)
+    params: dict = field(default_factory=dict)
+    controllers: tuple = ("oasmc", "asmc")
+
+
+def _nominal_inverse_a() -> list:
+    from symbolic.wmr_model import velocity_dynamics, wmr_model
+    from wmr_control.plant import PHYSICAL
+
+    _, h, _ = velocity_dynamics(wmr_model())
+    values = {s: PHYSICAL[s.name].default for s in h.free_symbols}
+    return np.linalg.inv(np.array(h.xreplace(values), dtype=float)).tolist()
+
+
+VARIANTS = (
+    Variant("defaults", "-"),
+    Variant("tracking=sontag", "CLF law for a moving x_d", {"tracking": "sontag"},
+            controllers=("oasmc",)),
+    Variant("sdot=filter", "how s' is obtained", {"sdot": "filter"}, controllers=("oasmc",)),
+    Variant("xd_dot=0", "how x_d' is obtained", params={"kin_derivative": "none"}),
+    Variant("s0=paper", "s(0) of eq (9)", {"s0": "paper"}, controllers=("oasmc",)),
+    Variant("a=h^-1", "the matrix a", params={"oasmc_a": None}, controllers=("oasmc",)),
+    Variant("phi x0.2", "boundary-layer widths",
+            params={"kin_phi": 0.01, "oasmc_phi": 0.01, "asmc_phi": 0.01}),
+    Variant("phi x4", "boundary-layer widths",
+            params={"kin_phi": 0.2, "oasmc_phi": 0.2, "asmc_phi": 0.2}),
+    Variant("gain0=5", "initial adaptive gains", {"gain0": 5.0}),
+    Variant("(21) sgn-like", "sgn vs sat in the adaptive law",
+            params={"kin_width": 1e-3, "oasmc_width": 1e-3, "asmc_width": 1e-3}),
+    Variant("ASMC sgn", "sgn vs sat in the ASMC", {"switching": "sgn"}, controllers=("asmc",)),
+    Variant("friction=wheel_torque", "friction as force or wheel torque",
+            params={"plant_friction_mode": "wheel_torque"}),
+    Variant("uncertainty -25%", "sign of the 25% change", params={"plant_uncertainty_scale": 0.75}),
+    Variant("t_f=15", "final time", {"t_final": 15.0}),
+    Variant("t_f=30", "final time", {"t_final": 30.0}),
+)
+
+
+def _params_for(variant: Variant) -> dict:
+    params = dict(variant.params)
+    if "oasmc_a" in params and params["oasmc_a"] is None:
+        params["oasmc_a"] = _nominal_inverse_a()
+    return params
+
+
+def sensitivity(
+    variants: Sequence[Variant] = VARIANTS,
+    *,
+    scenarios: Sequence[str] = ("sim1", "sim2"),
+    progress: Callable[[str], None] | None = None,
+) -> list[dict]:
+    """Run every variant; rows ``{variant, open_point, scenario, controller, metrics, change}``.
+
+    ``change`` is the relative change of each Table 3 entry from the defaults'
+    (the first variant must be ``"defaults"``).
+    """
+    rows: list[dict] = []
+    base: dict = {}
+    for variant in variants:
+        for scenario, controller in RUNS:
+            if scenario not in scenarios or controller not in variant.controllers:
+                continue
+            res = run_scenario(scenario, controller, params=_params_for(variant), **variant.options)
+            metrics = res.metrics
+            if variant.name == "defaults":
+                base[(scenario, controller)] = metrics
+            ref = base.get((scenario, controller))
+            change = {k: metrics[k] / ref[k] - 1.0 for k in METRIC_NAMES} if ref else None
+            rows.append({
+                "variant": variant.name, "open_point": variant.open_point,
+                "scenario": scenario, "controller": controller, "metrics": metrics,
+                "change": change, "wall_time_s": res.wall_time, "rhs_calls": res.rhs_calls,
+            })
+            if progress is not None:
+                progress(f"{variant.name}: {scenario} {controller}")
+    return rows
+
+
+def count_runs(variants: Sequence[Variant] = VARIANTS, scenarios: Sequence[str] = ("sim1", "sim2")) -> int:
+    """How many simulations :func:`sensitivity` will run."""
+    return sum(
+        1 for v in variants for s, c in RUNS if s in scenarios and c in v.controllers
+    )
+
+
+def sensitivity_text(rows: Sequence[Mapping]) -> str:
+    """The sensitivity table: each entry and its change from the defaults."""
+    short = {"int_q1_sq": "q1^2", "int_q2_sq": "q2^2", "int_q3_sq": "q3^2",
+             "int_tauR_sq": "tauR^2", "int_tauL_sq": "tauL^2"}
+    head = f"{'variant':<22}{'open point':<36}{'run':<12}" + "".join(
+        f"{short[k]:>18}" for k in METRIC_NAMES
+    )
+    lines = [head, "-" * len(head)]
+    for row in rows:
+        cells = ""
+        for k in METRIC_NAMES:
+            value = row["metrics"][k]
+            change = row["change"]
+            txt = f"{value:.4g}" if not change or row["variant"] == "defaults" else (
+                f"{value:.4g} ({100 * change[k]:+.0f}%)"
+            )
+            cells += f"{txt:>18}"
+        lines.append(
+            f"{row['variant']:<22}{row['open_point'][:35]:<36}"
+            f"{row['scenario'] + ' ' + row['controller']:<12}{cells}"
+        )
+    return "\n".join(lines)
