@@ -135,6 +135,7 @@ def simulate(
     rtol: float = DEFAULT_SOLVER["rtol"],
     atol: float = DEFAULT_SOLVER["atol"],
     fixed_step: float = 1e-3,
+    max_rhs_calls: int = 400_000,
     settings: Mapping | None = None,
 ) -> SimulationResult:
     """Simulate a closed loop without inputs from ``x0`` over ``[0, t_final]``.
@@ -159,6 +160,9 @@ def simulate(
         Tolerances of the adaptive solvers.
     fixed_step : float
         Step (s) of ``method="rk4"``.
+    max_rhs_calls : int
+        Budget of right-hand-side calls; beyond it the run stops with a
+        :class:`SimulationError` instead of hanging on a collapsed step.
     settings : dict, optional
         Stored in the result (for repeating it).
 
@@ -176,6 +180,8 @@ def simulate(
                             ("atol", atol, 0.0), ("fixed_step", fixed_step, 0.0)):
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value > low):
             raise ValueError(f"{key} = {value!r} is invalid: must be a finite number > {low:g}")
+    if not (isinstance(max_rhs_calls, int) and max_rhs_calls > 0):
+        raise ValueError(f"max_rhs_calls = {max_rhs_calls!r} is invalid: must be a positive int")
     if dt > t_final:
         raise ValueError(f"dt = {dt!r} is invalid: must be <= t_final = {t_final!r}")
     params = dict(params or {})
@@ -191,6 +197,13 @@ def simulate(
 
     def counted(t, x, u):
         calls[0] += 1
+        if calls[0] > max_rhs_calls:
+            raise SimulationError(
+                f"more than max_rhs_calls = {max_rhs_calls} right-hand-side calls: the "
+                f"solver's step has collapsed (a discontinuous law under an adaptive "
+                f"solver?); use method='rk4' with a stated fixed_step",
+                time=float(t), signal=None,
+            )
         return rhs(t, x, u)
 
     times, states = [], []
@@ -273,8 +286,10 @@ def run_scenario(
     tracking, sdot, switching : str
         Controller options (:func:`wmr_control.closed_loop.closed_loop`).
     dt, method, rtol, atol, fixed_step
-        As :func:`simulate`; ``method`` defaults to ``"rk4"`` for the ``sgn``
-        ASMC and ``"RK45"`` otherwise.
+        As :func:`simulate`; ``method`` defaults to ``"rk4"`` for the laws
+        that switch (the ``sgn`` ASMC, and the OASMC with
+        ``tracking="sontag"``, whose Sontag law jumps at e = 0) and to
+        ``"RK45"`` otherwise.
 
     Returns
     -------
@@ -290,7 +305,10 @@ def run_scenario(
     t_final = sc.t_final if t_final is None else t_final
     params = {**sc.params, **dict(params or {})}
     if method is None:
-        method = "rk4" if (controller == "asmc" and switching == "sgn") else DEFAULT_SOLVER["method"]
+        discontinuous = (controller == "asmc" and switching == "sgn") or (
+            controller == "oasmc" and tracking == "sontag"
+        )
+        method = "rk4" if discontinuous else DEFAULT_SOLVER["method"]
     system = closed_loop(
         sc.path, controller=controller, params=params, tracking=tracking, sdot=sdot,
         switching=switching, horizon=max(t_final, 1.0),
