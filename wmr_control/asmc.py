@@ -81,8 +81,9 @@ def wmr_asmc(
     gen, model_syms = _asmc_function(variant, switching)
     fn = gen.scalar
     nominal = ParamSet("nominal", [PHYSICAL[s.name] for s in model_syms])
-    defaults = {**ASMC_PARAMS.defaults(params)}
-    defaults.update(nominal.defaults({k: v for k, v in (params or {}).items() if k.startswith("nominal_")}))
+    params = dict(params or {})
+    nominal_overrides = {k: params.pop(k) for k in list(params) if k.startswith("nominal_")}
+    defaults = {**ASMC_PARAMS.defaults(params), **nominal.defaults(nominal_overrides)}
     design_resolve, model_resolve = ASMC_PARAMS.resolver(), nominal.resolver()
     allocation = np.asarray(WMR_ALLOCATION)
     names = ("k", "phi", "Xi", "sigma", "varsigma", "width", "band")

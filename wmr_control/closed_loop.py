@@ -39,12 +39,15 @@ __all__ = ["CONTROLLERS", "closed_loop", "initial_state"]
 CONTROLLERS = ("oasmc", "asmc")
 
 
-def _dynamic_block(controller, *, params, variant, tracking, sdot, switching):
+def _dynamic_block(controller, *, by_prefix, variant, tracking, sdot, switching):
     if isinstance(controller, ct.NonlinearIOSystem):
         return controller
+    nominal = by_prefix.get("nominal", {})
     if controller == "oasmc":
+        params = {**by_prefix.get("oasmc", {}), **nominal}
         return wmr_oasmc(params, variant=variant, tracking=tracking, sdot=sdot)
     if controller == "asmc":
+        params = {**by_prefix.get("asmc", {}), **nominal}
         return wmr_asmc(params, variant=variant, switching=switching)
     raise ValueError(
         f"controller = {controller!r} is invalid: use one of {CONTROLLERS} or a "
@@ -95,10 +98,15 @@ def closed_loop(
     by_prefix = {}
     for key, value in params.items():
         by_prefix.setdefault(key.split("_", 1)[0], {})[key] = value
+    known = {"plant", "kin", "oasmc", "asmc", "nominal", "act"}
+    stray = sorted(k for p, group in by_prefix.items() if p not in known for k in group)
+    if stray and not isinstance(controller, ct.NonlinearIOSystem):
+        raise ValueError(
+            f"params: unknown key(s) {stray}; keys start with one of {sorted(known)}"
+        )
     dynamic = _dynamic_block(
-        controller, params={**by_prefix.get("oasmc", {}), **by_prefix.get("asmc", {}),
-                            **by_prefix.get("nominal", {})},
-        variant=controller_variant, tracking=tracking, sdot=sdot, switching=switching,
+        controller, by_prefix=by_prefix, variant=controller_variant, tracking=tracking,
+        sdot=sdot, switching=switching,
     )
     needs_accel = any(lbl in dynamic.input_labels for lbl in ("v_dot", "psidot_dot"))
     blocks = [

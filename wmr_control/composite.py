@@ -174,10 +174,11 @@ def composite_controller(
             for s in model_syms
         ],
     )
-    defaults = {**design.defaults(params), **model_params.defaults()}
-    if params:
-        extra = {k: v for k, v in params.items() if k.startswith(nominal_prefix + "_")}
-        defaults.update(model_params.defaults(extra))
+    params = dict(params or {})
+    nominal_overrides = {
+        k: params.pop(k) for k in list(params) if k.startswith(nominal_prefix + "_")
+    }
+    defaults = {**design.defaults(params), **model_params.defaults(nominal_overrides)}
     _check_design(prefix, design.resolver()(defaults))
 
     fn = generated.scalar
