@@ -55,8 +55,9 @@ def _sdot(blk, x, xd, xd_dot, gains):
     y = blk.output(0.0, gains, [*x, *xd, *xd_dot])
     f, h = f_h(x)
     big_u = np.array(y[2:4])
-    np.testing.assert_allclose(y[:2], [(big_u[0] + big_u[1]) / 2, (big_u[0] - big_u[1]) / 2],
-                               rtol=1e-13)
+    np.testing.assert_allclose(
+        y[:2], [(big_u[0] + big_u[1]) / 2, (big_u[0] - big_u[1]) / 2], rtol=1e-13
+    )
     np.testing.assert_allclose(y[4:6], x - xd, rtol=1e-13)
     np.testing.assert_array_equal(y[6:8], gains)
     return f + h @ big_u - xd_dot, x - xd
@@ -118,14 +119,25 @@ def test_asmc_law_symbolically():
 def test_asmc_block_signals_and_validation(asmc):
     assert asmc.input_labels == ["v", "psidot", "v_d", "psidot_d", "v_d_dot", "psidot_d_dot"]
     assert asmc.state_labels == ["K_v", "K_psidot"]
-    assert asmc.output_labels == ["tau_R_cmd", "tau_L_cmd", "U1", "U2", "s_v", "s_psidot", "K_v",
-                                  "K_psidot"]
+    assert asmc.output_labels == [
+        "tau_R_cmd",
+        "tau_L_cmd",
+        "U1",
+        "U2",
+        "s_v",
+        "s_psidot",
+        "K_v",
+        "K_psidot",
+    ]
     with pytest.raises(ValueError, match="switching = 'tanh'"):
         wmr_asmc(switching="tanh")
     with pytest.raises(ValueError, match="switching = 'tanh'"):
         run_scenario("sim1", "asmc", switching="tanh", t_final=0.1)
-    for bad, key in (({"asmc_k": 0.0}, "asmc_k"), ({"asmc_phi": -1.0}, "asmc_phi"),
-                     ({"asmc_foo": 1.0}, "asmc_foo")):
+    for bad, key in (
+        ({"asmc_k": 0.0}, "asmc_k"),
+        ({"asmc_phi": -1.0}, "asmc_phi"),
+        ({"asmc_foo": 1.0}, "asmc_foo"),
+    ):
         with pytest.raises(ValueError, match=key):
             wmr_asmc(bad)
 
@@ -133,8 +145,12 @@ def test_asmc_block_signals_and_validation(asmc):
 def test_asmc_params_at_simulation_time():
     sys = closed_loop("sim1", controller="asmc")
     x0 = initial_state(sys, SCENARIOS["sim1"].plant_state)
-    for bad, key in (({"asmc_k": -1.0}, "asmc_k"), ({"asmc_sigma": math.inf}, "asmc_sigma"),
-                     ({"asmc_foo": 1.0}, "asmc_foo"), ({"nominal_r": 0.0}, "nominal_r")):
+    for bad, key in (
+        ({"asmc_k": -1.0}, "asmc_k"),
+        ({"asmc_sigma": math.inf}, "asmc_sigma"),
+        ({"asmc_foo": 1.0}, "asmc_foo"),
+        ({"nominal_r": 0.0}, "nominal_r"),
+    ):
         with pytest.raises(ValueError, match=key):
             simulate(sys, x0, 0.05, params=bad)
     # a valid override at simulation time changes the result
@@ -143,11 +159,19 @@ def test_asmc_params_at_simulation_time():
     assert abs(base["tau_R"][-1] - harder["tau_R"][-1]) > 1e-6
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: wmr_asmc passes nominal_* keys to ASMC_PARAMS.defaults, which refuses them "
-    "('unknown parameter nominal_M for asmc'), although the docstring accepts them",
-)
-def test_nominal_override_at_construction():
-    blk = wmr_asmc({"nominal_M": 7.0})
-    assert blk.params["nominal_M"] == 7.0
+def test_nominal_override_at_construction(rng):
+    blk = wmr_asmc({"nominal_M": 7.5, "asmc_k": 3.0})
+    assert blk.params["nominal_M"] == 7.5 and blk.params["asmc_k"] == 3.0
+    x, _, xd_dot, gains = _case(rng, 0.1, 0.2)
+    y = blk.output(0.0, gains, [*x, *x, *xd_dot])
+    f, h = f_h(x, {**TABLE2, "M": 7.5})
+    np.testing.assert_allclose(y[2:4], np.linalg.solve(h, xd_dot - f), rtol=1e-12)
+
+
+def test_nominal_override_through_run_scenario():
+    """The same nominal_* key reaches whichever controller runs, and changes it."""
+    for controller in ("oasmc", "asmc"):
+        base = run_scenario("sim1", controller, t_final=0.3)
+        heavier = run_scenario("sim1", controller, t_final=0.3, params={"nominal_M": 8.0})
+        assert heavier.settings["params"]["nominal_M"] == 8.0
+        assert abs(heavier["tau_R"][-1] - base["tau_R"][-1]) > 1e-4

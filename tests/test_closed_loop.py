@@ -47,7 +47,7 @@ def _kink_free(res, pad=3):
     for sig in ("s1", "s2"):
         side = np.abs(res[sig]) > PHI_KIN
         for i in np.flatnonzero(side[1:] != side[:-1]):
-            ok[max(0, i - pad): i + pad + 2] = False
+            ok[max(0, i - pad) : i + pad + 2] = False
     return ok
 
 
@@ -95,8 +95,12 @@ def test_exact_derivatives_along_the_trajectory(short_run):
     t = r.time
     ok = _kink_free(r)
     ok[:5] = ok[-5:] = False
-    for sig, der, tol in (("v_d", "v_d_dot", 1e-3), ("psidot_d", "psidot_d_dot", 1e-3),
-                          ("v", "v_dot", 3e-3), ("psidot", "psidot_dot", 3e-3)):
+    for sig, der, tol in (
+        ("v_d", "v_d_dot", 1e-3),
+        ("psidot_d", "psidot_d_dot", 1e-3),
+        ("v", "v_dot", 3e-3),
+        ("psidot", "psidot_dot", 3e-3),
+    ):
         fd = np.gradient(r[sig], t)[ok]
         scale = max(1.0, np.max(np.abs(r[der])))
         assert np.max(np.abs(fd - r[der][ok])) < tol * scale, sig
@@ -172,8 +176,9 @@ def test_closed_loop_structure_and_validation():
         closed_loop("sim1", controller="pid")
     import control as ct
 
-    dummy = ct.nlsys(None, lambda t, x, u, p: [0.0], inputs=["v"], outputs=["tau_R_cmd"],
-                     name="half")
+    dummy = ct.nlsys(
+        None, lambda t, x, u, p: [0.0], inputs=["v"], outputs=["tau_R_cmd"], name="half"
+    )
     with pytest.raises(ValueError, match="tau_L_cmd"):
         closed_loop("sim1", controller=dummy)
     x0 = initial_state(sys, SCENARIOS["sim1"].plant_state)
@@ -193,8 +198,13 @@ def test_a_custom_dynamic_controller_takes_the_oasmcs_place():
         big_u1, big_u2 = 20.0 * (vd - v), 4.0 * (wd - w)
         return [(big_u1 + big_u2) / 2, (big_u1 - big_u2) / 2]
 
-    ctrl = ct.nlsys(None, out, inputs=["v", "psidot", "v_d", "psidot_d"],
-                    outputs=["tau_R_cmd", "tau_L_cmd"], name="pd")
+    ctrl = ct.nlsys(
+        None,
+        out,
+        inputs=["v", "psidot", "v_d", "psidot_d"],
+        outputs=["tau_R_cmd", "tau_L_cmd"],
+        name="pd",
+    )
     r = run_scenario("sim1", ctrl, t_final=2.0)
     assert r.settings["controller"] == "pd"
     assert np.all(np.isfinite(r["q1"])) and abs(r["q1"][-1]) < abs(r["q1"][0]) + 0.1

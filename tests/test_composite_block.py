@@ -14,9 +14,9 @@ import control as ct
 import numpy as np
 import pytest
 import sympy as sm
+from conftest import rename_symbols
 
 from symbolic.composite_law import composite_law
-from conftest import rename_symbols
 from symbolic.wmr_model import velocity_dynamics, wmr_model
 from wmr_control.closed_loop import closed_loop, initial_state
 from wmr_control.composite import composite_controller, wmr_oasmc
@@ -26,13 +26,37 @@ from wmr_control.simulate import run_scenario, simulate
 
 TABLE2 = {"M": 6.64, "l": 0.065, "d": 0.145, "r": 0.08, "I": 0.06363, "I_w": 0.0008}
 OUT = {
-    n: i for i, n in enumerate(
-        ["tau_R_cmd", "tau_L_cmd", "u1_U1", "u1_U2", "u2_U1", "u2_U2", "s_v", "s_psidot",
-         "sdot_v", "sdot_psidot", "I_v", "I_psidot", "mu"]
+    n: i
+    for i, n in enumerate(
+        [
+            "tau_R_cmd",
+            "tau_L_cmd",
+            "u1_U1",
+            "u1_U2",
+            "u2_U1",
+            "u2_U2",
+            "s_v",
+            "s_psidot",
+            "sdot_v",
+            "sdot_psidot",
+            "I_v",
+            "I_psidot",
+            "mu",
+        ]
     )
 }
-DEFAULTS = {"alpha": 9, "beta": 7, "lambda": 0.5, "delta": 2.0, "Xi": 0.5, "sigma": 0.8,
-            "varsigma": 0.08, "width": 0.02, "band": 0.01, "phi": 0.05}
+DEFAULTS = {
+    "alpha": 9,
+    "beta": 7,
+    "lambda": 0.5,
+    "delta": 2.0,
+    "Xi": 0.5,
+    "sigma": 0.8,
+    "varsigma": 0.08,
+    "width": 0.02,
+    "band": 0.01,
+    "phi": 0.05,
+}
 
 
 def f_h(x, p=TABLE2):
@@ -96,8 +120,16 @@ def test_wmr_f_and_h_are_eqs_66_67():
 def test_oasmc_block_uses_the_table_2_nominal_model(oasmc):
     for k, v in TABLE2.items():
         assert oasmc.params[f"nominal_{k}"] == v
-    assert oasmc.input_labels == ["v", "psidot", "v_d", "psidot_d", "v_d_dot", "psidot_d_dot",
-                                  "v_dot", "psidot_dot"]
+    assert oasmc.input_labels == [
+        "v",
+        "psidot",
+        "v_d",
+        "psidot_d",
+        "v_d_dot",
+        "psidot_d_dot",
+        "v_dot",
+        "psidot_dot",
+    ]
     assert oasmc.state_labels == ["z_v", "z_psidot", "u2_U1", "u2_U2", "mu"]
     assert oasmc.output_labels == list(OUT)
 
@@ -134,8 +166,15 @@ def test_sontag_law_from_the_law_dict(rng):
         xv, xd, xd_dot, xdot = _random_inputs(rng)
         Rv, Qv = _spd(rng, 2, 3.0), _spd(rng, 2)
         p = dict.fromkeys(names, 0.0)
-        p.update(dict(zip(["v", "psidot", "xd_0", "xd_1", "xd_dot_0", "xd_dot_1"],
-                          [*xv, *xd, *xd_dot], strict=True)))
+        p.update(
+            dict(
+                zip(
+                    ["v", "psidot", "xd_0", "xd_1", "xd_dot_0", "xd_dot_1"],
+                    [*xv, *xd, *xd_dot],
+                    strict=True,
+                )
+            )
+        )
         p.update({f"R_{i}{j}": Rv[i, j] for i in range(2) for j in range(2)})
         p.update({f"Q_{i}{j}": Qv[i, j] for i in range(2) for j in range(2)})
         p.update(TABLE2)
@@ -183,8 +222,9 @@ def test_torque_allocation(oasmc, rng):
         y = oasmc.output(0.0, [*x, *u2, 1.0], [*x, *xd, *xd_dot, *xdot])
         np.testing.assert_array_equal(y[4:6], u2)
         big_u = np.array(y[2:4]) + u2
-        np.testing.assert_allclose(y[:2], [(big_u[0] + big_u[1]) / 2, (big_u[0] - big_u[1]) / 2],
-                                   rtol=1e-13)
+        np.testing.assert_allclose(
+            y[:2], [(big_u[0] + big_u[1]) / 2, (big_u[0] - big_u[1]) / 2], rtol=1e-13
+        )
 
 
 # --------------------------------------------------------------------------- NTSMC (9)-(21)
@@ -195,8 +235,15 @@ def test_surface_and_second_order_law(alpha, beta, rng):
     (h is constant for the robot, so h' = 0), z' = f + h u1, mu' by (21)."""
     lam, delta, phi = 0.7, 1.5, 0.05
     a = np.array([[1.0, 0.3], [-0.2, 0.8]])
-    blk = wmr_oasmc({"oasmc_alpha": alpha, "oasmc_beta": beta, "oasmc_lambda": lam,
-                     "oasmc_delta": delta, "oasmc_a": a})
+    blk = wmr_oasmc(
+        {
+            "oasmc_alpha": alpha,
+            "oasmc_beta": beta,
+            "oasmc_lambda": lam,
+            "oasmc_delta": delta,
+            "oasmc_a": a,
+        }
+    )
     ratio = alpha / beta
     kappa, eps = lam * ratio, 2 - ratio
     negatives = 0
@@ -252,8 +299,14 @@ def test_reaching_law_17_along_the_nominal_loop(rng):
     hstep = 1e-6
     for _ in range(25):
         x = np.array([rng.uniform(0, 1.5), rng.uniform(-1.5, 1.5)])
-        state = np.concatenate([x, x + rng.normal(scale=0.1, size=2), rng.normal(scale=0.5, size=2),
-                                [rng.uniform(0.9, 2.0)]])
+        state = np.concatenate(
+            [
+                x,
+                x + rng.normal(scale=0.1, size=2),
+                rng.normal(scale=0.5, size=2),
+                [rng.uniform(0.9, 2.0)],
+            ]
+        )
         xd = x + rng.normal(scale=0.2, size=2)
         xd_dot, xd_ddot = rng.normal(size=2), rng.normal(size=2)
         y, flow = evaluate(state, xd, xd_dot)
@@ -304,9 +357,16 @@ def test_generic_composite_controller_underactuated(rng):
     x1, x2 = sm.symbols("x1 x2", real=True)
     b, c = sm.symbols("b c", positive=True)
     blk = composite_controller(
-        [x2, -c * sm.sin(x1)], [[0], [b]], [x1, x2], x_names=["x1", "x2"], u_names=["u"],
-        nominal={b: 2.0, c: 3.0}, params={"a": [[0.5, 1.0]], "R": [[4.0]]}, prefix="ctl",
-        nominal_prefix="nom", name="ctl",
+        [x2, -c * sm.sin(x1)],
+        [[0], [b]],
+        [x1, x2],
+        x_names=["x1", "x2"],
+        u_names=["u"],
+        nominal={b: 2.0, c: 3.0},
+        params={"a": [[0.5, 1.0]], "R": [[4.0]]},
+        prefix="ctl",
+        nominal_prefix="nom",
+        name="ctl",
     )
     assert blk.params["nom_b"] == 2.0 and blk.params["nom_c"] == 3.0
     for _ in range(20):
@@ -379,11 +439,19 @@ def test_missing_nominal_value_and_bad_options():
     x1 = sm.Symbol("x1", real=True)
     b, c = sm.symbols("b c", positive=True)
     with pytest.raises(ValueError, match=r"nominal.*missing \['c'\]"):
-        composite_controller([-c * x1], [[b]], [x1], x_names=["x1"], u_names=["u"],
-                             nominal={b: 2.0}, params={"R": [[1.0]]})
+        composite_controller(
+            [-c * x1],
+            [[b]],
+            [x1],
+            x_names=["x1"],
+            u_names=["u"],
+            nominal={b: 2.0},
+            params={"R": [[1.0]]},
+        )
     with pytest.raises(ValueError, match="x_names"):
-        composite_controller([-c * x1], [[b]], [x1], x_names=["x1", "x2"], u_names=["u"],
-                             nominal={b: 2.0, c: 1.0})
+        composite_controller(
+            [-c * x1], [[b]], [x1], x_names=["x1", "x2"], u_names=["u"], nominal={b: 2.0, c: 1.0}
+        )
     for kw, key in (({"tracking": "optimal"}, "tracking"), ({"sdot": "observer"}, "sdot")):
         with pytest.raises(ValueError, match=f"{key} = "):
             wmr_oasmc(**kw)
@@ -394,7 +462,8 @@ def test_missing_nominal_value_and_bad_options():
 
 
 @pytest.mark.xfail(
-    strict=True, raises=ZeroDivisionError,
+    strict=True,
+    raises=ZeroDivisionError,
     reason="BUG: wmr_control/composite.py evaluate() calls the generated law, which divides "
     "by det(a h), before its det check; a singular a h raises ZeroDivisionError (no time, no "
     "parameter name) at run time, and nothing checks it at construction",
@@ -411,7 +480,8 @@ def test_singular_a_h_is_refused_clearly():
 
 
 @pytest.mark.xfail(
-    strict=True, raises=ZeroDivisionError,
+    strict=True,
+    raises=ZeroDivisionError,
     reason="BUG: as above, through run_scenario (a = [[1, 0], [1, 0]])",
 )
 def test_singular_a_h_in_a_simulation():
@@ -419,11 +489,16 @@ def test_singular_a_h_in_a_simulation():
         run_scenario("sim1", "oasmc", params={"oasmc_a": [[1.0, 0.0], [1.0, 0.0]]}, t_final=0.1)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: wmr_oasmc passes every params key to the design ParamSet, which refuses the "
-    "nominal_* keys its docstring says it accepts ('unknown parameter nominal_M for oasmc')",
-)
-def test_nominal_override_at_construction():
-    blk = wmr_oasmc(params={"nominal_M": 7.0})
-    assert blk.params["nominal_M"] == 7.0
+def test_nominal_override_at_construction(rng):
+    """nominal_* keys set the controller's model: u1 = h^-1 (x_d' - f) at e = 0 with the
+    overridden mass in f and h."""
+    blk = wmr_oasmc(params={"nominal_M": 7.5, "oasmc_lambda": 0.6})
+    assert blk.params["nominal_M"] == 7.5 and blk.params["oasmc_lambda"] == 0.6
+    x, _, xd_dot, xdot = _random_inputs(rng)
+    y = blk.output(0.0, [*x, 0.0, 0.0, 0.8], [*x, *x, *xd_dot, *xdot])
+    f, h = f_h(x, {**TABLE2, "M": 7.5})
+    np.testing.assert_allclose(y[2:4], np.linalg.solve(h, xd_dot - f), rtol=1e-12)
+    with pytest.raises(ValueError, match="nominal_M"):
+        wmr_oasmc(params={"nominal_M": -1.0})
+    with pytest.raises(ValueError, match="nominal_foo"):
+        wmr_oasmc(params={"nominal_foo": 1.0})

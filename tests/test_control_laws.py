@@ -178,8 +178,12 @@ def test_error_dynamics_54_56_from_the_posture_error_47_48():
     q, (xr, yr, psir, x, y, psi) = posture_error()
     vr, wr, v, w = sm.symbols("vr psidot_r v psidot", real=True)
     rates = {
-        xr: vr * sm.cos(psir), yr: vr * sm.sin(psir), psir: wr,
-        x: v * sm.cos(psi), y: v * sm.sin(psi), psi: w,
+        xr: vr * sm.cos(psir),
+        yr: vr * sm.sin(psir),
+        psir: wr,
+        x: v * sm.cos(psi),
+        y: v * sm.sin(psi),
+        psi: w,
     }
     qdot = sm.Matrix([sum(e.diff(s) * r for s, r in rates.items()) for e in q])
     q1, q2, q3 = q
@@ -201,7 +205,8 @@ def test_posture_error_is_the_robot_frame_error(rng):
         # rotating (q1, q2) by psi gives the world-frame error
         np.testing.assert_allclose(
             [q1 * math.cos(psi) - q2 * math.sin(psi), q1 * math.sin(psi) + q2 * math.cos(psi)],
-            [xr - x, yr - y], atol=1e-12,
+            [xr - x, yr - y],
+            atol=1e-12,
         )
         assert -math.pi < q3 <= math.pi
         assert math.remainder(q3 - (psir - psi), 2 * math.pi) == pytest.approx(0, abs=1e-12)
@@ -222,11 +227,21 @@ def _kin_point(rng, names, s_range):
         vals = {
             "q1": rng.choice([-1, 1]) * rng.uniform(*s_range),
             "q2": rng.uniform(-0.5, 0.5),
-            "vr": rng.uniform(0.1, 1.5), "vr_dot": rng.uniform(-1, 1),
-            "psidot_r": rng.uniform(-1, 1), "vr_ddot": rng.uniform(-1, 1),
-            "psidot_r_dot": rng.uniform(-1, 1), "v": rng.uniform(-1, 1),
-            "psidot": rng.uniform(-1, 1), "K1": rng.uniform(0.8, 3), "K2": rng.uniform(0.8, 3),
-            "phi": 0.05, "Xi": 0.5, "sigma": 0.8, "varsigma": 0.08, "width": 0.02, "band": 0.01,
+            "vr": rng.uniform(0.1, 1.5),
+            "vr_dot": rng.uniform(-1, 1),
+            "psidot_r": rng.uniform(-1, 1),
+            "vr_ddot": rng.uniform(-1, 1),
+            "psidot_r_dot": rng.uniform(-1, 1),
+            "v": rng.uniform(-1, 1),
+            "psidot": rng.uniform(-1, 1),
+            "K1": rng.uniform(0.8, 3),
+            "K2": rng.uniform(0.8, 3),
+            "phi": 0.05,
+            "Xi": 0.5,
+            "sigma": 0.8,
+            "varsigma": 0.08,
+            "width": 0.02,
+            "band": 0.01,
         }
         s2_target = rng.choice([-1, 1]) * rng.uniform(*s_range)
         vals["q3"] = s2_target - math.atan(vals["q2"] * vals["vr"])
@@ -301,11 +316,29 @@ def test_ntsmc_surface_is_real_for_negative_sdot(alpha, beta, rng):
     for _ in range(30):
         p = {n: 0.0 for n in names}
         p.update(
-            x1=rng.uniform(-2, 2), xd_0=rng.uniform(-2, 2), xd_dot_0=rng.uniform(-1, 1),
-            xdot_0=rng.uniform(-3, 3), z_0=rng.uniform(-2, 2), u2_0=rng.uniform(-1, 1),
-            mu=1.0, alpha=alpha, beta=beta, **{"lambda": rng.uniform(0.1, 2)}, delta=2.0,
-            Xi=0.5, sigma=0.8, varsigma=0.08, width=0.02, band=0.01, phi=0.05, T_f=0.01,
-            Q_00=1.0, R_00=rng.uniform(0.5, 10), a_00=rng.uniform(0.5, 2), b=2.0, c=1.0,
+            x1=rng.uniform(-2, 2),
+            xd_0=rng.uniform(-2, 2),
+            xd_dot_0=rng.uniform(-1, 1),
+            xdot_0=rng.uniform(-3, 3),
+            z_0=rng.uniform(-2, 2),
+            u2_0=rng.uniform(-1, 1),
+            mu=1.0,
+            alpha=alpha,
+            beta=beta,
+            **{"lambda": rng.uniform(0.1, 2)},
+            delta=2.0,
+            Xi=0.5,
+            sigma=0.8,
+            varsigma=0.08,
+            width=0.02,
+            band=0.01,
+            phi=0.05,
+            T_f=0.01,
+            Q_00=1.0,
+            R_00=rng.uniform(0.5, 10),
+            a_00=rng.uniform(0.5, 2),
+            b=2.0,
+            c=1.0,
         )
         out = fn.scalar(*[p[n] for n in names])
         s, sdot, surface = out[2], out[3], out[4]

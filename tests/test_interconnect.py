@@ -116,14 +116,37 @@ def test_sorted_evaluates_each_block_fewer_times(rng):
 def _chain_blocks():
     """plant x' = -x + u (state output); ctrl u = k (r - y) (feed-through);
     gain z = 3 u + y (feed-through, fed by ctrl): listed against the data flow."""
-    plant = ct.nlsys(lambda t, x, u, p: [-x[0] + u[0] + 0.1 * math.sin(t)], None, inputs=["u"],
-                     outputs=["y"], states=["x"], name="plant")
-    ctrl = ct.nlsys(None, lambda t, x, u, p: [p["k"] * (u[0] - u[1])], inputs=["r", "y"],
-                    outputs=["u"], name="ctrl", params={"k": 2.5})
-    gain = ct.nlsys(None, lambda t, x, u, p: [3.0 * u[0] + u[1] ** 2], inputs=["u", "y"],
-                    outputs=["z"], name="gain")
-    filt = ct.nlsys(lambda t, x, u, p: [u[0] - x[0]], lambda t, x, u, p: [x[0] + 0.5 * u[0]],
-                    inputs=["z"], outputs=["w"], states=["xf"], name="filt")
+    plant = ct.nlsys(
+        lambda t, x, u, p: [-x[0] + u[0] + 0.1 * math.sin(t)],
+        None,
+        inputs=["u"],
+        outputs=["y"],
+        states=["x"],
+        name="plant",
+    )
+    ctrl = ct.nlsys(
+        None,
+        lambda t, x, u, p: [p["k"] * (u[0] - u[1])],
+        inputs=["r", "y"],
+        outputs=["u"],
+        name="ctrl",
+        params={"k": 2.5},
+    )
+    gain = ct.nlsys(
+        None,
+        lambda t, x, u, p: [3.0 * u[0] + u[1] ** 2],
+        inputs=["u", "y"],
+        outputs=["z"],
+        name="gain",
+    )
+    filt = ct.nlsys(
+        lambda t, x, u, p: [u[0] - x[0]],
+        lambda t, x, u, p: [x[0] + 0.5 * u[0]],
+        inputs=["z"],
+        outputs=["w"],
+        states=["xf"],
+        name="filt",
+    )
     return [filt, gain, ctrl, plant]
 
 
@@ -133,8 +156,13 @@ def test_hand_made_interconnect_equals_stock(order, rng):
         blocks = _chain_blocks()
         if order == "forward":
             blocks = blocks[::-1]
-        return sorted_interconnect(blocks, inplist=["r"], outlist=["y", "u", "z", "w"],
-                                   inputs=["r"], outputs=["y", "u", "z", "w"])
+        return sorted_interconnect(
+            blocks,
+            inplist=["r"],
+            outlist=["y", "u", "z", "w"],
+            inputs=["r"],
+            outputs=["y", "u", "z", "w"],
+        )
 
     fast, stock = _pair(build)
     for _ in range(20):
@@ -163,8 +191,14 @@ def test_direct_feedthrough_attribute():
     assert has_feedthrough(ctrl) and has_feedthrough(filt)
     filt.direct_feedthrough = True
     assert has_feedthrough(filt)
-    src = ct.nlsys(lambda t, x, u, p: [1.0], lambda t, x, u, p: [x[0]], inputs=0, outputs=["r"],
-                   states=1, name="src")
+    src = ct.nlsys(
+        lambda t, x, u, p: [1.0],
+        lambda t, x, u, p: [x[0]],
+        inputs=0,
+        outputs=["r"],
+        states=1,
+        name="src",
+    )
     assert not has_feedthrough(src)  # no inputs
 
 
@@ -174,8 +208,9 @@ def test_algebraic_loop_raises_like_stock():
     def build():
         a = ct.nlsys(None, lambda t, x, u, p: [u[0] + 1.0], inputs=["b"], outputs=["a"], name="A")
         b = ct.nlsys(None, lambda t, x, u, p: [0.5 * u[0]], inputs=["a"], outputs=["b"], name="B")
-        integ = ct.nlsys(lambda t, x, u, p: [u[0]], None, inputs=["a"], outputs=["q"], states=1,
-                         name="integ")
+        integ = ct.nlsys(
+            lambda t, x, u, p: [u[0]], None, inputs=["a"], outputs=["q"], states=1, name="integ"
+        )
         return sorted_interconnect([a, b, integ], inplist=[], outlist=["q"], outputs=["q"])
 
     fast, stock = _pair(build)
@@ -188,8 +223,9 @@ def test_algebraic_loop_raises_like_stock():
 
 def test_sorted_interconnect_keeps_params_and_signals():
     sys = closed_loop("sim1", horizon=20.0)
-    stock_built = ct.interconnect(list(sys.syslist), inplist=[], outlist=sys.output_labels,
-                                  outputs=sys.output_labels)
+    stock_built = ct.interconnect(
+        list(sys.syslist), inplist=[], outlist=sys.output_labels, outputs=sys.output_labels
+    )
     assert sys.params == stock_built.params
     assert sys.state_labels == stock_built.state_labels
     np.testing.assert_array_equal(sys.connect_map, stock_built.connect_map)

@@ -20,7 +20,8 @@ from wmr_control.simulate import run_scenario
 
 PHI = KINEMATIC_PARAMS.defaults()["kin_phi"]
 OUT = {
-    n: i for i, n in enumerate(
+    n: i
+    for i, n in enumerate(
         ["q1", "q2", "q3", "v_d", "psidot_d", "v_d_dot", "psidot_d_dot", "s1", "s2", "K1", "K2"]
     )
 }
@@ -39,8 +40,9 @@ def _surfaces(q, vr):
 def _qdot(q, vr, psidot_r, v, psidot):
     """Eqs (54)-(56)."""
     q1, q2, q3 = q
-    return np.array([vr * math.cos(q3) - v + q2 * psidot, vr * math.sin(q3) - q1 * psidot,
-                     psidot_r - psidot])
+    return np.array(
+        [vr * math.cos(q3) - v + q2 * psidot, vr * math.sin(q3) - q1 * psidot, psidot_r - psidot]
+    )
 
 
 def _pose_inputs(rng, q, vr, vr_dot, psidot_r, v=0.0, psidot=0.0):
@@ -50,8 +52,21 @@ def _pose_inputs(rng, q, vr, vr_dot, psidot_r, v=0.0, psidot=0.0):
     xr = x + math.cos(psi) * q[0] - math.sin(psi) * q[1]
     yr = y + math.sin(psi) * q[0] + math.cos(psi) * q[1]
     psir = psi + q[2]
-    return [xr, yr, psir, vr, vr_dot, psidot_r, rng.uniform(-1, 1), rng.uniform(-1, 1),
-            x, y, psi, v, psidot]
+    return [
+        xr,
+        yr,
+        psir,
+        vr,
+        vr_dot,
+        psidot_r,
+        rng.uniform(-1, 1),
+        rng.uniform(-1, 1),
+        x,
+        y,
+        psi,
+        v,
+        psidot,
+    ]
 
 
 def _random_case(rng, s_low, s_high):
@@ -108,8 +123,9 @@ def test_lyapunov_rate_with_another_boundary_layer(rng):
     for _ in range(10):
         q, vr, vr_dot, psidot_r = _random_case(rng, 0.01, 0.19)
         gains = rng.uniform(0.8, 3.0, 2)
-        s, sdot = _numeric_vdot(kin, _pose_inputs(rng, q, vr, vr_dot, psidot_r), gains, q, vr,
-                                vr_dot, psidot_r)
+        s, sdot = _numeric_vdot(
+            kin, _pose_inputs(rng, q, vr, vr_dot, psidot_r), gains, q, vr, vr_dot, psidot_r
+        )
         np.testing.assert_allclose(sdot, -gains * s / phi, rtol=1e-6, atol=1e-8)
 
 
@@ -125,11 +141,23 @@ def test_zero_error_gives_the_reference_velocities(kin, rng):
 def _rates(u):
     """Rates of the 13 inputs consistent with a robot and a reference robot moving."""
     xr, yr, psir, vr, vr_dot, psidot_r, vr_ddot, psidot_r_dot, x, y, psi, v, psidot = u
-    return np.array([
-        vr * math.cos(psir), vr * math.sin(psir), psidot_r, vr_dot, vr_ddot, psidot_r_dot,
-        0.3, -0.2,  # third derivatives: v_d, psidot_d do not depend on vr_ddot, psidot_r_dot
-        v * math.cos(psi), v * math.sin(psi), psidot, 0.7, -0.4,
-    ])
+    return np.array(
+        [
+            vr * math.cos(psir),
+            vr * math.sin(psir),
+            psidot_r,
+            vr_dot,
+            vr_ddot,
+            psidot_r_dot,
+            0.3,
+            -0.2,  # third derivatives: v_d, psidot_d do not depend on vr_ddot, psidot_r_dot
+            v * math.cos(psi),
+            v * math.sin(psi),
+            psidot,
+            0.7,
+            -0.4,
+        ]
+    )
 
 
 @pytest.mark.parametrize("s_range", [(1e-3, 0.04), (0.1, 0.8)], ids=["inside", "outside"])
@@ -139,8 +167,11 @@ def test_exact_derivative_outputs(kin, rng, s_range):
     h = 1e-6
     for _ in range(25):
         q, vr, vr_dot, psidot_r = _random_case(rng, *s_range)
-        u = np.array(_pose_inputs(rng, q, vr, vr_dot, psidot_r, v=rng.uniform(-1, 1.5),
-                                  psidot=rng.uniform(-1, 1)))
+        u = np.array(
+            _pose_inputs(
+                rng, q, vr, vr_dot, psidot_r, v=rng.uniform(-1, 1.5), psidot=rng.uniform(-1, 1)
+            )
+        )
         gains = rng.uniform(0.9, 3.0, 2)  # above the floor band of (21)
         du = _rates(u)
         dk = kin.dynamics(0.0, gains, u)
@@ -216,7 +247,8 @@ def test_denominator_60_in_a_simulation():
 
 
 @pytest.mark.xfail(
-    strict=True, raises=ZeroDivisionError,
+    strict=True,
+    raises=ZeroDivisionError,
     reason="BUG: wmr_control/kinematic.py evaluate() calls the generated law before checking "
     "the (60) denominator; when it is exactly 0 the law raises ZeroDivisionError",
 )
@@ -228,7 +260,8 @@ def test_denominator_60_exactly_zero_raises_simulation_error(kin):
 
 
 @pytest.mark.xfail(
-    strict=True, raises=ZeroDivisionError,
+    strict=True,
+    raises=ZeroDivisionError,
     reason="BUG: same as above, through run_scenario (robot exactly 1/vr(0) ahead)",
 )
 def test_denominator_60_exactly_zero_in_a_simulation():
@@ -239,8 +272,16 @@ def test_denominator_60_exactly_zero_in_a_simulation():
 def test_kinematic_block_signals_and_params(kin):
     assert kin.state_labels == ["K1", "K2"]
     assert kin.output_labels == list(OUT)
-    assert kin.input_labels[:8] == ["xr", "yr", "psir", "vr", "vr_dot", "psidot_r", "vr_ddot",
-                                    "psidot_r_dot"]
+    assert kin.input_labels[:8] == [
+        "xr",
+        "yr",
+        "psir",
+        "vr",
+        "vr_dot",
+        "psidot_r",
+        "vr_ddot",
+        "psidot_r_dot",
+    ]
     # the gain outputs are the states
     u = [0.1, 0.2, 0.3, 1.0, 0.0, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]
     y = kin.output(0.0, [1.7, 2.3], u)

@@ -122,8 +122,9 @@ def test_psir_is_continuous_over_a_sim1_run():
     wrapped = np.arctan2(1.2 * np.cos(1.2 * times), 0.6 * np.cos(0.6 * times))
     assert np.max(np.abs(np.diff(wrapped))) > math.pi  # atan2 does wrap
     # the same angle modulo 2 pi
-    np.testing.assert_allclose(np.remainder(psir - wrapped + math.pi, 2 * math.pi) - math.pi, 0,
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        np.remainder(psir - wrapped + math.pi, 2 * math.pi) - math.pi, 0, atol=1e-9
+    )
     # and it leaves (-pi, pi]: the continuous heading is needed
     assert psir.min() < -math.pi
     # the block's state integrates psidot_r, so it is psir itself up to solver error
@@ -164,7 +165,8 @@ def test_speed_below_min_speed_while_simulating_raises_simulation_error():
 
 
 @pytest.mark.xfail(
-    strict=True, raises=ZeroDivisionError,
+    strict=True,
+    raises=ZeroDivisionError,
     reason="BUG: at a time where the speed is exactly 0 the generated reference function "
     "divides by zero before evaluate() checks min_speed (ZeroDivisionError, not SimulationError)",
 )
@@ -177,12 +179,16 @@ def test_speed_exactly_zero_while_simulating_raises_simulation_error():
 def test_callables_path_equals_the_sympy_path(rng):
     """A path given as hand-written derivatives equals the SymPy sim1 path."""
     xs = (
-        lambda t: math.sin(0.6 * t), lambda t: 0.6 * math.cos(0.6 * t),
-        lambda t: -0.36 * math.sin(0.6 * t), lambda t: -0.216 * math.cos(0.6 * t),
+        lambda t: math.sin(0.6 * t),
+        lambda t: 0.6 * math.cos(0.6 * t),
+        lambda t: -0.36 * math.sin(0.6 * t),
+        lambda t: -0.216 * math.cos(0.6 * t),
     )
     ys = (
-        lambda t: math.sin(1.2 * t), lambda t: 1.2 * math.cos(1.2 * t),
-        lambda t: -1.44 * math.sin(1.2 * t), lambda t: -1.728 * math.cos(1.2 * t),
+        lambda t: math.sin(1.2 * t),
+        lambda t: 1.2 * math.cos(1.2 * t),
+        lambda t: -1.44 * math.sin(1.2 * t),
+        lambda t: -1.728 * math.cos(1.2 * t),
     )
     by_callables = reference_generator((xs, ys), horizon=20.0)
     by_sympy = reference_generator("sim1", horizon=20.0)

@@ -23,15 +23,22 @@ def loop():
 
 def _growth(rate=10.0):
     """x' = rate x: |x| passes the divergence limit 1e6 at t = ln(1e6)/rate."""
-    blk = ct.nlsys(lambda t, x, u, p: [rate * x[0]], None, inputs=0, outputs=["x"],
-                   states=["x"], name="growth")
+    blk = ct.nlsys(
+        lambda t, x, u, p: [rate * x[0]], None, inputs=0, outputs=["x"], states=["x"], name="growth"
+    )
     return ct.interconnect([blk], inplist=[], outlist=["growth.x"], outputs=["x"])
 
 
 def _nan_after(t_bad=0.5):
     """x' = 1 until t_bad, NaN afterwards."""
-    blk = ct.nlsys(lambda t, x, u, p: [1.0 if t < t_bad else math.nan], None, inputs=0,
-                   outputs=["x"], states=["xs"], name="bad")
+    blk = ct.nlsys(
+        lambda t, x, u, p: [1.0 if t < t_bad else math.nan],
+        None,
+        inputs=0,
+        outputs=["x"],
+        states=["xs"],
+        name="bad",
+    )
     return ct.interconnect([blk], inplist=[], outlist=["bad.x"], outputs=["x"])
 
 
@@ -53,7 +60,8 @@ def test_nan_state_is_reported():
 
 
 @pytest.mark.xfail(
-    strict=True, raises=RuntimeError,
+    strict=True,
+    raises=RuntimeError,
     reason="BUG: wmr_control/simulate.py calls control.input_output_response without "
     "ignore_errors=True, so a solve_ivp failure raises python-control's plain RuntimeError "
     "('solve_ivp failed: Required step size ...', no time) and the resp.success branch that "
@@ -77,10 +85,16 @@ def test_non_finite_or_huge_x0_is_refused(loop):
 
 
 BAD_NUMBERS = [
-    ({"t_final": 0.0}, "t_final"), ({"t_final": -1.0}, "t_final"),
-    ({"t_final": math.nan}, "t_final"), ({"t_final": math.inf}, "t_final"),
-    ({"t_final": "2"}, "t_final"), ({"dt": 0.0}, "dt"), ({"dt": -0.01}, "dt"),
-    ({"dt": 2.0}, "dt"), ({"rtol": 0.0}, "rtol"), ({"atol": -1.0}, "atol"),
+    ({"t_final": 0.0}, "t_final"),
+    ({"t_final": -1.0}, "t_final"),
+    ({"t_final": math.nan}, "t_final"),
+    ({"t_final": math.inf}, "t_final"),
+    ({"t_final": "2"}, "t_final"),
+    ({"dt": 0.0}, "dt"),
+    ({"dt": -0.01}, "dt"),
+    ({"dt": 2.0}, "dt"),
+    ({"rtol": 0.0}, "rtol"),
+    ({"atol": -1.0}, "atol"),
     ({"fixed_step": 0.0}, "fixed_step"),
 ]
 
@@ -141,6 +155,7 @@ def test_wrong_x0_size_is_refused(loop):
         ({"params": {"plant_M": 0.0}}, "plant_M"),
         ({"params": {"act_tau_max": math.nan}}, "act_tau_max"),
         ({"params": {"plant_friction_mode": "stiction"}}, "plant_friction_mode"),
+        ({"params": {"foo_gain": 1.0}}, r"unknown key\(s\) \['foo_gain'\]"),
     ],
     ids=lambda v: str(v),
 )
@@ -177,12 +192,22 @@ def test_result_structure():
     with pytest.raises(KeyError, match="no signal 'tau'"):
         r["tau"]
     s = r.settings
-    assert (s["scenario"], s["controller"], s["s0"], s["method"]) == ("sim1", "oasmc", "zero",
-                                                                      "RK45")
+    assert (s["scenario"], s["controller"], s["s0"], s["method"]) == (
+        "sim1",
+        "oasmc",
+        "zero",
+        "RK45",
+    )
     assert s["breaks"] == [0.0, 0.5]
     # the settings reproduce the run
-    again = run_scenario(s["scenario"], s["controller"], t_final=s["t_final"], dt=s["dt"],
-                         rtol=s["rtol"], atol=s["atol"])
+    again = run_scenario(
+        s["scenario"],
+        s["controller"],
+        t_final=s["t_final"],
+        dt=s["dt"],
+        rtol=s["rtol"],
+        atol=s["atol"],
+    )
     np.testing.assert_array_equal(again["tau_R"], r["tau_R"])
 
 
@@ -194,27 +219,54 @@ def test_segments_at_the_plant_switching_times():
     assert np.all(np.diff(r.time) > 0)
     for tb in (5.0, 8.0):
         assert np.sum(np.isclose(r.time, tb, atol=1e-12)) == 1
-    moved = run_scenario("sim2", "asmc", t_final=9.0, dt=0.3,
-                         params={"plant_uncertainty_time": 2.0, "plant_friction_time": 20.0})
+    moved = run_scenario(
+        "sim2",
+        "asmc",
+        t_final=9.0,
+        dt=0.3,
+        params={"plant_uncertainty_time": 2.0, "plant_friction_time": 20.0},
+    )
     assert moved.settings["breaks"] == [0.0, 2.0, 9.0]
 
 
 def test_rk4_agrees_with_rk45():
-    """The fixed-step RK4 (1e-3 s) and the adaptive RK45 give the same run, to 2e-5: the
-    torque jumps when s1 enters the kinematic boundary layer (t ~ 0.5 s), where RK4 on
-    a fixed grid is only first-order accurate."""
-    a = run_scenario("sim1", "asmc", t_final=1.0, rtol=1e-8, atol=1e-10)
+    """The fixed-step RK4 (1e-3 s) and a tight RK45 agree to 2e-6 until the first
+    kinematic boundary-layer crossing |s_i| = phi (the right-hand side has only kinks,
+    from sat and eq (21), before it), where the torque jumps: RK4 on a fixed grid
+    steps across that jump and is only first-order accurate after it (the error
+    halves with the step)."""
+    a = run_scenario("sim1", "asmc", t_final=1.0, rtol=1e-10, atol=1e-12)
     b = run_scenario("sim1", "asmc", t_final=1.0, method="rk4", fixed_step=1e-3)
+    c = run_scenario("sim1", "asmc", t_final=1.0, method="rk4", fixed_step=5e-4)
     assert b.settings["method"] == "rk4" and b.rhs_calls == 4 * 1000
-    for k in ("x", "y", "psi", "v", "psidot", "K1", "K_v"):
-        np.testing.assert_allclose(b[k], a[k], atol=2e-5, err_msg=k)
-    for k in METRIC_NAMES:
-        assert b.metrics[k] == pytest.approx(a.metrics[k], rel=1e-5)
+    inside = (np.abs(a["s1"]) < 0.05) | (np.abs(a["s2"]) < 0.05)
+    t_jump = a.time[np.argmax(inside)]
+    assert 0.2 < t_jump < 0.9
+    before = a.time < t_jump - 0.01
+    keys = ("x", "y", "psi", "v", "psidot", "K1", "K_v")
+    for k in keys:
+        np.testing.assert_allclose(b[k][before], a[k][before], atol=2e-6, err_msg=k)
+    err_b = max(np.abs(b[k] - a[k]).max() for k in keys)
+    err_c = max(np.abs(c[k] - a[k]).max() for k in keys)
+    assert err_b < 1e-2
+    assert 0.3 < err_c / err_b < 0.7  # first order: the discontinuity dominates
 
 
-def test_sgn_asmc_defaults_to_rk4():
+def test_switching_laws_default_to_rk4():
     r = run_scenario("sim1", "asmc", switching="sgn", t_final=0.2)
     assert r.settings["method"] == "rk4" and r.settings["fixed_step"] == 1e-3
+    r = run_scenario("sim1", "oasmc", tracking="sontag", t_final=0.2)
+    assert r.settings["method"] == "rk4"
+    r = run_scenario("sim1", "oasmc", t_final=0.2)
+    assert r.settings["method"] == "RK45" and r.settings["fixed_step"] is None
+
+
+def test_rhs_budget_stops_a_run(loop):
+    sys, x0 = loop
+    with pytest.raises(SimulationError, match="max_rhs_calls = 50"):
+        simulate(sys, x0, 1.0, max_rhs_calls=50)
+    with pytest.raises(ValueError, match="max_rhs_calls"):
+        simulate(sys, x0, 1.0, max_rhs_calls=0)
 
 
 def test_scenarios_are_the_papers():

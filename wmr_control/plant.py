@@ -9,10 +9,12 @@ Time-varying parts of Section 3.3 are parameters of the block:
   (and ``I_wd``) are multiplied by ``plant_uncertainty_scale`` (the paper's
   "25 % uncertainty"; its sign is an open point, the default is +25 %);
 - from ``plant_friction_time`` (s) the friction of eq (68),
-  ``d1 = F_C sgn(v) + B v``, acts either as a force at O
-  (``plant_friction_mode = "force"``, d1 in N, the paper's text), as a
-  resisting torque d1 in N m on each wheel (``"wheel_torque"``, another
-  reading), or not at all (``"none"``).
+  ``d1 = F_C sgn(v) + B v``, acts either as a resisting torque d1 in N m on
+  each wheel (``plant_friction_mode = "wheel_torque"``, the default), as a
+  force d1 in N at O (``"force"``, the paper's words), or not at all
+  (``"none"``). The default is the reading that reproduces the magnitude of
+  the paper's Table 3 torque integrals (within 20 %, against 20–100 times too
+  small for the force reading; ``docs/design.md``).
 """
 
 from __future__ import annotations
@@ -71,7 +73,8 @@ SCENARIO_PARAMS = (
     Param("friction_B", 0.8, "N s/m or N m s/m", "viscous coefficient B of eq (68)", "nonnegative"),
     Param("friction_v_eps", 1e-3, "m/s", "width of sat(v/v_eps) replacing sgn(v) in (68)"),
     Param(
-        "friction_mode", "force", "-", "how d1 acts: force at O, torque on each wheel, or none",
+        "friction_mode", "wheel_torque", "-",
+        "how d1 acts: torque on each wheel (default), force at O, or none",
         "choice", ("force", "wheel_torque", "none"),
     ),
 )

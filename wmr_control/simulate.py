@@ -34,7 +34,7 @@ from wmr_control.scenarios import get_scenario
 __all__ = ["SimulationResult", "simulate", "run_scenario", "DEFAULT_SOLVER"]
 
 #: Default solver settings: converged Table 3 values (docs/design.md).
-DEFAULT_SOLVER = {"method": "RK45", "rtol": 1e-5, "atol": 1e-7}
+DEFAULT_SOLVER = {"method": "LSODA", "rtol": 1e-5, "atol": 1e-7}
 DIVERGENCE_LIMIT = 1e6
 
 
@@ -289,7 +289,7 @@ def run_scenario(
         As :func:`simulate`; ``method`` defaults to ``"rk4"`` for the laws
         that switch (the ``sgn`` ASMC, and the OASMC with
         ``tracking="sontag"``, whose Sontag law jumps at e = 0) and to
-        ``"RK45"`` otherwise.
+        ``"LSODA"`` (the default solver) otherwise.
 
     Returns
     -------
