@@ -124,7 +124,7 @@ def closed_loop(
     for blk in blocks:
         outputs += [o for o in blk.output_labels if o not in outputs]
     sys = sorted_interconnect(blocks, inplist=[], outlist=outputs, outputs=outputs, name=name)
-    sys.blocks = {blk.name: blk for blk in blocks}
+    sys.blocks = {blk.name: blk for blk in blocks}  # the blocks by name, for users
     return sys
 
 
@@ -135,7 +135,8 @@ def initial_state(system: ct.InterconnectedSystem, plant_state, params: Mapping 
     Parameters
     ----------
     system : InterconnectedSystem
-        From :func:`closed_loop`.
+        From :func:`closed_loop`, or composed by hand from the same blocks
+        (with their default names).
     plant_state : sequence of 5 floats
         ``(x, y, psi, v, psidot)`` of the robot at t = 0.
     params : dict, optional
@@ -166,7 +167,13 @@ def initial_state(system: ct.InterconnectedSystem, plant_state, params: Mapping 
     values.update(params or {})
     x0 = np.zeros(system.nstates)
     index = {lbl: i for i, lbl in enumerate(system.state_labels)}
-    blocks = system.blocks
+    blocks = {blk.name: blk for blk in system.syslist}
+    for needed in ("wmr", "reference", "kinematic"):
+        if needed not in blocks:
+            raise ValueError(
+                f"system: no block named {needed!r}; initial_state expects the block "
+                "names of closed_loop (wmr, reference, kinematic, oasmc or asmc)"
+            )
     for lbl, val in zip(("x", "y", "psi", "v", "psidot"), plant_state):
         x0[index[f"wmr_{lbl}"]] = val
     x0[index["reference_psir_int"]] = blocks["reference"].initial_heading
