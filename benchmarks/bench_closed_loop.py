@@ -46,7 +46,10 @@ def one_run(system, x0, t_final: float = 20.0):
     try:
         start = time.perf_counter()
         ct.input_output_response(
-            system, np.linspace(0, t_final, 1001), 0, x0,
+            system,
+            np.linspace(0, t_final, 1001),
+            0,
+            x0,
             solve_ivp_kwargs={"rtol": DEFAULT_SOLVER["rtol"], "atol": DEFAULT_SOLVER["atol"]},
         )
         return time.perf_counter() - start, calls[0]
@@ -56,8 +59,10 @@ def one_run(system, x0, t_final: float = 20.0):
 
 def main() -> None:
     sc = SCENARIOS["sim1"]
-    print(f"{'loop':<8}{'stock us/RHS':>14}{'sorted us/RHS':>15}{'ratio':>8}"
-          f"{'RHS calls':>11}{'median s (5)':>14}")
+    print(
+        f"{'loop':<8}{'stock us/RHS':>14}{'sorted us/RHS':>15}{'ratio':>8}"
+        f"{'RHS calls':>11}{'median s (5)':>14}"
+    )
     for controller in ("oasmc", "asmc"):
         sorted_sys = closed_loop("sim1", controller=controller)
         stock_sys = closed_loop("sim1", controller=controller)
@@ -66,16 +71,30 @@ def main() -> None:
         stock, fast = rhs_cost(stock_sys, x0), rhs_cost(sorted_sys, x0)
         runs = [one_run(sorted_sys, x0) for _ in range(5)]
         med = statistics.median(r[0] for r in runs)
-        print(f"{controller:<8}{stock:>14.1f}{fast:>15.1f}{stock / fast:>8.2f}"
-              f"{runs[0][1]:>11d}{med:>14.3f}")
+        print(
+            f"{controller:<8}{stock:>14.1f}{fast:>15.1f}{stock / fast:>8.2f}"
+            f"{runs[0][1]:>11d}{med:>14.3f}"
+        )
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
         subprocess.run(
-            [sys.executable, "-m", "wmr_control.cli", "reproduce", "--out", tmp,
-             "--json", f"{tmp}/t3.json"], check=True, capture_output=True,
+            [
+                sys.executable,
+                "-m",
+                "wmr_control.cli",
+                "reproduce",
+                "--out",
+                tmp,
+                "--json",
+                f"{tmp}/t3.json",
+            ],
+            check=True,
+            capture_output=True,
         )
-        print(f"\nwmr-control reproduce (fresh process, 4 runs + 8 figures): "
-              f"{time.perf_counter() - start:.2f} s")
+        print(
+            f"\nwmr-control reproduce (fresh process, 4 runs + 8 figures): "
+            f"{time.perf_counter() - start:.2f} s"
+        )
 
 
 if __name__ == "__main__":

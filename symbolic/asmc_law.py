@@ -35,7 +35,9 @@ def asmc_law(f, h, x, *, switching: str = "sat") -> dict:
         ``sizes``.
     """
     if switching not in SWITCHING_MODES:
-        raise ValueError(f"switching = {switching!r} is invalid: allowed values are {SWITCHING_MODES}")
+        raise ValueError(
+            f"switching = {switching!r} is invalid: allowed values are {SWITCHING_MODES}"
+        )
     x = sm.Matrix(list(x))
     n = len(x)
     f = sm.Matrix(f).reshape(n, 1)
@@ -58,7 +60,16 @@ def asmc_law(f, h, x, *, switching: str = "sat") -> dict:
     correction = h * reaching if m != n else reaching
     u = h_pinv * (xd_dot - f - k * s_full - correction)
     rates = sm.Matrix(
-        [adaptive_gain_rate(gains[i], sm.Abs(s[i]), xi, sigma, varsigma, width, band) for i in range(m)]
+        [
+            adaptive_gain_rate(gains[i], sm.Abs(s[i]), xi, sigma, varsigma, width, band)
+            for i in range(m)
+        ]
     )
     args = (*x, *xd, *xd_dot, *gains, k, phi, xi, sigma, varsigma, width, band, *model)
-    return {"args": args, "outputs": sm.Matrix.vstack(u, s), "rates": rates, "sizes": (n, m), "model": model}
+    return {
+        "args": args,
+        "outputs": sm.Matrix.vstack(u, s),
+        "rates": rates,
+        "sizes": (n, m),
+        "model": model,
+    }

@@ -56,7 +56,9 @@ class GeneratedFunction:
         return f"<GeneratedFunction {self.name}({names}) -> {len(self.exprs)} outputs>"
 
 
-def generate(name: str, exprs: Sequence | sm.Matrix, args: Sequence[sm.Symbol]) -> GeneratedFunction:
+def generate(
+    name: str, exprs: Sequence | sm.Matrix, args: Sequence[sm.Symbol]
+) -> GeneratedFunction:
     """Generate scalar and vectorized numeric functions of ``exprs``.
 
     Parameters
@@ -88,7 +90,9 @@ def generate(name: str, exprs: Sequence | sm.Matrix, args: Sequence[sm.Symbol]) 
             f"generate({name!r}): expressions use symbols that are not arguments: "
             f"{sorted(map(str, missing))}"
         )
-    undefined = set().union(*(e.atoms(sm.core.function.AppliedUndef) for e in flat)) if flat else set()
+    undefined = (
+        set().union(*(e.atoms(sm.core.function.AppliedUndef) for e in flat)) if flat else set()
+    )
     if undefined:
         raise ValueError(
             f"generate({name!r}): replace time-dependent symbols first: "

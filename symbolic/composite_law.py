@@ -97,9 +97,7 @@ def composite_law(
     m = h.cols
     if m > n:
         raise ValueError(f"h has more inputs ({m}) than states ({n})")
-    model_params = tuple(
-        sorted((f.free_symbols | h.free_symbols) - set(x), key=lambda s: s.name)
-    )
+    model_params = tuple(sorted((f.free_symbols | h.free_symbols) - set(x), key=lambda s: s.name))
 
     xd = sm.Matrix([sm.Symbol(f"xd_{i}", real=True) for i in range(n)])
     xd_dot = sm.Matrix([sm.Symbol(f"xd_dot_{i}", real=True) for i in range(n)])
@@ -116,7 +114,7 @@ def composite_law(
     a = _matrix_symbols("a", m, n)
 
     e_sym = sm.Matrix([sm.Symbol(f"e_{i}", real=True) for i in range(n)])
-    V_e = (lyapunov(e_sym) if lyapunov is not None else (e_sym.T * e_sym)[0, 0] / 2)
+    V_e = lyapunov(e_sym) if lyapunov is not None else (e_sym.T * e_sym)[0, 0] / 2
     e_map = dict(zip(e_sym, x - xd))
     V = V_e.xreplace(e_map)
     r = (e_sym.T * Q * e_sym)[0, 0].xreplace(e_map)
@@ -165,15 +163,37 @@ def composite_law(
 
     design = (alpha, beta, lam, delta, xi, sigma, varsigma, width, band, phi, t_f)
     symbols = {
-        "x": tuple(x), "xd": tuple(xd), "xd_dot": tuple(xd_dot),
+        "x": tuple(x),
+        "xd": tuple(xd),
+        "xd_dot": tuple(xd_dot),
         "xdot": tuple(xdot_meas) if sdot == "measured" else (),
-        "z": tuple(z), "u2": tuple(u2), "mu": (mu,), "w": tuple(w) if sdot == "filter" else (),
-        "design": design, "Q": tuple(Q), "R": tuple(R), "a": tuple(a),
+        "z": tuple(z),
+        "u2": tuple(u2),
+        "mu": (mu,),
+        "w": tuple(w) if sdot == "filter" else (),
+        "design": design,
+        "Q": tuple(Q),
+        "R": tuple(R),
+        "a": tuple(a),
         "model": model_params,
     }
     args = tuple(
         sym
-        for key in ("x", "xd", "xd_dot", "xdot", "z", "u2", "mu", "w", "design", "Q", "R", "a", "model")
+        for key in (
+            "x",
+            "xd",
+            "xd_dot",
+            "xdot",
+            "z",
+            "u2",
+            "mu",
+            "w",
+            "design",
+            "Q",
+            "R",
+            "a",
+            "model",
+        )
         for sym in symbols[key]
     )
     outputs = sm.Matrix.vstack(u1, u1 + u2, s, sdot_expr, surface, sm.Matrix([ah.det()]))

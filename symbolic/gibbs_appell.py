@@ -50,8 +50,7 @@ def _as_load(load) -> me.Force | me.Torque:
         if isinstance(location, me.ReferenceFrame):
             return me.Torque(location, vector)
     raise TypeError(
-        f"load {load!r} must be a Force, a Torque or a (Point | ReferenceFrame, "
-        "Vector) tuple"
+        f"load {load!r} must be a Force, a Torque or a (Point | ReferenceFrame, Vector) tuple"
     )
 
 
@@ -238,9 +237,7 @@ class GibbsAppellMethod(_Methods):
         self._gibbs = gibbs
         self._generalized_forces = sm.Matrix([power.diff(u) for u in self._u_ind])
         self._mass_ind = dS.jacobian(dummies)
-        self._forcing_ind = self._generalized_forces - dS.xreplace(
-            {d: 0 for d in dummies}
-        )
+        self._forcing_ind = self._generalized_forces - dS.xreplace({d: 0 for d in dummies})
         self._appell = (dS - self._generalized_forces).xreplace(dict(zip(dummies, udot)))
         return self._appell
 
@@ -355,5 +352,3 @@ class GibbsAppellMethod(_Methods):
 
     def _form_eoms(self):
         return self.form_equations()
-
-

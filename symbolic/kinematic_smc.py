@@ -20,7 +20,7 @@ by the chain rule; the dynamic controller uses it as ``x_d'``.
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import sympy as sm
 
@@ -30,7 +30,7 @@ from symbolic.functions import sat
 __all__ = ["posture_error", "kinematic_law", "error_dynamics"]
 
 
-@lru_cache(maxsize=None)
+@cache
 def posture_error() -> tuple[sm.Matrix, tuple]:
     """Eqs (47)–(48): ``[q1, q2, q3]`` of ``(xr, yr, psir, x, y, psi)``."""
     xr, yr, psir, x, y, psi = sm.symbols("xr yr psir x y psi", real=True)
@@ -54,7 +54,7 @@ def error_dynamics(q, vr, psidot_r, v, psidot) -> sm.Matrix:
     )
 
 
-@lru_cache(maxsize=None)
+@cache
 def kinematic_law() -> dict:
     """The kinematic ASMC (57)–(60), its adaptive gains (21) and ``x_d'``.
 
@@ -115,17 +115,44 @@ def kinematic_law() -> dict:
     lyapunov_rate = s1 * qdot_ideal[0] + s2 * s2dot
 
     args = (
-        q1, q2, q3, vr, vr_dot, psidot_r, vr_ddot, psidot_r_dot, v, psidot,
-        k1, k2, phi, xi, sigma, varsigma, width, band,
+        q1,
+        q2,
+        q3,
+        vr,
+        vr_dot,
+        psidot_r,
+        vr_ddot,
+        psidot_r_dot,
+        v,
+        psidot,
+        k1,
+        k2,
+        phi,
+        xi,
+        sigma,
+        varsigma,
+        width,
+        band,
     )
-    outputs = sm.Matrix(
-        [u1, u2, total_derivative(u1), total_derivative(u2), s1, s2, denominator]
-    )
+    outputs = sm.Matrix([u1, u2, total_derivative(u1), total_derivative(u2), s1, s2, denominator])
     # The same law fed by the pose: the posture error (47)-(48) in front.
     q_of_pose, pose_args = posture_error()
     xr, yr, psir, x, y, psi = pose_args
     pose_map = dict(zip(q, q_of_pose))
-    pose_law_args = (xr, yr, psir, vr, vr_dot, psidot_r, vr_ddot, psidot_r_dot, x, y, psi, *args[8:])
+    pose_law_args = (
+        xr,
+        yr,
+        psir,
+        vr,
+        vr_dot,
+        psidot_r,
+        vr_ddot,
+        psidot_r_dot,
+        x,
+        y,
+        psi,
+        *args[8:],
+    )
     return {
         "pose_args": pose_law_args,
         "pose_outputs": sm.Matrix.vstack(q_of_pose, outputs.xreplace(pose_map)),

@@ -84,9 +84,7 @@ def sontag_law(LfV: sm.Expr, LhV, r: sm.Expr, R) -> sm.Matrix:
     # subexpressions are computed before the Piecewise picks a branch.
     q_safe = sm.Piecewise((1, sm.Eq(q, 0)), (q, True))
     gain = (LfV + sm.sqrt(LfV**2 + r * q)) / q_safe
-    return sm.Matrix(
-        [sm.Piecewise((0, sm.Eq(q, 0)), (-gain * e, True)) for e in (r_inv * n)]
-    )
+    return sm.Matrix([sm.Piecewise((0, sm.Eq(q, 0)), (-gain * e, True)) for e in (r_inv * n)])
 
 
 def sontag_vdot(LfV: sm.Expr, LhV, r: sm.Expr, R) -> sm.Expr:

@@ -21,7 +21,7 @@ With every variant option off, the equations are the paper's (43)–(46).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cache
 
 import sympy as sm
 import sympy.physics.mechanics as me
@@ -157,7 +157,7 @@ def wmr_model(variant: WMRVariant = WMRVariant()) -> WMRModel:
     return _derive(variant)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _derive(variant: WMRVariant) -> WMRModel:
     t = me.dynamicsymbols._t
     x, y, psi, th_r, th_l = me.dynamicsymbols("x y psi theta_R theta_L")

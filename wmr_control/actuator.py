@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import control as ct
 
@@ -12,16 +12,20 @@ from wmr_control.parameters import Param, ParamSet
 
 __all__ = ["ACTUATOR_PARAMS", "actuator_saturation"]
 
-ACTUATOR_PARAMS = ParamSet("act", [Param("tau_max", 15.0, "N m", "wheel torque limit, Section 3.3")])
+ACTUATOR_PARAMS = ParamSet(
+    "act", [Param("tau_max", 15.0, "N m", "wheel torque limit, Section 3.3")]
+)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _saturation_function():
     exprs, args = saturation()
     return generate("saturation", exprs, args)
 
 
-def actuator_saturation(params: dict | None = None, *, name: str = "actuator") -> ct.NonlinearIOSystem:
+def actuator_saturation(
+    params: dict | None = None, *, name: str = "actuator"
+) -> ct.NonlinearIOSystem:
     """Static saturation of the commanded wheel torques.
 
     Inputs ``tau_R_cmd, tau_L_cmd``; outputs ``tau_R, tau_L`` (N m); parameter
@@ -41,6 +45,10 @@ def actuator_saturation(params: dict | None = None, *, name: str = "actuator") -
         return fn(float(u[0]), float(u[1]), resolve(params)["tau_max"])
 
     return ct.nlsys(
-        None, output, inputs=["tau_R_cmd", "tau_L_cmd"], outputs=["tau_R", "tau_L"],
-        name=name, params=defaults,
+        None,
+        output,
+        inputs=["tau_R_cmd", "tau_L_cmd"],
+        outputs=["tau_R", "tau_L"],
+        name=name,
+        params=defaults,
     )

@@ -7,7 +7,7 @@ psidot_d_dot``; outputs ``tau_R_cmd, tau_L_cmd``), so the two swap in the loop.
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import control as ct
 import numpy as np
@@ -24,18 +24,29 @@ __all__ = ["ASMC_PARAMS", "wmr_asmc"]
 ASMC_PARAMS = ParamSet(
     "asmc",
     [
-        Param("k", 2.0, "1/s", "linear reaching rate (the OASMC's delta, for a like-for-like test)"),
+        Param(
+            "k", 2.0, "1/s", "linear reaching rate (the OASMC's delta, for a like-for-like test)"
+        ),
         Param("phi", 0.05, "m/s or rad/s", "boundary layer of sat(s/phi) (switching='sat')"),
         Param("Xi", 0.5, "1/s", "adaptation rate of K_i, eq (21)"),
         Param("sigma", 0.8, "m/s^2 or rad/s^2", "floor (and floor rate) of K_i, eq (21)"),
-        Param("varsigma", 0.08, "m/s or rad/s", "threshold of (21): K_i grows while |s_i| > varsigma"),
-        Param("width", 0.02, "m/s or rad/s", "width of sat((|s|-varsigma)/width) replacing sgn in (21)"),
-        Param("band", 0.01, "m/s^2 or rad/s^2", "band above sigma over which (21)'s floor is blended"),
+        Param(
+            "varsigma", 0.08, "m/s or rad/s", "threshold of (21): K_i grows while |s_i| > varsigma"
+        ),
+        Param(
+            "width",
+            0.02,
+            "m/s or rad/s",
+            "width of sat((|s|-varsigma)/width) replacing sgn in (21)",
+        ),
+        Param(
+            "band", 0.01, "m/s^2 or rad/s^2", "band above sigma over which (21)'s floor is blended"
+        ),
     ],
 )
 
 
-@lru_cache(maxsize=None)
+@cache
 def _asmc_function(variant: WMRVariant, switching: str):
     f, h, x = velocity_dynamics(wmr_model(variant))
     law = asmc_law(f, h, x, switching=switching)
@@ -77,7 +88,9 @@ def wmr_asmc(
     [0.0, 0.0]
     """
     if switching not in SWITCHING_MODES:
-        raise ValueError(f"switching = {switching!r} is invalid: allowed values are {SWITCHING_MODES}")
+        raise ValueError(
+            f"switching = {switching!r} is invalid: allowed values are {SWITCHING_MODES}"
+        )
     gen, model_syms = _asmc_function(variant, switching)
     fn = gen.scalar
     nominal = ParamSet("nominal", [PHYSICAL[s.name] for s in model_syms])
@@ -111,8 +124,11 @@ def wmr_asmc(
         return evaluate(x.tolist(), u.tolist(), params)[4:6]
 
     return ct.nlsys(
-        rates, output,
+        rates,
+        output,
         inputs=["v", "psidot", "v_d", "psidot_d", "v_d_dot", "psidot_d_dot"],
         outputs=["tau_R_cmd", "tau_L_cmd", "U1", "U2", "s_v", "s_psidot", "K_v", "K_psidot"],
-        states=["K_v", "K_psidot"], name=name, params=defaults,
+        states=["K_v", "K_psidot"],
+        name=name,
+        params=defaults,
     )

@@ -17,7 +17,9 @@ def _variant(names: str):
     chosen = [n.strip() for n in names.split(",") if n.strip()] if names else []
     unknown = [n for n in chosen if n not in VARIANT_FLAGS]
     if unknown:
-        raise SystemExit(f"--variant: unknown option(s) {unknown}; allowed: {', '.join(VARIANT_FLAGS)}")
+        raise SystemExit(
+            f"--variant: unknown option(s) {unknown}; allowed: {', '.join(VARIANT_FLAGS)}"
+        )
     return WMRVariant(**{n: True for n in chosen})
 
 
@@ -93,8 +95,9 @@ def _sensitivity(args: argparse.Namespace) -> int:
         variants = tuple(v for v in VARIANTS if v.name in wanted)
         unknown = wanted - {v.name for v in variants}
         if unknown:
-            raise SystemExit(f"--only: unknown variant(s) {sorted(unknown)}; "
-                             f"known: {[v.name for v in VARIANTS]}")
+            raise SystemExit(
+                f"--only: unknown variant(s) {sorted(unknown)}; known: {[v.name for v in VARIANTS]}"
+            )
     bar = ProgressBar(count_runs(variants))
     try:
         rows = sensitivity(variants, progress=bar.update)
@@ -119,20 +122,33 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("derive", help="print the robot's equations of motion (Gibbs-Appell)")
     p.add_argument("--latex", metavar="FILE", help="also write the equations as LaTeX")
     p.add_argument(
-        "--variant", default="", metavar="OPTS",
+        "--variant",
+        default="",
+        metavar="OPTS",
         help=f"comma-separated variant options: {', '.join(VARIANT_FLAGS)}",
     )
     p.set_defaults(func=_derive)
 
-    p = sub.add_parser("reproduce", help="run Simulations I and II with OASMC and ASMC: Table 3, Figs 6-11")
-    p.add_argument("--out", metavar="DIR", default="results", help="folder for the PNG figures (default: results)")
+    p = sub.add_parser(
+        "reproduce", help="run Simulations I and II with OASMC and ASMC: Table 3, Figs 6-11"
+    )
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        default="results",
+        help="folder for the PNG figures (default: results)",
+    )
     p.add_argument("--json", metavar="FILE", help="write the metrics and settings as JSON")
-    p.add_argument("--t-final", type=float, default=None, metavar="S", help="final time (s), default 20")
+    p.add_argument(
+        "--t-final", type=float, default=None, metavar="S", help="final time (s), default 20"
+    )
     p.set_defaults(func=_reproduce)
 
     p = sub.add_parser("sensitivity", help="how each open choice moves the Table 3 numbers")
     p.add_argument("--json", metavar="FILE", help="write the rows as JSON")
-    p.add_argument("--only", metavar="NAMES", help="comma-separated variant names (defaults always run)")
+    p.add_argument(
+        "--only", metavar="NAMES", help="comma-separated variant names (defaults always run)"
+    )
     p.set_defaults(func=_sensitivity)
     return parser
 

@@ -101,12 +101,14 @@ def closed_loop(
     known = {"plant", "kin", "oasmc", "asmc", "nominal", "act"}
     stray = sorted(k for p, group in by_prefix.items() if p not in known for k in group)
     if stray and not isinstance(controller, ct.NonlinearIOSystem):
-        raise ValueError(
-            f"params: unknown key(s) {stray}; keys start with one of {sorted(known)}"
-        )
+        raise ValueError(f"params: unknown key(s) {stray}; keys start with one of {sorted(known)}")
     dynamic = _dynamic_block(
-        controller, by_prefix=by_prefix, variant=controller_variant, tracking=tracking,
-        sdot=sdot, switching=switching,
+        controller,
+        by_prefix=by_prefix,
+        variant=controller_variant,
+        tracking=tracking,
+        sdot=sdot,
+        switching=switching,
     )
     needs_accel = any(lbl in dynamic.input_labels for lbl in ("v_dot", "psidot_dot"))
     blocks = [
@@ -128,8 +130,13 @@ def closed_loop(
     return sys
 
 
-def initial_state(system: ct.InterconnectedSystem, plant_state, params: Mapping | None = None,
-                  s0: str = "zero", gain0: float | None = None) -> np.ndarray:
+def initial_state(
+    system: ct.InterconnectedSystem,
+    plant_state,
+    params: Mapping | None = None,
+    s0: str = "zero",
+    gain0: float | None = None,
+) -> np.ndarray:
     """The closed loop's initial state from the robot's.
 
     Parameters

@@ -34,20 +34,49 @@ def composite_parameters(n: int, m: int, prefix: str = "oasmc") -> ParamSet:
     return ParamSet(
         prefix,
         [
-            Param("alpha", 9, "-", "numerator of the terminal exponent alpha/beta, eqs (12)-(13)", "odd"),
-            Param("beta", 7, "-", "denominator of alpha/beta; 1 < alpha/beta < 1.5, eq (13)", "odd"),
+            Param(
+                "alpha",
+                9,
+                "-",
+                "numerator of the terminal exponent alpha/beta, eqs (12)-(13)",
+                "odd",
+            ),
+            Param(
+                "beta", 7, "-", "denominator of alpha/beta; 1 < alpha/beta < 1.5, eq (13)", "odd"
+            ),
             Param("lambda", 0.5, "s^(alpha/beta)", "terminal sliding weight lambda > 0, eq (12)"),
             Param("delta", 2.0, "1/s", "proportional reaching rate delta, eqs (17)-(18)"),
             Param("Xi", 0.5, "1/s", "adaptation rate of mu, eq (21)"),
             Param("sigma", 0.8, "-", "floor (and floor rate) of mu, eq (21)"),
-            Param("varsigma", 0.08, "units of s", "threshold of (21): mu grows while |s| > varsigma"),
-            Param("width", 0.02, "units of s", "width of sat((|s|-varsigma)/width) replacing sgn in (21)"),
+            Param(
+                "varsigma", 0.08, "units of s", "threshold of (21): mu grows while |s| > varsigma"
+            ),
+            Param(
+                "width",
+                0.02,
+                "units of s",
+                "width of sat((|s|-varsigma)/width) replacing sgn in (21)",
+            ),
             Param("band", 0.01, "-", "band above sigma over which (21)'s floor switch is blended"),
-            Param("phi", 0.05, "units of I", "boundary layer of sat(I/phi) replacing sgn(I), Remark 1"),
+            Param(
+                "phi", 0.05, "units of I", "boundary layer of sat(I/phi) replacing sgn(I), Remark 1"
+            ),
             Param("T_f", 0.01, "s", "time constant of the s' differentiator (sdot='filter' only)"),
-            Param("Q", np.eye(n), "-", "state weight of r(e) = e^T Q e, eq (5); symmetric >= 0", "matrix"),
+            Param(
+                "Q",
+                np.eye(n),
+                "-",
+                "state weight of r(e) = e^T Q e, eq (5); symmetric >= 0",
+                "matrix",
+            ),
             Param("R", 10.0 * np.eye(m), "-", "input weight of eq (5); symmetric > 0", "matrix"),
-            Param("a", np.eye(m, n), "-", "sliding-variable matrix a of eq (9); a h invertible", "matrix"),
+            Param(
+                "a",
+                np.eye(m, n),
+                "-",
+                "sliding-variable matrix a of eq (9); a h invertible",
+                "matrix",
+            ),
         ],
     )
 
@@ -66,7 +95,9 @@ def _check_design(prefix: str, p: Mapping) -> None:
     if np.linalg.eigvalsh(p["R"]).min() <= 0:
         raise ValueError(f"{prefix}_R = {p['R'].tolist()} is invalid: must be positive definite")
     if np.linalg.eigvalsh(p["Q"]).min() < -1e-12:
-        raise ValueError(f"{prefix}_Q = {p['Q'].tolist()} is invalid: must be positive semi-definite")
+        raise ValueError(
+            f"{prefix}_Q = {p['Q'].tolist()} is invalid: must be positive semi-definite"
+        )
 
 
 @lru_cache(maxsize=32)
@@ -169,7 +200,8 @@ def composite_controller(
     model_params = ParamSet(
         nominal_prefix,
         [
-            PHYSICAL[s.name] if s.name in PHYSICAL and float(PHYSICAL[s.name].default) == float(nominal[s])
+            PHYSICAL[s.name]
+            if s.name in PHYSICAL and float(PHYSICAL[s.name].default) == float(nominal[s])
             else Param(s.name, float(nominal[s]), "", f"nominal value of {s.name}", "real")
             for s in model_syms
         ],
@@ -184,7 +216,19 @@ def composite_controller(
     fn = generated.scalar
     n_out = 5 * m + 1
     design_resolve, model_resolve = design.resolver(), model_params.resolver()
-    design_names = ("alpha", "beta", "lambda", "delta", "Xi", "sigma", "varsigma", "width", "band", "phi", "T_f")
+    design_names = (
+        "alpha",
+        "beta",
+        "lambda",
+        "delta",
+        "Xi",
+        "sigma",
+        "varsigma",
+        "width",
+        "band",
+        "phi",
+        "T_f",
+    )
     cache: list = [None, None]
 
     def tail(params):
@@ -195,7 +239,9 @@ def composite_controller(
             cache[0] = params
             cache[1] = (
                 *(float(p[k]) for k in design_names),
-                *p["Q"].ravel().tolist(), *p["R"].ravel().tolist(), *p["a"].ravel().tolist(),
+                *p["Q"].ravel().tolist(),
+                *p["R"].ravel().tolist(),
+                *p["a"].ravel().tolist(),
                 *(mp[s.name] for s in model_syms),
             )
         return cache[1]
@@ -210,7 +256,8 @@ def composite_controller(
         if not abs(out[5 * m]) > 1e-12:
             raise SimulationError(
                 f"{name}: a h(x) is singular (det = {out[5 * m]:.3g}); eq (20) needs it invertible",
-                time=float(time), signal=f"u2 of {name}",
+                time=float(time),
+                signal=f"u2 of {name}",
             )
         memo[0], memo[1], memo[2] = key, out, params
         return out
@@ -218,30 +265,44 @@ def composite_controller(
     def output(time, xstate, u, params):
         xs, us = xstate.tolist(), u.tolist()
         out = evaluate(time, xs, us, params)
-        u_total = out[m:2 * m]
+        u_total = out[m : 2 * m]
         act = (out_mat @ np.asarray(u_total)).tolist() if output_matrix is not None else u_total
-        u2 = xs[n:n + m]
-        return [*act, *out[:m], *u2, *out[2 * m:5 * m], xs[n + m]]
+        u2 = xs[n : n + m]
+        return [*act, *out[:m], *u2, *out[2 * m : 5 * m], xs[n + m]]
 
     def rates(time, xstate, u, params):
         return evaluate(time, xstate.tolist(), u.tolist(), params)[n_out:]
 
     s_names = x_names if m == n else [str(i + 1) for i in range(m)]
     inputs = (
-        x_names + [f"{v}_d" for v in x_names] + [f"{v}_d_dot" for v in x_names]
+        x_names
+        + [f"{v}_d" for v in x_names]
+        + [f"{v}_d_dot" for v in x_names]
         + ([f"{v}_dot" for v in x_names] if sdot == "measured" else [])
     )
     states = (
-        [f"z_{v}" for v in x_names] + [f"u2_{u}" for u in u_names] + ["mu"]
+        [f"z_{v}" for v in x_names]
+        + [f"u2_{u}" for u in u_names]
+        + ["mu"]
         + ([f"w_{v}" for v in s_names] if sdot == "filter" else [])
     )
     outputs = (
-        out_names + [f"u1_{u}" for u in u_names] + [f"u2_{u}" for u in u_names]
-        + [f"s_{v}" for v in s_names] + [f"sdot_{v}" for v in s_names]
-        + [f"I_{v}" for v in s_names] + ["mu"]
+        out_names
+        + [f"u1_{u}" for u in u_names]
+        + [f"u2_{u}" for u in u_names]
+        + [f"s_{v}" for v in s_names]
+        + [f"sdot_{v}" for v in s_names]
+        + [f"I_{v}" for v in s_names]
+        + ["mu"]
     )
     sys = ct.nlsys(
-        rates, output, inputs=inputs, outputs=outputs, states=states, name=name, params=defaults,
+        rates,
+        output,
+        inputs=inputs,
+        outputs=outputs,
+        states=states,
+        name=name,
+        params=defaults,
     )
     sys.law = law
     # The actuator outputs do not depend on the measured acceleration (only
@@ -287,7 +348,17 @@ def wmr_oasmc(
     model_syms = sorted((f.free_symbols | h.free_symbols) - set(x), key=lambda s: s.name)
     nominal = {s: PHYSICAL[s.name].default for s in model_syms}
     return composite_controller(
-        f, h, x, x_names=["v", "psidot"], u_names=["U1", "U2"], nominal=nominal,
-        output_matrix=WMR_ALLOCATION, output_names=["tau_R_cmd", "tau_L_cmd"],
-        tracking=tracking, sdot=sdot, params=params, prefix="oasmc", name=name,
+        f,
+        h,
+        x,
+        x_names=["v", "psidot"],
+        u_names=["U1", "U2"],
+        nominal=nominal,
+        output_matrix=WMR_ALLOCATION,
+        output_names=["tau_R_cmd", "tau_L_cmd"],
+        tracking=tracking,
+        sdot=sdot,
+        params=params,
+        prefix="oasmc",
+        name=name,
     )

@@ -53,10 +53,13 @@ class SortedInterconnectedSystem(ct.InterconnectedSystem):
             return plan
         slices, si, ii, oi = [], 0, 0, 0
         for sys in self.syslist:
-            slices.append((
-                slice(si, si + sys.nstates), slice(ii, ii + sys.ninputs),
-                slice(oi, oi + sys.noutputs),
-            ))
+            slices.append(
+                (
+                    slice(si, si + sys.nstates),
+                    slice(ii, ii + sys.ninputs),
+                    slice(oi, oi + sys.noutputs),
+                )
+            )
             si, ii, oi = si + sys.nstates, ii + sys.ninputs, oi + sys.noutputs
         feed = [has_feedthrough(s) for s in self.syslist]
         n = len(self.syslist)
@@ -72,10 +75,7 @@ class SortedInterconnectedSystem(ct.InterconnectedSystem):
             ft_out.append({start + sys.output_labels.index(lbl) for lbl in labels})
         # Blocks with some state-only outputs are evaluated first too (with the
         # inputs as they are), so that those outputs are known to every block.
-        prologue = [
-            i for i in range(n)
-            if not feed[i] or len(ft_out[i]) < self.syslist[i].noutputs
-        ]
+        prologue = [i for i in range(n) if not feed[i] or len(ft_out[i]) < self.syslist[i].noutputs]
         depends = [set() for _ in range(n)]
         for j, sys in enumerate(self.syslist):
             weak = set(getattr(sys, "weak_inputs", ()))

@@ -15,7 +15,7 @@ divide by nearly zero.
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import control as ct
 
@@ -27,39 +27,77 @@ from wmr_control.parameters import Param, ParamSet
 __all__ = ["KINEMATIC_PARAMS", "kinematic_controller"]
 
 KINEMATIC_INPUTS = (
-    "xr", "yr", "psir", "vr", "vr_dot", "psidot_r", "vr_ddot", "psidot_r_dot",
-    "x", "y", "psi", "v", "psidot",
+    "xr",
+    "yr",
+    "psir",
+    "vr",
+    "vr_dot",
+    "psidot_r",
+    "vr_ddot",
+    "psidot_r_dot",
+    "x",
+    "y",
+    "psi",
+    "v",
+    "psidot",
 )
 KINEMATIC_OUTPUTS = (
-    "q1", "q2", "q3", "v_d", "psidot_d", "v_d_dot", "psidot_d_dot", "s1", "s2", "K1", "K2",
+    "q1",
+    "q2",
+    "q3",
+    "v_d",
+    "psidot_d",
+    "v_d_dot",
+    "psidot_d_dot",
+    "s1",
+    "s2",
+    "K1",
+    "K2",
 )
 
 KINEMATIC_PARAMS = ParamSet(
     "kin",
     [
-        Param("phi", 0.05, "m or rad", "boundary-layer width of sat(s/phi) replacing sgn (Remark 1)"),
+        Param(
+            "phi", 0.05, "m or rad", "boundary-layer width of sat(s/phi) replacing sgn (Remark 1)"
+        ),
         Param("Xi", 0.5, "1/s", "adaptation rate Xi of (21) for K1, K2 (the paper's (70) value)"),
         Param("sigma", 0.8, "m/s or rad/s", "floor and floor rate sigma of (21) for K1, K2"),
-        Param("varsigma", 0.08, "m or rad", "threshold varsigma of (21): K grows while |s| > varsigma"),
-        Param("width", 0.02, "m or rad", "width of sat((|s|-varsigma)/width) replacing sgn in (21)"),
-        Param("band", 0.01, "m/s or rad/s", "band above sigma over which (21)'s floor switch is blended"),
+        Param(
+            "varsigma", 0.08, "m or rad", "threshold varsigma of (21): K grows while |s| > varsigma"
+        ),
+        Param(
+            "width", 0.02, "m or rad", "width of sat((|s|-varsigma)/width) replacing sgn in (21)"
+        ),
+        Param(
+            "band",
+            0.01,
+            "m/s or rad/s",
+            "band above sigma over which (21)'s floor switch is blended",
+        ),
         Param("min_denominator", 1e-3, "-", "smallest |1 + vr q1/(1+(q2 vr)^2)| of (60) accepted"),
         Param(
-            "derivative", "exact", "-", "x_d' for the dynamic loop: exact chain rule, or zero",
-            "choice", ("exact", "none"),
+            "derivative",
+            "exact",
+            "-",
+            "x_d' for the dynamic loop: exact chain rule, or zero",
+            "choice",
+            ("exact", "none"),
         ),
     ],
 )
 
 
-@lru_cache(maxsize=None)
+@cache
 def _kinematic_function():
     law = kinematic_law()
     exprs = list(law["pose_outputs"]) + list(law["pose_gain_rates"])
     return generate("kinematic_asmc", exprs, law["pose_args"])
 
 
-def kinematic_controller(params: dict | None = None, *, name: str = "kinematic") -> ct.NonlinearIOSystem:
+def kinematic_controller(
+    params: dict | None = None, *, name: str = "kinematic"
+) -> ct.NonlinearIOSystem:
     """The kinematic adaptive SMC, with the posture error (47)–(48) in front.
 
     Parameters
@@ -108,7 +146,8 @@ def kinematic_controller(params: dict | None = None, *, name: str = "kinematic")
             raise SimulationError(
                 f"kinematic law (60): denominator 1 + vr q1/(1 + (q2 vr)^2) = {out[9]:.3g} "
                 f"(|.| < kin_min_denominator = {p['min_denominator']:g})",
-                time=float(time), signal="psidot_d",
+                time=float(time),
+                signal="psidot_d",
             )
         if p["derivative"] == "none":
             out[5] = out[6] = 0.0
@@ -123,6 +162,11 @@ def kinematic_controller(params: dict | None = None, *, name: str = "kinematic")
         return evaluate(time, x.tolist(), u.tolist(), params)[10:12]
 
     return ct.nlsys(
-        rates, output, inputs=list(KINEMATIC_INPUTS), outputs=list(KINEMATIC_OUTPUTS),
-        states=["K1", "K2"], name=name, params=defaults,
+        rates,
+        output,
+        inputs=list(KINEMATIC_INPUTS),
+        outputs=list(KINEMATIC_OUTPUTS),
+        states=["K1", "K2"],
+        name=name,
+        params=defaults,
     )

@@ -27,6 +27,10 @@ def cost_integrals(name: str = "metrics") -> ct.NonlinearIOSystem:
         return [float(v) * float(v) for v in u]
 
     return ct.nlsys(
-        rates, None, inputs=list(METRIC_SIGNALS), outputs=list(METRIC_NAMES),
-        states=list(METRIC_NAMES), name=name,
+        rates,
+        None,
+        inputs=list(METRIC_SIGNALS),
+        outputs=list(METRIC_NAMES),
+        states=list(METRIC_NAMES),
+        name=name,
     )

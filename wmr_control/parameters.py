@@ -75,7 +75,12 @@ class Param:
                 )
             return arr
         if self.kind == "odd":
-            if isinstance(value, bool) or not float(value).is_integer() or value < 1 or value % 2 != 1:
+            if (
+                isinstance(value, bool)
+                or not float(value).is_integer()
+                or value < 1
+                or value % 2 != 1
+            ):
                 raise ValueError(f"{key} = {value!r} is invalid: must be an odd positive integer")
             return int(value)
         value = check_scalar(key, value)
@@ -173,7 +178,8 @@ class ParamSet:
                 continue
             if key.startswith(head) and key not in self._by_key:
                 raise ValueError(
-                    f"unknown parameter {key!r}; the {self.prefix!r} block knows {sorted(self._by_key)}"
+                    f"unknown parameter {key!r}; the {self.prefix!r} block knows "
+                    f"{sorted(self._by_key)}"
                 )
             if key in names:
                 raise ValueError(

@@ -19,10 +19,9 @@ Time-varying parts of Section 3.3 are parameters of the block:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from functools import lru_cache
-
 import math
+from dataclasses import dataclass
+from functools import cache
 
 import control as ct
 import numpy as np
@@ -51,7 +50,9 @@ PHYSICAL = {
     "M": Param("M", 6.64, "kg", "total mass MTot, Table 2"),
     "I": Param("I", 0.06363, "kg m^2", "yaw inertia ITot about G, Table 2"),
     "I_w": Param("I_w", 0.0008, "kg m^2", "each wheel's inertia about its axle, Table 2"),
-    "I_wd": Param("I_wd", 0.0004, "kg m^2", "each wheel's inertia about a diameter (variant)", "nonnegative"),
+    "I_wd": Param(
+        "I_wd", 0.0004, "kg m^2", "each wheel's inertia about a diameter (variant)", "nonnegative"
+    ),
     "m_p": Param("m_p", 1.0, "kg", "payload point mass (variant)", "nonnegative"),
     "p_x": Param("p_x", 0.10, "m", "payload position ahead of O (variant)", "real"),
     "p_y": Param("p_y", 0.05, "m", "payload position left of O (variant)", "real"),
@@ -66,16 +67,29 @@ PHYSICAL = {
 MASS_PROPERTIES = ("M", "I", "I_w", "I_wd")
 
 SCENARIO_PARAMS = (
-    Param("uncertainty_time", 5.0, "s", "time from which the mass properties are off, Sec. 3.3", "nonnegative"),
-    Param("uncertainty_scale", 1.25, "-", "factor on M, I, I_w from then on (1.25 = +25 %)", "scale"),
-    Param("friction_time", 8.0, "s", "time from which the friction (68) acts, Sec. 3.3", "nonnegative"),
+    Param(
+        "uncertainty_time",
+        5.0,
+        "s",
+        "time from which the mass properties are off, Sec. 3.3",
+        "nonnegative",
+    ),
+    Param(
+        "uncertainty_scale", 1.25, "-", "factor on M, I, I_w from then on (1.25 = +25 %)", "scale"
+    ),
+    Param(
+        "friction_time", 8.0, "s", "time from which the friction (68) acts, Sec. 3.3", "nonnegative"
+    ),
     Param("friction_FC", 1.5, "N or N m", "Coulomb friction F_C of eq (68)", "nonnegative"),
     Param("friction_B", 0.8, "N s/m or N m s/m", "viscous coefficient B of eq (68)", "nonnegative"),
     Param("friction_v_eps", 1e-3, "m/s", "width of sat(v/v_eps) replacing sgn(v) in (68)"),
     Param(
-        "friction_mode", "wheel_torque", "-",
+        "friction_mode",
+        "wheel_torque",
+        "-",
         "how d1 acts: torque on each wheel (default), force at O, or none",
-        "choice", ("force", "wheel_torque", "none"),
+        "choice",
+        ("force", "wheel_torque", "none"),
     ),
 )
 
@@ -113,7 +127,7 @@ def plant_functions(variant: WMRVariant = WMRVariant()) -> PlantFunctions:
     return _generate_plant(variant)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _generate_plant(variant: WMRVariant) -> PlantFunctions:
     model = wmr_model(variant)
     rates = model.to_plain(model.pose_rates.col_join(model.accelerations))
@@ -177,8 +191,13 @@ def wmr_plant(
         base = [values[n] for n in names]
         off = [v * values["uncertainty_scale"] if s else v for v, s in zip(base, scaled)]
         return (
-            base, off, values["uncertainty_time"], values["friction_time"],
-            values["friction_mode"], values["friction_FC"], values["friction_B"],
+            base,
+            off,
+            values["uncertainty_time"],
+            values["friction_time"],
+            values["friction_mode"],
+            values["friction_FC"],
+            values["friction_B"],
             values["friction_v_eps"],
         )
 
@@ -229,8 +248,13 @@ def wmr_plant(
             return memo[1]
 
     sys = ct.nlsys(
-        rates, outfcn, inputs=list(INPUT_NAMES), outputs=outputs,
-        states=list(STATE_NAMES), name=name, params=defaults,
+        rates,
+        outfcn,
+        inputs=list(INPUT_NAMES),
+        outputs=outputs,
+        states=list(STATE_NAMES),
+        name=name,
+        params=defaults,
     )
     # Only the accelerations depend on the torques (for sorted interconnection).
     sys.feedthrough_outputs = ACCELERATION_NAMES if accelerations else ()

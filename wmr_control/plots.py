@@ -5,12 +5,14 @@ from __future__ import annotations
 from collections.abc import Mapping
 from pathlib import Path
 
-
 __all__ = ["FIGURE_NUMBERS", "scenario_figures"]
 
 #: The paper's figure numbers for each scenario: paths+errors, velocity errors, torques.
 FIGURE_NUMBERS = {"sim1": (6, 7, 8), "sim2": (9, 10, 11)}
-STYLE = {"oasmc": {"color": "tab:blue", "label": "OASMC"}, "asmc": {"color": "tab:red", "label": "ASMC"}}
+STYLE = {
+    "oasmc": {"color": "tab:blue", "label": "OASMC"},
+    "asmc": {"color": "tab:red", "label": "ASMC"},
+}
 
 
 def _style(name: str) -> dict:
@@ -53,9 +55,12 @@ def scenario_figures(results: Mapping, scenario: str, out_dir: str | Path) -> li
     for name, res in results.items():
         st = _style(name)
         for q, ls in (("q1", "-"), ("q2", "--"), ("q3", ":")):
-            axes[1].plot(res.time, res[q], ls, color=st.get("color"), lw=1.0,
-                         label=f"{q} {st['label']}")
-    axes[1].set(xlabel="t (s)", ylabel="q1, q2 (m); q3 (rad)", title=f"Fig. {f_paths}b: posture errors")
+            axes[1].plot(
+                res.time, res[q], ls, color=st.get("color"), lw=1.0, label=f"{q} {st['label']}"
+            )
+    axes[1].set(
+        xlabel="t (s)", ylabel="q1, q2 (m); q3 (rad)", title=f"Fig. {f_paths}b: posture errors"
+    )
     axes[1].legend(fontsize=7, ncol=2)
     written.append(_save(fig, out / f"{scenario}_fig{f_paths}_paths_posture_errors.png"))
 
@@ -64,9 +69,14 @@ def scenario_figures(results: Mapping, scenario: str, out_dir: str | Path) -> li
         st = _style(name)
         axes[0].plot(res.time, res["v_d"] - res["v"], lw=1.0, **st)
         axes[1].plot(res.time, res["psidot_d"] - res["psidot"], lw=1.0, **st)
-    axes[0].set(xlabel="t (s)", ylabel="v_d - v (m/s)", title=f"Fig. {f_vel}a: linear velocity error")
-    axes[1].set(xlabel="t (s)", ylabel="psidot_d - psidot (rad/s)",
-                title=f"Fig. {f_vel}b: angular velocity error")
+    axes[0].set(
+        xlabel="t (s)", ylabel="v_d - v (m/s)", title=f"Fig. {f_vel}a: linear velocity error"
+    )
+    axes[1].set(
+        xlabel="t (s)",
+        ylabel="psidot_d - psidot (rad/s)",
+        title=f"Fig. {f_vel}b: angular velocity error",
+    )
     axes[0].legend()
     written.append(_save(fig, out / f"{scenario}_fig{f_vel}_velocity_errors.png"))
 
@@ -83,18 +93,38 @@ def scenario_figures(results: Mapping, scenario: str, out_dir: str | Path) -> li
     fig, axes = plt.subplots(2, 2, figsize=(11, 6.5))
     for name, res in results.items():
         st = _style(name)
-        axes[0, 0].plot(res.time, res["s1"], lw=1.0, color=st.get("color"), label=f"s1 {st['label']}")
-        axes[0, 0].plot(res.time, res["s2"], "--", lw=1.0, color=st.get("color"), label=f"s2 {st['label']}")
-        axes[0, 1].plot(res.time, res["K1"], lw=1.0, color=st.get("color"), label=f"K1 {st['label']}")
-        axes[0, 1].plot(res.time, res["K2"], "--", lw=1.0, color=st.get("color"), label=f"K2 {st['label']}")
+        axes[0, 0].plot(
+            res.time, res["s1"], lw=1.0, color=st.get("color"), label=f"s1 {st['label']}"
+        )
+        axes[0, 0].plot(
+            res.time, res["s2"], "--", lw=1.0, color=st.get("color"), label=f"s2 {st['label']}"
+        )
+        axes[0, 1].plot(
+            res.time, res["K1"], lw=1.0, color=st.get("color"), label=f"K1 {st['label']}"
+        )
+        axes[0, 1].plot(
+            res.time, res["K2"], "--", lw=1.0, color=st.get("color"), label=f"K2 {st['label']}"
+        )
         for sig, ls in (("s_v", "-"), ("s_psidot", "--")):
             if sig in res.signals:
-                axes[1, 0].plot(res.time, res[sig], ls, lw=1.0, color=st.get("color"),
-                                label=f"{sig} {st['label']}")
+                axes[1, 0].plot(
+                    res.time,
+                    res[sig],
+                    ls,
+                    lw=1.0,
+                    color=st.get("color"),
+                    label=f"{sig} {st['label']}",
+                )
         for gain, ls in (("mu", "-"), ("K_v", "-"), ("K_psidot", "--")):
             if gain in res.signals:
-                axes[1, 1].plot(res.time, res[gain], ls, lw=1.0, color=st.get("color"),
-                                label=f"{gain} {st['label']}")
+                axes[1, 1].plot(
+                    res.time,
+                    res[gain],
+                    ls,
+                    lw=1.0,
+                    color=st.get("color"),
+                    label=f"{gain} {st['label']}",
+                )
     axes[0, 0].set(title="kinematic sliding variables (57)", xlabel="t (s)")
     axes[0, 1].set(title="kinematic adaptive gains (21)", xlabel="t (s)")
     axes[1, 0].set(title="dynamic sliding variables", xlabel="t (s)")

@@ -7,7 +7,7 @@ Both are generated from :mod:`symbolic.reference` and
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from functools import lru_cache
+from functools import cache
 
 import control as ct
 import numpy as np
@@ -38,13 +38,13 @@ __all__ = [
 PATHS = {"sim1": sim1_path, "sim2": sim2_path}
 
 
-@lru_cache(maxsize=None)
+@cache
 def _symbolic_reference(xr: sm.Expr, yr: sm.Expr):
     exprs = reference_expressions(xr, yr)
     return generate("reference", [exprs[k] for k in REFERENCE_SIGNALS], [t])
 
 
-@lru_cache(maxsize=None)
+@cache
 def _formula_function():
     return generate("reference_formulas", reference_formulas(), DERIVATIVE_SYMBOLS)
 
@@ -126,7 +126,7 @@ def reference_generator(
     if not (np.isfinite(min_speed) and min_speed > 0):
         raise ValueError(f"min_speed = {min_speed!r} is invalid: must be > 0 (m/s)")
     scalar, vectorized, label = _path_function(path)
-    grid = np.linspace(0.0, horizon, int(min(200_000, max(2_001, horizon * 1000))) )
+    grid = np.linspace(0.0, horizon, int(min(200_000, max(2_001, horizon * 1000))))
     with np.errstate(all="ignore"):
         speeds = np.asarray(vectorized(grid))[3]
     bad = ~(np.isfinite(speeds) & (speeds >= min_speed))
@@ -142,7 +142,8 @@ def reference_generator(
         if not values[3] >= min_speed:
             raise SimulationError(
                 f"reference speed vr = {values[3]:.3g} m/s below min_speed; heading undefined",
-                time=float(time), signal="vr",
+                time=float(time),
+                signal="vr",
             )
         return values
 
@@ -164,7 +165,11 @@ def reference_generator(
         return [evaluate(time)[5]]
 
     sys = ct.nlsys(
-        rates, output, inputs=0, outputs=list(REFERENCE_SIGNALS), states=["psir_int"],
+        rates,
+        output,
+        inputs=0,
+        outputs=list(REFERENCE_SIGNALS),
+        states=["psir_int"],
         name=name,
     )
     sys.initial_heading = float(scalar(0.0)[2])
@@ -176,7 +181,7 @@ def ref_initial_heading(reference: ct.NonlinearIOSystem) -> float:
     return reference.initial_heading
 
 
-@lru_cache(maxsize=None)
+@cache
 def _posture_function():
     q, args = posture_error()
     return generate("posture_error", q, args)
@@ -201,6 +206,9 @@ def posture_error_block(name: str = "posture_error") -> ct.NonlinearIOSystem:
         return fn(*u.tolist())
 
     return ct.nlsys(
-        None, output, inputs=["xr", "yr", "psir", "x", "y", "psi"],
-        outputs=["q1", "q2", "q3"], name=name,
+        None,
+        output,
+        inputs=["xr", "yr", "psir", "x", "y", "psi"],
+        outputs=["q1", "q2", "q3"],
+        name=name,
     )

@@ -75,7 +75,8 @@ def reproduce(
         results.setdefault(scenario, {})[controller] = res
         metrics.setdefault(scenario, {})[controller] = res.metrics
         settings[f"{scenario}/{controller}"] = _jsonable(res.settings) | {
-            "rhs_calls": res.rhs_calls, "wall_time_s": round(res.wall_time, 3),
+            "rhs_calls": res.rhs_calls,
+            "wall_time_s": round(res.wall_time, 3),
         }
         if progress is not None:
             progress(f"{scenario} {controller}")
@@ -92,8 +93,11 @@ def reproduce(
             "solver_defaults": DEFAULT_SOLVER,
             "paper_table3": PAPER_TABLE3,
             "versions": {
-                "python": platform.python_version(), "control": control.__version__,
-                "numpy": np.__version__, "scipy": scipy.__version__, "sympy": sympy.__version__,
+                "python": platform.python_version(),
+                "control": control.__version__,
+                "numpy": np.__version__,
+                "scipy": scipy.__version__,
+                "sympy": sympy.__version__,
             },
             "figures": figures,
         },
@@ -122,9 +126,7 @@ def _jsonable(value):
 def table3_text(metrics: Mapping) -> str:
     """Table 3 as text: ours, the paper's, and ours / paper for each entry."""
     lines = []
-    header = f"{'quantity':<16}{'unit':<11}" + "".join(
-        f"{s + ' ' + c:>30}" for s, c in RUNS
-    )
+    header = f"{'quantity':<16}{'unit':<11}" + "".join(f"{s + ' ' + c:>30}" for s, c in RUNS)
     lines.append(header)
     lines.append(" " * 27 + "".join(f"{'ours  paper  ratio':>30}" for _ in RUNS))
     for key, unit in zip(METRIC_NAMES, METRIC_UNITS):
@@ -135,10 +137,14 @@ def table3_text(metrics: Mapping) -> str:
             row += f"{ours:>12.4g} {paper:>8.4g} {ours / paper:>7.3g}".rjust(30)
         lines.append(row)
     for scenario in ("sim1", "sim2"):
-        ours = {c: sum(metrics[scenario][c][k] for k in ("int_tauR_sq", "int_tauL_sq"))
-                for c in ("oasmc", "asmc")}
-        paper = {c: sum(PAPER_TABLE3[scenario][c][k] for k in ("int_tauR_sq", "int_tauL_sq"))
-                 for c in ("oasmc", "asmc")}
+        ours = {
+            c: sum(metrics[scenario][c][k] for k in ("int_tauR_sq", "int_tauL_sq"))
+            for c in ("oasmc", "asmc")
+        }
+        paper = {
+            c: sum(PAPER_TABLE3[scenario][c][k] for k in ("int_tauR_sq", "int_tauL_sq"))
+            for c in ("oasmc", "asmc")
+        }
         lines.append(
             f"{scenario}: control effort ASMC / OASMC = {ours['asmc'] / ours['oasmc']:.3g} "
             f"(paper: {paper['asmc'] / paper['oasmc']:.3g})"

@@ -38,11 +38,15 @@ class Scenario:
 
 SCENARIOS = {
     "sim1": Scenario(
-        "sim1", "sim1", (-0.3, -0.1, math.radians(30.0), 1.0, 0.0),
+        "sim1",
+        "sim1",
+        (-0.3, -0.1, math.radians(30.0), 1.0, 0.0),
         description="Simulation I: xr = sin(0.6 t), yr = sin(1.2 t), eq (69)",
     ),
     "sim2": Scenario(
-        "sim2", "sim2", (0.2, -0.1, math.radians(45.0), 0.1, 0.0),
+        "sim2",
+        "sim2",
+        (0.2, -0.1, math.radians(45.0), 0.1, 0.0),
         description="Simulation II: the rippled circle of eq (72)",
     ),
 }
@@ -50,16 +54,36 @@ SCENARIOS = {
 #: Table 3 of the paper: integrals over [0, t_f].
 PAPER_TABLE3 = {
     "sim1": {
-        "oasmc": {"int_q1_sq": 0.0019, "int_q2_sq": 0.131, "int_q3_sq": 0.0254,
-                  "int_tauR_sq": 48.975, "int_tauL_sq": 50.498},
-        "asmc": {"int_q1_sq": 0.0220, "int_q2_sq": 0.014, "int_q3_sq": 0.0272,
-                 "int_tauR_sq": 798.215, "int_tauL_sq": 768.637},
+        "oasmc": {
+            "int_q1_sq": 0.0019,
+            "int_q2_sq": 0.131,
+            "int_q3_sq": 0.0254,
+            "int_tauR_sq": 48.975,
+            "int_tauL_sq": 50.498,
+        },
+        "asmc": {
+            "int_q1_sq": 0.0220,
+            "int_q2_sq": 0.014,
+            "int_q3_sq": 0.0272,
+            "int_tauR_sq": 798.215,
+            "int_tauL_sq": 768.637,
+        },
     },
     "sim2": {
-        "oasmc": {"int_q1_sq": 0.0026, "int_q2_sq": 0.1620, "int_q3_sq": 0.0186,
-                  "int_tauR_sq": 25.201, "int_tauL_sq": 28.975},
-        "asmc": {"int_q1_sq": 0.0025, "int_q2_sq": 0.1885, "int_q3_sq": 0.0242,
-                 "int_tauR_sq": 361.8294, "int_tauL_sq": 339.6624},
+        "oasmc": {
+            "int_q1_sq": 0.0026,
+            "int_q2_sq": 0.1620,
+            "int_q3_sq": 0.0186,
+            "int_tauR_sq": 25.201,
+            "int_tauL_sq": 28.975,
+        },
+        "asmc": {
+            "int_q1_sq": 0.0025,
+            "int_q2_sq": 0.1885,
+            "int_q3_sq": 0.0242,
+            "int_tauR_sq": 361.8294,
+            "int_tauL_sq": 339.6624,
+        },
     },
 }
 

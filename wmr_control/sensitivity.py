@@ -55,22 +55,38 @@ def _nominal_inverse_a() -> list:
 
 VARIANTS = (
     Variant("defaults", "-"),
-    Variant("tracking=sontag", "CLF law for a moving x_d", {"tracking": "sontag"},
-            controllers=("oasmc",)),
+    Variant(
+        "tracking=sontag",
+        "CLF law for a moving x_d",
+        {"tracking": "sontag"},
+        controllers=("oasmc",),
+    ),
     Variant("sdot=filter", "how s' is obtained", {"sdot": "filter"}, controllers=("oasmc",)),
     Variant("xd_dot=0", "how x_d' is obtained", params={"kin_derivative": "none"}),
     Variant("s0=paper", "s(0) of eq (9)", {"s0": "paper"}, controllers=("oasmc",)),
     Variant("a=h^-1", "the matrix a", params={"oasmc_a": None}, controllers=("oasmc",)),
-    Variant("phi x0.2", "boundary-layer widths",
-            params={"kin_phi": 0.01, "oasmc_phi": 0.01, "asmc_phi": 0.01}),
-    Variant("phi x4", "boundary-layer widths",
-            params={"kin_phi": 0.2, "oasmc_phi": 0.2, "asmc_phi": 0.2}),
+    Variant(
+        "phi x0.2",
+        "boundary-layer widths",
+        params={"kin_phi": 0.01, "oasmc_phi": 0.01, "asmc_phi": 0.01},
+    ),
+    Variant(
+        "phi x4",
+        "boundary-layer widths",
+        params={"kin_phi": 0.2, "oasmc_phi": 0.2, "asmc_phi": 0.2},
+    ),
     Variant("gain0=5", "initial adaptive gains", {"gain0": 5.0}),
-    Variant("(21) sgn-like", "sgn vs sat in the adaptive law",
-            params={"kin_width": 1e-3, "oasmc_width": 1e-3, "asmc_width": 1e-3}),
+    Variant(
+        "(21) sgn-like",
+        "sgn vs sat in the adaptive law",
+        params={"kin_width": 1e-3, "oasmc_width": 1e-3, "asmc_width": 1e-3},
+    ),
     Variant("ASMC sgn", "sgn vs sat in the ASMC", {"switching": "sgn"}, controllers=("asmc",)),
-    Variant("friction=force", "friction as force or wheel torque",
-            params={"plant_friction_mode": "force"}),
+    Variant(
+        "friction=force",
+        "friction as force or wheel torque",
+        params={"plant_friction_mode": "force"},
+    ),
     Variant("solver RK45", "solver", {"method": "RK45"}),
     Variant("rtol x0.1", "solver tolerance", {"rtol": 1e-6, "atol": 1e-8}),
     Variant("uncertainty -25%", "sign of the 25% change", params={"plant_uncertainty_scale": 0.75}),
@@ -109,27 +125,39 @@ def sensitivity(
                 base[(scenario, controller)] = metrics
             ref = base.get((scenario, controller))
             change = {k: metrics[k] / ref[k] - 1.0 for k in METRIC_NAMES} if ref else None
-            rows.append({
-                "variant": variant.name, "open_point": variant.open_point,
-                "scenario": scenario, "controller": controller, "metrics": metrics,
-                "change": change, "wall_time_s": res.wall_time, "rhs_calls": res.rhs_calls,
-            })
+            rows.append(
+                {
+                    "variant": variant.name,
+                    "open_point": variant.open_point,
+                    "scenario": scenario,
+                    "controller": controller,
+                    "metrics": metrics,
+                    "change": change,
+                    "wall_time_s": res.wall_time,
+                    "rhs_calls": res.rhs_calls,
+                }
+            )
             if progress is not None:
                 progress(f"{variant.name}: {scenario} {controller}")
     return rows
 
 
-def count_runs(variants: Sequence[Variant] = VARIANTS, scenarios: Sequence[str] = ("sim1", "sim2")) -> int:
+def count_runs(
+    variants: Sequence[Variant] = VARIANTS, scenarios: Sequence[str] = ("sim1", "sim2")
+) -> int:
     """How many simulations :func:`sensitivity` will run."""
-    return sum(
-        1 for v in variants for s, c in RUNS if s in scenarios and c in v.controllers
-    )
+    return sum(1 for v in variants for s, c in RUNS if s in scenarios and c in v.controllers)
 
 
 def sensitivity_text(rows: Sequence[Mapping]) -> str:
     """The sensitivity table: each entry and its change from the defaults."""
-    short = {"int_q1_sq": "q1^2", "int_q2_sq": "q2^2", "int_q3_sq": "q3^2",
-             "int_tauR_sq": "tauR^2", "int_tauL_sq": "tauL^2"}
+    short = {
+        "int_q1_sq": "q1^2",
+        "int_q2_sq": "q2^2",
+        "int_q3_sq": "q3^2",
+        "int_tauR_sq": "tauR^2",
+        "int_tauL_sq": "tauL^2",
+    }
     head = f"{'variant':<22}{'open point':<36}{'run':<12}" + "".join(
         f"{short[k]:>18}" for k in METRIC_NAMES
     )
@@ -139,8 +167,10 @@ def sensitivity_text(rows: Sequence[Mapping]) -> str:
         for k in METRIC_NAMES:
             value = row["metrics"][k]
             change = row["change"]
-            txt = f"{value:.4g}" if not change or row["variant"] == "defaults" else (
-                f"{value:.4g} ({100 * change[k]:+.0f}%)"
+            txt = (
+                f"{value:.4g}"
+                if not change or row["variant"] == "defaults"
+                else (f"{value:.4g} ({100 * change[k]:+.0f}%)")
             )
             cells += f"{txt:>18}"
         lines.append(

@@ -82,7 +82,8 @@ def _check_state(system, times, states, start: int = 0) -> None:
         what = "non-finite" if not np.isfinite(states[row, col]) else "diverging"
         raise SimulationError(
             f"{what} state {states[row, col]!r} (|x| limit {DIVERGENCE_LIMIT:g})",
-            time=float(times[col]), signal=system.state_labels[row],
+            time=float(times[col]),
+            signal=system.state_labels[row],
         )
 
 
@@ -176,8 +177,13 @@ def simulate(
         With the time and the signal, on a singular denominator, a
         non-finite or diverging state, or a solver failure.
     """
-    for key, value, low in (("t_final", t_final, 0.0), ("dt", dt, 0.0), ("rtol", rtol, 0.0),
-                            ("atol", atol, 0.0), ("fixed_step", fixed_step, 0.0)):
+    for key, value, low in (
+        ("t_final", t_final, 0.0),
+        ("dt", dt, 0.0),
+        ("rtol", rtol, 0.0),
+        ("atol", atol, 0.0),
+        ("fixed_step", fixed_step, 0.0),
+    ):
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value > low):
             raise ValueError(f"{key} = {value!r} is invalid: must be a finite number > {low:g}")
     if not (isinstance(max_rhs_calls, int) and max_rhs_calls > 0):
@@ -187,7 +193,9 @@ def simulate(
     params = dict(params or {})
     x0 = np.asarray(x0, dtype=float).reshape(-1)
     if x0.size != system.nstates:
-        raise ValueError(f"x0: expected {system.nstates} states {system.state_labels}, got {x0.size}")
+        raise ValueError(
+            f"x0: expected {system.nstates} states {system.state_labels}, got {x0.size}"
+        )
     _check_state(system, [0.0], x0[:, None])
     breaks = _breaks(system, t_final, params)
     n_out = int(round(t_final / dt))
@@ -202,7 +210,8 @@ def simulate(
                 f"more than max_rhs_calls = {max_rhs_calls} right-hand-side calls: the "
                 f"solver's step has collapsed (a discontinuous law under an adaptive "
                 f"solver?); use method='rk4' with a stated fixed_step",
-                time=float(t), signal=None,
+                time=float(t),
+                signal=None,
             )
         return rhs(t, x, u)
 
@@ -219,13 +228,20 @@ def simulate(
                 seg_states = _rk4(system, ta, tb, x_seg, fixed_step, t_seg)
             else:
                 resp = ct.input_output_response(
-                    system, t_seg, 0, x_seg, params=params, solve_ivp_method=method,
-                    solve_ivp_kwargs={"rtol": rtol, "atol": atol}, return_x=True,
+                    system,
+                    t_seg,
+                    0,
+                    x_seg,
+                    params=params,
+                    solve_ivp_method=method,
+                    solve_ivp_kwargs={"rtol": rtol, "atol": atol},
+                    return_x=True,
                 )
                 if not resp.success:
                     raise SimulationError(
                         f"solver {method} failed: {resp.message}",
-                        time=float(resp.time[-1]) if len(resp.time) else ta, signal=None,
+                        time=float(resp.time[-1]) if len(resp.time) else ta,
+                        signal=None,
                     )
                 seg_states = np.asarray(resp.states).reshape(system.nstates, -1)
             _check_state(system, t_seg, seg_states)
@@ -245,9 +261,16 @@ def simulate(
         outputs[:, i] = system._out(t, x, empty)
     signals = dict(zip(system.output_labels, outputs))
     state_map = dict(zip(system.state_labels, state_all))
-    info = {"t_final": t_final, "dt": dt, "method": method, "rtol": rtol, "atol": atol,
-            "fixed_step": fixed_step if method == "rk4" else None, "params": params,
-            "breaks": breaks}
+    info = {
+        "t_final": t_final,
+        "dt": dt,
+        "method": method,
+        "rtol": rtol,
+        "atol": atol,
+        "fixed_step": fixed_step if method == "rk4" else None,
+        "params": params,
+        "breaks": breaks,
+    }
     info.update(settings or {})
     return SimulationResult(time_all, signals, state_map, info, calls[0], wall)
 
@@ -310,13 +333,35 @@ def run_scenario(
         )
         method = "rk4" if discontinuous else DEFAULT_SOLVER["method"]
     system = closed_loop(
-        sc.path, controller=controller, params=params, tracking=tracking, sdot=sdot,
-        switching=switching, horizon=max(t_final, 1.0),
+        sc.path,
+        controller=controller,
+        params=params,
+        tracking=tracking,
+        sdot=sdot,
+        switching=switching,
+        horizon=max(t_final, 1.0),
     )
     x0 = initial_state(system, sc.plant_state, params, s0=s0, gain0=gain0)
     label = controller if isinstance(controller, str) else controller.name
-    settings = {"scenario": sc.name, "controller": label, "s0": s0, "gain0": gain0,
-                "tracking": tracking,
-                "sdot": sdot, "switching": switching, "plant_state": list(sc.plant_state)}
-    return simulate(system, x0, t_final, params=params, dt=dt, method=method, rtol=rtol,
-                    atol=atol, fixed_step=fixed_step, settings=settings)
+    settings = {
+        "scenario": sc.name,
+        "controller": label,
+        "s0": s0,
+        "gain0": gain0,
+        "tracking": tracking,
+        "sdot": sdot,
+        "switching": switching,
+        "plant_state": list(sc.plant_state),
+    }
+    return simulate(
+        system,
+        x0,
+        t_final,
+        params=params,
+        dt=dt,
+        method=method,
+        rtol=rtol,
+        atol=atol,
+        fixed_step=fixed_step,
+        settings=settings,
+    )
