@@ -244,9 +244,18 @@ def test_friction_mode_none_and_coefficients():
     base = {**TABLE_2, "friction_time": 0.0, "uncertainty_time": 1e3}
     x = [0, 0, 0, 0.5, 0]
     assert wmr_plant({**base, "friction_mode": "none"}).dynamics(1.0, x, [0, 0])[3] == 0.0
-    plant = wmr_plant({**base, "friction_FC": 0.3, "friction_B": 2.0})
+    plant = wmr_plant({**base, "friction_FC": 0.3, "friction_B": 2.0, "friction_mode": "force"})
     m1 = TABLE_2["M"] + 2 * TABLE_2["I_w"] / TABLE_2["r"] ** 2
     assert plant.dynamics(1.0, x, [0, 0])[3] == pytest.approx(-d1(0.5, 0.3, 2.0) / m1, rel=1e-12)
+
+
+def test_default_friction_is_a_torque_on_each_wheel():
+    """The documented default (docs/design.md section 6): d1 in N m on each wheel."""
+    base = {**TABLE_2, "friction_time": 0.0, "uncertainty_time": 1e3}
+    x = [0, 0, 0, 0.5, 0]
+    m1 = TABLE_2["M"] + 2 * TABLE_2["I_w"] / TABLE_2["r"] ** 2
+    expected = -2 * d1(0.5, 1.5, 0.8) / TABLE_2["r"] / m1
+    assert wmr_plant(base).dynamics(1.0, x, [0, 0])[3] == pytest.approx(expected, rel=1e-12)
 
 
 # -- the mass-property uncertainty of Section 3.3 -------------------------------------------------
