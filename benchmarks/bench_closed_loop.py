@@ -6,8 +6,9 @@ with the OASMC and the ASMC:
 - the cost of one closed-loop right-hand-side call with python-control's stock
   ``InterconnectedSystem`` (repeated passes) and with the sorted evaluation of
   ``wmr_control.interconnect`` (the default of ``closed_loop``), and their ratio;
-- one 20 s simulation through ``control.input_output_response`` (RK45,
-  rtol 1e-5, atol 1e-7): median wall time of 5 runs and the RHS calls;
+- one 20 s simulation through ``control.input_output_response`` (the default
+  solver, LSODA, and RK45; rtol 1e-5, atol 1e-7): median wall time of 5 runs
+  and the RHS calls;
 - the whole ``wmr-control reproduce`` (4 runs and the figures) in a fresh process.
 """
 
@@ -34,7 +35,7 @@ def rhs_cost(system, x0, number: int = 3000) -> float:
     return timeit.timeit(lambda: system._rhs(1.0, x0, empty), number=number) / number * 1e6
 
 
-def one_run(system, x0, t_final: float = 20.0):
+def one_run(system, x0, t_final: float = 20.0, method: str = DEFAULT_SOLVER["method"]):
     calls = [0]
     rhs = system._rhs
 
