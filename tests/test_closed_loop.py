@@ -3,20 +3,26 @@
 Fast tests run a few seconds of Simulation I; the full 20 s runs of Section 3.3
 (both scenarios, both controllers) are marked ``slow``.
 
-Measured with the default solver (RK45, rtol 1e-5, atol 1e-7), t_f = 20 s:
+Measured with the defaults (LSODA, rtol 1e-5, atol 1e-7; friction from 8 s as a
+torque on each wheel, +25 % mass properties from 5 s), t_f = 20 s:
 
-=========== ====== ======= ======= ======= ======= ======= =======
-run          |q1|   |q2|    |q3|   int q1² int q2² int q3² int τR² int τL²
-=========== ====== ======= ======= ======= ======= ======= =======
-sim1 OASMC  0.0019 0.0016  0.0115  0.0728  0.0231  0.1004  2.333   2.153
-sim1 ASMC   0.0015 0.0035  0.0029  0.0285  0.0747  0.1486  2.937   2.797
-sim2 OASMC  0.0003 0.174   0.0124  0.0205  0.656   0.279   0.153   0.211
-sim2 ASMC   0.0007 0.075   0.0052  0.0114  0.122   0.394   0.458   0.493
-=========== ====== ======= ======= ======= ======= ======= =======
+=========== ====== ======= ======= ======= ======= ======= ======= =======
+run         |q1|   |q2|    |q3|    int q1² int q2² int q3² int τR² int τL²
+=========== ====== ======= ======= ======= ======= ======= ======= =======
+sim1 OASMC  0.0010 0.0036  0.0143  0.125   0.138   0.175   58.1    57.2
+sim1 ASMC   0.0014 0.0079  0.0054  2.39    2.02    1.24    50.9    49.1
+sim2 OASMC  0.0010 0.141   0.0100  0.0271  0.565   0.278   23.9    23.9
+sim2 ASMC   0.0024 0.290   0.0205  0.191   0.756   0.397   23.1    23.0
+paper OASMC (Sim I / II, Table 3): int τR² 48.975 / 25.201, int τL² 50.498 / 28.975
+paper ASMC  (Sim I / II, Table 3): int τR² 798.2 / 361.8,   int τL² 768.6 / 339.7
+=========== ====== ======= ======= ======= ======= ======= ======= =======
 
-Torque total variation sum|Δτ_R| + sum|Δτ_L| on the 0.01 s grid: sim1 OASMC 40.7,
-ASMC (sat) 49.8; sim2 OASMC 12.7, ASMC 16.1; over 10 s of sim1 OASMC 25.5 and the
-switching ASMC (sgn, rk4 at 1e-3 s) 139.8. Peak torques 3.2-4.0 N m (< 15).
+The friction onset at 8 s stalls the robot (Coulomb torque 1.5 N m per wheel)
+and both controllers lose and then recover the track; the ASMC much more
+(int q1² 19 times the OASMC's in Sim I). Torque total variation sum|Δτ_R| +
+sum|Δτ_L| on the 0.01 s grid: sim1 OASMC 70.3, ASMC (sat) 129.6; sim2 OASMC
+24.1, ASMC 33.1. Over [0, 8] s of sim1: OASMC 22.3, switching ASMC (sgn, rk4 at
+1e-3 s) 91.1. Peak torques 2.0-4.6 N m (< 15, the saturation is never active).
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ import pytest
 
 from wmr_control.closed_loop import CONTROLLERS, closed_loop, initial_state
 from wmr_control.metrics import METRIC_NAMES
-from wmr_control.scenarios import SCENARIOS
+from wmr_control.scenarios import PAPER_TABLE3, SCENARIOS
 from wmr_control.simulate import run_scenario
 
 TAU_MAX = 15.0
@@ -58,8 +64,9 @@ def _gains(res):
 # --------------------------------------------------------------------------- fast
 @pytest.fixture(scope="module")
 def short_run():
-    """Two seconds of Simulation I with the OASMC on a fine output grid."""
-    return run_scenario("sim1", "oasmc", t_final=2.0, dt=0.002)
+    """Two seconds of Simulation I with the OASMC on a fine output grid, solved tightly
+    so that finite differences of the output see the model, not the solver."""
+    return run_scenario("sim1", "oasmc", t_final=2.0, dt=0.002, rtol=1e-9, atol=1e-11)
 
 
 def test_no_slip_constraint_along_the_trajectory(short_run):
@@ -219,47 +226,50 @@ def paper_runs():
 @pytest.mark.slow
 @pytest.mark.parametrize("controller", CONTROLLERS)
 def test_sim1_converges(paper_runs, controller):
-    """Simulation I: over the last 5 s |q1| < 0.01 m, |q2| < 0.02 m, |q3| < 0.05 rad and
-    both sliding variables stay inside the kinematic boundary layer |s| < phi = 0.05.
+    """Simulation I: the robot recovers from the friction onset (8 s) and over the
+    last 2 s both kinematic sliding variables are inside the boundary layer
+    |s| < phi = 0.05 (s1 = q1 itself), |q2| < 0.03 m and |q3| < 0.05 rad.
 
-    Measured maxima on [15, 20] s: OASMC 0.0021, 0.0042, 0.0136; ASMC 0.0018,
-    0.0040, 0.021. The boundary layer is what bounds s1 = q1 and s2 = q3 +
-    atan(q2 vr) once reached (sat = s/phi makes s' = -K s/phi inside); the bounds
-    leave a factor 2-5 of margin for solver and platform differences.
+    Measured maxima on [18, 20] s: OASMC |q1| 0.0030, |q2| 0.0058, |q3| 0.0168,
+    |s2| 0.0139; ASMC 0.0201, 0.0099, 0.0267, 0.0226. Inside the layer sat = s/phi
+    gives s' = -K s/phi, so the layer is what bounds s once reached; the q2, q3
+    bounds leave a factor 2-5 of margin.
     """
     r = paper_runs[("sim1", controller)]
-    late = r.time >= 15.0
-    assert np.abs(r["q1"][late]).max() < 0.01
-    assert np.abs(r["q2"][late]).max() < 0.02
-    assert np.abs(r["q3"][late]).max() < 0.05
+    late = r.time >= 18.0
     assert np.abs(r["s1"][late]).max() < PHI_KIN
     assert np.abs(r["s2"][late]).max() < PHI_KIN
-    # a tenfold reduction at least from |q(0)| = (0.310, 0.063, 0.584)
+    assert np.abs(r["q1"][late]).max() < PHI_KIN
+    assert np.abs(r["q2"][late]).max() < 0.03
+    assert np.abs(r["q3"][late]).max() < 0.05
+    # |q(0)| = (0.310, 0.063, 0.584): q1 and q3 reduced tenfold at least
     q0 = np.abs([r["q1"][0], r["q2"][0], r["q3"][0]])
     np.testing.assert_allclose(q0, [0.310, 0.063, 0.584], atol=1e-3)
-    assert np.all(np.abs([r["q1"][-1], r["q2"][-1], r["q3"][-1]]) < 0.1 * q0)
+    assert abs(r["q1"][-1]) < 0.1 * q0[0] and abs(r["q3"][-1]) < 0.1 * q0[2]
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("controller", CONTROLLERS)
 def test_sim2_converges_slowly_in_q2(paper_runs, controller):
-    """Simulation II: |q1(20)| < 0.01 m, |q3(20)| < 0.05 rad, |s2| < phi, but q2 decays
-    slowly: on s2 = 0, q3 = -atan(q2 vr), so q2' = vr sin q3 - q1 u2 ~ -vr^2 q2 with
-    vr ~ 0.07 m/s: a time constant of about 1/vr^2 ~ 200 s. Hence |q2(20)| < 0.2 m
-    (measured 0.174 OASMC, 0.075 ASMC), |q2| non-increasing on [5, 20] s, and its
-    logarithmic decay rate within [0.5, 1.2] vr^2 (measured 0.90 and 0.74 vr^2; the
-    q1 u2 term slows it)."""
+    """Simulation II: q2 decays slowly. On s2 = 0, q3 = -atan(q2 vr), so
+    q2' = vr sin q3 - q1 u2 ~ -vr^2 q2 with vr ~ 0.07 m/s: a time constant of
+    about 1/vr^2 ~ 200 s. Before the friction onset (on [2, 7.9] s) |q2| is
+    non-increasing and its logarithmic decay rate is within [0.7, 1.3] vr^2
+    (measured 0.90 OASMC, 1.00 ASMC). The friction then stalls the slow robot
+    and q2 moves again; at 20 s |q1| < 0.01 m, |q3| < 0.05 rad, |s2| < phi and
+    |q2| < 0.35 m (measured 0.141 OASMC, 0.290 ASMC)."""
     r = paper_runs[("sim2", controller)]
+    window = (r.time >= 2.0) & (r.time <= 7.9)
+    q2 = np.abs(r["q2"][window])
+    assert np.all(np.diff(q2) <= 1e-6)
+    span = r.time[window][-1] - r.time[window][0]
+    rate = math.log(q2[0] / q2[-1]) / span
+    vr_sq = float(np.mean(r["vr"][window] ** 2))
+    assert 0.7 * vr_sq < rate < 1.3 * vr_sq
     assert abs(r["q1"][-1]) < 0.01
     assert abs(r["q3"][-1]) < 0.05
     assert abs(r["s2"][-1]) < PHI_KIN
-    assert abs(r["q2"][-1]) < 0.2
-    after = r.time >= 5.0
-    q2 = np.abs(r["q2"][after])
-    assert np.all(np.diff(q2) <= 1e-6)
-    rate = math.log(q2[0] / q2[-1]) / (r.time[-1] - 5.0)
-    vr_sq = float(np.mean(r["vr"][after] ** 2))
-    assert 0.5 * vr_sq < rate < 1.2 * vr_sq
+    assert abs(r["q2"][-1]) < 0.35
     # q3 is slaved to q2 on the surface: q3 = -atan(q2 vr) up to the layer
     np.testing.assert_allclose(r["q3"][-1], -math.atan(r["q2"][-1] * r["vr"][-1]), atol=PHI_KIN)
 
@@ -267,9 +277,9 @@ def test_sim2_converges_slowly_in_q2(paper_runs, controller):
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["sim1", "sim2"])
 def test_torques_within_limits_and_smooth(paper_runs, scenario):
-    """|tau| <= 15 N m everywhere; the OASMC torque's total variation is bounded
-    (measured 40.7 sim1, 12.7 sim2) and no larger than the ASMC's (49.8, 16.1)."""
-    bound = {"sim1": 60.0, "sim2": 20.0}[scenario]
+    """|tau| <= 15 N m everywhere, gains >= sigma; the OASMC torque's total variation
+    is bounded (measured 70.3 sim1, 24.1 sim2) and below the ASMC's (129.6, 33.1)."""
+    bound = {"sim1": 100.0, "sim2": 40.0}[scenario]
     for c in CONTROLLERS:
         r = paper_runs[(scenario, c)]
         assert np.abs(r["tau_R"]).max() <= TAU_MAX and np.abs(r["tau_L"]).max() <= TAU_MAX
@@ -283,31 +293,43 @@ def test_torques_within_limits_and_smooth(paper_runs, scenario):
 
 @pytest.mark.slow
 def test_table3_ordering(paper_runs):
-    """The ordering the defaults give (all four runs, see the module doc for values):
-    the OASMC needs less torque (int tau_R^2, int tau_L^2) and has a smaller heading
-    error (int q3^2) in both simulations; the ASMC has the smaller int q1^2 in both.
-    The paper reports the OASMC lower in torque by ~16x (Sim I) and ~13x (Sim II);
-    here the gap is 1.2-1.3x (Sim I) and 2.3-3x (Sim II)."""
+    """The ordering the defaults give (values in the module doc): the OASMC has the
+    smaller error integrals int q1^2, q2^2, q3^2 in both simulations, for torque
+    integrals within 25 % of the ASMC's (the ASMC's are 12-14 % lower in Sim I,
+    3-4 % in Sim II). The OASMC's torque integrals are within 25 % of the paper's
+    Table 3; the paper's headline, the ASMC needing ~16 times more torque, is not
+    reproduced (our ASMC: 50.9 and 23.1 against the paper's 798 and 362)."""
     for sc in ("sim1", "sim2"):
         o, a = paper_runs[(sc, "oasmc")].metrics, paper_runs[(sc, "asmc")].metrics
         print(sc, "oasmc", {k: round(v, 5) for k, v in o.items()})
         print(sc, "asmc ", {k: round(v, 5) for k, v in a.items()})
         assert set(o) == set(METRIC_NAMES)
-        assert o["int_tauR_sq"] < a["int_tauR_sq"]
-        assert o["int_tauL_sq"] < a["int_tauL_sq"]
-        assert o["int_q3_sq"] < a["int_q3_sq"]
-        assert a["int_q1_sq"] < o["int_q1_sq"]
+        for k in ("int_q1_sq", "int_q2_sq", "int_q3_sq"):
+            assert o[k] < a[k], k
+        for k in ("int_tauR_sq", "int_tauL_sq"):
+            assert 0.8 < o[k] / a[k] < 1.25, k
+            assert o[k] == pytest.approx(PAPER_TABLE3[sc]["oasmc"][k], rel=0.25), k
         assert all(v > 0 for v in (*o.values(), *a.values()))
 
 
 @pytest.mark.slow
 def test_oasmc_smoother_than_switching_asmc():
-    """Over 10 s of Simulation I the OASMC torque's total variation (25.5 measured) is
-    well below that of the ASMC with a true sgn (139.8, rk4 on 1e-3 s), < 0.3 times."""
+    """Before the friction onset (on [0, 8] s of Simulation I) the OASMC torque's total
+    variation (22.3 measured) is well below that of the ASMC with a true sgn (91.1,
+    rk4 on 1e-3 s): < 0.3 times. Over the whole 10 s (51.1 vs 110.5) < 0.6 times:
+    from 8 s the OASMC's recovery from the stall moves its torque more (28.8 against
+    19.5 on [8, 10] s)."""
     oasmc = run_scenario("sim1", "oasmc", t_final=10.0)
     sgn = run_scenario("sim1", "asmc", switching="sgn", t_final=10.0)
     assert sgn.settings["method"] == "rk4" and sgn.settings["fixed_step"] == 1e-3
-    assert _tv(oasmc) < 0.3 * _tv(sgn)
+    np.testing.assert_allclose(sgn.time, oasmc.time)
+    before = oasmc.time <= 8.0
+
+    def tv(res, mask):
+        return sum(float(np.abs(np.diff(res[k][mask])).sum()) for k in ("tau_R", "tau_L"))
+
+    assert tv(oasmc, before) < 0.3 * tv(sgn, before)
+    assert _tv(oasmc) < 0.6 * _tv(sgn)
     assert np.abs(sgn["tau_R"]).max() <= TAU_MAX
 
 
@@ -315,7 +337,8 @@ def test_oasmc_smoother_than_switching_asmc():
 @pytest.mark.parametrize("scenario", ["sim1", "sim2"])
 @pytest.mark.parametrize("controller", CONTROLLERS)
 def test_table3_converged_in_rtol(scenario, controller):
-    """rtol 1e-5 -> 1e-6 (atol 1e-7 -> 1e-8) changes every Table 3 entry by < 1 %."""
+    """rtol 1e-5 -> 1e-6 (atol 1e-7 -> 1e-8) changes every Table 3 entry by < 1 %
+    (measured < 1e-4)."""
     coarse = run_scenario(scenario, controller, rtol=1e-5, atol=1e-7)
     fine = run_scenario(scenario, controller, rtol=1e-6, atol=1e-8)
     assert fine.rhs_calls > coarse.rhs_calls  # the tolerance really was applied

@@ -12,7 +12,7 @@ from wmr_control.closed_loop import closed_loop, initial_state
 from wmr_control.errors import SimulationError
 from wmr_control.metrics import METRIC_NAMES
 from wmr_control.scenarios import PAPER_TABLE3, SCENARIOS, get_scenario
-from wmr_control.simulate import SimulationResult, run_scenario, simulate
+from wmr_control.simulate import DEFAULT_SOLVER, SimulationResult, run_scenario, simulate
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +43,7 @@ def _nan_after(t_bad=0.5):
 
 
 # --------------------------------------------------------------------------- failures
-@pytest.mark.parametrize("method", ["RK45", "rk4"])
+@pytest.mark.parametrize("method", ["RK45", "LSODA", "rk4"])
 def test_diverging_state_is_reported_with_time_and_signal(method):
     sys = _growth(10.0)
     with pytest.raises(SimulationError, match=r"diverging.*signal 'growth_x'") as err:
@@ -69,8 +69,16 @@ def test_nan_state_is_reported():
 )
 def test_solver_failure_is_a_simulation_error():
     with pytest.raises(SimulationError, match="RK45") as err:
-        simulate(_nan_after(0.5), [0.0], 1.0)
+        simulate(_nan_after(0.5), [0.0], 1.0, method="RK45")
     assert err.value.time == pytest.approx(0.5, abs=0.01)
+
+
+def test_nan_with_the_default_solver_is_a_simulation_error():
+    """LSODA integrates past the output times, so the NaN reaches the interpolated
+    states (reported at an output time up to one LSODA step before 0.5 s)."""
+    with pytest.raises(SimulationError, match="non-finite") as err:
+        simulate(_nan_after(0.5), [0.0], 1.0)
+    assert err.value.signal == "bad_xs" and 0.0 < err.value.time <= 0.5
 
 
 def test_non_finite_or_huge_x0_is_refused(loop):
@@ -196,7 +204,7 @@ def test_result_structure():
         "sim1",
         "oasmc",
         "zero",
-        "RK45",
+        DEFAULT_SOLVER["method"],
     )
     assert s["breaks"] == [0.0, 0.5]
     # the settings reproduce the run
@@ -258,7 +266,7 @@ def test_switching_laws_default_to_rk4():
     r = run_scenario("sim1", "oasmc", tracking="sontag", t_final=0.2)
     assert r.settings["method"] == "rk4"
     r = run_scenario("sim1", "oasmc", t_final=0.2)
-    assert r.settings["method"] == "RK45" and r.settings["fixed_step"] is None
+    assert r.settings["method"] == DEFAULT_SOLVER["method"] and r.settings["fixed_step"] is None
 
 
 def test_rhs_budget_stops_a_run(loop):
