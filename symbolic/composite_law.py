@@ -205,6 +205,7 @@ def composite_law(
         "rates": rates,
         "sizes": (n, m),
         "u1": u1,
+        "h": h,
         "V": V,
         "LfV": LfV,
         "LhV": LhV,

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import sympy as sm
 
-__all__ = ["Sat", "SatSlope", "sat", "sig", "abs_pow"]
+__all__ = ["Sat", "SatSlope", "SmoothSat", "SmoothSatSlope", "sat", "smooth_sat", "sig", "abs_pow"]
 
 
 class SatSlope(sm.Function):
@@ -71,6 +71,72 @@ class Sat(sm.Function):
         return f"numpy.clip({z}, -1.0, 1.0)"
 
     _lambdacode = _pythoncode
+
+
+class SmoothSatSlope(sm.Function):
+    """Derivative of :class:`SmoothSat`: ``1.5 (1 - z^2)`` inside, 0 outside."""
+
+    nargs = 1
+    is_real = True
+
+    @classmethod
+    def eval(cls, z):
+        if z.is_Number:
+            return sm.Rational(3, 2) * (1 - z**2) if abs(z) < 1 else sm.S.Zero
+        return None
+
+    def fdiff(self, argindex=1):
+        z = self.args[0]
+        return sm.Piecewise((-3 * z, sm.Abs(z) < 1), (0, True))
+
+    def _pythoncode(self, printer):
+        z = printer._print(self.args[0])
+        return f"(1.5 * (1.0 - ({z})**2) if abs({z}) < 1.0 else 0.0)"
+
+    def _numpycode(self, printer):
+        z = printer._print(self.args[0])
+        return f"numpy.where(numpy.abs({z}) < 1.0, 1.5 * (1.0 - ({z})**2), 0.0)"
+
+    _lambdacode = _pythoncode
+
+
+class SmoothSat(sm.Function):
+    """Saturation with a continuous slope: ``z (3 - z^2) / 2`` inside ``|z| < 1``.
+
+    Equal to ``sat`` outside the boundary layer and odd, with slope 1.5 at 0
+    falling to 0 at ``|z| = 1``: its derivative has no jump, so a law that
+    is differentiated (the kinematic law, for the exact ``x_d'``) stays
+    continuous when a sliding variable enters the layer.
+    """
+
+    nargs = 1
+    is_real = True
+
+    @classmethod
+    def eval(cls, z):
+        if z.is_Number:
+            return z * (3 - z**2) / 2 if abs(z) < 1 else sm.sign(z)
+        if z.could_extract_minus_sign():
+            return -cls(-z)
+        return None
+
+    def fdiff(self, argindex=1):
+        return SmoothSatSlope(self.args[0])
+
+    def _pythoncode(self, printer):
+        z = printer._print(self.args[0])
+        return f"(0.5 * ({z}) * (3.0 - ({z})**2) if abs({z}) < 1.0 else (1.0 if {z} > 0 else -1.0))"
+
+    def _numpycode(self, printer):
+        z = printer._print(self.args[0])
+        return f"numpy.where(numpy.abs({z}) < 1.0, 0.5 * ({z}) * (3.0 - ({z})**2), numpy.sign({z}))"
+
+    _lambdacode = _pythoncode
+
+
+def smooth_sat(x: sm.Expr, width: sm.Expr = sm.S.One) -> sm.Expr:
+    """C1 saturation of ``x / width`` (:class:`SmoothSat`)."""
+    return SmoothSat(x / width)
 
 
 def sat(x: sm.Expr, width: sm.Expr = sm.S.One) -> sm.Expr:

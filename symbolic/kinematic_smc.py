@@ -6,8 +6,8 @@ Posture error of O in the robot frame (Kanayama form), eqs (47)–(48)::
     q2 = -sin(psi)(xr - x) + cos(psi)(yr - y)
     q3 = psir - psi, wrapped to (-pi, pi]
 
-Sliding surfaces (57) and the control (59)–(60), ``sgn`` replaced by
-``sat(s / phi)`` (Remark 1)::
+Sliding surfaces (57) and the control (59)–(60), ``sgn`` replaced by a
+saturation of width ``phi`` (Remark 1; by default the C1 one)::
 
     s1 = q1,  s2 = q3 + atan(q2 vr)
     u2 = [psidot_r + q2 vr'/D + vr^2 sin(q3)/D + K2 sat(s2/phi)] / (1 + vr q1 / D)
@@ -25,7 +25,7 @@ from functools import cache
 import sympy as sm
 
 from symbolic.adaptive import adaptive_gain_rate
-from symbolic.functions import sat
+from symbolic.functions import sat, smooth_sat
 
 __all__ = ["posture_error", "kinematic_law", "error_dynamics"]
 
@@ -54,9 +54,21 @@ def error_dynamics(q, vr, psidot_r, v, psidot) -> sm.Matrix:
     )
 
 
+SATURATIONS = {"smooth": smooth_sat, "linear": sat}
+
+
 @cache
-def kinematic_law() -> dict:
+def kinematic_law(saturation: str = "smooth") -> dict:
     """The kinematic ASMC (57)–(60), its adaptive gains (21) and ``x_d'``.
+
+    Parameters
+    ----------
+    saturation : {"smooth", "linear"}
+        The function that replaces ``sgn`` (Remark 1): the C1 saturation
+        :func:`symbolic.functions.smooth_sat` (default: its slope is
+        continuous, so the exact ``x_d'`` — and the torque, through the
+        dynamic controller's feedforward — does not jump when ``s`` enters
+        the boundary layer), or the plain ``sat``.
 
     Returns
     -------
@@ -72,6 +84,11 @@ def kinematic_law() -> dict:
         ``lyapunov_rate`` : Expr — ``V'`` of (62) along (54)–(56) with the
         robot following ``(v_d, psidot_d)`` exactly (for eq (63)).
     """
+    if saturation not in SATURATIONS:
+        raise ValueError(
+            f"saturation = {saturation!r} is invalid: allowed values are {tuple(SATURATIONS)}"
+        )
+    switch = SATURATIONS[saturation]
     q1, q2, q3 = sm.symbols("q1 q2 q3", real=True)
     vr, vr_dot, psidot_r, vr_ddot, psidot_r_dot = sm.symbols(
         "vr vr_dot psidot_r vr_ddot psidot_r_dot", real=True
@@ -86,8 +103,8 @@ def kinematic_law() -> dict:
     s1 = q1
     s2 = q3 + sm.atan(q2 * vr)
     denominator = 1 + vr * q1 / d
-    u2 = (psidot_r + q2 * vr_dot / d + vr**2 * sm.sin(q3) / d + k2 * sat(s2, phi)) / denominator
-    u1 = q2 * u2 + vr * sm.cos(q3) + k1 * sat(s1, phi)
+    u2 = (psidot_r + q2 * vr_dot / d + vr**2 * sm.sin(q3) / d + k2 * switch(s2, phi)) / denominator
+    u1 = q2 * u2 + vr * sm.cos(q3) + k1 * switch(s1, phi)
 
     gain_rates = sm.Matrix(
         [

@@ -107,6 +107,21 @@ def _generated_law(f, h, x, lyapunov, tracking, sdot, name):
     return law, generate(f"{name}_law", exprs, law["args"])
 
 
+def _check_invertible(law, values: Mapping, prefix: str, nominal_prefix: str, x) -> None:
+    """Refuse an ``a`` with ``a h`` singular where ``h`` does not depend on ``x``."""
+    n, m = law["sizes"]
+    h_syms = {s_: values[f"{nominal_prefix}_{s_.name}"] for s_ in law["symbols"]["model"]}
+    mat = (sm.Matrix(np.asarray(values[f"{prefix}_a"])) * law["h"]).xreplace(h_syms)
+    if mat.free_symbols - set(x):
+        return  # depends on the state: checked at run time
+    det = float(mat.det())
+    if not abs(det) > 1e-12:
+        raise ValueError(
+            f"{prefix}_a = {np.asarray(values[f'{prefix}_a']).tolist()} is invalid: a h is "
+            f"singular (det = {det:.3g}); eq (20) needs a h invertible"
+        )
+
+
 def composite_controller(
     f,
     h,
@@ -212,6 +227,7 @@ def composite_controller(
     }
     defaults = {**design.defaults(params), **model_params.defaults(nominal_overrides)}
     _check_design(prefix, design.resolver()(defaults))
+    _check_invertible(law, defaults, prefix, nominal_prefix, x)
 
     fn = generated.scalar
     n_out = 5 * m + 1
@@ -252,7 +268,14 @@ def composite_controller(
         key = (*xs, *us)
         if key == memo[0] and params is memo[2]:
             return memo[1]
-        out = fn(*us, *xs, *tail(params))
+        try:
+            out = fn(*us, *xs, *tail(params))
+        except ZeroDivisionError:
+            raise SimulationError(
+                f"{name}: division by zero in the composite law ({prefix}_a h(x) singular?)",
+                time=float(time),
+                signal=f"u2 of {name}",
+            ) from None
         if not abs(out[5 * m]) > 1e-12:
             raise SimulationError(
                 f"{name}: a h(x) is singular (det = {out[5 * m]:.3g}); eq (20) needs it invertible",

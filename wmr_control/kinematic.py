@@ -84,13 +84,21 @@ KINEMATIC_PARAMS = ParamSet(
             "choice",
             ("exact", "none"),
         ),
+        Param(
+            "saturation",
+            "smooth",
+            "-",
+            "sgn replaced by the C1 saturation (continuous x_d') or the plain sat",
+            "choice",
+            ("smooth", "linear"),
+        ),
     ],
 )
 
 
 @cache
-def _kinematic_function():
-    law = kinematic_law()
+def _kinematic_function(saturation: str = "smooth"):
+    law = kinematic_law(saturation)
     exprs = list(law["pose_outputs"]) + list(law["pose_gain_rates"])
     return generate("kinematic_asmc", exprs, law["pose_args"])
 
@@ -130,7 +138,6 @@ def kinematic_controller(
     [1.2, 0.3]
     """
     defaults = KINEMATIC_PARAMS.defaults(params)
-    fn = _kinematic_function().scalar
     resolve = KINEMATIC_PARAMS.resolver()
     memo: list = [None, None, None]
 
@@ -139,9 +146,26 @@ def kinematic_controller(
         if key == memo[0] and params is memo[2]:
             return memo[1]
         p = resolve(params)
-        out = fn(
-            *u, x[0], x[1], p["phi"], p["Xi"], p["sigma"], p["varsigma"], p["width"], p["band"]
-        )
+        fn = _kinematic_function(p["saturation"]).scalar
+        try:
+            out = fn(
+                *u,
+                x[0],
+                x[1],
+                p["phi"],
+                p["Xi"],
+                p["sigma"],
+                p["varsigma"],
+                p["width"],
+                p["band"],
+            )
+        except ZeroDivisionError:
+            raise SimulationError(
+                "kinematic law (60): division by zero (denominator 1 + vr q1/(1 + (q2 vr)^2) "
+                "= 0, or vr = 0)",
+                time=float(time),
+                signal="psidot_d",
+            ) from None
         if not abs(out[9]) >= p["min_denominator"]:
             raise SimulationError(
                 f"kinematic law (60): denominator 1 + vr q1/(1 + (q2 vr)^2) = {out[9]:.3g} "

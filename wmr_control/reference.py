@@ -84,6 +84,39 @@ def _path_function(path) -> tuple[Callable, Callable, str]:
     )
 
 
+def _speed(scalar, time: float) -> float:
+    try:
+        return float(scalar(float(time))[3])
+    except ZeroDivisionError:  # psidot_r divides by the speed squared
+        return 0.0
+
+
+def _slowest_point(scalar, grid, speeds, min_speed):
+    """The first time the speed falls below ``min_speed``, or ``(None, None)``.
+
+    The grid's samples are checked, then every local minimum of the sampled
+    speed is refined (bounded Brent search), so a zero between two samples
+    is not missed.
+    """
+    from scipy.optimize import minimize_scalar
+
+    bad = ~(np.isfinite(speeds) & (speeds >= min_speed))
+    if bad.any():
+        i = int(np.argmax(bad))
+        return float(grid[i]), float(speeds[i])
+    interior = np.flatnonzero((speeds[1:-1] <= speeds[:-2]) & (speeds[1:-1] <= speeds[2:])) + 1
+    for i in interior:
+        res = minimize_scalar(
+            lambda tt: _speed(scalar, tt),
+            bounds=(grid[i - 1], grid[i + 1]),
+            method="bounded",
+            options={"xatol": 1e-12},
+        )
+        if res.fun < min_speed:
+            return float(res.x), float(res.fun)
+    return None, None
+
+
 def reference_generator(
     path="sim1",
     *,
@@ -129,16 +162,18 @@ def reference_generator(
     grid = np.linspace(0.0, horizon, int(min(200_000, max(2_001, horizon * 1000))))
     with np.errstate(all="ignore"):
         speeds = np.asarray(vectorized(grid))[3]
-    bad = ~(np.isfinite(speeds) & (speeds >= min_speed))
-    if bad.any():
-        t_bad = float(grid[np.argmax(bad)])
+    t_bad, v_bad = _slowest_point(scalar, grid, speeds, min_speed)
+    if t_bad is not None:
         raise ValueError(
-            f"path {label}: the reference speed vanishes (vr = {speeds[np.argmax(bad)]:.3g} m/s "
+            f"path {label}: the reference speed vanishes (vr = {v_bad:.3g} m/s "
             f"< min_speed = {min_speed:g}) at t = {t_bad:.4f} s, where the heading is undefined"
         )
 
     def evaluate(time: float) -> list:
-        values = scalar(float(time))
+        try:
+            values = scalar(float(time))
+        except ZeroDivisionError:
+            values = [0.0] * 8
         if not values[3] >= min_speed:
             raise SimulationError(
                 f"reference speed vr = {values[3]:.3g} m/s below min_speed; heading undefined",

@@ -75,6 +75,11 @@ VARIANTS = (
         "boundary-layer widths",
         params={"kin_phi": 0.2, "oasmc_phi": 0.2, "asmc_phi": 0.2},
     ),
+    Variant(
+        "kinematic sat linear",
+        "sgn vs sat in the kinematic law",
+        params={"kin_saturation": "linear"},
+    ),
     Variant("gain0=5", "initial adaptive gains", {"gain0": 5.0}),
     Variant(
         "(21) sgn-like",

@@ -236,6 +236,7 @@ def simulate(
                     solve_ivp_method=method,
                     solve_ivp_kwargs={"rtol": rtol, "atol": atol},
                     return_x=True,
+                    ignore_errors=True,
                 )
                 if not resp.success:
                     raise SimulationError(
@@ -326,6 +327,8 @@ def run_scenario(
     """
     sc = get_scenario(scenario)
     t_final = sc.t_final if t_final is None else t_final
+    if not (isinstance(t_final, (int, float)) and math.isfinite(t_final) and t_final > 0):
+        raise ValueError(f"t_final = {t_final!r} is invalid: must be a finite number > 0")
     params = {**sc.params, **dict(params or {})}
     if method is None:
         discontinuous = (controller == "asmc" and switching == "sgn") or (
