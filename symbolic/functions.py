@@ -19,88 +19,84 @@ import sympy as sm
 __all__ = ["Sat", "SatSlope", "SmoothSat", "SmoothSatSlope", "sat", "smooth_sat", "sig", "abs_pow"]
 
 
-class SatSlope(sm.Function):
-    """Derivative of :class:`Sat`: 1 inside ``|z| < 1``, 0 outside."""
+class _Unary(sm.Function):
+    """A real function of one argument printed from two templates.
+
+    Subclasses give ``python`` (for ``math`` on floats) and ``numpy`` code
+    templates in ``{z}``, and their values at numbers (:meth:`at`).
+    """
 
     nargs = 1
     is_real = True
+    python = numpy = ""
+    odd = False
+
+    @classmethod
+    def at(cls, z):  # pragma: no cover - every subclass defines it
+        raise NotImplementedError
 
     @classmethod
     def eval(cls, z):
         if z.is_Number:
-            return sm.S.One if abs(z) < 1 else sm.S.Zero
+            return cls.at(z)
+        if cls.odd and z.could_extract_minus_sign():
+            return -cls(-z)
         return None
+
+    def _pythoncode(self, printer):
+        return self.python.format(z=printer._print(self.args[0]))
+
+    def _numpycode(self, printer):
+        return self.numpy.format(z=printer._print(self.args[0]))
+
+    _lambdacode = _pythoncode
+
+
+class SatSlope(_Unary):
+    """Derivative of :class:`Sat`: 1 inside ``|z| < 1``, 0 outside."""
+
+    python = "(1.0 if abs({z}) < 1.0 else 0.0)"
+    numpy = "numpy.where(numpy.abs({z}) < 1.0, 1.0, 0.0)"
+
+    @classmethod
+    def at(cls, z):
+        return sm.S.One if abs(z) < 1 else sm.S.Zero
 
     def fdiff(self, argindex=1):
         return sm.S.Zero
 
-    def _pythoncode(self, printer):
-        z = printer._print(self.args[0])
-        return f"(1.0 if abs({z}) < 1.0 else 0.0)"
 
-    def _numpycode(self, printer):
-        z = printer._print(self.args[0])
-        return f"numpy.where(numpy.abs({z}) < 1.0, 1.0, 0.0)"
-
-    _lambdacode = _pythoncode
-
-
-class Sat(sm.Function):
+class Sat(_Unary):
     """Unit saturation ``min(1, max(-1, z))``."""
 
-    nargs = 1
-    is_real = True
+    python = "min(1.0, max(-1.0, {z}))"
+    numpy = "numpy.clip({z}, -1.0, 1.0)"
+    odd = True
 
     @classmethod
-    def eval(cls, z):
-        if z.is_Number:
-            return sm.Max(-1, sm.Min(1, z))
-        if z.could_extract_minus_sign():
-            return -cls(-z)
-        return None
+    def at(cls, z):
+        return sm.Max(-1, sm.Min(1, z))
 
     def fdiff(self, argindex=1):
         return SatSlope(self.args[0])
 
-    def _pythoncode(self, printer):
-        z = printer._print(self.args[0])
-        return f"min(1.0, max(-1.0, {z}))"
 
-    def _numpycode(self, printer):
-        z = printer._print(self.args[0])
-        return f"numpy.clip({z}, -1.0, 1.0)"
-
-    _lambdacode = _pythoncode
-
-
-class SmoothSatSlope(sm.Function):
+class SmoothSatSlope(_Unary):
     """Derivative of :class:`SmoothSat`: ``1.5 (1 - z^2)`` inside, 0 outside."""
 
-    nargs = 1
-    is_real = True
+    python = "(1.5 * (1.0 - ({z})**2) if abs({z}) < 1.0 else 0.0)"
+    numpy = "numpy.where(numpy.abs({z}) < 1.0, 1.5 * (1.0 - ({z})**2), 0.0)"
 
     @classmethod
-    def eval(cls, z):
-        if z.is_Number:
-            return sm.Rational(3, 2) * (1 - z**2) if abs(z) < 1 else sm.S.Zero
-        return None
+    def at(cls, z):
+        return sm.Rational(3, 2) * (1 - z**2) if abs(z) < 1 else sm.S.Zero
 
     def fdiff(self, argindex=1):
         z = self.args[0]
         return sm.Piecewise((-3 * z, sm.Abs(z) < 1), (0, True))
 
-    def _pythoncode(self, printer):
-        z = printer._print(self.args[0])
-        return f"(1.5 * (1.0 - ({z})**2) if abs({z}) < 1.0 else 0.0)"
 
-    def _numpycode(self, printer):
-        z = printer._print(self.args[0])
-        return f"numpy.where(numpy.abs({z}) < 1.0, 1.5 * (1.0 - ({z})**2), 0.0)"
-
-    _lambdacode = _pythoncode
-
-
-class SmoothSat(sm.Function):
+class SmoothSat(_Unary):
     """Saturation with a continuous slope: ``z (3 - z^2) / 2`` inside ``|z| < 1``.
 
     Equal to ``sat`` outside the boundary layer and odd, with slope 1.5 at 0
@@ -109,29 +105,16 @@ class SmoothSat(sm.Function):
     continuous when a sliding variable enters the layer.
     """
 
-    nargs = 1
-    is_real = True
+    python = "(0.5 * ({z}) * (3.0 - ({z})**2) if abs({z}) < 1.0 else (1.0 if {z} > 0 else -1.0))"
+    numpy = "numpy.where(numpy.abs({z}) < 1.0, 0.5 * ({z}) * (3.0 - ({z})**2), numpy.sign({z}))"
+    odd = True
 
     @classmethod
-    def eval(cls, z):
-        if z.is_Number:
-            return z * (3 - z**2) / 2 if abs(z) < 1 else sm.sign(z)
-        if z.could_extract_minus_sign():
-            return -cls(-z)
-        return None
+    def at(cls, z):
+        return z * (3 - z**2) / 2 if abs(z) < 1 else sm.sign(z)
 
     def fdiff(self, argindex=1):
         return SmoothSatSlope(self.args[0])
-
-    def _pythoncode(self, printer):
-        z = printer._print(self.args[0])
-        return f"(0.5 * ({z}) * (3.0 - ({z})**2) if abs({z}) < 1.0 else (1.0 if {z} > 0 else -1.0))"
-
-    def _numpycode(self, printer):
-        z = printer._print(self.args[0])
-        return f"numpy.where(numpy.abs({z}) < 1.0, 0.5 * ({z}) * (3.0 - ({z})**2), numpy.sign({z}))"
-
-    _lambdacode = _pythoncode
 
 
 def smooth_sat(x: sm.Expr, width: sm.Expr = sm.S.One) -> sm.Expr:
