@@ -3,26 +3,27 @@
 Fast tests run a few seconds of Simulation I; the full 20 s runs of Section 3.3
 (both scenarios, both controllers) are marked ``slow``.
 
-Measured with the defaults (LSODA, rtol 1e-5, atol 1e-7; friction from 8 s as a
-torque on each wheel, +25 % mass properties from 5 s), t_f = 20 s:
+Measured with the defaults (LSODA, rtol 1e-5, atol 1e-7; the C1 saturation
+z(3 - z^2)/2 in the kinematic law, kin_saturation='smooth'; friction from 8 s as a
+torque on each wheel, +25 % mass properties from 5 s), t_f = 20 s (|q_i| at 20 s):
 
 =========== ====== ======= ======= ======= ======= ======= ======= =======
 run         |q1|   |q2|    |q3|    int q1² int q2² int q3² int τR² int τL²
 =========== ====== ======= ======= ======= ======= ======= ======= =======
-sim1 OASMC  0.0010 0.0036  0.0143  0.125   0.138   0.175   58.1    57.2
-sim1 ASMC   0.0014 0.0079  0.0054  2.39    2.02    1.24    50.9    49.1
-sim2 OASMC  0.0010 0.141   0.0100  0.0271  0.565   0.278   23.9    23.9
-sim2 ASMC   0.0024 0.290   0.0205  0.191   0.756   0.397   23.1    23.0
+sim1 OASMC  0.0008 0.0022  0.0089  0.120   0.124   0.165   58.0    56.9
+sim1 ASMC   0.0010 0.0043  0.0028  2.40    2.02    1.24    50.8    48.9
+sim2 OASMC  0.0005 0.149   0.0106  0.0247  0.569   0.278   24.5    24.6
+sim2 ASMC   0.0004 0.291   0.0206  0.188   0.752   0.397   23.2    23.1
 paper OASMC (Sim I / II, Table 3): int τR² 48.975 / 25.201, int τL² 50.498 / 28.975
 paper ASMC  (Sim I / II, Table 3): int τR² 798.2 / 361.8,   int τL² 768.6 / 339.7
 =========== ====== ======= ======= ======= ======= ======= ======= =======
 
 The friction onset at 8 s stalls the robot (Coulomb torque 1.5 N m per wheel)
 and both controllers lose and then recover the track; the ASMC much more
-(int q1² 19 times the OASMC's in Sim I). Torque total variation sum|Δτ_R| +
-sum|Δτ_L| on the 0.01 s grid: sim1 OASMC 70.3, ASMC (sat) 129.6; sim2 OASMC
-24.1, ASMC 33.1. Over [0, 8] s of sim1: OASMC 22.3, switching ASMC (sgn, rk4 at
-1e-3 s) 91.1. Peak torques 2.0-4.6 N m (< 15, the saturation is never active).
+(int q1² 20 times the OASMC's in Sim I). Torque total variation sum|Δτ_R| +
+sum|Δτ_L| on the 0.01 s grid: sim1 OASMC 62.6, ASMC (sat) 117.4; sim2 OASMC
+18.2, ASMC 32.7. Over [0, 8] s of sim1: OASMC 18.8, switching ASMC (sgn, rk4 at
+1e-3 s) 78.5. Peak torques 2.0-4.4 N m (< 15, the saturation is never active).
 """
 
 from __future__ import annotations
@@ -47,8 +48,11 @@ def _tv(res):
 
 
 def _kink_free(res, pad=3):
-    """Samples away from the kinematic boundary-layer crossings |s_i| = phi, where the
-    slope of sat jumps, so v_d_dot, psidot_d_dot, the torques and v_dot jump too."""
+    """Samples away from the kinematic boundary-layer crossings |s_i| = phi. With the
+    default C1 saturation z(3 - z^2)/2 the slope is continuous there but its derivative
+    jumps (from -3 z/phi^2 to 0), so v_d_dot, psidot_d_dot, the torques and v_dot have a
+    kink, which a central difference of v_d, v smears over one step (with the plain sat,
+    kin_saturation='linear', they jump)."""
     ok = np.ones(res.time.size, dtype=bool)
     for sig in ("s1", "s2"):
         side = np.abs(res[sig]) > PHI_KIN
@@ -62,16 +66,29 @@ def _gains(res):
 
 
 # --------------------------------------------------------------------------- fast
+SHORT_DT = 5e-4
+
+
 @pytest.fixture(scope="module")
 def short_run():
     """Two seconds of Simulation I with the OASMC on a fine output grid, solved tightly
-    so that finite differences of the output see the model, not the solver."""
-    return run_scenario("sim1", "oasmc", t_final=2.0, dt=0.002, rtol=1e-9, atol=1e-11)
+    so that finite differences of the output see the model, not the solver.
+
+    The grid is fine because the truncation error of a central difference, h^2/6 times
+    the third derivative, is large here: inside the boundary layer the C1 saturation has
+    slope up to 1.5/phi and curvature 3/phi^2 (phi = 0.05), so the third derivative of
+    v_d has a term 3 K1 (s1'/phi)^3. Measured max |gradient(psidot_d) - psidot_d_dot|
+    off the crossings: 0.022 at h = 2 ms, 0.0055 at 1 ms, 0.0014 at 0.5 ms (falling as
+    h^2: truncation, not the law).
+    """
+    return run_scenario("sim1", "oasmc", t_final=2.0, dt=SHORT_DT, rtol=1e-9, atol=1e-11)
 
 
 def test_no_slip_constraint_along_the_trajectory(short_run):
     """y' cos psi - x' sin psi = 0 (no lateral slip of O) and x' cos psi + y' sin psi = v,
-    with x', y' by central differences of the simulated positions."""
+    with x', y' by central differences of the simulated positions, at every sample: the
+    torque is continuous with the C1 saturation, so v and psidot are C1 (measured max
+    errors on the 0.5 ms grid: lateral 1.4e-6 m/s, v 1.0e-5 m/s, psidot 3.2e-5 rad/s)."""
     r = short_run
     t, x, y, psi, v = r.time, r["x"], r["y"], r["psi"], r["v"]
     dt = t[2:] - t[:-2]
@@ -79,11 +96,8 @@ def test_no_slip_constraint_along_the_trajectory(short_run):
     c, s = np.cos(psi[1:-1]), np.sin(psi[1:-1])
     lateral = yd * c - xd * s
     assert np.max(np.abs(lateral)) < 1e-4
-    # (v is only C0 where the torque jumps, see _kink_free: skip those samples)
-    ok = _kink_free(r)[1:-1]
-    assert ok.mean() > 0.95
-    np.testing.assert_allclose((xd * c + yd * s)[ok], v[1:-1][ok], atol=1e-4)
-    np.testing.assert_allclose((psi[2:] - psi[:-2])[ok] / dt[ok], r["psidot"][1:-1][ok], atol=1e-3)
+    np.testing.assert_allclose(xd * c + yd * s, v[1:-1], atol=1e-4)
+    np.testing.assert_allclose((psi[2:] - psi[:-2]) / dt, r["psidot"][1:-1], atol=1e-3)
 
 
 def test_posture_error_signals_are_47_48(short_run):
@@ -97,10 +111,14 @@ def test_posture_error_signals_are_47_48(short_run):
 
 def test_exact_derivatives_along_the_trajectory(short_run):
     """v_d_dot, psidot_d_dot (chain rule) equal the time derivative of v_d, psidot_d on
-    the simulated trajectory; the plant's v_dot, psidot_dot that of v, psidot."""
+    the simulated trajectory; the plant's v_dot, psidot_dot that of v, psidot.
+
+    Off the boundary-layer crossings (_kink_free) the measured worst relative errors
+    are 1.1e-4 (all four); at the crossings the kink gives 2.8e-3, hence the mask."""
     r = short_run
     t = r.time
     ok = _kink_free(r)
+    assert ok.mean() > 0.95
     ok[:5] = ok[-5:] = False
     for sig, der, tol in (
         ("v_d", "v_d_dot", 1e-3),
@@ -114,13 +132,13 @@ def test_exact_derivatives_along_the_trajectory(short_run):
 
 
 def test_cost_integrals_are_the_integrals(short_run):
-    """Table 3 states equal trapezoidal integrals of the squared signals (the torques
-    jump at boundary-layer crossings, which the trapezoidal rule smears: 2 %)."""
+    """Table 3 states equal trapezoidal integrals of the squared signals (measured
+    relative differences on the 0.5 ms grid: q 1e-7 at most, torques 1.7e-6; with the
+    plain sat, kin_saturation='linear', the torques jump and it is 2e-3)."""
     r = short_run
     for name, sig in zip(METRIC_NAMES, ("q1", "q2", "q3", "tau_R", "tau_L"), strict=True):
         integral = np.trapezoid(r[sig] ** 2, r.time)
-        rel = 2e-2 if sig.startswith("tau") else 1e-4
-        assert r.metrics[name] == pytest.approx(integral, rel=rel, abs=1e-9), name
+        assert r.metrics[name] == pytest.approx(integral, rel=1e-4, abs=1e-9), name
 
 
 def test_integral_sliding_variable_starts_at_zero(short_run):
@@ -132,18 +150,36 @@ def test_integral_sliding_variable_starts_at_zero(short_run):
     assert paper["s_v"][0] == pytest.approx(v0) and paper["s_psidot"][0] == pytest.approx(w0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="FINDING: the commanded torque jumps (2.4 N m at t = 1.166 s in sim1) when a "
-    "kinematic sliding variable enters the boundary layer |s| < phi: v_d_dot, psidot_d_dot "
-    "contain the slope of sat, which jumps from 0 to 1/phi, and the feedforward "
-    "u1 = h^-1(x_d' - f) passes the jump to the torque",
-)
+def _max_jumps(res, step=1):
+    """max |tau(t_k+1) - tau(t_k)| of both torques, on every step-th output sample."""
+    return max(float(np.abs(np.diff(res[sig][::step])).max()) for sig in ("tau_R", "tau_L"))
+
+
 def test_torque_is_continuous_in_time(short_run):
-    """Between 2 ms samples a continuous torque moves by ~0.1 N m at most here."""
+    """With the C1 saturation (default) the commanded torque is continuous: its largest
+    change between samples shrinks in proportion to the sampling step. Measured on
+    the same run: 0.034 N m between 0.5 ms samples, 0.59 N m between 10 ms samples
+    (ratio 0.058 for a step ratio 1/20; both at the s1 crossing of the layer,
+    t = 1.166 s, where the torque is steepest)."""
     r = short_run
-    for sig in ("tau_R", "tau_L"):
-        assert np.max(np.abs(np.diff(r[sig]))) < 0.5, sig
+    step = 20  # 10 ms samples of the same solution
+    fine, coarse = _max_jumps(r), _max_jumps(r, step)
+    assert fine < 0.1
+    assert fine < 2.0 / step * coarse
+
+
+def test_linear_saturation_makes_the_torque_jump():
+    """The finding the C1 saturation fixes, kept as a check: with the plain sat
+    (kin_saturation='linear') the torque jumps when s1 enters the layer |s1| < phi
+    (sim1, t = 1.166 s): v_d_dot contains the slope of sat, which jumps from 0 to 1/phi,
+    and the feedforward u1 = h^-1(x_d' - f) passes the jump on. Measured: 2.40 N m
+    between 1 ms samples, 2.28 between 10 ms samples: it does not shrink with the step."""
+    r = run_scenario("sim1", "oasmc", t_final=1.3, dt=1e-3, params={"kin_saturation": "linear"})
+    fine, coarse = _max_jumps(r), _max_jumps(r, 10)
+    assert fine > 1.0
+    assert fine > 0.5 * coarse
+    i = int(np.argmax(np.abs(np.diff(r["tau_R"]))))
+    assert abs(r["s1"][i + 1]) < PHI_KIN <= abs(r["s1"][i])  # between these two samples
 
 
 @pytest.mark.parametrize("controller", CONTROLLERS)
@@ -230,10 +266,10 @@ def test_sim1_converges(paper_runs, controller):
     last 2 s both kinematic sliding variables are inside the boundary layer
     |s| < phi = 0.05 (s1 = q1 itself), |q2| < 0.03 m and |q3| < 0.05 rad.
 
-    Measured maxima on [18, 20] s: OASMC |q1| 0.0030, |q2| 0.0058, |q3| 0.0168,
-    |s2| 0.0139; ASMC 0.0201, 0.0099, 0.0267, 0.0226. Inside the layer sat = s/phi
-    gives s' = -K s/phi, so the layer is what bounds s once reached; the q2, q3
-    bounds leave a factor 2-5 of margin.
+    Measured maxima on [18, 20] s: OASMC |q1| 0.0020, |q2| 0.0037, |q3| 0.0114,
+    |s2| 0.0096; ASMC 0.0137, 0.0055, 0.0182, 0.0159. Inside the layer the C1
+    saturation gives s' = -K s (3 - s^2/phi^2)/(2 phi), so the layer is what bounds s
+    once reached; the q2, q3 bounds leave a factor 2.7-8 of margin.
     """
     r = paper_runs[("sim1", controller)]
     late = r.time >= 18.0
@@ -255,9 +291,9 @@ def test_sim2_converges_slowly_in_q2(paper_runs, controller):
     q2' = vr sin q3 - q1 u2 ~ -vr^2 q2 with vr ~ 0.07 m/s: a time constant of
     about 1/vr^2 ~ 200 s. Before the friction onset (on [2, 7.9] s) |q2| is
     non-increasing and its logarithmic decay rate is within [0.7, 1.3] vr^2
-    (measured 0.90 OASMC, 1.00 ASMC). The friction then stalls the slow robot
+    (measured 0.93 OASMC, 1.00 ASMC). The friction then stalls the slow robot
     and q2 moves again; at 20 s |q1| < 0.01 m, |q3| < 0.05 rad, |s2| < phi and
-    |q2| < 0.35 m (measured 0.141 OASMC, 0.290 ASMC)."""
+    |q2| < 0.35 m (measured 0.149 OASMC, 0.291 ASMC)."""
     r = paper_runs[("sim2", controller)]
     window = (r.time >= 2.0) & (r.time <= 7.9)
     q2 = np.abs(r["q2"][window])
@@ -278,7 +314,7 @@ def test_sim2_converges_slowly_in_q2(paper_runs, controller):
 @pytest.mark.parametrize("scenario", ["sim1", "sim2"])
 def test_torques_within_limits_and_smooth(paper_runs, scenario):
     """|tau| <= 15 N m everywhere, gains >= sigma; the OASMC torque's total variation
-    is bounded (measured 70.3 sim1, 24.1 sim2) and below the ASMC's (129.6, 33.1)."""
+    is bounded (measured 62.6 sim1, 18.2 sim2) and below the ASMC's (117.4, 32.7)."""
     bound = {"sim1": 100.0, "sim2": 40.0}[scenario]
     for c in CONTROLLERS:
         r = paper_runs[(scenario, c)]
@@ -296,9 +332,10 @@ def test_table3_ordering(paper_runs):
     """The ordering the defaults give (values in the module doc): the OASMC has the
     smaller error integrals int q1^2, q2^2, q3^2 in both simulations, for torque
     integrals within 25 % of the ASMC's (the ASMC's are 12-14 % lower in Sim I,
-    3-4 % in Sim II). The OASMC's torque integrals are within 25 % of the paper's
-    Table 3; the paper's headline, the ASMC needing ~16 times more torque, is not
-    reproduced (our ASMC: 50.9 and 23.1 against the paper's 798 and 362)."""
+    5-6 % in Sim II). The OASMC's torque integrals are within 25 % of the paper's
+    Table 3 (measured +18.5 %, +12.7 % in Sim I; -2.6 %, -15.2 % in Sim II); the
+    paper's headline, the ASMC needing ~16 times more torque, is not reproduced (our
+    ASMC: 50.8 and 23.2 against the paper's 798 and 362)."""
     for sc in ("sim1", "sim2"):
         o, a = paper_runs[(sc, "oasmc")].metrics, paper_runs[(sc, "asmc")].metrics
         print(sc, "oasmc", {k: round(v, 5) for k, v in o.items()})
@@ -315,10 +352,10 @@ def test_table3_ordering(paper_runs):
 @pytest.mark.slow
 def test_oasmc_smoother_than_switching_asmc():
     """Before the friction onset (on [0, 8] s of Simulation I) the OASMC torque's total
-    variation (22.3 measured) is well below that of the ASMC with a true sgn (91.1,
-    rk4 on 1e-3 s): < 0.3 times. Over the whole 10 s (51.1 vs 110.5) < 0.6 times:
-    from 8 s the OASMC's recovery from the stall moves its torque more (28.8 against
-    19.5 on [8, 10] s)."""
+    variation (18.8 measured) is well below that of the ASMC with a true sgn (78.5,
+    rk4 on 1e-3 s): < 0.3 times (0.24). Over the whole 10 s (43.3 vs 97.6) < 0.6
+    times (0.44): from 8 s the OASMC's recovery from the stall moves its torque more
+    (24.5 against 19.1 on [8, 10] s)."""
     oasmc = run_scenario("sim1", "oasmc", t_final=10.0)
     sgn = run_scenario("sim1", "asmc", switching="sgn", t_final=10.0)
     assert sgn.settings["method"] == "rk4" and sgn.settings["fixed_step"] == 1e-3
@@ -338,7 +375,7 @@ def test_oasmc_smoother_than_switching_asmc():
 @pytest.mark.parametrize("controller", CONTROLLERS)
 def test_table3_converged_in_rtol(scenario, controller):
     """rtol 1e-5 -> 1e-6 (atol 1e-7 -> 1e-8) changes every Table 3 entry by < 1 %
-    (measured < 1e-4)."""
+    (measured 1.9e-4 at most, sim1 OASMC)."""
     coarse = run_scenario(scenario, controller, rtol=1e-5, atol=1e-7)
     fine = run_scenario(scenario, controller, rtol=1e-6, atol=1e-8)
     assert fine.rhs_calls > coarse.rhs_calls  # the tolerance really was applied

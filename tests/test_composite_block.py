@@ -461,32 +461,57 @@ def test_missing_nominal_value_and_bad_options():
             composite_law([-c * x1], [[b]], [x1], **kw)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=ZeroDivisionError,
-    reason="BUG: wmr_control/composite.py evaluate() calls the generated law, which divides "
-    "by det(a h), before its det check; a singular a h raises ZeroDivisionError (no time, no "
-    "parameter name) at run time, and nothing checks it at construction",
-)
+SINGULAR_A = [[1.0, 0.0], [1.0, 0.0]]  # a h has two equal rows for any h
+
+
 def test_singular_a_h_is_refused_clearly():
-    singular = {"oasmc_a": [[1.0, 0.0], [1.0, 0.0]]}
-    try:
-        blk = wmr_oasmc(params=singular)
-    except ValueError as err:  # refusing at construction is fine
-        assert "oasmc_a" in str(err)
-        return
-    with pytest.raises(SimulationError, match="singular"):
-        blk.output(1.0, [0.5, 0.1, 0.0, 0.0, 0.8], [0.5, 0.1, 0.6, 0.2, 0.0, 0.0, 0.1, 0.1])
+    """At construction (h does not depend on the state): a ValueError naming oasmc_a."""
+    with pytest.raises(ValueError, match=r"^oasmc_a = .*a h is singular"):
+        wmr_oasmc(params={"oasmc_a": SINGULAR_A})
+
+
+def test_singular_a_h_at_run_time_is_a_simulation_error():
+    """An a given at run time (past the construction check) is refused when the law is
+    evaluated: SimulationError with the time and the block's u2, not ZeroDivisionError."""
+    blk = wmr_oasmc()
+    x, u = [0.5, 0.1, 0.0, 0.0, 0.8], [0.5, 0.1, 0.6, 0.2, 0.0, 0.0, 0.1, 0.1]
+    assert np.all(np.isfinite(blk.output(1.0, x, u)))
+    with pytest.raises(SimulationError, match=r"singular.*t = 1 s.*'u2 of oasmc'") as err:
+        blk.output(1.0, x, u, params={"oasmc_a": SINGULAR_A})
+    assert err.value.time == 1.0 and err.value.signal == "u2 of oasmc"
+
+
+def test_singular_a_h_in_a_simulation():
+    with pytest.raises(ValueError, match=r"^oasmc_a = .*a h is singular"):
+        run_scenario("sim1", "oasmc", params={"oasmc_a": SINGULAR_A}, t_final=0.1)
+    # a loop built with the default a and simulated with the singular one
+    sys = closed_loop("sim1")
+    x0 = initial_state(sys, SCENARIOS["sim1"].plant_state)
+    with pytest.raises(SimulationError, match="singular") as err:
+        simulate(sys, x0, 0.1, params={"oasmc_a": SINGULAR_A})
+    assert err.value.time == 0.0 and err.value.signal == "u2 of oasmc"
 
 
 @pytest.mark.xfail(
     strict=True,
-    raises=ZeroDivisionError,
-    reason="BUG: as above, through run_scenario (a = [[1, 0], [1, 0]])",
+    raises=TypeError,
+    reason="BUG: wmr_control/composite.py _check_invertible tests "
+    "`mat.free_symbols - set(x)` (symbols other than the state) instead of the state "
+    "symbols themselves, so an h that depends on x reaches float(det) and construction "
+    "fails with 'TypeError: Cannot convert expression to float'",
 )
-def test_singular_a_h_in_a_simulation():
-    with pytest.raises((ValueError, SimulationError), match="oasmc_a|singular"):
-        run_scenario("sim1", "oasmc", params={"oasmc_a": [[1.0, 0.0], [1.0, 0.0]]}, t_final=0.1)
+def test_state_dependent_h_singular_at_run_time():
+    """x' = -c x + b x u: a h = b x is singular at x = 0 only, so it is a run-time error."""
+    x1 = sm.Symbol("x1", real=True)
+    b, c = sm.symbols("b c", positive=True)
+    blk = composite_controller(
+        [-c * x1], [[b * x1]], [x1], x_names=["x1"], u_names=["u"], nominal={b: 2.0, c: 1.0}
+    )
+    states = [0.0] * blk.nstates
+    assert np.all(np.isfinite(blk.output(0.3, states, [0.5, 0.0, 0.0, 0.0])))
+    with pytest.raises(SimulationError, match="singular") as err:
+        blk.output(0.3, states, [0.0, 0.0, 0.0, 0.0])
+    assert err.value.time == 0.3
 
 
 def test_nominal_override_at_construction(rng):

@@ -1,5 +1,6 @@
-"""The symbolic control laws: sig/sat, the adaptive law (21), the kinematic SMC
-(57)-(63), the error dynamics (54)-(56) and the NTSMC surface (12)-(15).
+"""The symbolic control laws: sig/sat and the C1 saturation, the adaptive law (21),
+the kinematic SMC (57)-(63) with either saturation, the error dynamics (54)-(56) and
+the NTSMC surface (12)-(15).
 
 Every expected value is derived here independently (by hand-written formulas,
 SymPy identities or finite differences), never copied from the library's output.
@@ -16,7 +17,7 @@ import sympy as sm
 from symbolic.adaptive import adaptive_gain_rate
 from symbolic.codegen import generate
 from symbolic.composite_law import composite_law
-from symbolic.functions import Sat, abs_pow, sat, sig
+from symbolic.functions import Sat, SmoothSat, abs_pow, sat, sig, smooth_sat
 from symbolic.kinematic_smc import error_dynamics, kinematic_law, posture_error
 
 X = sm.Symbol("x", real=True)
@@ -83,6 +84,61 @@ def test_sat_is_the_unit_saturation(rng):
         pytest.approx(np.clip(xs / widths, -1, 1).tolist())
     )
     np.testing.assert_array_equal(fn.vectorized(xs, 1.0)[1], (np.abs(xs) < 1).astype(float))
+
+
+def _smooth_sat(z):
+    """The C1 saturation, written here: z (3 - z^2)/2 for |z| < 1, sign(z) outside."""
+    z = np.asarray(z, dtype=float)
+    return np.where(np.abs(z) < 1, z * (3 - z**2) / 2, np.sign(z))
+
+
+def test_smooth_sat_is_the_c1_saturation(rng):
+    """smooth_sat(x, w) = z (3 - z^2)/2 (z = x/w) inside, sign(z) outside; its derivative
+    1.5 (1 - z^2) inside and 0 outside, its second derivative -3 z inside and 0 outside,
+    in both generated forms (scalar and vectorized)."""
+    w = sm.Symbol("w", positive=True)
+    fn = generate(
+        "smooth_sat",
+        [smooth_sat(X, w), SmoothSat(X).diff(X), SmoothSat(X).diff(X, 2)],
+        [X, w],
+    )
+    xs = np.concatenate([rng.uniform(-3, 3, 50), [0.0, 1.0, -1.0]])
+    widths = np.concatenate([rng.uniform(0.1, 2, 50), [1.0, 1.0, 1.0]])
+    z = xs / widths
+    want = _smooth_sat(z)
+    np.testing.assert_allclose(fn.vectorized(xs, widths)[0], want, rtol=1e-14, atol=1e-15)
+    scalar = [fn.scalar(float(a), float(b))[0] for a, b in zip(xs, widths, strict=True)]
+    np.testing.assert_allclose(scalar, want, rtol=1e-14, atol=1e-15)
+    inside = np.abs(xs) < 1
+    np.testing.assert_allclose(fn.vectorized(xs, 1.0)[1], np.where(inside, 1.5 * (1 - xs**2), 0))
+    np.testing.assert_allclose(fn.vectorized(xs, 1.0)[2], np.where(inside, -3 * xs, 0))
+    for a in xs:
+        assert fn.scalar(float(a), 1.0)[1:] == pytest.approx(
+            [1.5 * (1 - a**2) if abs(a) < 1 else 0.0, -3 * a if abs(a) < 1 else 0.0]
+        )
+    # C1: value and slope continuous at |z| = 1 (the slope 1.5 (1 - z^2) vanishes there)
+    eps = 1e-9
+    for edge in (-1.0, 1.0):
+        lo, hi = fn.scalar(edge - eps, 1.0), fn.scalar(edge + eps, 1.0)
+        assert lo[0] == pytest.approx(hi[0], abs=1e-8)
+        assert lo[1] == pytest.approx(hi[1], abs=1e-8)
+    # odd, exact at numbers, and sympy's derivative agrees with finite differences
+    assert SmoothSat(-X) == -SmoothSat(X)
+    assert SmoothSat(sm.Rational(1, 2)) == sm.Rational(11, 16)
+    assert SmoothSat(sm.S(2)) == 1 and SmoothSat(sm.S(-3)) == -1
+    h = 1e-6
+    for a in rng.uniform(-0.99, 0.99, 20):
+        fd = (_smooth_sat(a + h) - _smooth_sat(a - h)) / (2 * h)
+        assert fn.scalar(float(a), 1.0)[1] == pytest.approx(float(fd), rel=1e-7)
+
+
+def test_kinematic_law_saturation_is_validated():
+    with pytest.raises(ValueError, match="saturation = 'tanh'"):
+        kinematic_law("tanh")
+    default, smooth = kinematic_law(), kinematic_law("smooth")
+    assert default["lyapunov_rate"] == smooth["lyapunov_rate"]  # the default
+    assert default["pose_outputs"] == smooth["pose_outputs"]
+    assert default["lyapunov_rate"].atoms(SmoothSat) and not default["lyapunov_rate"].atoms(Sat)
 
 
 # --------------------------------------------------------------------------- eq (21)
@@ -213,12 +269,17 @@ def test_posture_error_is_the_robot_frame_error(rng):
 
 
 # --------------------------------------------------------------------------- (57)-(63)
-@pytest.fixture(scope="module")
-def kin():
-    law = kinematic_law()
+SATURATIONS = ("smooth", "linear")
+
+
+@pytest.fixture(scope="module", params=SATURATIONS)
+def kin(request):
+    law = kinematic_law(request.param)
     by = {s.name: s for s in law["args"]}
-    fn = generate("kin_test", [law["lyapunov_rate"], *law["surfaces"]], law["args"])
-    return law, by, fn
+    fn = generate(
+        f"kin_test_{request.param}", [law["lyapunov_rate"], *law["surfaces"]], law["args"]
+    )
+    return law, by, fn, request.param
 
 
 def _kin_point(rng, names, s_range):
@@ -251,8 +312,8 @@ def _kin_point(rng, names, s_range):
 
 
 def test_lyapunov_rate_outside_the_boundary_layer(kin, rng):
-    """Theorem 2, eq (63): V' = -K1|s1| - K2|s2| where sat = sgn (|s_i| > phi)."""
-    law, by, fn = kin
+    """Theorem 2, eq (63): V' = -K1|s1| - K2|s2| where (either) sat = sgn (|s_i| > phi)."""
+    law, by, fn, _ = kin
     names = [s.name for s in law["args"]]
     for _ in range(100):
         vals = _kin_point(rng, names, (0.06, 1.0))
@@ -263,26 +324,38 @@ def test_lyapunov_rate_outside_the_boundary_layer(kin, rng):
 
 
 def test_lyapunov_rate_inside_the_boundary_layer(kin, rng):
-    """|s_i| < phi: sat(s/phi) = s/phi and V' = -K1 s1^2/phi - K2 s2^2/phi."""
-    law, by, fn = kin
+    """|s_i| < phi: 'linear' V' = -K1 s1^2/phi - K2 s2^2/phi; 'smooth'
+    V' = -K1 s1 smooth_sat(s1/phi) - K2 s2 smooth_sat(s2/phi), smooth_sat(z) = z(3-z^2)/2."""
+    law, by, fn, saturation = kin
     names = [s.name for s in law["args"]]
     for _ in range(100):
         vals = _kin_point(rng, names, (1e-4, 0.049))
         vdot, s1, s2 = fn.scalar(*vals)
         p = dict(zip(names, vals, strict=True))
-        want = -(p["K1"] * s1**2 + p["K2"] * s2**2) / p["phi"]
+        z1, z2 = s1 / p["phi"], s2 / p["phi"]
+        if saturation == "smooth":
+            want = -p["K1"] * s1 * z1 * (3 - z1**2) / 2 - p["K2"] * s2 * z2 * (3 - z2**2) / 2
+        else:
+            want = -(p["K1"] * s1**2 + p["K2"] * s2**2) / p["phi"]
         assert vdot == pytest.approx(want, rel=1e-8, abs=1e-14)
         assert vdot < 0
 
 
-def test_lyapunov_rate_symbolically():
-    """With sat(s_i/phi) kept as symbols z_i: V' = -K1 s1 z1 - K2 s2 z2 exactly."""
-    law = kinematic_law()
+@pytest.mark.parametrize(
+    "saturation, used, unused", [("smooth", SmoothSat, Sat), ("linear", Sat, SmoothSat)]
+)
+def test_lyapunov_rate_symbolically(saturation, used, unused):
+    """With the saturations of s_i/phi kept as symbols z_i: V' = -K1 s1 z1 - K2 s2 z2
+    exactly; the law uses the chosen saturation only. Inside the layer, with the
+    saturations written out here (z/phi or z(3 - z^2)/2 at z = s/phi), V' is the
+    formula of the inside test."""
+    law = kinematic_law(saturation)
     by = {s.name: s for s in law["args"]}
     s1, s2 = law["surfaces"]
     z1, z2 = sm.symbols("z1 z2", real=True)
+    assert not law["lyapunov_rate"].atoms(unused)
     sub = {}
-    for a in law["lyapunov_rate"].atoms(Sat):
+    for a in law["lyapunov_rate"].atoms(used):
         if sm.simplify(a.args[0] - s1 / by["phi"]) == 0:
             sub[a] = z1
         elif sm.simplify(a.args[0] - s2 / by["phi"]) == 0:
@@ -291,6 +364,14 @@ def test_lyapunov_rate_symbolically():
     vdot = law["lyapunov_rate"].xreplace(sub)
     want = -by["K1"] * s1 * z1 - by["K2"] * s2 * z2
     assert sm.simplify(sm.together(vdot - want)) == 0
+
+    def inside(z):
+        return z * (3 - z**2) / 2 if saturation == "smooth" else z
+
+    phi = by["phi"]
+    layer = {a: inside(a.args[0]) for a in law["lyapunov_rate"].atoms(used)}
+    want_inside = -by["K1"] * s1 * inside(s1 / phi) - by["K2"] * s2 * inside(s2 / phi)
+    assert sm.simplify(sm.together(law["lyapunov_rate"].xreplace(layer) - want_inside)) == 0
 
 
 def test_sliding_derivative_58():

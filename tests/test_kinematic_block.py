@@ -3,6 +3,8 @@
 The Lyapunov identity of Theorem 2 (eq (63)) is checked by finite differences
 of the sliding variables along the kinematic error dynamics (54)-(56), written
 here; the exact derivative outputs by finite differences along consistent rates.
+Both replacements of sgn (Remark 1) are checked: the C1 saturation
+z (3 - z^2)/2 (kin_saturation='smooth', the default) and the plain sat ('linear').
 """
 
 from __future__ import annotations
@@ -27,9 +29,29 @@ OUT = {
 }
 
 
+SATURATIONS = ("smooth", "linear")
+
+
+def _smooth_sat(z):
+    """The C1 saturation, written here: z (3 - z^2)/2 for |z| < 1, sign(z) outside."""
+    z = np.asarray(z, dtype=float)
+    return np.where(np.abs(z) < 1, z * (3 - z**2) / 2, np.sign(z))
+
+
+def _switch(saturation, z):
+    """What replaces sgn(z) in (59)-(60)."""
+    return _smooth_sat(z) if saturation == "smooth" else np.clip(z, -1.0, 1.0)
+
+
 @pytest.fixture(scope="module")
 def kin():
     return kinematic_controller()
+
+
+@pytest.fixture(scope="module", params=SATURATIONS)
+def kin_sat(request):
+    """(saturation, block) for both replacements of sgn."""
+    return request.param, kinematic_controller({"kin_saturation": request.param})
 
 
 def _surfaces(q, vr):
@@ -94,8 +116,9 @@ def _numeric_vdot(kin, u, gains, q, vr, vr_dot, psidot_r, h=1e-6):
     return s, sdot
 
 
-def test_lyapunov_rate_63_outside_the_boundary_layer(kin, rng):
-    """|s_i| > phi (sat = sgn): s_i' = -K_i sgn(s_i) and V' = -K1|s1| - K2|s2|."""
+def test_lyapunov_rate_63_outside_the_boundary_layer(kin_sat, rng):
+    """|s_i| > phi (both saturations = sgn): s_i' = -K_i sgn(s_i), V' = -K1|s1| - K2|s2|."""
+    _, kin = kin_sat
     for _ in range(40):
         q, vr, vr_dot, psidot_r = _random_case(rng, 1.5 * PHI, 1.0)
         gains = rng.uniform(0.8, 3.0, 2)
@@ -106,27 +129,85 @@ def test_lyapunov_rate_63_outside_the_boundary_layer(kin, rng):
         assert vdot == pytest.approx(-gains @ np.abs(s), rel=1e-6)
 
 
-def test_lyapunov_rate_inside_the_boundary_layer(kin, rng):
-    """|s_i| < phi: sat(s/phi) = s/phi, V' = -K1 s1^2/phi - K2 s2^2/phi."""
+def test_lyapunov_rate_inside_the_boundary_layer(kin_sat, rng):
+    """|s_i| < phi: s_i' = -K_i sat_i with sat_i = s_i/phi ('linear', V' = -K1 s1^2/phi
+    - K2 s2^2/phi) or sat_i = smooth_sat(s_i/phi) ('smooth', V' = -K1 s1 smooth_sat(s1/phi)
+    - K2 s2 smooth_sat(s2/phi)); V' < 0 either way."""
+    saturation, kin = kin_sat
     for _ in range(40):
         q, vr, vr_dot, psidot_r = _random_case(rng, 1e-3, 0.9 * PHI)
         gains = rng.uniform(0.8, 3.0, 2)
         u = _pose_inputs(rng, q, vr, vr_dot, psidot_r)
         s, sdot = _numeric_vdot(kin, u, gains, q, vr, vr_dot, psidot_r)
-        np.testing.assert_allclose(sdot, -gains * s / PHI, rtol=1e-6, atol=1e-8)
-        assert s @ sdot == pytest.approx(-(gains @ s**2) / PHI, rel=1e-6)
+        z = s / PHI
+        want = -gains * (z * (3 - z**2) / 2 if saturation == "smooth" else z)
+        np.testing.assert_allclose(sdot, want, rtol=1e-6, atol=1e-8)
+        assert s @ sdot == pytest.approx(s @ want, rel=1e-6)
+        assert s @ sdot < 0
 
 
-def test_lyapunov_rate_with_another_boundary_layer(rng):
+@pytest.mark.parametrize("saturation", SATURATIONS)
+def test_lyapunov_rate_with_another_boundary_layer(rng, saturation):
     phi = 0.2
-    kin = kinematic_controller({"kin_phi": phi})
+    kin = kinematic_controller({"kin_phi": phi, "kin_saturation": saturation})
     for _ in range(10):
         q, vr, vr_dot, psidot_r = _random_case(rng, 0.01, 0.19)
         gains = rng.uniform(0.8, 3.0, 2)
         s, sdot = _numeric_vdot(
             kin, _pose_inputs(rng, q, vr, vr_dot, psidot_r), gains, q, vr, vr_dot, psidot_r
         )
-        np.testing.assert_allclose(sdot, -gains * s / phi, rtol=1e-6, atol=1e-8)
+        np.testing.assert_allclose(
+            sdot, -gains * _switch(saturation, s / phi), rtol=1e-6, atol=1e-8
+        )
+
+
+def test_smooth_saturation_is_the_default_and_validated(kin, rng):
+    """kin_saturation defaults to 'smooth'; the two differ inside the layer only."""
+    assert KINEMATIC_PARAMS.defaults()["kin_saturation"] == "smooth"
+    smooth = kinematic_controller({"kin_saturation": "smooth"})
+    linear = kinematic_controller({"kin_saturation": "linear"})
+    for s_range, same in (((1e-3, 0.9 * PHI), False), ((1.5 * PHI, 1.0), True)):
+        q, vr, vr_dot, psidot_r = _random_case(rng, *s_range)
+        u = _pose_inputs(rng, q, vr, vr_dot, psidot_r, v=0.4, psidot=0.1)
+        y = kin.output(0.0, [1.2, 1.7], u)
+        np.testing.assert_array_equal(y, smooth.output(0.0, [1.2, 1.7], u))
+        close = np.allclose(y[3:7], linear.output(0.0, [1.2, 1.7], u)[3:7], rtol=1e-12)
+        assert close == same
+    with pytest.raises(ValueError, match="kin_saturation"):
+        kinematic_controller({"kin_saturation": "tanh"})
+
+
+@pytest.mark.parametrize("saturation", SATURATIONS)
+def test_feedforward_across_the_layer_edge(rng, saturation):
+    """Across |s1| = phi, v_d is continuous for both saturations; v_d_dot (the exact
+    derivative fed forward to the torque) is continuous with the C1 saturation and
+    jumps by K1 s1'/phi with the plain sat (its slope jumps from 1/phi to 0)."""
+    kin = kinematic_controller({"kin_saturation": saturation})
+    gains = np.array([1.3, 1.1])
+    checked = 0
+    while checked < 10:
+        q, vr, vr_dot, psidot_r = _random_case(rng, 0.1, 0.5)
+        u0 = np.array(_pose_inputs(rng, q, vr, vr_dot, psidot_r, v=0.4, psidot=0.1))
+        # s1' = q1' of (54) with the robot's velocities (inputs v, psidot)
+        s1dot = vr * math.cos(q[2]) - u0[11] + q[1] * u0[12]
+        if abs(s1dot) < 0.1:
+            continue  # the sat jump K1 s1'/phi would be too small to tell apart
+        checked += 1
+        y = []
+        for s1 in (PHI * (1 - 1e-9), PHI * (1 + 1e-9)):
+            u = u0.copy()  # move the reference along the robot's heading: q1 = s1
+            u[0] = u0[8] + math.cos(u0[10]) * s1 - math.sin(u0[10]) * q[1]
+            u[1] = u0[9] + math.sin(u0[10]) * s1 + math.cos(u0[10]) * q[1]
+            out = kin.output(0.0, gains, u)
+            assert out[OUT["s1"]] == pytest.approx(s1, rel=1e-12)
+            y.append(out)
+        inside, outside = y
+        assert inside[OUT["v_d"]] == pytest.approx(outside[OUT["v_d"]], abs=1e-6)
+        jump = inside[OUT["v_d_dot"]] - outside[OUT["v_d_dot"]]
+        if saturation == "smooth":
+            assert jump == pytest.approx(0.0, abs=1e-6)
+        else:
+            assert jump == pytest.approx(gains[0] * s1dot / PHI, rel=1e-6)
 
 
 def test_zero_error_gives_the_reference_velocities(kin, rng):
@@ -161,9 +242,10 @@ def _rates(u):
 
 
 @pytest.mark.parametrize("s_range", [(1e-3, 0.04), (0.1, 0.8)], ids=["inside", "outside"])
-def test_exact_derivative_outputs(kin, rng, s_range):
+def test_exact_derivative_outputs(kin_sat, rng, s_range):
     """v_d_dot, psidot_d_dot equal d/dt of v_d, psidot_d along consistent rates of every
     input (reference robot and robot moving) and of the adaptive gains (block rates)."""
+    _, kin = kin_sat
     h = 1e-6
     for _ in range(25):
         q, vr, vr_dot, psidot_r = _random_case(rng, *s_range)
@@ -246,27 +328,18 @@ def test_denominator_60_in_a_simulation():
     assert err.value.time == 0.0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=ZeroDivisionError,
-    reason="BUG: wmr_control/kinematic.py evaluate() calls the generated law before checking "
-    "the (60) denominator; when it is exactly 0 the law raises ZeroDivisionError",
-)
 def test_denominator_60_exactly_zero_raises_simulation_error(kin):
     # x = y = psi = 0, reference 1 m behind with vr = 1: q1 = -1, q2 = 0, D = 0 exactly
     u = [-1.0, 0.0, 0.0, 1.0, 0.0, 0.2, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]
-    with pytest.raises(SimulationError, match="psidot_d"):
+    with pytest.raises(SimulationError, match=r"\(60\).*t = 2 s.*'psidot_d'") as err:
         kin.output(2.0, [1.0, 1.0], u)
+    assert err.value.time == 2.0 and err.value.signal == "psidot_d"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=ZeroDivisionError,
-    reason="BUG: same as above, through run_scenario (robot exactly 1/vr(0) ahead)",
-)
 def test_denominator_60_exactly_zero_in_a_simulation():
-    with pytest.raises(SimulationError, match="psidot_d"):
+    with pytest.raises(SimulationError, match=r"\(60\).*t = 0 s.*'psidot_d'") as err:
         run_scenario(_ahead_of_sim1(0.0), "oasmc", t_final=0.5)
+    assert err.value.time == 0.0 and err.value.signal == "psidot_d"
 
 
 def test_kinematic_block_signals_and_params(kin):

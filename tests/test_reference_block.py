@@ -145,14 +145,41 @@ def test_vanishing_speed_is_refused_naming_the_time(xr, yr, t_bad):
     assert found == pytest.approx(t_bad, abs=2e-3)
 
 
+def _refused_at(path, horizon):
+    with pytest.raises(ValueError, match=r"speed vanishes") as err:
+        reference_generator(path, horizon=horizon)
+    return float(str(err.value).split("t = ")[1].split(" s")[0])
+
+
+def test_speed_vanishing_between_grid_points_is_refused():
+    """xr = sin t, yr = 0: the speed |cos t| vanishes at t = pi/2, between the samples
+    of the check's grid; the local minima of the sampled speed are refined."""
+    assert _refused_at((sm.sin(T_SYM), sm.S(0)), 5.0) == pytest.approx(math.pi / 2, abs=1e-4)
+    # the first zero is named (sin 7t: 7|cos 7t| = 0 at pi/14, 3 pi/14, ...)
+    assert _refused_at((sm.sin(7 * T_SYM), sm.S(0)), 20.0) == pytest.approx(math.pi / 14, abs=1e-4)
+    # a speed that only dips (sqrt(cos^2 t + 0.01) >= 0.1) is accepted
+    reference_generator((sm.sin(T_SYM), T_SYM / 10), horizon=5.0)
+
+
 @pytest.mark.xfail(
     strict=True,
-    reason="BUG: the speed check samples a grid; xr = sin t, yr = 0 (speed |cos t| = 0 at "
-    "t = pi/2, between grid points) is accepted",
+    raises=pytest.fail.Exception,  # DID NOT RAISE
+    reason="BUG: wmr_control/reference.py _slowest_point refines only interior local minima "
+    "of the sampled speed; a zero between the last two samples (or the first two) is a "
+    "monotone end of the samples and is missed: sin t with horizon pi/2 + 1e-4 is accepted",
 )
-def test_speed_vanishing_between_grid_points_is_refused():
-    with pytest.raises(ValueError, match=r"t = 1\.57"):
-        reference_generator((sm.sin(T_SYM), sm.S(0)), horizon=5.0)
+@pytest.mark.parametrize(
+    "path, horizon, t_bad",
+    [
+        ((sm.sin(T_SYM), sm.S(0)), math.pi / 2 + 1e-4, math.pi / 2),
+        ((sm.sin(T_SYM), sm.S(0)), math.pi / 2 + 3e-4, math.pi / 2),
+        # speed |sin(t - 1e-4)|: zero at 1e-4 s, between the first two samples (0, 1 ms)
+        ((sm.sin(T_SYM + sm.pi / 2 - sm.Rational(1, 10_000)), sm.S(0)), 2.0, 1e-4),
+    ],
+    ids=["end_1e-4", "end_3e-4", "start_1e-4"],
+)
+def test_speed_vanishing_in_an_end_grid_interval_is_refused(path, horizon, t_bad):
+    assert _refused_at(path, horizon) == pytest.approx(t_bad, abs=1e-4)
 
 
 def test_speed_below_min_speed_while_simulating_raises_simulation_error():
@@ -164,16 +191,12 @@ def test_speed_below_min_speed_while_simulating_raises_simulation_error():
     assert err.value.time == t_near and err.value.signal == "vr"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=ZeroDivisionError,
-    reason="BUG: at a time where the speed is exactly 0 the generated reference function "
-    "divides by zero before evaluate() checks min_speed (ZeroDivisionError, not SimulationError)",
-)
 def test_speed_exactly_zero_while_simulating_raises_simulation_error():
+    """At t = 5 s exactly the speed of (0, t - t^2/10) is 0 (psidot_r divides by it)."""
     ref = reference_generator((sm.S(0), T_SYM - T_SYM**2 / 10), horizon=1.0)
-    with pytest.raises(SimulationError, match="vr"):
+    with pytest.raises(SimulationError, match=r"vr = 0 m/s.*t = 5 s.*'vr'") as err:
         ref.output(5.0, [0.0], [])
+    assert err.value.time == 5.0 and err.value.signal == "vr"
 
 
 def test_callables_path_equals_the_sympy_path(rng):

@@ -59,18 +59,28 @@ def test_nan_state_is_reported():
     assert err.value.signal == "bad_xs"
 
 
+@pytest.mark.parametrize("method", ["RK45", "RK23", "DOP853", "Radau"])
+@pytest.mark.parametrize("dt", [0.01, 0.1])
+def test_solver_failure_is_a_simulation_error(method, dt):
+    """x' = NaN from 0.5 s: the solver's step collapses there. Reported as SimulationError
+    naming the method, at the last output time the solver reached (0.5 - dt <= t < 0.5;
+    measured 0.49 for dt = 0.01, 0.4 for dt = 0.1)."""
+    with pytest.raises(SimulationError, match=rf"solver {method} failed") as err:
+        simulate(_nan_after(0.5), [0.0], 1.0, method=method, dt=dt)
+    assert 0.5 - dt - 1e-9 <= err.value.time < 0.5
+
+
 @pytest.mark.xfail(
     strict=True,
-    raises=RuntimeError,
-    reason="BUG: wmr_control/simulate.py calls control.input_output_response without "
-    "ignore_errors=True, so a solve_ivp failure raises python-control's plain RuntimeError "
-    "('solve_ivp failed: Required step size ...', no time) and the resp.success branch that "
-    "would raise SimulationError is dead code",
+    raises=ValueError,
+    reason="BUG: with method='BDF' a NaN right-hand side reaches scipy's LU factorisation of "
+    "the Jacobian, which raises ValueError('array must not contain infs or NaNs') out of "
+    "solve_ivp; ignore_errors=True does not cover it, so wmr_control/simulate.py "
+    "simulate() lets it through instead of a SimulationError",
 )
-def test_solver_failure_is_a_simulation_error():
-    with pytest.raises(SimulationError, match="RK45") as err:
-        simulate(_nan_after(0.5), [0.0], 1.0, method="RK45")
-    assert err.value.time == pytest.approx(0.5, abs=0.01)
+def test_bdf_failure_is_a_simulation_error():
+    with pytest.raises(SimulationError, match="BDF"):
+        simulate(_nan_after(0.5), [0.0], 1.0, method="BDF")
 
 
 def test_nan_with_the_default_solver_is_a_simulation_error():
@@ -126,12 +136,6 @@ def test_invalid_numbers_are_refused_by_run_scenario(kwargs, key):
         run_scenario("sim1", "oasmc", **args)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: run_scenario builds the loop with horizon=max(t_final, 1.0) before simulate "
-    "checks t_final: nan/inf give 'horizon = nan is invalid' (not naming t_final) and a "
-    "string a TypeError from max()",
-)
 @pytest.mark.parametrize("t_final", [math.nan, math.inf, "2"], ids=["nan", "inf", "str"])
 def test_non_finite_t_final_is_named_by_run_scenario(t_final):
     with pytest.raises(ValueError, match=r"^t_final = "):
