@@ -492,14 +492,6 @@ def test_singular_a_h_in_a_simulation():
     assert err.value.time == 0.0 and err.value.signal == "u2 of oasmc"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=TypeError,
-    reason="BUG: wmr_control/composite.py _check_invertible tests "
-    "`mat.free_symbols - set(x)` (symbols other than the state) instead of the state "
-    "symbols themselves, so an h that depends on x reaches float(det) and construction "
-    "fails with 'TypeError: Cannot convert expression to float'",
-)
 def test_state_dependent_h_singular_at_run_time():
     """x' = -c x + b x u: a h = b x is singular at x = 0 only, so it is a run-time error."""
     x1 = sm.Symbol("x1", real=True)

@@ -161,13 +161,6 @@ def test_speed_vanishing_between_grid_points_is_refused():
     reference_generator((sm.sin(T_SYM), T_SYM / 10), horizon=5.0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=pytest.fail.Exception,  # DID NOT RAISE
-    reason="BUG: wmr_control/reference.py _slowest_point refines only interior local minima "
-    "of the sampled speed; a zero between the last two samples (or the first two) is a "
-    "monotone end of the samples and is missed: sin t with horizon pi/2 + 1e-4 is accepted",
-)
 @pytest.mark.parametrize(
     "path, horizon, t_bad",
     [

@@ -70,14 +70,6 @@ def test_solver_failure_is_a_simulation_error(method, dt):
     assert 0.5 - dt - 1e-9 <= err.value.time < 0.5
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=ValueError,
-    reason="BUG: with method='BDF' a NaN right-hand side reaches scipy's LU factorisation of "
-    "the Jacobian, which raises ValueError('array must not contain infs or NaNs') out of "
-    "solve_ivp; ignore_errors=True does not cover it, so wmr_control/simulate.py "
-    "simulate() lets it through instead of a SimulationError",
-)
 def test_bdf_failure_is_a_simulation_error():
     with pytest.raises(SimulationError, match="BDF"):
         simulate(_nan_after(0.5), [0.0], 1.0, method="BDF")

@@ -112,7 +112,7 @@ def _check_invertible(law, values: Mapping, prefix: str, nominal_prefix: str, x)
     n, m = law["sizes"]
     h_syms = {s_: values[f"{nominal_prefix}_{s_.name}"] for s_ in law["symbols"]["model"]}
     mat = (sm.Matrix(np.asarray(values[f"{prefix}_a"])) * law["h"]).xreplace(h_syms)
-    if mat.free_symbols - set(x):
+    if mat.free_symbols:
         return  # depends on the state: checked at run time
     det = float(mat.det())
     if not abs(det) > 1e-12:

@@ -105,10 +105,15 @@ def _slowest_point(scalar, grid, speeds, min_speed):
         i = int(np.argmax(bad))
         return float(grid[i]), float(speeds[i])
     interior = np.flatnonzero((speeds[1:-1] <= speeds[:-2]) & (speeds[1:-1] <= speeds[2:])) + 1
-    for i in interior:
+    brackets = [(grid[i - 1], grid[i + 1]) for i in interior]
+    if speeds[0] <= speeds[1]:  # a minimum in the first interval (or at t = 0)
+        brackets.insert(0, (grid[0], grid[1]))
+    if speeds[-1] <= speeds[-2]:  # ... or in the last one
+        brackets.append((grid[-2], grid[-1]))
+    for lo, hi in brackets:
         res = minimize_scalar(
             lambda tt: _speed(scalar, tt),
-            bounds=(grid[i - 1], grid[i + 1]),
+            bounds=(lo, hi),
             method="bounded",
             options={"xatol": 1e-12},
         )

@@ -227,17 +227,26 @@ def simulate(
                 system._update_params(params)
                 seg_states = _rk4(system, ta, tb, x_seg, fixed_step, t_seg)
             else:
-                resp = ct.input_output_response(
-                    system,
-                    t_seg,
-                    0,
-                    x_seg,
-                    params=params,
-                    solve_ivp_method=method,
-                    solve_ivp_kwargs={"rtol": rtol, "atol": atol},
-                    return_x=True,
-                    ignore_errors=True,
-                )
+                try:
+                    resp = ct.input_output_response(
+                        system,
+                        t_seg,
+                        0,
+                        x_seg,
+                        params=params,
+                        solve_ivp_method=method,
+                        solve_ivp_kwargs={"rtol": rtol, "atol": atol},
+                        return_x=True,
+                        ignore_errors=True,
+                    )
+                except ValueError as exc:  # e.g. BDF's check of a NaN right-hand side
+                    if "infs or NaNs" not in str(exc):
+                        raise
+                    raise SimulationError(
+                        f"solver {method} failed: non-finite right-hand side ({exc})",
+                        time=ta,
+                        signal=None,
+                    ) from None
                 if not resp.success:
                     raise SimulationError(
                         f"solver {method} failed: {resp.message}",
