@@ -51,6 +51,7 @@ def one_run(system, x0, t_final: float = 20.0, method: str = DEFAULT_SOLVER["met
             np.linspace(0, t_final, 1001),
             0,
             x0,
+            solve_ivp_method=method,
             solve_ivp_kwargs={"rtol": DEFAULT_SOLVER["rtol"], "atol": DEFAULT_SOLVER["atol"]},
         )
         return time.perf_counter() - start, calls[0]
@@ -62,7 +63,7 @@ def main() -> None:
     sc = SCENARIOS["sim1"]
     print(
         f"{'loop':<8}{'stock us/RHS':>14}{'sorted us/RHS':>15}{'ratio':>8}"
-        f"{'RHS calls':>11}{'median s (5)':>14}"
+        f"{'solver':>8}{'RHS calls':>11}{'median s (5)':>14}"
     )
     for controller in ("oasmc", "asmc"):
         sorted_sys = closed_loop("sim1", controller=controller)
@@ -70,12 +71,13 @@ def main() -> None:
         stock_sys.__class__ = ct.InterconnectedSystem
         x0 = initial_state(sorted_sys, sc.plant_state)
         stock, fast = rhs_cost(stock_sys, x0), rhs_cost(sorted_sys, x0)
-        runs = [one_run(sorted_sys, x0) for _ in range(5)]
-        med = statistics.median(r[0] for r in runs)
-        print(
-            f"{controller:<8}{stock:>14.1f}{fast:>15.1f}{stock / fast:>8.2f}"
-            f"{runs[0][1]:>11d}{med:>14.3f}"
-        )
+        for method in ("LSODA", "RK45"):
+            runs = [one_run(sorted_sys, x0, method=method) for _ in range(5)]
+            med = statistics.median(r[0] for r in runs)
+            print(
+                f"{controller:<8}{stock:>14.1f}{fast:>15.1f}{stock / fast:>8.2f}"
+                f"{method:>8}{runs[0][1]:>11d}{med:>14.3f}"
+            )
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
         subprocess.run(
