@@ -91,45 +91,30 @@ def scenario_figures(results: Mapping, scenario: str, out_dir: str | Path) -> li
     written.append(_save(fig, out / f"{scenario}_fig{f_tau}_torques.png"))
 
     fig, axes = plt.subplots(2, 2, figsize=(11, 6.5))
-    for name, res in results.items():
-        st = _style(name)
-        axes[0, 0].plot(
-            res.time, res["s1"], lw=1.0, color=st.get("color"), label=f"s1 {st['label']}"
-        )
-        axes[0, 0].plot(
-            res.time, res["s2"], "--", lw=1.0, color=st.get("color"), label=f"s2 {st['label']}"
-        )
-        axes[0, 1].plot(
-            res.time, res["K1"], lw=1.0, color=st.get("color"), label=f"K1 {st['label']}"
-        )
-        axes[0, 1].plot(
-            res.time, res["K2"], "--", lw=1.0, color=st.get("color"), label=f"K2 {st['label']}"
-        )
-        for sig, ls in (("s_v", "-"), ("s_psidot", "--")):
-            if sig in res.signals:
-                axes[1, 0].plot(
-                    res.time,
-                    res[sig],
-                    ls,
-                    lw=1.0,
-                    color=st.get("color"),
-                    label=f"{sig} {st['label']}",
-                )
-        for gain, ls in (("mu", "-"), ("K_v", "-"), ("K_psidot", "--")):
-            if gain in res.signals:
-                axes[1, 1].plot(
-                    res.time,
-                    res[gain],
-                    ls,
-                    lw=1.0,
-                    color=st.get("color"),
-                    label=f"{gain} {st['label']}",
-                )
-    axes[0, 0].set(title="kinematic sliding variables (57)", xlabel="t (s)")
-    axes[0, 1].set(title="kinematic adaptive gains (21)", xlabel="t (s)")
-    axes[1, 0].set(title="dynamic sliding variables", xlabel="t (s)")
-    axes[1, 1].set(title="dynamic adaptive gains (21)", xlabel="t (s)")
-    for ax in axes.ravel():
+    panels = (
+        (axes[0, 0], "kinematic sliding variables (57)", (("s1", "-"), ("s2", "--"))),
+        (axes[0, 1], "kinematic adaptive gains (21)", (("K1", "-"), ("K2", "--"))),
+        (axes[1, 0], "dynamic sliding variables", (("s_v", "-"), ("s_psidot", "--"))),
+        (
+            axes[1, 1],
+            "dynamic adaptive gains (21)",
+            (("mu", "-"), ("K_v", "-"), ("K_psidot", "--")),
+        ),
+    )
+    for ax, title, signals in panels:
+        for name, res in results.items():
+            st = _style(name)
+            for sig, ls in signals:
+                if sig in res.signals:
+                    ax.plot(
+                        res.time,
+                        res[sig],
+                        ls,
+                        lw=1.0,
+                        color=st.get("color"),
+                        label=f"{sig} {st['label']}",
+                    )
+        ax.set(title=title, xlabel="t (s)")
         ax.legend(fontsize=7)
     written.append(_save(fig, out / f"{scenario}_sliding_variables_gains.png"))
     return written
