@@ -17,7 +17,7 @@ from __future__ import annotations
 import sympy as sm
 
 from symbolic.adaptive import adaptive_gain_rate
-from symbolic.functions import sat
+from symbolic.functions import left_inverse, sat
 
 __all__ = ["asmc_law", "SWITCHING_MODES"]
 
@@ -52,7 +52,7 @@ def asmc_law(f, h, x, *, switching: str = "sat") -> dict:
     k, phi, xi, sigma, varsigma, width, band = sm.symbols(
         "k phi Xi sigma varsigma width band", positive=True
     )
-    h_pinv = h.inv() if m == n else (h.T * h).inv() * h.T
+    h_pinv = left_inverse(h)
     s_full = x - xd
     s = h.T * s_full if m != n else s_full
     switch = [sat(si, phi) if switching == "sat" else sm.sign(si) for si in s]

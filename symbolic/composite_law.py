@@ -34,7 +34,7 @@ from collections.abc import Sequence
 import sympy as sm
 
 from symbolic.adaptive import adaptive_gain_rate
-from symbolic.functions import sat, sig
+from symbolic.functions import left_inverse, sat, sig, small_inverse
 from symbolic.lie import lie_derivatives, sontag_law
 
 __all__ = ["composite_law", "TRACKING_MODES", "SDOT_MODES"]
@@ -121,7 +121,7 @@ def composite_law(
 
     drift = f - xd_dot
     if tracking == "feedforward":
-        h_pinv = h.inv() if m == n else (h.T * h).inv() * h.T
+        h_pinv = left_inverse(h)
         u_ff = h_pinv * (-drift)
         residual = drift + h * u_ff
         if m == n:
@@ -156,7 +156,7 @@ def composite_law(
             for i in range(m)
         ]
     )
-    u2_rate = -(ah.inv() * bracket)
+    u2_rate = -(small_inverse(ah) * bracket)
     s_norm = sm.sqrt(sum(si**2 for si in s))
     mu_rate = adaptive_gain_rate(mu, s_norm, xi, sigma, varsigma, width, band)
     w_rate = (s - w) / t_f if sdot == "filter" else sm.zeros(0, 1)

@@ -16,7 +16,18 @@ from __future__ import annotations
 
 import sympy as sm
 
-__all__ = ["Sat", "SatSlope", "SmoothSat", "SmoothSatSlope", "sat", "smooth_sat", "sig", "abs_pow"]
+__all__ = [
+    "Sat",
+    "SatSlope",
+    "SmoothSat",
+    "SmoothSatSlope",
+    "sat",
+    "smooth_sat",
+    "sig",
+    "abs_pow",
+    "small_inverse",
+    "left_inverse",
+]
 
 
 class _Unary(sm.Function):
@@ -120,6 +131,23 @@ class SmoothSat(_Unary):
 def smooth_sat(x: sm.Expr, width: sm.Expr = sm.S.One) -> sm.Expr:
     """C1 saturation of ``x / width`` (:class:`SmoothSat`)."""
     return SmoothSat(x / width)
+
+
+def small_inverse(mat: sm.Matrix) -> sm.Matrix:
+    """Inverse of a small symbolic matrix by its adjugate.
+
+    SymPy's default (Gaussian elimination) swells on non-diagonal matrices of
+    symbols (a variant robot's mass matrix); the adjugate over the
+    determinant stays a compact closed form that ``cse`` handles well.
+    """
+    return mat.inv(method="ADJ")
+
+
+def left_inverse(h: sm.Matrix) -> sm.Matrix:
+    """``h^-1`` for a square ``h``, else the left pseudo-inverse ``(h^T h)^-1 h^T``."""
+    if h.rows == h.cols:
+        return small_inverse(h)
+    return small_inverse(h.T * h) * h.T
 
 
 def sat(x: sm.Expr, width: sm.Expr = sm.S.One) -> sm.Expr:

@@ -20,6 +20,8 @@ from collections.abc import Sequence
 
 import sympy as sm
 
+from symbolic.functions import small_inverse
+
 __all__ = ["lie_derivatives", "sontag_law", "sontag_vdot"]
 
 
@@ -78,7 +80,7 @@ def sontag_law(LfV: sm.Expr, LhV, r: sm.Expr, R) -> sm.Matrix:
     R = sm.Matrix(R)
     if R.shape != (n.rows, n.rows):
         raise ValueError(f"R must be {n.rows} x {n.rows}, got {R.shape}")
-    r_inv = R.inv()
+    r_inv = small_inverse(R)
     q = (n.T * r_inv * n)[0, 0]
     # The n = 0 branch must also be safe in generated code, where common
     # subexpressions are computed before the Piecewise picks a branch.
@@ -90,5 +92,5 @@ def sontag_law(LfV: sm.Expr, LhV, r: sm.Expr, R) -> sm.Matrix:
 def sontag_vdot(LfV: sm.Expr, LhV, r: sm.Expr, R) -> sm.Expr:
     """``V'`` under Sontag's law: ``-sqrt(m^2 + r n^T R^-1 n)`` (for ``n != 0``)."""
     n = _column(LhV)
-    q = (n.T * sm.Matrix(R).inv() * n)[0, 0]
+    q = (n.T * small_inverse(sm.Matrix(R)) * n)[0, 0]
     return -sm.sqrt(LfV**2 + r * q)

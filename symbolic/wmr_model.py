@@ -28,7 +28,14 @@ import sympy.physics.mechanics as me
 
 from symbolic.gibbs_appell import GibbsAppellMethod
 
-__all__ = ["WMRVariant", "WMRModel", "wmr_model", "friction_law", "velocity_dynamics"]
+__all__ = [
+    "WMRVariant",
+    "WMRModel",
+    "wmr_model",
+    "friction_law",
+    "torque_allocation",
+    "velocity_dynamics",
+]
 
 
 @dataclass(frozen=True)
@@ -270,6 +277,21 @@ def friction_law() -> tuple[sm.Expr, dict]:
     return f_c * sat(v, v_eps) + b * v, {"v": v, "F_C": f_c, "B": b, "v_eps": v_eps}
 
 
+def torque_allocation() -> tuple[sm.Matrix, tuple]:
+    """The wheel torques from the paper's inputs ``U1 = tau_R + tau_L``,
+    ``U2 = tau_R - tau_L`` (Section 3.2.2): ``[tau_R, tau_L] = A [U1, U2]``.
+
+    Returns
+    -------
+    A : Matrix (2 x 2)
+    symbols : tuple
+        ``(U1, U2)``.
+    """
+    u1, u2 = sm.symbols("U1 U2", real=True)
+    sums = sm.Matrix([[1, 1], [1, -1]])  # [U1, U2] = sums [tau_R, tau_L]
+    return sums.inv(), (u1, u2)
+
+
 def velocity_dynamics(model: WMRModel) -> tuple[sm.Matrix, sm.Matrix, tuple]:
     """The dynamic loop in the control-affine form (2), eqs (64)–(67).
 
@@ -284,15 +306,11 @@ def velocity_dynamics(model: WMRModel) -> tuple[sm.Matrix, sm.Matrix, tuple]:
     x : tuple of Symbol
         ``(v, psidot)``, the plain symbols of :meth:`WMRModel.state_symbols`.
     """
-    u1, u2 = sm.symbols("U1 U2", real=True)
+    allocation, (u1, u2) = torque_allocation()
+    tau_r, tau_l = allocation * sm.Matrix([u1, u2])
     tau = model.inputs
     accel = model.to_plain(model.accelerations).xreplace(
-        {
-            tau["tau_R"]: (u1 + u2) / 2,
-            tau["tau_L"]: (u1 - u2) / 2,
-            tau["F_f"]: 0,
-            tau["tau_f"]: 0,
-        }
+        {tau["tau_R"]: tau_r, tau["tau_L"]: tau_l, tau["F_f"]: 0, tau["tau_f"]: 0}
     )
     accel = sm.simplify(accel)
     h = accel.jacobian([u1, u2])

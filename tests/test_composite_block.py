@@ -519,3 +519,24 @@ def test_nominal_override_at_construction(rng):
         wmr_oasmc(params={"nominal_M": -1.0})
     with pytest.raises(ValueError, match="nominal_foo"):
         wmr_oasmc(params={"nominal_foo": 1.0})
+
+
+@pytest.mark.slow
+def test_controller_for_a_variant_robot_builds_and_matches_its_model():
+    """The OASMC of a robot with payload and caster (non-diagonal mass matrix)
+    builds (about 40 s: symbolic inverses by adjugate) and its feedforward
+    inverts that robot's nominal dynamics: with e = 0 and x_d' given, the
+    nominal rate f + h u1 equals x_d'."""
+    import numpy as np
+
+    from symbolic.wmr_model import WMRVariant
+
+    variant = WMRVariant(payload=True, caster=True)
+    ctrl = wmr_oasmc(variant=variant)
+    assert "nominal_m_p" in ctrl.params and "nominal_c_x" in ctrl.params
+    x = [0.8, 0.3]
+    xd_dot = [0.4, -0.2]
+    state = [0.0, 0.0, 0.0, 0.0, 0.8]
+    u = [*x, *x, *xd_dot, 0.0, 0.0]
+    rates = ctrl.dynamics(0.0, state, u)
+    np.testing.assert_allclose(rates[:2], xd_dot, rtol=1e-9, atol=1e-12)

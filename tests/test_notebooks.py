@@ -14,7 +14,12 @@ NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.i
 
 def test_there_are_notebooks():
     names = [nb.name for nb in NOTEBOOKS]
-    assert "01_block_diagram.ipynb" in names and "02_reproduce_paper.ipynb" in names
+    assert {
+        "01_block_diagram",
+        "02_reproduce_paper",
+        "03_variant_robot",
+        "04_composite_control_general",
+    } <= {n.removesuffix(".ipynb") for n in names}
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])

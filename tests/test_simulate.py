@@ -282,3 +282,14 @@ def test_scenarios_are_the_papers():
     for table in PAPER_TABLE3.values():
         for row in table.values():
             assert sorted(row) == sorted(METRIC_NAMES)
+
+
+def test_extra_breaks_split_the_integration():
+    """A user's own switching times are integration breaks too (sorted, inside (0, t_f))."""
+    from wmr_control.closed_loop import closed_loop, initial_state
+    from wmr_control.simulate import simulate
+
+    system = closed_loop("sim1")
+    x0 = initial_state(system, [-0.3, -0.1, 0.5, 1.0, 0.0])
+    res = simulate(system, x0, 3.0, breaks=[2.5, 1.5, 7.0])
+    assert res.settings["breaks"] == [0.0, 1.5, 2.5, 3.0]

@@ -18,7 +18,7 @@ import sympy as sm
 
 from symbolic.codegen import generate
 from symbolic.composite_law import SDOT_MODES, TRACKING_MODES, composite_law
-from symbolic.wmr_model import WMRVariant, velocity_dynamics, wmr_model
+from symbolic.wmr_model import WMRVariant, torque_allocation, velocity_dynamics, wmr_model
 from wmr_control.errors import SimulationError
 from wmr_control.parameters import Param, ParamSet
 from wmr_control.plant import PHYSICAL
@@ -26,7 +26,7 @@ from wmr_control.plant import PHYSICAL
 __all__ = ["composite_controller", "composite_parameters", "wmr_oasmc", "WMR_ALLOCATION"]
 
 #: Wheel torques from (U1, U2) = (tau_R + tau_L, tau_R - tau_L).
-WMR_ALLOCATION = ((0.5, 0.5), (0.5, -0.5))
+WMR_ALLOCATION = tuple(tuple(float(v) for v in row) for row in torque_allocation()[0].tolist())
 
 
 def composite_parameters(n: int, m: int, prefix: str = "oasmc") -> ParamSet:

@@ -36,6 +36,8 @@ __all__ = ["SimulationResult", "simulate", "run_scenario", "DEFAULT_SOLVER"]
 #: Default solver settings: converged Table 3 values (docs/design.md).
 DEFAULT_SOLVER = {"method": "LSODA", "rtol": 1e-5, "atol": 1e-7}
 DIVERGENCE_LIMIT = 1e6
+#: Parameters holding the times at which the plant's right-hand side jumps.
+SWITCHING_TIME_KEYS = ("plant_uncertainty_time", "plant_friction_time")
 
 
 @dataclass
@@ -87,14 +89,12 @@ def _check_state(system, times, states, start: int = 0) -> None:
         )
 
 
-def _breaks(system, t_final: float, params: Mapping) -> list:
+def _breaks(system, t_final: float, params: Mapping, extra=()) -> list:
     values = dict(system.params)
     values.update(params)
-    points = [0.0]
-    for key in ("plant_uncertainty_time", "plant_friction_time"):
-        tb = float(values.get(key, math.inf))
-        if 0.0 < tb < t_final:
-            points.append(tb)
+    candidates = [float(values.get(key, math.inf)) for key in SWITCHING_TIME_KEYS]
+    candidates += [float(tb) for tb in extra]
+    points = [0.0] + [tb for tb in candidates if 0.0 < tb < t_final]
     return sorted(set(points)) + [t_final]
 
 
@@ -137,6 +137,7 @@ def simulate(
     atol: float = DEFAULT_SOLVER["atol"],
     fixed_step: float = 1e-3,
     max_rhs_calls: int = 400_000,
+    breaks=(),
     settings: Mapping | None = None,
 ) -> SimulationResult:
     """Simulate a closed loop without inputs from ``x0`` over ``[0, t_final]``.
@@ -161,6 +162,10 @@ def simulate(
         Tolerances of the adaptive solvers.
     fixed_step : float
         Step (s) of ``method="rk4"``.
+    breaks : sequence of float, optional
+        More times (s) at which the right-hand side jumps, for plants of your
+        own; the values of :data:`SWITCHING_TIME_KEYS` in the parameters are
+        always used.
     max_rhs_calls : int
         Budget of right-hand-side calls; beyond it the run stops with a
         :class:`SimulationError` instead of hanging on a collapsed step.
@@ -197,7 +202,7 @@ def simulate(
             f"x0: expected {system.nstates} states {system.state_labels}, got {x0.size}"
         )
     _check_state(system, [0.0], x0[:, None])
-    breaks = _breaks(system, t_final, params)
+    breaks = _breaks(system, t_final, params, breaks)
     n_out = int(round(t_final / dt))
     grid = np.linspace(0.0, t_final, n_out + 1)
     calls = [0]
