@@ -16,7 +16,7 @@ from symbolic.asmc_law import SWITCHING_MODES, asmc_law
 from symbolic.codegen import generate
 from symbolic.wmr_model import WMRVariant, velocity_dynamics, wmr_model
 from wmr_control.composite import WMR_ALLOCATION
-from wmr_control.parameters import Param, ParamSet
+from wmr_control.parameters import LastCall, Param, ParamSet, by_params
 from wmr_control.plant import PHYSICAL
 
 __all__ = ["ASMC_PARAMS", "wmr_asmc"]
@@ -100,19 +100,20 @@ def wmr_asmc(
     design_resolve, model_resolve = ASMC_PARAMS.resolver(), nominal.resolver()
     allocation = np.asarray(WMR_ALLOCATION)
     names = ("k", "phi", "Xi", "sigma", "varsigma", "width", "band")
-    cache: list = [None, None]
-    memo: list = [None, None, None]
+
+    def law_arguments(params):
+        p, mp = design_resolve(params), model_resolve(params)
+        return (*(p[k] for k in names), *(mp[s.name] for s in model_syms))
+
+    tail = by_params(law_arguments)
+    last = LastCall()
 
     def evaluate(xs, us, params):
         key = (*xs, *us)
-        if key == memo[0] and params is memo[2]:
-            return memo[1]
-        if params is not cache[0]:
-            p, mp = design_resolve(params), model_resolve(params)
-            cache[0], cache[1] = params, (*(p[k] for k in names), *(mp[s.name] for s in model_syms))
-        out = fn(*us, *xs, *cache[1])
-        memo[0], memo[1], memo[2] = key, out, params
-        return out
+        hit = last.get(key, params)
+        if hit is not None:
+            return hit
+        return last.put(key, params, fn(*us, *xs, *tail(params)))
 
     def output(time, x, u, params):
         xs = x.tolist()

@@ -20,7 +20,7 @@ from symbolic.codegen import generate
 from symbolic.composite_law import SDOT_MODES, TRACKING_MODES, composite_law
 from symbolic.wmr_model import WMRVariant, torque_allocation, velocity_dynamics, wmr_model
 from wmr_control.errors import SimulationError
-from wmr_control.parameters import Param, ParamSet
+from wmr_control.parameters import LastCall, Param, ParamSet, by_params
 from wmr_control.plant import PHYSICAL
 
 __all__ = ["composite_controller", "composite_parameters", "wmr_oasmc", "WMR_ALLOCATION"]
@@ -245,29 +245,27 @@ def composite_controller(
         "phi",
         "T_f",
     )
-    cache: list = [None, None]
 
-    def tail(params):
-        if params is not cache[0]:
-            p = design_resolve(params)
-            _check_design(prefix, p)
-            mp = model_resolve(params)
-            cache[0] = params
-            cache[1] = (
-                *(float(p[k]) for k in design_names),
-                *p["Q"].ravel().tolist(),
-                *p["R"].ravel().tolist(),
-                *p["a"].ravel().tolist(),
-                *(mp[s.name] for s in model_syms),
-            )
-        return cache[1]
+    def law_arguments(params):
+        p = design_resolve(params)
+        _check_design(prefix, p)
+        mp = model_resolve(params)
+        return (
+            *(float(p[k]) for k in design_names),
+            *p["Q"].ravel().tolist(),
+            *p["R"].ravel().tolist(),
+            *p["a"].ravel().tolist(),
+            *(mp[s.name] for s in model_syms),
+        )
 
-    memo: list = [None, None, None]
+    tail = by_params(law_arguments)
+    last = LastCall()
 
     def evaluate(time, xs, us, params):
         key = (*xs, *us)
-        if key == memo[0] and params is memo[2]:
-            return memo[1]
+        hit = last.get(key, params)
+        if hit is not None:
+            return hit
         try:
             out = fn(*us, *xs, *tail(params))
         except ZeroDivisionError:
@@ -282,8 +280,7 @@ def composite_controller(
                 time=float(time),
                 signal=f"u2 of {name}",
             )
-        memo[0], memo[1], memo[2] = key, out, params
-        return out
+        return last.put(key, params, out)
 
     def output(time, xstate, u, params):
         xs, us = xstate.tolist(), u.tolist()

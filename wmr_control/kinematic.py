@@ -22,7 +22,7 @@ import control as ct
 from symbolic.codegen import generate
 from symbolic.kinematic_smc import kinematic_law
 from wmr_control.errors import SimulationError
-from wmr_control.parameters import Param, ParamSet
+from wmr_control.parameters import LastCall, Param, ParamSet, by_params
 
 __all__ = ["KINEMATIC_PARAMS", "kinematic_controller"]
 
@@ -139,26 +139,23 @@ def kinematic_controller(
     """
     defaults = KINEMATIC_PARAMS.defaults(params)
     resolve = KINEMATIC_PARAMS.resolver()
-    memo: list = [None, None, None]
+    law_names = ("phi", "Xi", "sigma", "varsigma", "width", "band")
+
+    def law_arguments(params):
+        p = resolve(params)
+        return p, _kinematic_function(p["saturation"]).scalar, tuple(p[k] for k in law_names)
+
+    prepared = by_params(law_arguments)
+    last = LastCall()
 
     def evaluate(time, x, u, params):
         key = (x[0], x[1], *u)
-        if key == memo[0] and params is memo[2]:
-            return memo[1]
-        p = resolve(params)
-        fn = _kinematic_function(p["saturation"]).scalar
+        hit = last.get(key, params)
+        if hit is not None:
+            return hit
+        p, fn, tail = prepared(params)
         try:
-            out = fn(
-                *u,
-                x[0],
-                x[1],
-                p["phi"],
-                p["Xi"],
-                p["sigma"],
-                p["varsigma"],
-                p["width"],
-                p["band"],
-            )
+            out = fn(*u, x[0], x[1], *tail)
         except ZeroDivisionError:
             raise SimulationError(
                 "kinematic law (60): division by zero (denominator 1 + vr q1/(1 + (q2 vr)^2) "
@@ -175,8 +172,7 @@ def kinematic_controller(
             )
         if p["derivative"] == "none":
             out[5] = out[6] = 0.0
-        memo[0], memo[1], memo[2] = key, out, params
-        return out
+        return last.put(key, params, out)
 
     def output(time, x, u, params):
         out = evaluate(time, x.tolist(), u.tolist(), params)

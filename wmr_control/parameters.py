@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Param", "ParamSet", "check_finite_vector", "check_scalar"]
+__all__ = ["LastCall", "Param", "ParamSet", "by_params", "check_scalar"]
 
 _RANGES = {
     "positive": ("> 0", lambda v: v > 0),
@@ -101,18 +101,47 @@ def check_scalar(key: str, value: Any) -> float:
     return out
 
 
-def check_finite_vector(key: str, value: Any, names: Iterable[str]) -> np.ndarray:
-    """A finite 1-D float array with one entry per name, or ``ValueError``."""
-    names = tuple(names)
-    arr = np.asarray(value, dtype=float).reshape(-1) if np.ndim(value) else None
-    if arr is None or arr.size != len(names):
-        raise ValueError(
-            f"{key}: expected {len(names)} values {names}, got shape {np.shape(value)}"
-        )
-    bad = [n for n, v in zip(names, arr) if not math.isfinite(v)]
-    if bad:
-        raise ValueError(f"{key}: values must be finite; NaN or inf in {bad}")
-    return arr
+def by_params(fn):
+    """``fn(params)`` cached on the identity of the ``params`` dict.
+
+    python-control hands a block the same dict for a whole simulation, so what
+    a block derives from its parameters (validated values, argument tuples)
+    is computed once per simulation, not once per right-hand-side call.
+    """
+    last: list = [None, None]
+
+    def cached(params: Mapping):
+        if params is not last[0]:
+            last[1] = fn(params)
+            last[0] = params
+        return last[1]
+
+    return cached
+
+
+class LastCall:
+    """The result of a block's last evaluation, for one key and one params dict.
+
+    python-control calls a block's output function several times per step
+    with the same arguments and then its update function once more: a hit
+    returns the stored result instead of evaluating the law again.
+    """
+
+    __slots__ = ("key", "params", "value")
+
+    def __init__(self) -> None:
+        self.key = self.params = self.value = None
+
+    def get(self, key, params=None):
+        """The stored value for ``(key, params)``, or ``None``."""
+        if params is self.params and key == self.key:
+            return self.value
+        return None
+
+    def put(self, key, params, value):
+        """Store and return ``value``."""
+        self.key, self.params, self.value = key, params, value
+        return value
 
 
 class ParamSet:
@@ -153,20 +182,16 @@ class ParamSet:
     def resolver(self):
         """A function ``params dict -> dict of validated bare-name values``, cached
         on the identity of the dict it was last given."""
-        last: list = [None, None]
 
         def resolve(params: Mapping) -> dict:
-            if params is last[0]:
-                return last[1]
             self.check_keys(params)
             values = {}
             for p in self.params:
                 key = self.key(p.name)
                 values[p.name] = p.check(key, params[key]) if key in params else p.default
-            last[0], last[1] = params, values
             return values
 
-        return resolve
+        return by_params(resolve)
 
     def check_keys(self, params: Mapping) -> None:
         """Refuse a misspelt key of this block and a bare name that would be

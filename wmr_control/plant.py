@@ -28,7 +28,7 @@ import numpy as np
 
 from symbolic.codegen import GeneratedFunction, generate
 from symbolic.wmr_model import WMRVariant, friction_law, wmr_model
-from wmr_control.parameters import Param, ParamSet
+from wmr_control.parameters import LastCall, Param, ParamSet, by_params
 
 __all__ = [
     "STATE_NAMES",
@@ -202,12 +202,7 @@ def wmr_plant(
         )
 
     resolve = pset.resolver()
-    cache: list = [None, None]
-
-    def prepared(params: dict):
-        if params is not cache[0]:
-            cache[0], cache[1] = params, prepare(resolve(params))
-        return cache[1]
+    prepared = by_params(lambda params: prepare(resolve(params)))
 
     def rates(t: float, x, u, params: dict) -> list:
         if len(x) != 5:
@@ -238,14 +233,15 @@ def wmr_plant(
     if accelerations:
         outputs += list(ACCELERATION_NAMES)
 
-        memo: list = [None, None, None]
+        last = LastCall()
 
         def outfcn(t, x, u, params):
             key = (t, *x.tolist(), *u.tolist())
-            if key != memo[0] or params is not memo[2]:
-                r = rates(t, x, u, params)
-                memo[0], memo[1], memo[2] = key, [*key[1:6], r[3], r[4]], params
-            return memo[1]
+            hit = last.get(key, params)
+            if hit is not None:
+                return hit
+            r = rates(t, x, u, params)
+            return last.put(key, params, [*key[1:6], r[3], r[4]])
 
     sys = ct.nlsys(
         rates,

@@ -25,6 +25,7 @@ from symbolic.reference import (
     t,
 )
 from wmr_control.errors import SimulationError
+from wmr_control.parameters import LastCall
 
 __all__ = [
     "PATHS",
@@ -189,17 +190,17 @@ def reference_generator(
 
     two_pi = 2.0 * np.pi
 
-    memo: list = [None, None]
+    last = LastCall()
 
     def output(time, x, u, params):
         key = (time, float(x[0]))
-        if key == memo[0]:
-            return memo[1]
+        hit = last.get(key)
+        if hit is not None:
+            return hit
         values = evaluate(time)
         wrapped = values[2]
         values[2] = wrapped + two_pi * round((key[1] - wrapped) / two_pi)
-        memo[0], memo[1] = key, values
-        return values
+        return last.put(key, None, values)
 
     def rates(time, x, u, params):
         return [evaluate(time)[5]]
