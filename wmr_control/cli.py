@@ -150,6 +150,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--only", metavar="NAMES", help="comma-separated variant names (defaults always run)"
     )
     p.set_defaults(func=_sensitivity)
+
+    from wmr_control.commands import register
+
+    register(sub)
     return parser
 
 
