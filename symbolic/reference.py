@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import sympy as sm
 
+from symbolic.safe_expr import safe_expr
+
 __all__ = [
     "REFERENCE_SIGNALS",
     "DERIVATIVE_SYMBOLS",
@@ -45,6 +47,45 @@ def sim2_path() -> tuple[sm.Expr, sm.Expr]:
     """Simulation II, eq (72): a circle of radius 0.4 m with a small ripple."""
     rho = sm.Rational(1, 50) * (20 + sm.cos(sm.Rational(36, 35) * t))
     return rho * sm.cos(sm.Rational(6, 35) * t), rho * sm.sin(sm.Rational(6, 35) * t)
+
+
+#: Functions whose derivative is not a function (DiracDelta, Heaviside …): a
+#: path using them has no continuous reference speed or yaw rate.
+NON_SMOOTH = (sm.Abs, sm.sign, sm.Heaviside, sm.Min, sm.Max, sm.floor, sm.ceiling, sm.Piecewise)
+
+
+def _path_expr(value, label: str) -> sm.Expr:
+    """A path coordinate as an expression of :data:`t`, checked.
+
+    A string is parsed safely (:mod:`symbolic.safe_expr`); a user's own
+    ``Symbol("t")`` (any assumptions) is taken as time, matched by name.
+    """
+    expr = safe_expr(value, name=label, symbols={"t": t})
+    if not isinstance(expr, sm.Expr):
+        raise ValueError(f"{label} = {value!r} is invalid: must be an expression of t")
+    others = {s for s in expr.free_symbols if s != t}
+    renames = {s: t for s in others if isinstance(s, sm.Symbol) and s.name == "t"}
+    if renames:
+        expr = expr.xreplace(renames)
+    extra = expr.free_symbols - {t}
+    if extra:
+        raise ValueError(
+            f"path: {label} = {expr} is invalid: xr and yr may depend on t only, "
+            f"found {sorted(map(str, extra))}"
+        )
+    if expr.atoms(sm.core.function.AppliedUndef):
+        raise ValueError(f"path: {label} = {expr} is invalid: undefined functions are not allowed")
+    rough = sorted({type(a).__name__ for a in expr.atoms(*NON_SMOOTH)})
+    if rough:
+        raise ValueError(
+            f"path: {label} = {expr} is invalid: {', '.join(rough)} is not smooth; the reference "
+            "speed, heading and yaw rate need three continuous derivatives of the path "
+            "(use a smooth path, e.g. sqrt(x**2 + eps**2) for Abs(x))"
+        )
+    for bad in (sm.nan, sm.zoo, sm.oo, -sm.oo):
+        if expr.has(bad):
+            raise ValueError(f"path: {label} = {expr} is invalid: it contains {bad}")
+    return expr
 
 
 def reference_formulas() -> list:
@@ -81,10 +122,8 @@ def reference_expressions(xr: sm.Expr, yr: sm.Expr) -> dict:
         ``vr_dot`` (m/s^2), ``psidot_r`` (rad/s), ``vr_ddot`` (m/s^3),
         ``psidot_r_dot`` (rad/s^2).
     """
-    xr, yr = sm.sympify(xr), sm.sympify(yr)
-    extra = (xr.free_symbols | yr.free_symbols) - {t}
-    if extra:
-        raise ValueError(f"path: xr and yr may depend on t only, found {sorted(map(str, extra))}")
+    xr = _path_expr(xr, "xr")
+    yr = _path_expr(yr, "yr")
     derivatives = [xr, yr]
     for _ in range(3):
         derivatives += [derivatives[-2].diff(t), derivatives[-1].diff(t)]

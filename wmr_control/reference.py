@@ -6,6 +6,8 @@ Both are generated from :mod:`symbolic.reference` and
 
 from __future__ import annotations
 
+import math
+import numbers
 from collections.abc import Callable, Sequence
 from functools import cache
 
@@ -18,6 +20,7 @@ from symbolic.kinematic_smc import posture_error
 from symbolic.reference import (
     DERIVATIVE_SYMBOLS,
     REFERENCE_SIGNALS,
+    _path_expr,
     reference_expressions,
     reference_formulas,
     sim1_path,
@@ -57,9 +60,14 @@ def _path_function(path) -> tuple[Callable, Callable, str]:
             raise ValueError(f"path = {path!r} is invalid: built-in paths are {tuple(PATHS)}")
         fn = _symbolic_reference(*PATHS[path]())
         return fn.scalar, fn.vectorized, path
-    if isinstance(path, Sequence) and len(path) == 2 and all(isinstance(p, sm.Expr) for p in path):
-        fn = _symbolic_reference(sm.sympify(path[0]), sm.sympify(path[1]))
-        return fn.scalar, fn.vectorized, f"({path[0]}, {path[1]})"
+    if (
+        isinstance(path, Sequence)
+        and len(path) == 2
+        and all(isinstance(p, (sm.Expr, str, numbers.Real)) for p in path)
+    ):
+        xr, yr = _path_expr(path[0], "xr"), _path_expr(path[1], "yr")
+        fn = _symbolic_reference(xr, yr)
+        return fn.scalar, fn.vectorized, f"({xr}, {yr})"
     if (
         isinstance(path, Sequence)
         and len(path) == 2
@@ -82,6 +90,30 @@ def _path_function(path) -> tuple[Callable, Callable, str]:
         "path must be 'sim1', 'sim2', a pair of SymPy expressions of t "
         "(symbolic.reference.t), or a pair of 4-sequences of callables "
         "(x, x', x'', x''') and (y, y', y'', y''')"
+    )
+
+
+def _check_finite_path(label, grid, signals) -> None:
+    """Refuse a path whose signals are NaN or overflow on the checked horizon,
+    naming the first such time and signal (not as a vanishing speed)."""
+    finite = np.isfinite(signals)
+    speed = signals[3]
+    # Where the speed itself is (finitely) too small, the derived signals
+    # divide by zero: that is the vanishing-speed case, reported separately.
+    finite[:, np.isfinite(speed) & (speed < 1e-6)] = True
+    if finite.all():
+        return
+    column = int(np.argmax(~finite.all(axis=0)))
+    row = int(np.argmax(~finite[:, column]))
+    value = signals[row, column]
+    with np.errstate(all="ignore"):
+        column_values = np.abs(signals[:, column])
+        overflow = np.isinf(column_values).any() or np.nanmax(column_values, initial=0) > 1e100
+    kind = "infinite or NaN (overflow)" if overflow or np.isinf(value) else "NaN (undefined)"
+    raise ValueError(
+        f"path {label}: reference signal {REFERENCE_SIGNALS[row]} is {kind} at "
+        f"t = {grid[column]:.4g} s; the path must be finite with finite derivatives on "
+        f"[0, horizon = {grid[-1]:g} s]"
     )
 
 
@@ -167,7 +199,9 @@ def reference_generator(
     scalar, vectorized, label = _path_function(path)
     grid = np.linspace(0.0, horizon, int(min(200_000, max(2_001, horizon * 1000))))
     with np.errstate(all="ignore"):
-        speeds = np.asarray(vectorized(grid))[3]
+        signals = np.asarray(vectorized(grid), dtype=float)
+    _check_finite_path(label, grid, signals)
+    speeds = signals[3]
     t_bad, v_bad = _slowest_point(scalar, grid, speeds, min_speed)
     if t_bad is not None:
         raise ValueError(
@@ -180,6 +214,21 @@ def reference_generator(
             values = scalar(float(time))
         except ZeroDivisionError:
             values = [0.0] * 8
+        except (OverflowError, ValueError) as exc:
+            raise SimulationError(
+                f"path {label}: the reference cannot be evaluated ({exc}): the path "
+                "overflows or leaves its domain",
+                time=float(time),
+                signal="xr",
+            ) from None
+        bad = [k for k, v in zip(REFERENCE_SIGNALS, values) if not math.isfinite(v)]
+        if bad:
+            raise SimulationError(
+                f"path {label}: reference signal {bad[0]} = "
+                f"{values[REFERENCE_SIGNALS.index(bad[0])]} is not finite (NaN or overflow)",
+                time=float(time),
+                signal=bad[0],
+            )
         if not values[3] >= min_speed:
             raise SimulationError(
                 f"reference speed vr = {values[3]:.3g} m/s below min_speed; heading undefined",
