@@ -78,11 +78,48 @@ def test_signals_and_defaults():
     assert plant.output_labels == plant.state_labels
     for key, value in TABLE_2.items():
         assert plant.params[f"plant_{key}"] == value
-    # Section 3.3: +25 % from 5 s, friction (68) from 8 s with F_C = 1.5, B = 0.8
-    assert plant.params["plant_uncertainty_time"] == 5.0
-    assert plant.params["plant_friction_time"] == 8.0
+    # No events by default: the plant is just the robot (the scenarios add them)
+    assert plant.params["plant_uncertainty_time"] == math.inf
+    assert plant.params["plant_friction_time"] == math.inf
+    # ... with the paper's magnitudes once a time is set (Section 3.3)
+    assert plant.params["plant_uncertainty_scale"] == 1.25
     assert plant.params["plant_friction_FC"] == 1.5
     assert plant.params["plant_friction_B"] == 0.8
+
+
+def test_default_plant_has_no_events():
+    """Same rates at t = 0 and at any later time: no mass change, no friction."""
+    plant = wmr_plant()
+    x, u = [0.1, -0.2, 0.4, 0.7, 0.3], [0.5, -0.2]
+    at_0 = plant.dynamics(0.0, x, u)
+    for t in (5.0, 8.0, 1e6):
+        np.testing.assert_array_equal(plant.dynamics(t, x, u), at_0)
+    # a velocity loop around the plant alone keeps moving after 8 s
+    resp = ct.input_output_response(plant, np.linspace(0, 12, 121), 0, [0, 0, 0, 1.0, 0])
+    assert resp.states[3][-1] == pytest.approx(1.0, rel=1e-9)
+
+
+def test_scenarios_switch_the_papers_events_on():
+    from wmr_control.scenarios import SCENARIOS
+
+    plant = wmr_plant()
+    x, u = [0, 0, 0, 0.5, 0], [0.0, 0.0]
+    for sc in SCENARIOS.values():
+        p = sc.params
+        assert p["plant_uncertainty_time"] == 5.0 and p["plant_uncertainty_scale"] == 1.25
+        assert p["plant_friction_time"] == 8.0
+        assert (p["plant_friction_FC"], p["plant_friction_B"]) == (1.5, 0.8)
+        assert plant.dynamics(7.9, x, u, params=p)[3] == 0.0
+        m1 = TABLE_2["M"] * 1.25 + 2 * TABLE_2["I_w"] * 1.25 / TABLE_2["r"] ** 2
+        expected = -2 * d1(0.5, 1.5, 0.8) / TABLE_2["r"] / m1
+        assert plant.dynamics(8.0, x, u, params=p)[3] == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.parametrize("value", [-1.0, math.nan, "soon"])
+@pytest.mark.parametrize("key", ["uncertainty_time", "friction_time"])
+def test_bad_event_time_refused(key, value):
+    with pytest.raises(ValueError, match=rf"plant_{key} = .* is invalid"):
+        wmr_plant({key: value})
 
 
 def test_bare_and_prefixed_overrides_agree():

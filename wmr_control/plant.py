@@ -3,11 +3,15 @@
 The right-hand side is generated from the Gibbs–Appell model of
 :mod:`symbolic.wmr_model`; nothing here restates an equation of motion.
 
-Time-varying parts of Section 3.3 are parameters of the block:
+The plant is just the robot: by default nothing happens to it over time.
+The two events of the paper's Section 3.3 are parameters of the block, off by
+default (their times are ``inf``, "never"); the paper's scenarios
+(:data:`wmr_control.scenarios.SCENARIOS`, used by ``run_scenario``,
+``closed_loop("sim1")`` and ``reproduce``) switch them on at 5 s and 8 s:
 
 - from ``plant_uncertainty_time`` (s) the mass properties ``M``, ``I``, ``I_w``
   (and ``I_wd``) are multiplied by ``plant_uncertainty_scale`` (the paper's
-  "25 % uncertainty"; its sign is an open point, the default is +25 %);
+  "25 % uncertainty"; its sign is an open point, the scale is 1.25 = +25 %);
 - from ``plant_friction_time`` (s) the friction of eq (68),
   ``d1 = F_C sgn(v) + B v``, acts either as a resisting torque d1 in N m on
   each wheel (``plant_friction_mode = "wheel_torque"``, the default), as a
@@ -15,6 +19,9 @@ Time-varying parts of Section 3.3 are parameters of the block:
   (``"none"``). The default is the reading that reproduces the magnitude of
   the paper's Table 3 torque integrals (within 20 %, against 20–100 times too
   small for the force reading; ``docs/design.md``).
+
+The magnitudes (``uncertainty_scale``, ``friction_FC``, ``friction_B``) default
+to the paper's values, so setting a time alone switches on the paper's event.
 """
 
 from __future__ import annotations
@@ -66,19 +73,37 @@ PHYSICAL = {
 #: Symbols scaled by the mass-property uncertainty of Section 3.3.
 MASS_PROPERTIES = ("M", "I", "I_w", "I_wd")
 
+
+class EventTime(Param):
+    """A switching time (s): ``>= 0``, or ``inf`` for an event that never happens."""
+
+    def check(self, key: str, value):
+        try:
+            out = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{key} = {value!r} is invalid: must be a real number") from None
+        if math.isnan(out) or out < 0:
+            raise ValueError(f"{key} = {value!r} is invalid: must be >= 0 (s) or inf (never)")
+        return out
+
+
+#: Time-varying parts of Section 3.3: off by default (times ``inf``); the
+#: paper's scenarios set the times (``wmr_control.scenarios``).
 SCENARIO_PARAMS = (
-    Param(
+    EventTime(
         "uncertainty_time",
-        5.0,
+        math.inf,
         "s",
-        "time from which the mass properties are off, Sec. 3.3",
-        "nonnegative",
+        "time from which the mass properties are off (inf: never; sim1/sim2: 5), Sec. 3.3",
     ),
     Param(
         "uncertainty_scale", 1.25, "-", "factor on M, I, I_w from then on (1.25 = +25 %)", "scale"
     ),
-    Param(
-        "friction_time", 8.0, "s", "time from which the friction (68) acts, Sec. 3.3", "nonnegative"
+    EventTime(
+        "friction_time",
+        math.inf,
+        "s",
+        "time from which the friction (68) acts (inf: never; sim1/sim2: 8), Sec. 3.3",
     ),
     Param("friction_FC", 1.5, "N or N m", "Coulomb friction F_C of eq (68)", "nonnegative"),
     Param("friction_B", 0.8, "N s/m or N m s/m", "viscous coefficient B of eq (68)", "nonnegative"),
@@ -156,7 +181,9 @@ def wmr_plant(
     ----------
     params : dict, optional
         Overrides of the defaults, by prefixed key (``plant_M``) or bare name
-        (``M``). Defaults: Table 2, Section 3.3. See :func:`plant_parameters`.
+        (``M``). Defaults: Table 2, and no events (``plant_uncertainty_time``
+        and ``plant_friction_time`` are ``inf``; the paper's scenarios set them
+        to 5 s and 8 s). See :func:`plant_parameters`.
     variant : WMRVariant, optional
         Physics options (payload, caster, wheel diametral inertia, unequal radii).
     accelerations : bool, optional

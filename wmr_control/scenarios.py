@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-__all__ = ["Scenario", "SCENARIOS", "PAPER_TABLE3", "get_scenario"]
+__all__ = ["Scenario", "SCENARIOS", "PAPER_EVENTS", "PAPER_TABLE3", "get_scenario"]
 
 
 @dataclass(frozen=True)
@@ -25,7 +25,9 @@ class Scenario:
         periods of Simulation I's figure-eight.
     description : str
     params : dict
-        Parameter overrides specific to the scenario (none for the paper's).
+        Parameters the scenario sets on the closed loop. For the paper's two
+        simulations: the events of Section 3.3 (:data:`PAPER_EVENTS`), which
+        the plant alone does not have (:func:`wmr_control.plant.wmr_plant`).
     """
 
     name: str
@@ -36,18 +38,32 @@ class Scenario:
     params: dict = field(default_factory=dict)
 
 
+#: The events of Section 3.3, common to Simulations I and II: +25 % on the
+#: mass properties from 5 s, the friction (68) with F_C = 1.5, B = 0.8 from
+#: 8 s, acting as a torque on each wheel (docs/design.md, section 6).
+PAPER_EVENTS = {
+    "plant_uncertainty_time": 5.0,
+    "plant_uncertainty_scale": 1.25,
+    "plant_friction_time": 8.0,
+    "plant_friction_FC": 1.5,
+    "plant_friction_B": 0.8,
+    "plant_friction_mode": "wheel_torque",
+}
+
 SCENARIOS = {
     "sim1": Scenario(
         "sim1",
         "sim1",
         (-0.3, -0.1, math.radians(30.0), 1.0, 0.0),
         description="Simulation I: xr = sin(0.6 t), yr = sin(1.2 t), eq (69)",
+        params=dict(PAPER_EVENTS),
     ),
     "sim2": Scenario(
         "sim2",
         "sim2",
         (0.2, -0.1, math.radians(45.0), 0.1, 0.0),
         description="Simulation II: the rippled circle of eq (72)",
+        params=dict(PAPER_EVENTS),
     ),
 }
 
