@@ -18,6 +18,7 @@ import sympy as sm
 
 from symbolic.adaptive import adaptive_gain_rate
 from symbolic.functions import left_inverse, sat
+from symbolic.safe_expr import safe_matrix, safe_symbols, symbol_map
 
 __all__ = ["asmc_law", "SWITCHING_MODES"]
 
@@ -38,10 +39,14 @@ def asmc_law(f, h, x, *, switching: str = "sat") -> dict:
         raise ValueError(
             f"switching = {switching!r} is invalid: allowed values are {SWITCHING_MODES}"
         )
-    x = sm.Matrix(list(x))
+    x = sm.Matrix(safe_symbols(x, name="x"))
     n = len(x)
-    f = sm.Matrix(f).reshape(n, 1)
-    h = sm.Matrix(h)
+    known = symbol_map(x)
+    f = safe_matrix(f, name="f", symbols=known)
+    if len(f) != n:
+        raise ValueError(f"f must have {n} entries (one per state), got shape {f.shape}")
+    f = f.reshape(n, 1)
+    h = safe_matrix(h, name="h", symbols=known)
     m = h.cols
     if h.rows != n or m > n:
         raise ValueError(f"h must be {n} x m with m <= {n}, got {h.shape}")

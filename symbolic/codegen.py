@@ -21,6 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sm
 
+from symbolic.safe_expr import safe_expr, safe_symbols, symbol_map
+
 __all__ = ["GeneratedFunction", "generate"]
 
 
@@ -80,9 +82,14 @@ def generate(
         If an expression has a free symbol that is not an argument, or still
         depends on time through a ``dynamicsymbol``.
     """
-    flat = list(exprs) if not isinstance(exprs, sm.MatrixBase) else list(exprs)
-    flat = [sm.sympify(e) for e in flat]
-    args = tuple(args)
+    args = safe_symbols(args, name=f"generate({name!r}): args")
+    known = symbol_map(args)
+    if isinstance(exprs, (str, sm.Basic)) and not isinstance(exprs, sm.MatrixBase):
+        exprs = [exprs]
+    flat = [
+        safe_expr(e, name=f"generate({name!r}): exprs[{i}]", symbols=known)
+        for i, e in enumerate(exprs)
+    ]
     free = set().union(*(e.free_symbols for e in flat)) if flat else set()
     missing = free - set(args)
     if missing:

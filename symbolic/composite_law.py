@@ -36,6 +36,7 @@ import sympy as sm
 from symbolic.adaptive import adaptive_gain_rate
 from symbolic.functions import left_inverse, sat, sig, small_inverse
 from symbolic.lie import lie_derivatives, sontag_law
+from symbolic.safe_expr import safe_matrix, safe_symbols, symbol_map
 
 __all__ = ["composite_law", "TRACKING_MODES", "SDOT_MODES"]
 
@@ -88,9 +89,12 @@ def composite_law(
         raise ValueError(f"tracking = {tracking!r} is invalid: allowed values are {TRACKING_MODES}")
     if sdot not in SDOT_MODES:
         raise ValueError(f"sdot = {sdot!r} is invalid: allowed values are {SDOT_MODES}")
-    x = sm.Matrix(list(x))
-    f = sm.Matrix(f).reshape(len(x), 1)
-    h = sm.Matrix(h)
+    x = sm.Matrix(safe_symbols(x, name="x"))
+    f = safe_matrix(f, name="f", symbols=symbol_map(x))
+    if len(f) != len(x):
+        raise ValueError(f"f must have {len(x)} entries (one per state), got shape {f.shape}")
+    f = f.reshape(len(x), 1)
+    h = safe_matrix(h, name="h", symbols=symbol_map(x))
     n = len(x)
     if h.rows != n:
         raise ValueError(f"h must have {n} rows (one per state), got {h.shape}")

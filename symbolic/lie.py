@@ -21,12 +21,13 @@ from collections.abc import Sequence
 import sympy as sm
 
 from symbolic.functions import small_inverse
+from symbolic.safe_expr import safe_expr, safe_matrix, safe_symbols, symbol_map
 
 __all__ = ["lie_derivatives", "sontag_law", "sontag_vdot"]
 
 
-def _column(x) -> sm.Matrix:
-    m = sm.Matrix(x)
+def _column(x, name: str = "x", symbols=None) -> sm.Matrix:
+    m = safe_matrix(x, name=name, symbols=symbols)
     return m if m.cols == 1 else m.T
 
 
@@ -49,9 +50,11 @@ def lie_derivatives(f, h, V: sm.Expr, x: Sequence) -> tuple[sm.Expr, sm.Matrix]:
     LfV : Expr
     LhV : Matrix (1 x m)
     """
-    x = _column(x)
-    f = _column(f)
-    h = sm.Matrix(h)
+    x = sm.Matrix(safe_symbols(list(x) if not isinstance(x, str) else x, name="x"))
+    known = symbol_map(x)
+    f = _column(f, "f", known)
+    h = safe_matrix(h, name="h", symbols=known)
+    V = safe_expr(V, name="V", symbols=known)
     if h.rows != x.rows and h.cols == x.rows and h.rows == 1:
         h = h.T
     if f.rows != x.rows or h.rows != x.rows:
@@ -76,8 +79,11 @@ def sontag_law(LfV: sm.Expr, LhV, r: sm.Expr, R) -> sm.Matrix:
     R : Matrix (m x m)
         Input weight, symmetric positive definite.
     """
-    n = _column(LhV)
-    R = sm.Matrix(R)
+    n = _column(LhV, "LhV")
+    known = symbol_map(n.free_symbols)
+    LfV = safe_expr(LfV, name="LfV", symbols=known)
+    r = safe_expr(r, name="r", symbols=known)
+    R = safe_matrix(R, name="R", symbols=known)
     if R.shape != (n.rows, n.rows):
         raise ValueError(f"R must be {n.rows} x {n.rows}, got {R.shape}")
     r_inv = small_inverse(R)
@@ -91,6 +97,9 @@ def sontag_law(LfV: sm.Expr, LhV, r: sm.Expr, R) -> sm.Matrix:
 
 def sontag_vdot(LfV: sm.Expr, LhV, r: sm.Expr, R) -> sm.Expr:
     """``V'`` under Sontag's law: ``-sqrt(m^2 + r n^T R^-1 n)`` (for ``n != 0``)."""
-    n = _column(LhV)
-    q = (n.T * small_inverse(sm.Matrix(R)) * n)[0, 0]
+    n = _column(LhV, "LhV")
+    known = symbol_map(n.free_symbols)
+    LfV = safe_expr(LfV, name="LfV", symbols=known)
+    r = safe_expr(r, name="r", symbols=known)
+    q = (n.T * small_inverse(safe_matrix(R, name="R", symbols=known)) * n)[0, 0]
     return -sm.sqrt(LfV**2 + r * q)

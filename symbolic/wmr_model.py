@@ -234,8 +234,9 @@ def _derive(variant: WMRVariant) -> WMRModel:
     ]
     method = GibbsAppellMethod(N, [x, y, psi, th_r, th_l], [v, w], kd_eqs=kd_eqs)
     method.form_equations(bodies, loads)
-    mass = sm.simplify(method.mass_matrix)
-    forcing = sm.simplify(method.forcing)
+    # Immutable: the model is cached and shared by every block built from it.
+    mass = sm.ImmutableMatrix(sm.simplify(method.mass_matrix))
+    forcing = sm.ImmutableMatrix(sm.simplify(method.forcing))
 
     plain = sm.symbols("x y psi v psidot", real=True)
     plain_map = dict(zip((x, y, psi, v, w), plain))
@@ -315,4 +316,8 @@ def velocity_dynamics(model: WMRModel) -> tuple[sm.Matrix, sm.Matrix, tuple]:
     accel = sm.simplify(accel)
     h = accel.jacobian([u1, u2])
     f = sm.simplify(accel.xreplace({u1: 0, u2: 0}))
-    return f, sm.simplify(h), tuple(model.state_symbols()[3:])
+    return (
+        sm.ImmutableMatrix(f),
+        sm.ImmutableMatrix(sm.simplify(h)),
+        tuple(model.state_symbols()[3:]),
+    )

@@ -18,6 +18,7 @@ import sympy as sm
 
 from symbolic.codegen import generate
 from symbolic.composite_law import SDOT_MODES, TRACKING_MODES, composite_law
+from symbolic.safe_expr import safe_matrix, safe_symbols, symbol_map
 from symbolic.wmr_model import WMRVariant, torque_allocation, velocity_dynamics, wmr_model
 from wmr_control.errors import SimulationError
 from wmr_control.parameters import LastCall, Param, ParamSet, by_params
@@ -192,9 +193,11 @@ def composite_controller(
         raise ValueError(f"tracking = {tracking!r} is invalid: allowed values are {TRACKING_MODES}")
     if sdot not in SDOT_MODES:
         raise ValueError(f"sdot = {sdot!r} is invalid: allowed values are {SDOT_MODES}")
-    law, generated = _generated_law(
-        sm.ImmutableMatrix(f), sm.ImmutableMatrix(h), tuple(x), lyapunov, tracking, sdot, name
-    )
+    x = safe_symbols(x, name="x")
+    known = symbol_map(x, [k for k in (nominal or {}) if isinstance(k, sm.Symbol)])
+    f = sm.ImmutableMatrix(safe_matrix(f, name="f", symbols=known))
+    h = sm.ImmutableMatrix(safe_matrix(h, name="h", symbols=known))
+    law, generated = _generated_law(f, h, x, lyapunov, tracking, sdot, name)
     n, m = law["sizes"]
     x_names, u_names = list(x_names), list(u_names)
     if len(x_names) != n or len(u_names) != m:
