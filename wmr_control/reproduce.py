@@ -7,7 +7,6 @@ optionally writes the figures and a JSON file with the settings used.
 
 from __future__ import annotations
 
-import json
 import platform
 from collections.abc import Mapping
 from pathlib import Path
@@ -33,6 +32,34 @@ LABELS = {
 }
 
 
+def _fault_point(moment: str) -> None:
+    """A named moment of :func:`reproduce`'s writing (a hook for fault-injection tests)."""
+
+
+def _versions() -> dict:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        ours = version("wmr-control")
+    except PackageNotFoundError:  # pragma: no cover - run from a source tree
+        ours = "unknown"
+    return {
+        "wmr-control": ours,
+        "python": platform.python_version(),
+        "control": control.__version__,
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "sympy": sympy.__version__,
+    }
+
+
+def _inside(path: Path, folder: Path) -> str | None:
+    try:
+        return path.resolve().relative_to(folder.resolve()).as_posix()
+    except ValueError:
+        return None
+
+
 def reproduce(
     out_dir: str | Path | None = None,
     json_path: str | Path | None = None,
@@ -47,9 +74,13 @@ def reproduce(
     Parameters
     ----------
     out_dir : path, optional
-        Where to write the PNG figures (none if omitted).
+        Where to write the PNG figures and ``manifest.json`` (none if omitted).
+        The folder is written as one commit (:class:`wmr_control.atomic.ResultFolder`):
+        killed at any moment it holds the previous complete result or the new
+        one; a second concurrent writer into it is refused before any work.
     json_path : path, optional
-        Where to write the metrics and settings as JSON.
+        Where to write the metrics and settings as JSON (atomically; inside
+        ``out_dir`` it is part of the folder's commit).
     t_final : float, optional
         Final time (s); the scenarios' default (20 s) if omitted.
     params : dict, optional
@@ -58,7 +89,7 @@ def reproduce(
         Called with a label after each run.
     **options
         Passed to :func:`wmr_control.simulate.run_scenario` (``s0``,
-        ``tracking``, ``sdot``, ``switching``, ``rtol`` …).
+        ``tracking``, ``sdot``, ``switching``, ``rtol``, ``max_rhs_calls`` …).
 
     Returns
     -------
@@ -67,44 +98,63 @@ def reproduce(
         "settings": {...}}`` and, under ``"results"``, the
         :class:`SimulationResult` objects (not written to JSON).
     """
-    results: dict = {}
-    metrics: dict = {}
-    settings: dict = {}
-    for scenario, controller in RUNS:
-        res = run_scenario(scenario, controller, params=params, t_final=t_final, **options)
-        results.setdefault(scenario, {})[controller] = res
-        metrics.setdefault(scenario, {})[controller] = res.metrics
-        settings[f"{scenario}/{controller}"] = _jsonable(res.settings) | {
-            "rhs_calls": res.rhs_calls,
-            "wall_time_s": round(res.wall_time, 3),
-        }
-        if progress is not None:
-            progress(f"{scenario} {controller}")
-    figures = []
-    if out_dir is not None:
-        from wmr_control.plots import scenario_figures
+    from contextlib import nullcontext
 
-        for scenario, by_ctrl in results.items():
-            figures += [str(p) for p in scenario_figures(by_ctrl, scenario, out_dir)]
-    payload = {
-        **metrics,
-        "settings": {
-            "runs": settings,
-            "solver_defaults": DEFAULT_SOLVER,
-            "paper_table3": PAPER_TABLE3,
-            "versions": {
-                "python": platform.python_version(),
-                "control": control.__version__,
-                "numpy": np.__version__,
-                "scipy": scipy.__version__,
-                "sympy": sympy.__version__,
+    from wmr_control.atomic import ResultFolder, atomic_write_json
+
+    folder = ResultFolder(out_dir) if out_dir is not None else nullcontext()
+    with folder as out:  # locks the folder before any simulation
+        results: dict = {}
+        metrics: dict = {}
+        settings: dict = {}
+        for scenario, controller in RUNS:
+            res = run_scenario(scenario, controller, params=params, t_final=t_final, **options)
+            results.setdefault(scenario, {})[controller] = res
+            metrics.setdefault(scenario, {})[controller] = res.metrics
+            settings[f"{scenario}/{controller}"] = _jsonable(res.settings) | {
+                "rhs_calls": res.rhs_calls,
+                "wall_time_s": round(res.wall_time, 3),
+            }
+            if progress is not None:
+                progress(f"{scenario} {controller}")
+        _fault_point("simulated")
+        figures = []
+        if out is not None:
+            from wmr_control.plots import scenario_figures
+
+            for scenario, by_ctrl in results.items():
+                for path in scenario_figures(by_ctrl, scenario, out.stage):
+                    name = out.adopt(path)
+                    figures.append(str(Path(out_dir) / name))
+                    _fault_point(f"figure {name}")
+        versions = _versions()
+        payload = {
+            **metrics,
+            "settings": {
+                "runs": settings,
+                "t_final": t_final,
+                "solver_defaults": DEFAULT_SOLVER,
+                "paper_table3": PAPER_TABLE3,
+                "versions": versions,
+                "figures": figures,
             },
-            "figures": figures,
-        },
-    }
-    if json_path is not None:
-        Path(json_path).parent.mkdir(parents=True, exist_ok=True)
-        Path(json_path).write_text(json.dumps(payload, indent=2))
+        }
+        json_inside = None
+        if json_path is not None and out is not None:
+            json_inside = _inside(Path(json_path), Path(out_dir))
+        if json_inside is not None:
+            out.write_json(json_inside, payload)
+            _fault_point("json")
+        if out is not None:
+            _fault_point("before commit")
+            out.commit(
+                settings=_jsonable({"t_final": t_final, "params": params or {}, **options}),
+                versions=versions,
+            )
+            _fault_point("committed")
+        if json_path is not None and json_inside is None:
+            Path(json_path).parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_json(json_path, payload)
     payload["results"] = results
     return payload
 
