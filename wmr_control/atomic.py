@@ -150,14 +150,12 @@ def check_output_path(path: str | Path, *, kind: str = "file", option: str | Non
         if p.exists():
             if not p.is_dir():
                 raise UsageError(f"{label}: exists and is not a folder")
-            if not os.access(p, os.W_OK | os.X_OK):
-                raise UsageError(f"{label}: the folder is not writable")
+            _probe(p, label, "the folder is not writable")
             return p
         parent = next((q for q in p.parents if q.exists()), Path("."))
         if not parent.is_dir():
             raise UsageError(f"{label}: {parent} is not a folder")
-        if not os.access(parent, os.W_OK | os.X_OK):
-            raise UsageError(f"{label}: cannot create the folder, {parent} is not writable")
+        _probe(parent, label, f"cannot create the folder in {parent}")
         return p
     if p.exists() and p.is_dir():
         raise UsageError(f"{label}: is a folder, expected a file name")
@@ -166,9 +164,21 @@ def check_output_path(path: str | Path, *, kind: str = "file", option: str | Non
         raise UsageError(f"{label}: the folder {parent} does not exist")
     if not parent.is_dir():
         raise UsageError(f"{label}: {parent} is not a folder")
-    if not os.access(parent, os.W_OK | os.X_OK) or (p.exists() and not os.access(p, os.W_OK)):
-        raise UsageError(f"{label}: not writable")
+    _probe(parent, label, f"cannot create files in {parent}")
+    if p.exists() and not os.access(p, os.W_OK):
+        raise UsageError(f"{label}: the file is not writable")
     return p
+
+
+def _probe(folder: Path, label: str, what: str) -> None:
+    """Create and remove a temporary file in ``folder`` (as root, permission
+    bits do not tell whether a folder is writable: /proc, read-only mounts)."""
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".wmr-control.probe-", dir=folder)
+    except OSError as exc:
+        raise UsageError(f"{label}: {what} ({exc.strerror or exc})") from None
+    os.close(fd)
+    os.unlink(tmp)
 
 
 def _sha256(path: Path) -> str:

@@ -1,12 +1,30 @@
-"""The ``wmr-control`` command line."""
+"""The ``wmr-control`` command line.
+
+Every output path is checked before any work (:func:`check_output_path`); a
+usage or file error prints one line on stderr and exits with status 2, a
+failed simulation exits with 1. Sub-commands in :mod:`wmr_control.commands`
+use the same helpers: raise :class:`UsageError` (or call
+:func:`check_output_path`) and :func:`main` does the rest.
+"""
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
-__all__ = ["main"]
+import numpy as np
+
+from wmr_control.atomic import ConcurrentWriterError, UsageError, check_output_path
+
+__all__ = ["PAPER_T_FINAL", "UsageError", "check_output_path", "main"]
+
+#: The paper's final time (s): Table 3's values are integrals over [0, 20 s].
+PAPER_T_FINAL = 20.0
+#: Suffixes ``--signals`` accepts.
+SIGNAL_SUFFIXES = (".parquet", ".pq", ".csv")
 
 VARIANT_FLAGS = ("payload", "caster", "wheel_diametral_inertia", "unequal_wheel_radii")
 
@@ -17,7 +35,7 @@ def _variant(names: str):
     chosen = [n.strip() for n in names.split(",") if n.strip()] if names else []
     unknown = [n for n in chosen if n not in VARIANT_FLAGS]
     if unknown:
-        raise SystemExit(
+        raise UsageError(
             f"--variant: unknown option(s) {unknown}; allowed: {', '.join(VARIANT_FLAGS)}"
         )
     return WMRVariant(**{n: True for n in chosen})
@@ -28,6 +46,8 @@ def _derive(args: argparse.Namespace) -> int:
 
     from symbolic.wmr_model import wmr_model
 
+    if args.latex:
+        check_output_path(args.latex, kind="file", option="--latex")
     model = wmr_model(_variant(args.variant))
     v, w = model.speeds
     plain = {v: sm.Symbol("v_O"), w: sm.Symbol("psidot")}
@@ -48,13 +68,104 @@ def _derive(args: argparse.Namespace) -> int:
             f"{sm.latex(mass)} {sm.latex(accel)} = {sm.latex(forcing)}\n"
             "\\end{equation}\n"
         )
-        with open(args.latex, "w", encoding="utf-8") as fh:
-            fh.write(text)
+        from wmr_control.atomic import atomic_write_text
+
+        atomic_write_text(args.latex, text)
         print(f"\nLaTeX written to {args.latex}")
     return 0
 
 
+def _check_json_beside(path: str, option: str, out_dir: str | None) -> None:
+    """A file option may go into ``out_dir`` (created by the command) or an
+    existing folder."""
+    if out_dir is not None:
+        parent = Path(path).parent.resolve()
+        out = Path(out_dir).resolve()
+        if parent == out or out in parent.parents:
+            check_output_path(out_dir, kind="folder", option="--out")
+            for part in Path(path).parts:
+                if len(os.fsencode(part)) > 255:
+                    raise UsageError(
+                        f"{option} {path}: a name in the path is longer than 255 bytes"
+                    )
+            return
+    check_output_path(path, kind="file", option=option)
+
+
+def _save_signals(results, path: str) -> None:
+    """Every signal of every run to ``path`` (Parquet or CSV by suffix), atomically.
+
+    Uses :func:`wmr_control.response.save_signals` for python-control
+    responses; a :class:`~wmr_control.simulate.SimulationResult` (time and
+    signals by name) is tabulated here the same way: ``scenario, controller,
+    time`` then one column per signal.
+    """
+    import control as ct
+
+    from wmr_control.response import save_signals
+
+    runs = [(sc, c, r) for sc, by_c in results.items() for c, r in by_c.items()]
+    if all(isinstance(r, ct.TimeResponseData) for _, _, r in runs):
+        save_signals(results, path)
+        return
+    import tempfile
+
+    import pandas as pd
+
+    frames = []
+    for scenario, controller, res in runs:
+        columns = {"time": np.asarray(res.time, dtype=float)}
+        columns.update({k: np.asarray(v, dtype=float) for k, v in res.signals.items()})
+        frame = pd.DataFrame(columns)
+        frame.insert(0, "controller", controller)
+        frame.insert(0, "scenario", scenario)
+        frames.append(frame)
+    table = pd.concat(frames, ignore_index=True, sort=False)
+    target = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    os.close(fd)
+    try:
+        if target.suffix.lower() == ".csv":
+            table.to_csv(tmp, index=False)
+        else:
+            table.to_parquet(tmp, index=False)
+        os.replace(tmp, target)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
 def _reproduce(args: argparse.Namespace) -> int:
+    # Every output is checked before any simulation runs.
+    check_output_path(args.out, kind="folder", option="--out")
+    if args.json:
+        _check_json_beside(args.json, "--json", args.out)
+    if args.signals:
+        if Path(args.signals).suffix.lower() not in SIGNAL_SUFFIXES:
+            raise UsageError(
+                f"--signals {args.signals}: unknown format; the name must end in "
+                f"{', '.join(SIGNAL_SUFFIXES)}"
+            )
+        _check_json_beside(args.signals, "--signals", args.out)
+    if args.t_final is not None and not (0 < args.t_final < float("inf")):
+        raise UsageError(f"--t-final {args.t_final}: must be a finite time > 0 (s)")
+    if args.max_rhs_calls is not None:
+        import inspect
+
+        from wmr_control.simulate import run_scenario
+
+        if args.max_rhs_calls <= 0:
+            raise UsageError(f"--max-rhs-calls {args.max_rhs_calls}: must be a positive integer")
+        if "max_rhs_calls" not in inspect.signature(run_scenario).parameters:
+            raise UsageError("--max-rhs-calls: this version's run_scenario has no such budget")
+    if args.t_final is not None and args.t_final != PAPER_T_FINAL:
+        print(
+            f"wmr-control reproduce: warning: --t-final {args.t_final:g} s is not the paper's "
+            f"{PAPER_T_FINAL:g} s; the comparison with the paper's Table 3 is not like-for-like",
+            file=sys.stderr,
+        )
+
     import matplotlib
 
     matplotlib.use("Agg")
@@ -62,23 +173,33 @@ def _reproduce(args: argparse.Namespace) -> int:
     from wmr_control.progress import ProgressBar
     from wmr_control.reproduce import RUNS, reproduce, table3_text
 
-    bar = ProgressBar(len(RUNS))
-    try:
-        out = reproduce(args.out, args.json, t_final=args.t_final, progress=bar.update)
-    except (SimulationError, ValueError) as exc:
-        print(f"\nwmr-control reproduce: a simulation failed: {exc}", file=sys.stderr)
-        return 1
+    options = {}
+    if args.max_rhs_calls is not None:
+        options["max_rhs_calls"] = args.max_rhs_calls
+    with ProgressBar(len(RUNS), desc="reproduce") as bar:
+        try:
+            out = reproduce(
+                args.out, args.json, t_final=args.t_final, progress=bar.update, **options
+            )
+        except (SimulationError, ValueError) as exc:
+            bar.close()
+            print(f"wmr-control reproduce: a simulation failed: {exc}", file=sys.stderr)
+            return 1
+    if args.signals:
+        _save_signals(out["results"], args.signals)
     print("Table 3 (integrals over [0, t_f]): ours, the paper's, ours/paper")
     print(table3_text(out))
     runs = out["settings"]["runs"]
     total = sum(r["wall_time_s"] for r in runs.values())
     print(f"\n4 simulations, {total:.2f} s of integration; settings in --json")
     if args.out:
-        print(f"figures written to {args.out}/")
+        print(f"figures and manifest.json written to {args.out}/")
         for path in out["settings"]["figures"]:
             print(f"  {path}")
     if args.json:
         print(f"metrics and settings written to {args.json}")
+    if args.signals:
+        print(f"every signal of every run written to {args.signals}")
     return 0
 
 
@@ -95,19 +216,23 @@ def _sensitivity(args: argparse.Namespace) -> int:
         variants = tuple(v for v in VARIANTS if v.name in wanted)
         unknown = wanted - {v.name for v in variants}
         if unknown:
-            raise SystemExit(
+            raise UsageError(
                 f"--only: unknown variant(s) {sorted(unknown)}; known: {[v.name for v in VARIANTS]}"
             )
-    bar = ProgressBar(count_runs(variants))
-    try:
-        rows = sensitivity(variants, progress=bar.update)
-    except (SimulationError, ValueError) as exc:
-        print(f"\nwmr-control sensitivity: a simulation failed: {exc}", file=sys.stderr)
-        return 1
+    if args.json:
+        check_output_path(args.json, kind="file", option="--json")
+    with ProgressBar(count_runs(variants), desc="sensitivity") as bar:
+        try:
+            rows = sensitivity(variants, progress=bar.update)
+        except (SimulationError, ValueError) as exc:
+            bar.close()
+            print(f"wmr-control sensitivity: a simulation failed: {exc}", file=sys.stderr)
+            return 1
     print(sensitivity_text(rows))
     if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(rows, fh, indent=2)
+        from wmr_control.atomic import atomic_write_text
+
+        atomic_write_text(args.json, json.dumps(rows, indent=2) + "\n")
         print(f"rows written to {args.json}")
     return 0
 
@@ -118,6 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Composite optimal-robust (OASMC) control of a wheeled mobile robot "
         "(Shafei & Bahrami 2021) on python-control.",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("derive", help="print the robot's equations of motion (Gibbs-Appell)")
     p.add_argument("--latex", metavar="FILE", help="also write the equations as LaTeX")
@@ -140,7 +266,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--json", metavar="FILE", help="write the metrics and settings as JSON")
     p.add_argument(
-        "--t-final", type=float, default=None, metavar="S", help="final time (s), default 20"
+        "--t-final",
+        type=float,
+        default=None,
+        metavar="S",
+        help="final time (s), default 20 (the paper's; another value warns)",
+    )
+    p.add_argument(
+        "--max-rhs-calls",
+        type=int,
+        default=None,
+        metavar="N",
+        help="right-hand-side budget of each simulation (default: scaled with t_final)",
+    )
+    p.add_argument(
+        "--signals",
+        metavar="FILE",
+        help="save every signal of every run (.parquet or .csv, by the suffix)",
     )
     p.set_defaults(func=_reproduce)
 
@@ -157,10 +299,52 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("wmr-control")
+    except PackageNotFoundError:  # pragma: no cover - run from a source tree
+        return "unknown"
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; return the exit status.
+
+    0: done; 1: a simulation failed; 2: a usage or file error (one line on
+    stderr, before any work); 130: interrupted; 141: the reader of stdout
+    went away (``wmr-control derive | head``).
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
-    return args.func(args)
+    prog = f"wmr-control {getattr(args, 'command', '')}".strip()
+    try:
+        status = args.func(args)
+        sys.stdout.flush()
+        return status
+    except (UsageError, ConcurrentWriterError) as exc:
+        print(f"{prog}: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:
+        # Python flushes stdout at exit too: point it at /dev/null first.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
+    except OSError as exc:
+        # A file error the checks could not foresee (disk full, permission
+        # changed meanwhile): one line, no traceback.
+        name = exc.filename if exc.filename is not None else ""
+        print(
+            f"{prog}: error: {name}: {exc.strerror or exc}".replace(": : ", ": "), file=sys.stderr
+        )
+        return 2
 
 
 if __name__ == "__main__":  # pragma: no cover
