@@ -40,40 +40,9 @@ DIVERGENCE_LIMIT = 1e6
 SWITCHING_TIME_KEYS = ("plant_uncertainty_time", "plant_friction_time")
 
 
-@dataclass
-class SimulationResult:
-    """Signals of one simulation, by name, with the settings that produced it.
-
-    Attributes
-    ----------
-    time : ndarray
-    signals : dict of str to ndarray
-        Every output of the closed loop (``q1``, ``tau_R``, ``s_v``, ``mu`` …).
-    states : dict of str to ndarray
-    settings : dict
-        Everything needed to run it again (scenario, controller, params, solver).
-    rhs_calls : int
-        Right-hand-side evaluations by the solver.
-    wall_time : float
-        Seconds.
-    """
-
-    time: np.ndarray
-    signals: dict
-    states: dict
-    settings: dict = field(default_factory=dict)
-    rhs_calls: int = 0
-    wall_time: float = 0.0
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        if name not in self.signals:
-            raise KeyError(f"no signal {name!r}; available: {sorted(self.signals)}")
-        return self.signals[name]
-
-    @property
-    def metrics(self) -> dict:
-        """Table 3: the integrals at the final time."""
-        return {k: float(self.signals[k][-1]) for k in METRIC_NAMES if k in self.signals}
+#: The result of a run: a ``control.TimeResponseData`` with the Table 3
+#: ``metrics`` and the ``settings`` (:mod:`wmr_control.response`).
+from wmr_control.response import SimulationResponse as SimulationResult  # noqa: E402
 
 
 def _check_state(system, times, states, start: int = 0) -> None:
