@@ -7,13 +7,20 @@ role, because python-control merges all blocks' ``params`` into one namespace
 after ``interconnect``) and validates a dict at simulation time, naming the bad
 key, its value and the allowed range.
 
-Validation is cached on the identity of the dict: python-control hands a block
-the same dict for a whole simulation, so the check runs once per simulation,
-not once per right-hand-side call.
+Validation is cached on the *content* of the dict (a snapshot of its items,
+compared by identity and, for arrays and lists, by value): python-control
+hands a block the same dict for a whole simulation, so the check runs once
+per simulation, and a dict changed in place is validated again.
+
+:func:`bind_known_keys` makes every block of a loop built from a
+:class:`ParamSet` refuse, at simulation time, a key that no block of the loop
+has (``plnt_M``), naming the nearest known key.
 """
 
 from __future__ import annotations
 
+import copy
+import difflib
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -21,7 +28,16 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LastCall", "Param", "ParamSet", "by_params", "check_scalar"]
+__all__ = [
+    "LastCall",
+    "Param",
+    "ParamSet",
+    "Snapshot",
+    "bind_known_keys",
+    "by_params",
+    "check_scalar",
+    "nearest_key",
+]
 
 _RANGES = {
     "positive": ("> 0", lambda v: v > 0),
@@ -101,21 +117,81 @@ def check_scalar(key: str, value: Any) -> float:
     return out
 
 
+class Snapshot:
+    """What a params dict held when it was last seen, to detect in-place changes.
+
+    Keys and values are compared by identity (at C speed); arrays, lists and
+    dicts also by content (``params["oasmc_Q"][0, 0] = 5`` is a change).
+    """
+
+    __slots__ = ("obj", "keys", "ids", "mutable")
+
+    def __init__(self, params: Mapping | None = None) -> None:
+        self.obj = params
+        if params is None:
+            self.keys = self.ids = self.mutable = None
+            return
+        self.keys = tuple(params)
+        values = list(params.values())
+        self.ids = list(map(id, values))
+        self.mutable = [
+            (i, _content(v))
+            for i, v in enumerate(values)
+            if isinstance(v, (np.ndarray, list, dict, set))
+        ]
+
+    def matches(self, params: Mapping | None) -> bool:
+        if params is not self.obj:
+            return False
+        if params is None:
+            return True
+        if len(params) != len(self.keys) or tuple(params) != self.keys:
+            return False
+        values = list(params.values())
+        if list(map(id, values)) != self.ids:
+            return False
+        for i, content in self.mutable:
+            if not _same_content(values[i], content):
+                return False
+        return True
+
+
+def _content(value):
+    if isinstance(value, np.ndarray):
+        return (value.dtype, value.shape, value.tobytes())
+    return copy.deepcopy(value)
+
+
+def _same_content(current, content) -> bool:
+    if isinstance(current, np.ndarray):
+        return (current.dtype, current.shape, current.tobytes()) == content
+    try:
+        return bool(current == content)
+    except (ValueError, TypeError):  # lists holding arrays: compare as arrays
+        try:
+            a, b = np.asarray(current, dtype=object), np.asarray(content, dtype=object)
+            return bool(np.array_equal(a, b))
+        except Exception:  # noqa: BLE001 - anything unreadable counts as changed
+            return False
+
+
 def by_params(fn):
-    """``fn(params)`` cached on the identity of the ``params`` dict.
+    """``fn(params)`` cached on the content of the ``params`` dict.
 
     python-control hands a block the same dict for a whole simulation, so what
     a block derives from its parameters (validated values, argument tuples)
-    is computed once per simulation, not once per right-hand-side call.
+    is computed once per simulation, not once per right-hand-side call; a
+    dict changed in place (same object, new values) is seen as new.
     """
-    last: list = [None, None]
+    last: list = [Snapshot(), None, False]
 
     def cached(params: Mapping):
-        if params is not last[0]:
-            last[1] = fn(params)
-            last[0] = params
+        if not (last[2] and last[0].matches(params)):
+            value = fn(params)
+            last[0], last[1], last[2] = Snapshot(params), value, True
         return last[1]
 
+    cached.__wrapped__ = fn
     return cached
 
 
@@ -124,24 +200,144 @@ class LastCall:
 
     python-control calls a block's output function several times per step
     with the same arguments and then its update function once more: a hit
-    returns the stored result instead of evaluating the law again.
+    returns the stored result instead of evaluating the law again. A params
+    dict changed in place since the value was stored is a miss.
     """
 
-    __slots__ = ("key", "params", "value")
+    __slots__ = ("key", "params", "value", "_snapshot")
 
     def __init__(self) -> None:
         self.key = self.params = self.value = None
+        self._snapshot = Snapshot()
 
     def get(self, key, params=None):
         """The stored value for ``(key, params)``, or ``None``."""
-        if params is self.params and key == self.key:
+        if params is self.params and key == self.key and self._snapshot.matches(params):
             return self.value
         return None
 
     def put(self, key, params, value):
         """Store and return ``value``."""
         self.key, self.params, self.value = key, params, value
+        if not self._snapshot.matches(params):
+            self._snapshot = Snapshot(params)
         return value
+
+
+def nearest_key(key: str, known: Iterable[str]) -> str | None:
+    """The known key a misspelt ``key`` most likely meant (or None)."""
+    known = sorted(k for k in known if isinstance(k, str))
+    if not isinstance(key, str) or not known:
+        return None
+    tail = [k for k in known if k.endswith("_" + key)]
+    if tail:
+        return tail[0]
+    close = difflib.get_close_matches(key, known, n=1, cutoff=0.5)
+    return close[0] if close else None
+
+
+class Resolver:
+    """``params dict -> dict of validated bare-name values`` for one block.
+
+    Made by :meth:`ParamSet.resolver`; cached on the dict's content.
+    :meth:`bind` (or :func:`bind_known_keys` for a whole loop) sets the keys
+    the block's loop knows: any other key is then refused.
+    """
+
+    def __init__(self, pset: ParamSet) -> None:
+        self.pset = pset
+        self.known: frozenset | None = None
+        self._cached = by_params(self._resolve)
+
+    def bind(self, known: Iterable[str] | None) -> None:
+        self.known = None if known is None else frozenset(known)
+        self._cached = by_params(self._resolve)  # forget what was checked before
+
+    def _resolve(self, params: Mapping) -> dict:
+        self.pset.check_keys(params, known=self.known)
+        values = {}
+        for p in self.pset.params:
+            key = self.pset.key(p.name)
+            values[p.name] = p.check(key, params[key]) if key in params else p.default
+        return values
+
+    def __call__(self, params: Mapping) -> dict:
+        return self._cached(params)
+
+
+def _resolvers_in(obj, found: list, seen: set, depth: int = 0) -> None:
+    """Collect the :class:`Resolver` objects a block's functions close over."""
+    if depth > 8 or id(obj) in seen:
+        return
+    seen.add(id(obj))
+    if isinstance(obj, Resolver):
+        found.append(obj)
+        return
+    if hasattr(obj, "__func__") and hasattr(obj, "__self__"):  # bound method
+        _resolvers_in(obj.__func__, found, seen, depth + 1)
+        _resolvers_in(obj.__self__, found, seen, depth + 1)
+        return
+    closure = getattr(obj, "__closure__", None)
+    if closure:
+        for cell in closure:
+            try:
+                value = cell.cell_contents
+            except ValueError:  # an empty cell
+                continue
+            _resolvers_in(value, found, seen, depth + 1)
+    wrapped = getattr(obj, "__wrapped__", None)
+    if wrapped is not None:
+        _resolvers_in(wrapped, found, seen, depth + 1)
+    if isinstance(obj, (list, tuple)):
+        for item in obj:
+            _resolvers_in(item, found, seen, depth + 1)
+    if isinstance(obj, dict):
+        for item in obj.values():
+            _resolvers_in(item, found, seen, depth + 1)
+
+
+def _flatten(blocks) -> list:
+    out = []
+    for blk in blocks:
+        inner = getattr(blk, "syslist", None)
+        if inner:
+            out += _flatten(inner)
+        out.append(blk)
+    return out
+
+
+def bind_known_keys(blocks) -> frozenset:
+    """Make every block of a loop refuse a parameter key no block of it has.
+
+    Parameters
+    ----------
+    blocks : iterable of InputOutputSystem
+        The loop's blocks (``loop.syslist``; nested interconnections are
+        searched too).
+
+    Returns
+    -------
+    frozenset of str
+        The union of the blocks' ``params`` keys. Every block built from a
+        :class:`ParamSet` then refuses, at simulation time, a key outside it
+        (a misspelt prefix ``plnt_M``, an unknown key), naming the key and
+        the nearest known one; a bare key of a user block in the loop
+        (``phi``) is accepted by the others.
+    """
+    blocks = _flatten(list(blocks))
+    known = frozenset(
+        k for blk in blocks for k in (getattr(blk, "params", None) or {}) if isinstance(k, str)
+    )
+    seen: set = set()
+    for blk in blocks:
+        found: list = []
+        for name in ("updfcn", "outfcn", "_rhs", "_out"):
+            fn = getattr(blk, name, None)
+            if fn is not None:
+                _resolvers_in(fn, found, seen)
+        for resolver in found:
+            resolver.bind(known)
+    return known
 
 
 class ParamSet:
@@ -179,31 +375,38 @@ class ParamSet:
             out[full] = p.check(full, out[full])
         return out
 
-    def resolver(self):
-        """A function ``params dict -> dict of validated bare-name values``, cached
-        on the identity of the dict it was last given."""
+    def resolver(self) -> Resolver:
+        """A :class:`Resolver`: ``params dict -> dict of validated bare-name
+        values``, cached on the content of the dict it was last given."""
+        return Resolver(self)
 
-        def resolve(params: Mapping) -> dict:
-            self.check_keys(params)
-            values = {}
-            for p in self.params:
-                key = self.key(p.name)
-                values[p.name] = p.check(key, params[key]) if key in params else p.default
-            return values
-
-        return by_params(resolve)
-
-    def check_keys(self, params: Mapping) -> None:
+    def check_keys(self, params: Mapping, known: frozenset | None = None) -> None:
         """Refuse a misspelt key of this block and a bare name that would be
-        silently ignored (python-control gives every block the whole dict)."""
+        silently ignored (python-control gives every block the whole dict).
+
+        With ``known`` (the keys of every block of the loop, see
+        :func:`bind_known_keys`), refuse any key outside it and accept a bare
+        name that some block of the loop has.
+        """
         head = self.prefix + "_"
         names = {p.name for p in self.params}
         for key in params:
             if not isinstance(key, str):
                 continue
+            if known is not None:
+                if key not in known:
+                    guess = nearest_key(key, known)
+                    hint = f"; did you mean {guess!r}?" if guess else ""
+                    raise ValueError(
+                        f"unknown parameter {key!r}: no block of this loop has it{hint} "
+                        f"(known keys: {', '.join(sorted(known))})"
+                    )
+                continue
             if key.startswith(head) and key not in self._by_key:
+                guess = nearest_key(key, self._by_key)
+                hint = f" (did you mean {guess!r}?)" if guess else ""
                 raise ValueError(
-                    f"unknown parameter {key!r}; the {self.prefix!r} block knows "
+                    f"unknown parameter {key!r}{hint}; the {self.prefix!r} block knows "
                     f"{sorted(self._by_key)}"
                 )
             if key in names:
