@@ -107,7 +107,11 @@ class Param:
 
 
 def check_scalar(key: str, value: Any) -> float:
-    """A finite real number, or ``ValueError`` naming ``key``."""
+    """A finite real number (NumPy scalars included), or ``ValueError`` naming ``key``."""
+    if isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{key} = {value!r} is invalid: must be a real number, not a bool")
+    if isinstance(value, str):
+        raise ValueError(f"{key} = {value!r} is invalid: must be a real number, not a string")
     try:
         out = float(value)
     except (TypeError, ValueError):
