@@ -52,11 +52,12 @@ def test_derive_variant(variant, symbols, capsys):
 
 @pytest.mark.parametrize("bad", ["heavy", "payload,wings", "Payload"])
 def test_bad_variant_exits_with_an_error(bad, capsys):
-    with pytest.raises(SystemExit) as err:
-        main(["derive", "--variant", bad])
-    message = str(err.value.code)
-    assert "unknown option" in message and "payload" in message
-    assert capsys.readouterr().out == ""  # nothing derived
+    assert main(["derive", "--variant", bad]) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1
+    assert "unknown option" in lines[0] and "payload" in lines[0]
+    assert captured.out == ""  # nothing derived
 
 
 def test_missing_or_unknown_command_exits(capsys):
@@ -65,3 +66,11 @@ def test_missing_or_unknown_command_exits(capsys):
             main(argv)
         assert err.value.code == 2
     assert "usage" in capsys.readouterr().err
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as err:
+        main(["--version"])
+    assert err.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith("wmr-control ") and out.strip().split()[-1][0].isdigit()
