@@ -83,10 +83,17 @@ class Param:
                 raise ValueError(f"{key} = {value!r} is invalid: allowed values are {self.choices}")
             return value
         if self.kind == "matrix":
-            arr = np.asarray(value, dtype=float)
-            if arr.shape != np.shape(self.default) or not np.all(np.isfinite(arr)):
+            try:
+                arr = np.asarray(value, dtype=float)
+            except (TypeError, ValueError):
                 raise ValueError(
                     f"{key} = {value!r} is invalid: must be a finite array of shape "
+                    f"{np.shape(self.default)}"
+                ) from None
+            if arr.shape != np.shape(self.default) or not np.all(np.isfinite(arr)):
+                shown = arr.tolist() if isinstance(value, np.ndarray) else value
+                raise ValueError(
+                    f"{key} = {shown!r} is invalid: must be a finite array of shape "
                     f"{np.shape(self.default)}"
                 )
             return arr
