@@ -1,0 +1,212 @@
+"""The physical limit (wmr_control.optimal): model, optimiser, re-simulation, bound."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import sympy as sm
+
+from symbolic.reference import t as t_sym
+from symbolic.wmr_model import WMRVariant
+from wmr_control.optimal import (
+    OCPProblem,
+    _model_functions,
+    first_event,
+    grid_times,
+    physical_limit,
+    resimulate,
+    solve_ocp,
+)
+from wmr_control.plant import wmr_plant
+from wmr_control.reference import posture_error_block, reference_generator
+from wmr_control.scenarios import SCENARIOS
+from wmr_control.simulate import run_scenario
+
+T = 0.5  # a short horizon: every solve here takes about a second
+
+
+@pytest.fixture(scope="module")
+def sim1_q3():
+    problem = OCPProblem.make("sim1", "int_q3_sq", horizon=T)
+    return problem, solve_ocp(problem, 16, "zero")
+
+
+def test_lambdified_dynamics_equal_the_plant_block():
+    rhs, _ = _model_functions(WMRVariant(), "sim1")
+    plant = wmr_plant()
+    physical = [v for _, v in OCPProblem.make("sim1", "int_q1_sq").physical]
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        x = rng.normal(size=5)
+        u = rng.uniform(-15, 15, size=2)
+        ours = np.asarray(rhs(*x, *u, 1.0, *physical)).ravel()
+        theirs = plant.dynamics(1.0, x, u, plant.params)
+        np.testing.assert_allclose(ours[:5], theirs, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(ours[8:], u**2, rtol=1e-12)
+
+
+def test_lambdified_errors_equal_the_posture_error_block():
+    _, errors = _model_functions(WMRVariant(), "sim2")
+    ref = reference_generator("sim2")
+    post = posture_error_block()
+    rng = np.random.default_rng(2)
+    for time in (0.0, 1.3, 4.0):
+        x = rng.normal(size=5)
+        r = ref.output(time, [ref.initial_heading], [])
+        expected = post.output(time, [], [r[0], r[1], r[2], x[0], x[1], x[2]])
+        ours = np.asarray(errors(*x, time)).ravel()
+        np.testing.assert_allclose(ours, expected, rtol=1e-12, atol=1e-12)
+
+
+def test_variant_parameters_reach_the_model():
+    heavy = OCPProblem.make("sim1", "int_q1_sq", params={"M": 10.0})
+    assert dict(heavy.physical)["M"] == 10.0
+    payload = OCPProblem.make("sim1", "int_q1_sq", variant=WMRVariant(payload=True))
+    assert "m_p" in dict(payload.physical)
+
+
+def test_the_optimum_respects_the_limit_and_beats_the_zero_torque_guess(sim1_q3):
+    problem, sol = sim1_q3
+    assert sol.success, sol.status
+    assert np.all(np.abs(sol.torques) <= problem.tau_max + 1e-9)
+    np.testing.assert_allclose(sol.states[:, 0], problem.plant_state, atol=1e-9)
+    zero = np.zeros_like(sol.torques)
+    coast = resimulate(problem, sol.times, zero)
+    assert sol.value < 0.5 * coast.metrics["int_q3_sq"]
+
+
+def test_the_re_simulated_optimum_reproduces_the_value(sim1_q3):
+    problem, sol = sim1_q3
+    res = resimulate(problem, sol.times, sol.torques)
+    assert res.metrics["int_q3_sq"] == pytest.approx(sol.value, rel=5e-3)
+    # the other integrals of the discrete model agree too
+    for key in ("int_q1_sq", "int_tauR_sq", "int_tauL_sq"):
+        assert res.metrics[key] == pytest.approx(sol.metrics[key], rel=5e-3)
+
+
+@pytest.mark.parametrize("controller", ["oasmc", "asmc"])
+def test_no_controller_beats_the_bound(sim1_q3, controller):
+    _, sol = sim1_q3
+    run = run_scenario("sim1", controller, t_final=T, dt=0.005)
+    assert run.metrics["int_q3_sq"] >= sol.value
+    assert np.max(np.abs(run["tau_R"])) <= 15.0 + 1e-9
+
+
+def test_a_finer_nested_grid_never_raises_the_minimum(sim1_q3):
+    problem, coarse = sim1_q3
+    times = grid_times(T, 32)
+    assert set(np.round(coarse.times, 12)) <= set(np.round(times, 12))  # nested
+    idx = np.searchsorted(coarse.times, 0.5 * (times[:-1] + times[1:])) - 1
+    guess = (
+        np.vstack([np.interp(times, coarse.times, r) for r in coarse.states]),
+        coarse.torques[:, idx],
+    )
+    fine = solve_ocp(problem, 32, guess)
+    assert fine.success
+    assert fine.value <= coarse.value * (1 + 1e-6)
+
+
+def test_a_weaker_actuator_raises_the_minimum(sim1_q3):
+    _, strong = sim1_q3
+    weak = solve_ocp(OCPProblem.make("sim1", "int_q3_sq", horizon=T, tau_max=5.0), 16, "zero")
+    assert weak.success
+    assert np.all(np.abs(weak.torques) <= 5.0 + 1e-9)
+    assert weak.value > 1.2 * strong.value
+
+
+def test_effort_constraint_holds_and_costs_accuracy(sim1_q3):
+    _, free = sim1_q3
+    effort = free.metrics["int_tauR_sq"] + free.metrics["int_tauL_sq"]
+    limit = 0.5 * effort
+    problem = OCPProblem.make(
+        "sim1", "int_q3_sq", horizon=T, constraints={"int_tauR_sq+int_tauL_sq": limit}
+    )
+    sol = solve_ocp(problem, 16, "zero")
+    assert sol.success
+    assert sol.metrics["int_tauR_sq"] + sol.metrics["int_tauL_sq"] <= limit * (1 + 1e-6)
+    assert sol.value > free.value
+
+
+def test_physical_limit_result():
+    res = physical_limit(
+        "sim2", "int_q1_sq", horizon=0.3, n=6, max_n=24, guesses=("zero", "reference")
+    )
+    assert res.objective == "int_q1_sq" and res.horizon == 0.3 and res.tau_max == 15.0
+    assert res.solver_converged and res.resimulation_agrees
+    assert res.grid_converged == (abs(res.refinement[-1][1] / res.refinement[-2][1] - 1) < 0.005)
+    values = [v for _, v in res.refinement]
+    assert all(b <= a * (1 + 1e-6) for a, b in zip(values, values[1:]))
+    assert res.bound == pytest.approx(values[-1]) and res.n == res.refinement[-1][0]
+    assert {s["guess"] for s in res.starts} >= {"zero", "reference"}
+    assert res.trajectory.signals["q1"].shape == res.trajectory.time.shape
+    assert abs(res.trajectory.signals["q1"][0]) > 0.1  # starts off the path
+    summary = res.summary()
+    assert summary["bound"] == res.bound and summary["converged"] == res.converged
+
+
+def test_a_user_path_and_pose():
+    circle = (sm.cos(t_sym / 2), sm.sin(t_sym / 2))
+    problem = OCPProblem.make(
+        "sim1", "int_q2_sq", horizon=0.3, path=circle, plant_state=(0.9, 0.0, math.pi / 2, 0.5, 0.0)
+    )
+    sol = solve_ocp(problem, 8, "reference")
+    assert sol.success
+    res = resimulate(problem, sol.times, sol.torques)
+    assert res.signals["q2"][0] == pytest.approx(-0.1, abs=1e-9)  # 0.1 m left of the path
+    assert res.metrics["int_q2_sq"] == pytest.approx(sol.value, rel=5e-3)
+
+
+def test_first_event():
+    paper = SCENARIOS["sim1"].params
+    assert first_event(paper) == 5.0
+    assert first_event({**paper, "plant_uncertainty_time": 9.0}) == 8.0
+    assert first_event({**paper, "uncertainty_time": 9.0, "friction_mode": "none"}) == 9.0
+    assert first_event() == math.inf  # the plant alone has no events
+
+
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        ({"horizon": 6.0}, ["horizon", "6.0", "(0, 5]"]),
+        ({"horizon": 4.0, "params": {"plant_uncertainty_time": 3.0}}, ["horizon", "(0, 3]"]),
+        ({"horizon": 0.0}, ["horizon"]),
+        ({"tau_max": -1.0}, ["tau_max", "-1.0", "> 0"]),
+        ({"objective": "int_q4_sq"}, ["objective", "int_q4_sq", "int_q1_sq"]),
+        ({"scenario": "sim3"}, ["scenario", "sim3", "sim1"]),
+        ({"constraints": {"int_tau_sq": 1.0}}, ["constraints", "int_tau_sq"]),
+        ({"constraints": {"int_tauR_sq": -1.0}}, ["constraints", ">= 0"]),
+        ({"plant_state": (0, 0, 0)}, ["plant_state", "5 finite"]),
+        ({"path": "sim9"}, ["path", "sim9"]),
+    ],
+)
+def test_bad_input_is_refused_by_name(kwargs, words):
+    kwargs = {"scenario": "sim1", "objective": "int_q1_sq", **kwargs}
+    with pytest.raises(ValueError) as err:
+        OCPProblem.make(kwargs.pop("scenario"), kwargs.pop("objective"), **kwargs)
+    for word in words:
+        assert word in str(err.value)
+
+
+@pytest.mark.parametrize(
+    "kwargs, word",
+    [
+        ({"n": 1}, "n = 1"),
+        ({"max_n": 4, "n": 8}, "max_n"),
+        ({"rtol": 0.0}, "rtol"),
+        ({"guesses": ("clever",)}, "guesses"),
+        ({"random_starts": 0}, "random_starts"),
+    ],
+)
+def test_bad_solver_options_are_refused_by_name(kwargs, word):
+    with pytest.raises(ValueError, match=word):
+        physical_limit("sim1", "int_q1_sq", horizon=0.2, **kwargs)
+
+
+def test_grid_times():
+    g = grid_times(2.0, 4)
+    np.testing.assert_allclose(g, [0, 0.125, 0.5, 1.125, 2.0])
+    np.testing.assert_allclose(grid_times(2.0, 4, grading=1.0), [0, 0.5, 1, 1.5, 2])
+    with pytest.raises(ValueError, match="grading"):
+        grid_times(2.0, 4, grading=0.5)
