@@ -1,0 +1,780 @@
+"""The whole closed loop of Fig. 5 as one generated function.
+
+:func:`fused_loop` composes the same SymPy expressions that the blocks use —
+the reference (71), the posture error (47)–(48) and kinematic law (57)–(60)
+with its gains (21), the OASMC (1)–(21) or the ASMC, the actuator saturation,
+the Gibbs–Appell plant (43)–(46) with the uncertainty and friction events, and
+the Table 3 integrals — into one straight-line program
+(:mod:`symbolic.program`), and wraps it as a single
+``control.NonlinearIOSystem`` built with python-control's public API
+(``control.nlsys``). It has the same state labels, output labels and
+``params`` keys as the block loop of :func:`wmr_control.closed_loop.closed_loop`,
+so anything written for one runs on the other; it is picklable (the generated
+source travels with it and is compiled again, or loaded from the disk cache,
+on the other side); its guards raise :class:`SimulationError` with the time
+and the signal.
+
+How it is made (see also ``docs/performance.md``):
+
+- the dynamic controller's nominal model enters its law through placeholder
+  functions ``F_i(x)``, ``H_ij(x)`` whose values and derivatives are computed
+  in a stage of their own, so the law's size does not grow with the robot
+  model (a variant robot's controller builds in seconds);
+- the controller is split where the loop requires it: the torques do not
+  depend on the measured accelerations, which the plant computes from the
+  torques, so the program is reference → kinematic → controller torques →
+  actuator → plant → controller rates → integrals;
+- the discrete options (``kin_saturation``, ``kin_derivative``,
+  ``plant_friction_mode``) select one of several generated programs, built
+  when first used.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+import sys
+import tempfile
+from collections.abc import Mapping
+from functools import cache
+from pathlib import Path
+
+import control as ct
+import numpy as np
+import sympy as sm
+
+from symbolic.actuator import saturation
+from symbolic.asmc_law import SWITCHING_MODES, asmc_law
+from symbolic.composite_law import SDOT_MODES, TRACKING_MODES, composite_law
+from symbolic.kinematic_smc import kinematic_law
+from symbolic.program import FIRST_STAGE_CODE, Guard, Program, Stage, program_source, source_digest
+from symbolic.reference import REFERENCE_SIGNALS, reference_expressions
+from symbolic.wmr_model import WMRVariant, friction_law, torque_allocation, velocity_dynamics, wmr_model
+from wmr_control.actuator import ACTUATOR_PARAMS
+from wmr_control.asmc import ASMC_PARAMS
+from wmr_control.composite import composite_parameters
+from wmr_control.errors import SimulationError
+from wmr_control.kinematic import KINEMATIC_OUTPUTS, KINEMATIC_PARAMS
+from wmr_control.metrics import METRIC_NAMES, METRIC_SIGNALS
+from wmr_control.parameters import Param, ParamSet
+from wmr_control.plant import ACCELERATION_NAMES, MASS_PROPERTIES, PHYSICAL, STATE_NAMES, plant_parameters
+from wmr_control.reference import PATHS, reference_generator
+
+__all__ = ["FusedLoop", "fused_loop", "cache_dir", "LoopDefinition"]
+
+#: Discrete parameters that select the generated program.
+CHOICE_KEYS = ("kin_saturation", "kin_derivative", "plant_friction_mode")
+#: Smallest reference speed (m/s) accepted while simulating (as the block's).
+MIN_SPEED = 1e-6
+#: Relative floor of |det(a h)| against the product of its row norms.
+SINGULAR_RATIO = 1e-12
+
+
+def cache_dir() -> Path:
+    """Where generated modules (and numba's compiled code) are kept.
+
+    ``$WMR_CONTROL_CACHE`` if set, else ``$XDG_CACHE_HOME/wmr-control`` or
+    ``~/.cache/wmr-control``.
+    """
+    root = os.environ.get("WMR_CONTROL_CACHE")
+    if root:
+        return Path(root)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "wmr-control"
+
+
+def load_module(source: str, stem: str):
+    """Import ``source`` from a content-addressed file in :func:`cache_dir`.
+
+    The file is written atomically once (temporary name, then ``os.replace``);
+    a file on disk is what numba's ``cache=True`` needs to keep compiled code
+    across processes.
+    """
+    digest = source_digest(source)
+    name = f"{stem}_{digest}"
+    if name in sys.modules:
+        return sys.modules[name]
+    folder = cache_dir()
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"{name}.py"
+    if not path.exists() or path.read_text() != source:
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}.", suffix=".tmp")
+        with os.fdopen(fd, "w") as fh:
+            fh.write(source)
+        os.replace(tmp, path)
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+# --------------------------------------------------------------------------
+# Symbols and parameters
+# --------------------------------------------------------------------------
+
+
+def _sym(name: str) -> sm.Symbol:
+    return sm.Symbol(name, real=True)
+
+
+class _ParamVector:
+    """The loop's numeric parameters as a flat vector of symbols.
+
+    Scalars take one slot, matrices one slot per entry (row by row).
+    """
+
+    def __init__(self) -> None:
+        self.slots: list[tuple[str, tuple | None]] = []
+        self.symbols: list[sm.Symbol] = []
+        self.index: dict = {}
+
+    def scalar(self, key: str) -> sm.Symbol:
+        if key not in self.index:
+            sym = _sym(f"P_{key}")
+            self.index[key] = sym
+            self.slots.append((key, None))
+            self.symbols.append(sym)
+        return self.index[key]
+
+    def matrix(self, key: str, rows: int, cols: int) -> sm.Matrix:
+        if key not in self.index:
+            entries = []
+            for i in range(rows):
+                for j in range(cols):
+                    sym = _sym(f"P_{key}_{i}{j}")
+                    self.slots.append((key, (i, j)))
+                    self.symbols.append(sym)
+                    entries.append(sym)
+            self.index[key] = sm.Matrix(rows, cols, entries)
+        return self.index[key]
+
+    def values(self, params: Mapping) -> list[float]:
+        out = []
+        for key, where in self.slots:
+            value = params[key]
+            out.append(float(value if where is None else np.asarray(value)[where]))
+        return out
+
+
+# --------------------------------------------------------------------------
+# The loop's definition: everything needed to generate its programs
+# --------------------------------------------------------------------------
+
+
+class LoopDefinition:
+    """The symbolic closed loop for one path, controller and robot pair.
+
+    Holds the state and output labels, the parameter sets and defaults, and
+    builds the generated programs (:meth:`programs`) per choice of the
+    discrete options. Built by :func:`fused_loop`; cached per arguments.
+    """
+
+    def __init__(
+        self,
+        path,
+        controller: str,
+        plant_variant: WMRVariant,
+        controller_variant: WMRVariant,
+        tracking: str,
+        sdot: str,
+        switching: str,
+    ) -> None:
+        self.path = path
+        self.controller = controller
+        self.plant_variant = plant_variant
+        self.controller_variant = controller_variant
+        self.tracking, self.sdot, self.switching = tracking, sdot, switching
+        self.t = sm.Symbol("t", real=True)
+        self.params = _ParamVector()
+        self.param_sets = self._param_sets()
+        self._labels()
+
+    # -- parameters --------------------------------------------------------
+
+    def _nominal_set(self) -> ParamSet:
+        f, h, x = velocity_dynamics(wmr_model(self.controller_variant))
+        syms = sorted((f.free_symbols | h.free_symbols) - set(x), key=lambda s: s.name)
+        return ParamSet("nominal", [PHYSICAL[s.name] for s in syms])
+
+    def _param_sets(self) -> list[ParamSet]:
+        sets = [KINEMATIC_PARAMS]
+        if self.controller == "oasmc":
+            sets.append(composite_parameters(2, 2, "oasmc"))
+        else:
+            sets.append(ASMC_PARAMS)
+        sets += [self._nominal_set(), ACTUATOR_PARAMS, plant_parameters(self.plant_variant)]
+        return sets
+
+    def defaults(self) -> dict:
+        out: dict = {}
+        for pset in self.param_sets:
+            out.update(pset.defaults())
+        return out
+
+    # -- labels --------------------------------------------------------------
+
+    def _labels(self) -> None:
+        ctrl = self.controller
+        states = ["reference_psir_int", "kinematic_K1", "kinematic_K2"]
+        if ctrl == "oasmc":
+            states += ["oasmc_z_v", "oasmc_z_psidot", "oasmc_u2_U1", "oasmc_u2_U2", "oasmc_mu"]
+            if self.sdot == "filter":
+                states += ["oasmc_w_v", "oasmc_w_psidot"]
+            dyn_out = [
+                "tau_R_cmd",
+                "tau_L_cmd",
+                "u1_U1",
+                "u1_U2",
+                "u2_U1",
+                "u2_U2",
+                "s_v",
+                "s_psidot",
+                "sdot_v",
+                "sdot_psidot",
+                "I_v",
+                "I_psidot",
+                "mu",
+            ]
+        else:
+            states += ["asmc_K_v", "asmc_K_psidot"]
+            dyn_out = ["tau_R_cmd", "tau_L_cmd", "U1", "U2", "s_v", "s_psidot", "K_v", "K_psidot"]
+        self.needs_accel = ctrl == "oasmc" and self.sdot == "measured"
+        states += [f"wmr_{s}" for s in STATE_NAMES]
+        states += [f"metrics_{m}" for m in METRIC_NAMES]
+        outputs: list[str] = []
+        plant_out = list(STATE_NAMES) + (list(ACCELERATION_NAMES) if self.needs_accel else [])
+        for group in (
+            REFERENCE_SIGNALS,
+            KINEMATIC_OUTPUTS,
+            dyn_out,
+            ("tau_R", "tau_L"),
+            plant_out,
+            METRIC_NAMES,
+        ):
+            outputs += [o for o in group if o not in outputs]
+        self.state_labels = states
+        self.output_labels = outputs
+
+    # -- the programs ------------------------------------------------------
+
+    def programs(self, choices: tuple) -> tuple[Program, Program]:
+        """The right-hand-side and output programs for one choice of the
+        discrete options (:data:`CHOICE_KEYS`)."""
+        saturation_mode, derivative, friction_mode = choices
+        t, P = self.t, self.params
+        x = {lbl: _sym(lbl) for lbl in self.state_labels}
+        sig: dict[str, sm.Symbol] = {}  # signals by name
+        stages: list[Stage] = []
+
+        def signals(names):
+            for n in names:
+                sig[n] = _sym(f"S_{n}")
+            return tuple(sig[n] for n in names)
+
+        # Reference, eq (71).
+        ref_exprs = reference_expressions(*_path_exprs(self.path))
+        ref_names = ["xr", "yr", "psir_wrapped", *REFERENCE_SIGNALS[3:]]
+        stages.append(
+            Stage(
+                "reference (71)",
+                signals(ref_names),
+                tuple(ref_exprs[k] for k in REFERENCE_SIGNALS),
+                (
+                    Guard(
+                        sig["vr"] - MIN_SPEED,
+                        f"reference speed vr below min_speed = {MIN_SPEED:g} m/s; "
+                        "heading undefined",
+                        "vr",
+                    ),
+                ),
+            )
+        )
+        two_pi = 2 * sm.pi
+        psir = sig["psir_wrapped"] + two_pi * sm.floor(
+            (x["reference_psir_int"] - sig["psir_wrapped"]) / two_pi + sm.S.Half
+        )
+
+        # Kinematic law (57)-(60), gains (21).
+        law = kinematic_law(saturation_mode)
+        kin_bind = dict(
+            zip(
+                law["pose_args"],
+                (
+                    sig["xr"],
+                    sig["yr"],
+                    sig["psir_wrapped"],
+                    *(sig[n] for n in REFERENCE_SIGNALS[3:]),
+                    x["wmr_x"],
+                    x["wmr_y"],
+                    x["wmr_psi"],
+                    x["wmr_v"],
+                    x["wmr_psidot"],
+                    x["kinematic_K1"],
+                    x["kinematic_K2"],
+                    *(P.scalar(f"kin_{n}") for n in ("phi", "Xi", "sigma", "varsigma", "width", "band")),
+                ),
+            )
+        )
+        kin_out = [e.xreplace(kin_bind) for e in law["pose_outputs"]]
+        kin_rates = [e.xreplace(kin_bind) for e in law["pose_gain_rates"]]
+        (d60,) = signals(["D60"])
+        stages.append(
+            Stage(
+                "kinematic law (60) denominator",
+                (d60,),
+                (kin_out[9],),
+                (
+                    Guard(
+                        sm.Abs(d60) - P.scalar("kin_min_denominator"),
+                        "kinematic law (60): denominator 1 + vr q1/(1 + (q2 vr)^2) below "
+                        "kin_min_denominator",
+                        "psidot_d",
+                    ),
+                ),
+            )
+        )
+        kin_names = ["q1", "q2", "q3", "v_d", "psidot_d", "v_d_dot", "psidot_d_dot", "s1", "s2"]
+        exprs = list(kin_out[:9])
+        if derivative == "none":
+            exprs[5] = exprs[6] = sm.S.Zero
+        stages.append(
+            Stage(
+                "kinematic law (57)-(60)",
+                signals(kin_names + ["K1_rate", "K2_rate"]),
+                tuple(exprs + kin_rates),
+            )
+        )
+
+        # The dynamic controller's nominal model, as a stage of its own.
+        f, h, xv = velocity_dynamics(wmr_model(self.controller_variant))
+        nominal = {s: P.scalar(f"nominal_{s.name}") for s in (f.free_symbols | h.free_symbols) - set(xv)}
+        n, m = 2, 2
+        F = sm.Matrix([sm.Function(f"F{i}", real=True)(*xv) for i in range(n)])
+        H = sm.Matrix(n, m, lambda i, j: sm.Function(f"H{i}{j}", real=True)(*xv))
+        plant_x = {xv[0]: x["wmr_v"], xv[1]: x["wmr_psidot"]}
+        F_s = signals([f"F{i}" for i in range(n)])
+        H_s = signals([f"H{i}{j}" for i in range(n) for j in range(m)])
+        dH_s = signals([f"dH{i}{j}_{k}" for i in range(n) for j in range(m) for k in range(n)])
+        model_exprs = [e.xreplace(nominal) for e in f]
+        model_exprs += [h[i, j].xreplace(nominal) for i in range(n) for j in range(m)]
+        model_exprs += [
+            h[i, j].diff(xv[k]).xreplace(nominal) for i in range(n) for j in range(m) for k in range(n)
+        ]
+        stages.append(
+            Stage(
+                "nominal model (64)-(67)",
+                F_s + H_s + dH_s,
+                tuple(e.xreplace(plant_x) for e in model_exprs),
+            )
+        )
+        placeholder = {}
+        for i in range(n):
+            for j in range(m):
+                for k in range(n):
+                    placeholder[H[i, j].diff(xv[k])] = sig[f"dH{i}{j}_{k}"]
+        for i in range(n):
+            placeholder[F[i]] = sig[f"F{i}"]
+            for j in range(m):
+                placeholder[H[i, j]] = sig[f"H{i}{j}"]
+
+        def unstage(expr, bind):
+            # Symbols are replaced by symbols: nothing needs evaluating again,
+            # and Abs(...) of a long argument must not be re-expanded.
+            with sm.evaluate(False):
+                return expr.xreplace(placeholder).xreplace(plant_x).xreplace(bind)
+
+        allocation = torque_allocation()[0]
+        if self.controller == "oasmc":
+            law = composite_law(F, H, xv, tracking=self.tracking, sdot=self.sdot)
+            sy = law["symbols"]
+            design = ("alpha", "beta", "lambda", "delta", "Xi", "sigma", "varsigma", "width")
+            design += ("band", "phi", "T_f")
+            bind = dict(zip(sy["design"], (P.scalar(f"oasmc_{k}") for k in design)))
+            bind.update(zip(sy["Q"], P.matrix("oasmc_Q", n, n)))
+            bind.update(zip(sy["R"], P.matrix("oasmc_R", m, m)))
+            bind.update(zip(sy["a"], P.matrix("oasmc_a", m, n)))
+            bind.update(zip(sy["xd"], (sig["v_d"], sig["psidot_d"])))
+            bind.update(zip(sy["xd_dot"], (sig["v_d_dot"], sig["psidot_d_dot"])))
+            bind.update(zip(sy["z"], (x["oasmc_z_v"], x["oasmc_z_psidot"])))
+            bind.update(zip(sy["u2"], (x["oasmc_u2_U1"], x["oasmc_u2_U2"])))
+            bind[sy["mu"][0]] = x["oasmc_mu"]
+            if self.sdot == "filter":
+                bind.update(zip(sy["w"], (x["oasmc_w_v"], x["oasmc_w_psidot"])))
+            accel = signals(["v_dot", "psidot_dot"])
+            bind.update(zip(sy["xdot"], accel))
+            outs = [unstage(e, bind) for e in law["outputs"]]
+            rates = [unstage(e, bind) for e in law["rates"]]
+            u1 = [unstage(e, bind) for e in law["u1"]]
+            a_mat = P.matrix("oasmc_a", m, n)
+            ah = a_mat * sm.Matrix(2, 2, list(H_s))
+            row_norms = sm.Mul(*(sm.sqrt(sum(ah[i, j] ** 2 for j in range(m))) for i in range(m)))
+            (det_s,) = signals(["det_ah"])
+            stages.append(
+                Stage(
+                    "OASMC: a h of eq (20)",
+                    (det_s,),
+                    (ah.det(),),
+                    (
+                        Guard(
+                            sm.Abs(det_s) - sm.Max(SINGULAR_RATIO * row_norms, 1e-300),
+                            "OASMC: a h(x) is singular (eq (20) needs it invertible; check "
+                            "oasmc_a and the nominal model nominal_*)",
+                            "u2",
+                        ),
+                    ),
+                )
+            )
+            U1 = signals(["u1_U1", "u1_U2"])
+            stages.append(Stage("OASMC: optimal part u1 (8)", U1, tuple(u1)))
+            to_u1 = dict(zip(u1, U1))
+            u_total = [U1[i] + x[lbl] for i, lbl in enumerate(("oasmc_u2_U1", "oasmc_u2_U2"))]
+            tau_cmd = allocation * sm.Matrix(u_total)
+            late_names = ["s_v", "s_psidot", "sdot_v", "sdot_psidot", "I_v", "I_psidot"]
+            with sm.evaluate(False):
+                late_outputs = [e.xreplace(to_u1) for e in outs[2 * m : 5 * m]]
+                late_rates = [e.xreplace(to_u1) for e in rates]
+            rate_names = ["z_v_rate", "z_psidot_rate", "u2_U1_rate", "u2_U2_rate", "mu_rate"]
+            if self.sdot == "filter":
+                rate_names += ["w_v_rate", "w_psidot_rate"]
+            dyn_states = [s for s in self.state_labels if s.startswith("oasmc_")]
+        else:
+            law = asmc_law(F, H, xv, switching=self.switching)
+            names = ("k", "phi", "Xi", "sigma", "varsigma", "width", "band")
+            args = law["args"]
+            bind = dict(zip(args[:2], (x["wmr_v"], x["wmr_psidot"])))
+            bind.update(zip(args[2:4], (sig["v_d"], sig["psidot_d"])))
+            bind.update(zip(args[4:6], (sig["v_d_dot"], sig["psidot_d_dot"])))
+            bind.update(zip(args[6:8], (x["asmc_K_v"], x["asmc_K_psidot"])))
+            bind.update(zip(args[8:15], (P.scalar(f"asmc_{k}") for k in names)))
+            outs = [unstage(e, bind) for e in law["outputs"]]
+            rates = [unstage(e, bind) for e in law["rates"]]
+            U = signals(["U1", "U2"])
+            stages.append(Stage("ASMC law", U + signals(["s_v", "s_psidot"]), tuple(outs)))
+            tau_cmd = allocation * sm.Matrix(U)
+            late_names, late_outputs = [], []
+            late_rates = rates
+            rate_names = ["K_v_rate", "K_psidot_rate"]
+            dyn_states = ["asmc_K_v", "asmc_K_psidot"]
+
+        # Actuator saturation, Section 3.3.
+        sat_exprs, sat_args = saturation()
+        stages.append(Stage("torque command", signals(["tau_R_cmd", "tau_L_cmd"]), tuple(tau_cmd)))
+        sat_bind = dict(zip(sat_args, (sig["tau_R_cmd"], sig["tau_L_cmd"], P.scalar("act_tau_max"))))
+        stages.append(
+            Stage("actuator saturation", signals(["tau_R", "tau_L"]), tuple(e.xreplace(sat_bind) for e in sat_exprs))
+        )
+
+        # The plant (43)-(46) with the events of Section 3.3.
+        model = wmr_model(self.plant_variant)
+        plant_rates = model.to_plain(model.pose_rates.col_join(model.accelerations))
+        uncertain = sm.Piecewise(
+            (P.scalar("plant_uncertainty_scale"), t >= P.scalar("plant_uncertainty_time")), (1, True)
+        )
+        plant_bind = {}
+        for name, symbol in model.parameters.items():
+            value = P.scalar(f"plant_{name}")
+            plant_bind[symbol] = value * uncertain if name in MASS_PROPERTIES else value
+        d1, fsym = friction_law()
+        d1 = d1.xreplace(
+            {
+                fsym["v"]: x["wmr_v"],
+                fsym["F_C"]: P.scalar("plant_friction_FC"),
+                fsym["B"]: P.scalar("plant_friction_B"),
+                fsym["v_eps"]: P.scalar("plant_friction_v_eps"),
+            }
+        )
+        acting = sm.Piecewise((d1, t >= P.scalar("plant_friction_time")), (0, True))
+        loads = model.inputs
+        plant_bind[loads["tau_R"]] = sig["tau_R"]
+        plant_bind[loads["tau_L"]] = sig["tau_L"]
+        plant_bind[loads["F_f"]] = acting if friction_mode == "force" else sm.S.Zero
+        plant_bind[loads["tau_f"]] = acting if friction_mode == "wheel_torque" else sm.S.Zero
+        plant_bind.update(zip(model.state_symbols(), (x[f"wmr_{s}"] for s in STATE_NAMES)))
+        plant_names = [f"{s}_rate" for s in STATE_NAMES]
+        stages.append(
+            Stage(
+                "plant (43)-(46)",
+                signals(plant_names),
+                tuple(e.xreplace(plant_bind) for e in plant_rates),
+            )
+        )
+        if self.needs_accel:
+            stages.append(
+                Stage(
+                    "accelerations",
+                    (sig["v_dot"], sig["psidot_dot"]),
+                    (sig["v_rate"], sig["psidot_rate"]),
+                )
+            )
+        stages.append(
+            Stage(
+                "dynamic controller rates",
+                signals(late_names + rate_names),
+                tuple(late_outputs + late_rates),
+            )
+        )
+
+        # Right-hand side in the order of the state labels.
+        rate_of = {"reference_psir_int": sig["psidot_r"], "kinematic_K1": sig["K1_rate"]}
+        rate_of["kinematic_K2"] = sig["K2_rate"]
+        rate_of.update(zip(dyn_states, (sig[r] for r in rate_names)))
+        rate_of.update({f"wmr_{s}": sig[f"{s}_rate"] for s in STATE_NAMES})
+        for metric, source in zip(METRIC_NAMES, METRIC_SIGNALS):
+            rate_of[f"metrics_{metric}"] = sig[source] ** 2
+        rhs = tuple(rate_of[lbl] for lbl in self.state_labels)
+
+        # Outputs in the order of the block loop's.
+        value_of = {n: sig[n] for n in sig}
+        value_of["psir"] = psir
+        value_of["K1"], value_of["K2"] = x["kinematic_K1"], x["kinematic_K2"]
+        if self.controller == "oasmc":
+            value_of["u2_U1"], value_of["u2_U2"] = x["oasmc_u2_U1"], x["oasmc_u2_U2"]
+            value_of["mu"] = x["oasmc_mu"]
+        else:
+            value_of["K_v"], value_of["K_psidot"] = x["asmc_K_v"], x["asmc_K_psidot"]
+        for s in STATE_NAMES:
+            value_of[s] = x[f"wmr_{s}"]
+        for metric in METRIC_NAMES:
+            value_of[metric] = x[f"metrics_{metric}"]
+        outputs = tuple(value_of[lbl] for lbl in self.output_labels)
+
+        state = tuple(x[lbl] for lbl in self.state_labels)
+        common = dict(time=t, state=state, parameters=tuple(P.symbols), stages=tuple(stages))
+        return (
+            Program("fused_rhs", results=rhs, **common),
+            Program("fused_out", results=outputs, **common),
+        )
+
+
+def _path_exprs(path) -> tuple:
+    if isinstance(path, str):
+        return PATHS[path]()
+    return tuple(sm.sympify(p) for p in path)
+
+
+def _is_symbolic_path(path) -> bool:
+    if isinstance(path, str):
+        return path in PATHS
+    return (
+        isinstance(path, (tuple, list))
+        and len(path) == 2
+        and all(isinstance(p, sm.Expr) for p in path)
+    )
+
+
+@cache
+def _definition(path, controller, plant_variant, controller_variant, tracking, sdot, switching):
+    return LoopDefinition(path, controller, plant_variant, controller_variant, tracking, sdot, switching)
+
+
+@cache
+def _compiled(definition: LoopDefinition, choices: tuple):
+    """The Python functions (and their source) of one choice of options."""
+    rhs_prog, out_prog = definition.programs(choices)
+    source = (
+        program_source(rhs_prog, catch_zero_division=True)
+        + "\n\n"
+        + program_source(out_prog, catch_zero_division=True).split("import math\n", 1)[1]
+    )
+    module = load_module(source, "wmr_fused")
+    return module.fused_rhs, module.fused_out, rhs_prog, source
+
+
+# --------------------------------------------------------------------------
+# The system
+# --------------------------------------------------------------------------
+
+
+class _Evaluator:
+    """Picklable right-hand side and output function of a fused loop.
+
+    Only the definition's arguments travel in a pickle; the program is
+    generated again (or loaded from the on-disk cache) on the other side.
+    """
+
+    def __init__(self, key: tuple, kind: str) -> None:
+        self.key, self.kind = key, kind
+        self._setup()
+
+    def _setup(self) -> None:
+        self.definition = _definition(*self.key)
+        self.n = len(self.definition.state_labels)
+        self.n_out = len(self.definition.output_labels)
+        self._last_params = None
+        self._last_values: tuple = ()
+        self._prepared = None
+
+    def __getstate__(self):
+        return {"key": self.key, "kind": self.kind}
+
+    def __setstate__(self, state) -> None:
+        self.key, self.kind = state["key"], state["kind"]
+        self._setup()
+
+    def prepare(self, params: Mapping):
+        """Validated numeric parameters and the functions for their choices."""
+        values = tuple(params.values())
+        if (
+            params is self._last_params
+            and len(values) == len(self._last_values)
+            and all(a is b for a, b in zip(values, self._last_values))
+        ):
+            return self._prepared
+        checked = validate_params(self.definition, params)
+        choices = tuple(checked[k] for k in CHOICE_KEYS)
+        rhs, out, program, _ = _compiled(self.definition, choices)
+        prepared = (rhs if self.kind == "rhs" else out, self.definition.params.values(checked), program)
+        self._last_params, self._last_values, self._prepared = params, values, prepared
+        return prepared
+
+    def __call__(self, t, x, u, params):
+        fn, p, program = self.prepare(params)
+        size = self.n if self.kind == "rhs" else self.n_out
+        out = [0.0] * size
+        xs = x.tolist() if hasattr(x, "tolist") else list(x)
+        status = fn(float(t), xs, p, out)
+        if status:
+            raise _status_error(status, float(t), program, self.definition, self.kind, xs)
+        return out
+
+
+def _status_error(status, t, program, definition, kind, xs) -> SimulationError:
+    if 0 < status < FIRST_STAGE_CODE:
+        guard = program.guards[status - 1]
+        return SimulationError(guard.message, time=t, signal=guard.signal)
+    if status >= FIRST_STAGE_CODE:
+        stage = program.stages[status - FIRST_STAGE_CODE]
+        return SimulationError(f"division by zero in the {stage.name}", time=t, signal=stage.name)
+    i = -1 - status
+    labels = definition.state_labels if kind == "rhs" else definition.output_labels
+    if kind == "rhs":
+        bad = [lbl for lbl, v in zip(definition.state_labels, xs) if not math.isfinite(v)]
+        what = f"non-finite state {bad}" if bad else "non-finite right-hand side"
+        return SimulationError(f"{what} (rate of {labels[i]})", time=t, signal=labels[i])
+    return SimulationError("non-finite output", time=t, signal=labels[i])
+
+
+def validate_params(definition: LoopDefinition, params: Mapping) -> dict:
+    """Every parameter of the loop, validated (key, value and allowed range
+    named on error); unknown keys are refused."""
+    known = {}
+    for pset in definition.param_sets:
+        for p in pset.params:
+            known[pset.key(p.name)] = p
+    unknown = sorted(k for k in params if k not in known)
+    if unknown:
+        import difflib
+
+        hints = []
+        for k in unknown:
+            close = difflib.get_close_matches(str(k), list(known), n=1)
+            hints.append(f"{k!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
+        raise ValueError(f"unknown parameter(s) {', '.join(hints)} for this closed loop")
+    checked = {}
+    for key, p in known.items():
+        checked[key] = p.check(key, params[key]) if key in params else p.check(key, p.default)
+    if definition.controller == "oasmc":
+        from wmr_control.composite import _check_design
+
+        _check_design("oasmc", {k[len("oasmc_") :]: v for k, v in checked.items() if k.startswith("oasmc_")})
+    return checked
+
+
+class FusedLoop(ct.NonlinearIOSystem):
+    """A closed loop as one generated function (see :func:`fused_loop`).
+
+    Attributes
+    ----------
+    definition : LoopDefinition
+    initial_heading : float
+        ``psir(0)`` (rad), the reference's initial state.
+    """
+
+    def __init__(self, key: tuple, params: dict, name: str, initial_heading: float) -> None:
+        definition = _definition(*key)
+        super().__init__(
+            _Evaluator(key, "rhs"),
+            _Evaluator(key, "out"),
+            inputs=0,
+            outputs=list(definition.output_labels),
+            states=list(definition.state_labels),
+            name=name,
+            params=params,
+        )
+        self.key = key
+        self.definition = definition
+        self.initial_heading = initial_heading
+
+    def __reduce__(self):
+        return (_rebuild, (self.key, dict(self.params), self.name, self.initial_heading))
+
+    @property
+    def source(self) -> str:
+        """The generated Python source for the current ``params``' options."""
+        checked = validate_params(self.definition, self.params)
+        return _compiled(self.definition, tuple(checked[k] for k in CHOICE_KEYS))[3]
+
+    def choices(self, params: Mapping | None = None) -> tuple:
+        checked = validate_params(self.definition, {**self.params, **dict(params or {})})
+        return tuple(checked[k] for k in CHOICE_KEYS)
+
+
+def _rebuild(key, params, name, initial_heading):
+    return FusedLoop(key, params, name, initial_heading)
+
+
+def fused_loop(
+    path="sim1",
+    *,
+    controller: str = "oasmc",
+    params: Mapping | None = None,
+    plant_variant: WMRVariant = WMRVariant(),
+    controller_variant: WMRVariant = WMRVariant(),
+    tracking: str = "feedforward",
+    sdot: str = "measured",
+    switching: str = "sat",
+    horizon: float = 60.0,
+    name: str = "wmr_closed_loop",
+) -> FusedLoop:
+    """The closed loop of Fig. 5 as one generated ``NonlinearIOSystem``.
+
+    Takes the arguments of :func:`wmr_control.closed_loop.closed_loop`
+    (the controller must be ``"oasmc"`` or ``"asmc"`` and the path symbolic)
+    and returns a system with the same states, outputs and ``params``.
+
+    Examples
+    --------
+    >>> loop = fused_loop("sim1", controller="asmc")
+    >>> loop.state_labels[:3]
+    ['reference_psir_int', 'kinematic_K1', 'kinematic_K2']
+    """
+    if controller not in ("oasmc", "asmc"):
+        raise ValueError(
+            f"controller = {controller!r} is invalid for a fused loop: use 'oasmc' or 'asmc' "
+            "(a block of your own needs the block loop: closed_loop(..., fused=False))"
+        )
+    if tracking not in TRACKING_MODES:
+        raise ValueError(f"tracking = {tracking!r} is invalid: allowed values are {TRACKING_MODES}")
+    if sdot not in SDOT_MODES:
+        raise ValueError(f"sdot = {sdot!r} is invalid: allowed values are {SDOT_MODES}")
+    if switching not in SWITCHING_MODES:
+        raise ValueError(f"switching = {switching!r} is invalid: allowed values are {SWITCHING_MODES}")
+    for label, variant in (("plant_variant", plant_variant), ("controller_variant", controller_variant)):
+        if not isinstance(variant, WMRVariant):
+            raise TypeError(f"{label} must be a WMRVariant, got {variant!r}")
+    if not _is_symbolic_path(path):
+        raise ValueError(
+            f"path = {path!r}: a fused loop needs 'sim1', 'sim2' or a pair of SymPy expressions "
+            "of t (paths given as callables need the block loop: closed_loop(..., fused=False))"
+        )
+    reference = reference_generator(path, horizon=horizon)  # checks the path's speed
+    key_path = path if isinstance(path, str) else tuple(sm.sympify(p) for p in path)
+    key = (key_path, controller, plant_variant, controller_variant, tracking, sdot, switching)
+    definition = _definition(*key)
+    values = definition.defaults()
+    given = dict(params or {})
+    checked = validate_params(definition, {**values, **given})
+    values.update({k: checked[k] for k in given})
+    return FusedLoop(key, values, name, reference.initial_heading)
