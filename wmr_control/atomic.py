@@ -41,6 +41,7 @@ __all__ = [
     "atomic_write_bytes",
     "atomic_write_json",
     "atomic_write_text",
+    "check_folder_free",
     "check_output_path",
     "read_results",
     "recover",
@@ -181,6 +182,30 @@ def _probe(folder: Path, label: str, what: str) -> None:
     os.unlink(tmp)
 
 
+def check_folder_free(folder: str | Path) -> None:
+    """Raise :class:`ConcurrentWriterError` if a writer holds ``folder`` now.
+
+    A check before any work; :class:`ResultFolder` takes the lock itself.
+    """
+    import fcntl
+
+    lock = Path(folder) / LOCK
+    if not lock.exists():
+        return
+    fd = os.open(lock, os.O_RDONLY)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise ConcurrentWriterError(
+                f"{folder}: another wmr-control process is writing results into this "
+                "folder; wait for it to finish or choose another folder"
+            ) from None
+        fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)
+
+
 def _sha256(path: Path) -> str:
     digest = hashlib.sha256()
     with open(path, "rb") as fh:
@@ -276,7 +301,12 @@ class ResultFolder:
 
     def __exit__(self, exc_type, exc, tb) -> None:
         try:
-            if self.stage is not None and self.stage.exists():
+            if (self.folder / JOURNAL).exists():
+                # Past the commit point: the stage is the new result; finish
+                # moving it in (or leave it to the next reader or writer).
+                with contextlib.suppress(Exception):
+                    recover(self.folder)
+            elif self.stage is not None and self.stage.exists():
                 shutil.rmtree(self.stage, ignore_errors=True)
         finally:
             self._unlock()

@@ -17,7 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from wmr_control.atomic import ConcurrentWriterError, UsageError, check_output_path
+from wmr_control.atomic import (
+    ConcurrentWriterError,
+    UsageError,
+    check_folder_free,
+    check_output_path,
+)
 
 __all__ = ["PAPER_T_FINAL", "UsageError", "check_output_path", "main"]
 
@@ -139,6 +144,7 @@ def _save_signals(results, path: str) -> None:
 def _reproduce(args: argparse.Namespace) -> int:
     # Every output is checked before any simulation runs.
     check_output_path(args.out, kind="folder", option="--out")
+    check_folder_free(args.out)
     if args.json:
         _check_json_beside(args.json, "--json", args.out)
     if args.signals:
