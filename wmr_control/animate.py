@@ -124,7 +124,9 @@ def animate(
     --------
     >>> from wmr_control import run_scenario
     >>> anim = animate(run_scenario("sim1", "oasmc", t_final=1.0), fps=5)
-    >>> anim.to_jshtml()[:20]  # doctest: +SKIP
+    >>> len(anim.frame_times)
+    6
+    >>> html = anim.to_jshtml()  # in a notebook: IPython.display.HTML(html)
     """
     from matplotlib import animation
     from matplotlib.figure import Figure
