@@ -1136,7 +1136,8 @@ def limit_figure(result: BoundResult, runs: Mapping | None = None, *, t_max: flo
             ax.plot(res.time[keep], res[key][keep], color=color, ls=ls, lw=1.2, label=name)
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
-    axes[0].legend(loc="upper right", fontsize=8, framealpha=0.9)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside upper center", ncol=3, fontsize=9, frameon=False)
     axes[3].text(
         0.99,
         0.04,

@@ -1,0 +1,100 @@
+"""The ``wmr-control bound`` command."""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+
+import pytest
+
+import wmr_control.optimal as optimal
+from wmr_control.cli import main
+from wmr_control.scenarios import PAPER_TABLE3
+
+
+@pytest.fixture
+def no_work(monkeypatch):
+    """Fail if a usage error lets any computation start."""
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("work started before the usage check")
+
+    monkeypatch.setattr(optimal, "physical_limit", forbidden)
+    simulate = importlib.import_module("wmr_control.simulate")  # the package exports a function
+    monkeypatch.setattr(simulate, "run_scenario", forbidden)
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["--json", "{tmp}/missing/out.json"], ["--json", "does not exist"]),
+        (["--json", "{tmp}"], ["--json", "is a folder"]),
+        (["--figure", "{tmp}/nowhere/fig.png"], ["--figure", "does not exist"]),
+        (["--horizon", "6"], ["--horizon", "(0, 5]"]),
+        (["--horizon", "0"], ["--horizon"]),
+        (["--tau-max", "-3"], ["--tau-max", "> 0"]),
+        (["--n", "1"], ["--n"]),
+        (["--constraint", "int_tauR_sq<60"], ["--constraint", "<="]),
+        (["--constraint", "int_tau_sq<=60"], ["--constraint", "unknown"]),
+        (["--objective", "int_q4_sq"], ["--objective", "invalid choice"]),
+        (["--scenario", "sim3"], ["--scenario", "invalid choice"]),
+    ],
+)
+def test_usage_errors_are_one_line_and_status_2(argv, words, tmp_path, capsys, no_work):
+    argv = [a.format(tmp=tmp_path) for a in argv]
+    with pytest.raises(SystemExit) as err:
+        raise SystemExit(main(["bound", *argv]))
+    assert err.value.code == 2
+    out, errtext = capsys.readouterr()
+    assert out == ""
+    lines = errtext.strip().splitlines()
+    assert len(lines) == 1, errtext
+    for word in words:
+        assert word in lines[0]
+
+
+def test_unwritable_folder(tmp_path, capsys, no_work):
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    folder.chmod(0o500)
+    try:
+        if os.access(folder, os.W_OK):
+            pytest.skip("running as a user who can write anywhere")
+        assert main(["bound", "--json", str(folder / "out.json")]) == 2
+        assert "not writable" in capsys.readouterr().err
+    finally:
+        folder.chmod(0o700)
+
+
+@pytest.mark.slow  # two 20 s closed-loop runs and a small optimisation: 15-40 s
+def test_bound_json_and_figure(tmp_path, capsys):
+    path = tmp_path / "bound.json"
+    fig = tmp_path / "bound.png"
+    argv = ["bound", "--scenario", "sim2", "--objective", "int_q2_sq", "--horizon", "0.3"]
+    argv += ["--n", "6", "--max-n", "12", "--json", str(path), "--figure", str(fig)]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    data = json.loads(path.read_text(encoding="utf-8"))
+    assert {"objective", "bound", "paper", "ours", "horizon", "tau_max"} <= set(data)
+    assert data["objective"] == "int_q2_sq" and data["horizon"] == 0.3 and data["tau_max"] == 15.0
+    assert data["paper"] == {c: PAPER_TABLE3["sim2"][c]["int_q2_sq"] for c in ("oasmc", "asmc")}
+    for c in ("oasmc", "asmc"):
+        # no controller beats the limit on [0, T]; the 20 s integral is larger still
+        assert data["ours"][c]["horizon"] >= data["bound"]
+        assert data["ours"][c]["t_final"] >= data["ours"][c]["horizon"]
+    assert f"{data['bound']:.5g}" in out
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bound.json", "bound.png"]  # no temp file
+    assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_limit_figure_panels():
+    res = optimal.physical_limit(
+        "sim1", "int_q3_sq", horizon=0.2, n=6, refine=False, guesses=("zero",)
+    )
+    fig = optimal.limit_figure(res)
+    labels = [ax.get_ylabel() for ax in fig.axes]
+    assert labels == ["q1 (m)", "q2 (m)", "q3 (rad)", "τR (N m)", "τL (N m)"]
+    assert fig.axes[-1].get_xlabel() == "t (s)"
+    assert fig.axes[-1].get_xlim() == (0.0, 0.2)
+    assert "bound" in fig.legends[0].get_texts()[0].get_text()
