@@ -33,6 +33,7 @@ from wmr_control.kinematic import kinematic_controller
 from wmr_control.metrics import cost_integrals
 from wmr_control.plant import wmr_plant
 from wmr_control.reference import reference_generator
+from wmr_control.scenarios import SCENARIOS
 
 __all__ = ["CONTROLLERS", "closed_loop", "initial_state"]
 
@@ -67,13 +68,17 @@ def closed_loop(
     switching: str = "sat",
     horizon: float = 60.0,
     name: str = "wmr_closed_loop",
-) -> ct.InterconnectedSystem:
+    fused: bool | None = False,
+) -> ct.NonlinearIOSystem:
     """Build the closed loop of Fig. 5.
 
     Parameters
     ----------
     path : str or pair
         The reference path (see :func:`wmr_control.reference.reference_generator`).
+        A scenario's name (``"sim1"``, ``"sim2"``) also switches on that
+        scenario's events (its ``Scenario.params``: the paper's mass
+        uncertainty and friction); ``params`` override them.
     controller : {"oasmc", "asmc"} or NonlinearIOSystem
         The dynamic controller.
     params : dict, optional
@@ -88,13 +93,40 @@ def closed_loop(
     horizon : float
         Time span (s) on which the path is checked.
     name : str
+    fused : bool or None
+        ``False`` (default): the blocks joined by ``control.interconnect``,
+        for composing and inspecting diagrams. ``True``: the same loop as one
+        generated function (:func:`wmr_control.fused.fused_loop`: same
+        states, outputs and ``params``, many times faster, picklable).
+        ``None``: fused whenever possible (controller ``"oasmc"``/``"asmc"``
+        and a symbolic path), else the blocks.
 
     Returns
     -------
-    InterconnectedSystem
+    NonlinearIOSystem
         No external inputs; every block output is a system output, by name.
+        An ``InterconnectedSystem`` for the block loop.
     """
     params = dict(params or {})
+    if isinstance(path, str) and path in SCENARIOS:
+        params = {**SCENARIOS[path].params, **params}
+    if fused is None:
+        fused = isinstance(controller, str) and controller in CONTROLLERS and _symbolic(path)
+    if fused:
+        from wmr_control.fused import fused_loop
+
+        return fused_loop(
+            path,
+            controller=controller,
+            params=params,
+            plant_variant=plant_variant,
+            controller_variant=controller_variant,
+            tracking=tracking,
+            sdot=sdot,
+            switching=switching,
+            horizon=horizon,
+            name=name,
+        )
     by_prefix = {}
     for key, value in params.items():
         by_prefix.setdefault(key.split("_", 1)[0], {})[key] = value
@@ -127,7 +159,36 @@ def closed_loop(
         outputs += [o for o in blk.output_labels if o not in outputs]
     sys = sorted_interconnect(blocks, inplist=[], outlist=outputs, outputs=outputs, name=name)
     sys.blocks = {blk.name: blk for blk in blocks}  # the blocks by name, for users
+    # Apply every given value, also to a controller block built by the user
+    # (its params were fixed at its construction), and refuse unknown keys.
+    unknown = sorted(k for k in params if k not in sys.params)
+    if unknown:
+        import difflib
+
+        hints = [
+            f"{k!r}"
+            + (
+                f" (did you mean {c[0]!r}?)"
+                if (c := difflib.get_close_matches(k, list(sys.params), n=1))
+                else ""
+            )
+            for k in unknown
+        ]
+        raise ValueError(f"params: unknown key(s) {', '.join(hints)} for this closed loop")
+    sys.params.update(params)
     return sys
+
+
+def _symbolic(path) -> bool:
+    import sympy as sm
+
+    if isinstance(path, str):
+        return True
+    return (
+        isinstance(path, (tuple, list))
+        and len(path) == 2
+        and all(isinstance(p, sm.Expr) for p in path)
+    )
 
 
 def initial_state(
@@ -141,8 +202,8 @@ def initial_state(
 
     Parameters
     ----------
-    system : InterconnectedSystem
-        From :func:`closed_loop`, or composed by hand from the same blocks
+    system : NonlinearIOSystem
+        From :func:`closed_loop` (fused or not), or composed by hand from the same blocks
         (with their default names).
     plant_state : sequence of 5 floats
         ``(x, y, psi, v, psidot)`` of the robot at t = 0.
@@ -174,19 +235,24 @@ def initial_state(
     values.update(params or {})
     x0 = np.zeros(system.nstates)
     index = {lbl: i for i, lbl in enumerate(system.state_labels)}
-    blocks = {blk.name: blk for blk in system.syslist}
-    for needed in ("wmr", "reference", "kinematic"):
-        if needed not in blocks:
-            raise ValueError(
-                f"system: no block named {needed!r}; initial_state expects the block "
-                "names of closed_loop (wmr, reference, kinematic, oasmc or asmc)"
-            )
+    if hasattr(system, "initial_heading"):  # a fused loop
+        heading = system.initial_heading
+        names = {lbl.split("_", 1)[0] for lbl in system.state_labels}
+    else:
+        blocks = {blk.name: blk for blk in getattr(system, "syslist", ())}
+        for needed in ("wmr", "reference", "kinematic"):
+            if needed not in blocks:
+                raise ValueError(
+                    f"system: no block named {needed!r}; initial_state expects the block "
+                    "names of closed_loop (wmr, reference, kinematic, oasmc or asmc)"
+                )
+        heading = blocks["reference"].initial_heading
+        names = set(blocks)
     for lbl, val in zip(("x", "y", "psi", "v", "psidot"), plant_state):
         x0[index[f"wmr_{lbl}"]] = val
-    x0[index["reference_psir_int"]] = blocks["reference"].initial_heading
+    x0[index["reference_psir_int"]] = heading
     for k in ("K1", "K2"):
         x0[index[f"kinematic_{k}"]] = gain0 or values["kin_sigma"]
-    names = {blk.name for blk in blocks.values()}
     if "oasmc" in names:
         x0[index["oasmc_mu"]] = gain0 or values["oasmc_sigma"]
         if s0 == "zero":

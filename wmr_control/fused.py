@@ -50,16 +50,29 @@ from symbolic.composite_law import SDOT_MODES, TRACKING_MODES, composite_law
 from symbolic.kinematic_smc import kinematic_law
 from symbolic.program import FIRST_STAGE_CODE, Guard, Program, Stage, program_source, source_digest
 from symbolic.reference import REFERENCE_SIGNALS, reference_expressions
-from symbolic.wmr_model import WMRVariant, friction_law, torque_allocation, velocity_dynamics, wmr_model
+from symbolic.wmr_model import (
+    WMRVariant,
+    friction_law,
+    torque_allocation,
+    velocity_dynamics,
+    wmr_model,
+)
 from wmr_control.actuator import ACTUATOR_PARAMS
 from wmr_control.asmc import ASMC_PARAMS
 from wmr_control.composite import composite_parameters
 from wmr_control.errors import SimulationError
 from wmr_control.kinematic import KINEMATIC_OUTPUTS, KINEMATIC_PARAMS
 from wmr_control.metrics import METRIC_NAMES, METRIC_SIGNALS
-from wmr_control.parameters import Param, ParamSet
-from wmr_control.plant import ACCELERATION_NAMES, MASS_PROPERTIES, PHYSICAL, STATE_NAMES, plant_parameters
+from wmr_control.parameters import ParamSet
+from wmr_control.plant import (
+    ACCELERATION_NAMES,
+    MASS_PROPERTIES,
+    PHYSICAL,
+    SCENARIO_PARAMS,
+    STATE_NAMES,
+)
 from wmr_control.reference import PATHS, reference_generator
+from wmr_control.scenarios import SCENARIOS
 
 __all__ = ["FusedLoop", "fused_loop", "cache_dir", "LoopDefinition"]
 
@@ -82,32 +95,6 @@ def cache_dir() -> Path:
         return Path(root)
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return Path(base) / "wmr-control"
-
-
-def load_module(source: str, stem: str):
-    """Import ``source`` from a content-addressed file in :func:`cache_dir`.
-
-    The file is written atomically once (temporary name, then ``os.replace``);
-    a file on disk is what numba's ``cache=True`` needs to keep compiled code
-    across processes.
-    """
-    digest = source_digest(source)
-    name = f"{stem}_{digest}"
-    if name in sys.modules:
-        return sys.modules[name]
-    folder = cache_dir()
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / f"{name}.py"
-    if not path.exists() or path.read_text() != source:
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}.", suffix=".tmp")
-        with os.fdopen(fd, "w") as fh:
-            fh.write(source)
-        os.replace(tmp, path)
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
 
 
 # --------------------------------------------------------------------------
@@ -188,15 +175,12 @@ class LoopDefinition:
         self.tracking, self.sdot, self.switching = tracking, sdot, switching
         self.t = sm.Symbol("t", real=True)
         self.params = _ParamVector()
+        self.key = (path, controller, plant_variant, controller_variant, tracking, sdot, switching)
+        self.meta = _definition_meta(self)
         self.param_sets = self._param_sets()
         self._labels()
 
     # -- parameters --------------------------------------------------------
-
-    def _nominal_set(self) -> ParamSet:
-        f, h, x = velocity_dynamics(wmr_model(self.controller_variant))
-        syms = sorted((f.free_symbols | h.free_symbols) - set(x), key=lambda s: s.name)
-        return ParamSet("nominal", [PHYSICAL[s.name] for s in syms])
 
     def _param_sets(self) -> list[ParamSet]:
         sets = [KINEMATIC_PARAMS]
@@ -204,8 +188,9 @@ class LoopDefinition:
             sets.append(composite_parameters(2, 2, "oasmc"))
         else:
             sets.append(ASMC_PARAMS)
-        sets += [self._nominal_set(), ACTUATOR_PARAMS, plant_parameters(self.plant_variant)]
-        return sets
+        nominal = ParamSet("nominal", [PHYSICAL[n] for n in self.meta["nominal"]])
+        plant = ParamSet("plant", [PHYSICAL[n] for n in self.meta["plant"]] + list(SCENARIO_PARAMS))
+        return sets + [nominal, ACTUATOR_PARAMS, plant]
 
     def defaults(self) -> dict:
         out: dict = {}
@@ -313,7 +298,10 @@ class LoopDefinition:
                     x["wmr_psidot"],
                     x["kinematic_K1"],
                     x["kinematic_K2"],
-                    *(P.scalar(f"kin_{n}") for n in ("phi", "Xi", "sigma", "varsigma", "width", "band")),
+                    *(
+                        P.scalar(f"kin_{n}")
+                        for n in ("phi", "Xi", "sigma", "varsigma", "width", "band")
+                    ),
                 ),
             )
         )
@@ -349,7 +337,9 @@ class LoopDefinition:
 
         # The dynamic controller's nominal model, as a stage of its own.
         f, h, xv = velocity_dynamics(wmr_model(self.controller_variant))
-        nominal = {s: P.scalar(f"nominal_{s.name}") for s in (f.free_symbols | h.free_symbols) - set(xv)}
+        nominal = {
+            s: P.scalar(f"nominal_{s.name}") for s in (f.free_symbols | h.free_symbols) - set(xv)
+        }
         n, m = 2, 2
         F = sm.Matrix([sm.Function(f"F{i}", real=True)(*xv) for i in range(n)])
         H = sm.Matrix(n, m, lambda i, j: sm.Function(f"H{i}{j}", real=True)(*xv))
@@ -360,7 +350,10 @@ class LoopDefinition:
         model_exprs = [e.xreplace(nominal) for e in f]
         model_exprs += [h[i, j].xreplace(nominal) for i in range(n) for j in range(m)]
         model_exprs += [
-            h[i, j].diff(xv[k]).xreplace(nominal) for i in range(n) for j in range(m) for k in range(n)
+            h[i, j].diff(xv[k]).xreplace(nominal)
+            for i in range(n)
+            for j in range(m)
+            for k in range(n)
         ]
         stages.append(
             Stage(
@@ -461,16 +454,23 @@ class LoopDefinition:
         # Actuator saturation, Section 3.3.
         sat_exprs, sat_args = saturation()
         stages.append(Stage("torque command", signals(["tau_R_cmd", "tau_L_cmd"]), tuple(tau_cmd)))
-        sat_bind = dict(zip(sat_args, (sig["tau_R_cmd"], sig["tau_L_cmd"], P.scalar("act_tau_max"))))
+        sat_bind = dict(
+            zip(sat_args, (sig["tau_R_cmd"], sig["tau_L_cmd"], P.scalar("act_tau_max")))
+        )
         stages.append(
-            Stage("actuator saturation", signals(["tau_R", "tau_L"]), tuple(e.xreplace(sat_bind) for e in sat_exprs))
+            Stage(
+                "actuator saturation",
+                signals(["tau_R", "tau_L"]),
+                tuple(e.xreplace(sat_bind) for e in sat_exprs),
+            )
         )
 
         # The plant (43)-(46) with the events of Section 3.3.
         model = wmr_model(self.plant_variant)
         plant_rates = model.to_plain(model.pose_rates.col_join(model.accelerations))
         uncertain = sm.Piecewise(
-            (P.scalar("plant_uncertainty_scale"), t >= P.scalar("plant_uncertainty_time")), (1, True)
+            (P.scalar("plant_uncertainty_scale"), t >= P.scalar("plant_uncertainty_time")),
+            (1, True),
         )
         plant_bind = {}
         for name, symbol in model.parameters.items():
@@ -566,20 +566,110 @@ def _is_symbolic_path(path) -> bool:
 
 @cache
 def _definition(path, controller, plant_variant, controller_variant, tracking, sdot, switching):
-    return LoopDefinition(path, controller, plant_variant, controller_variant, tracking, sdot, switching)
+    return LoopDefinition(
+        path, controller, plant_variant, controller_variant, tracking, sdot, switching
+    )
+
+
+def _code_version() -> str:
+    """A digest of the code that generates the programs (cache invalidation)."""
+    here = Path(__file__).resolve().parent
+    files = sorted((here.parent / "symbolic").glob("*.py")) + [Path(__file__).resolve()]
+    return source_digest([f.read_bytes().hex() for f in files], sm.__version__)
+
+
+_CODE_VERSION = None
+
+
+def _key_digest(definition: LoopDefinition, extra=()) -> str:
+    global _CODE_VERSION
+    if _CODE_VERSION is None:
+        _CODE_VERSION = _code_version()
+    return source_digest(repr(definition.key), repr(tuple(extra)), _CODE_VERSION)
+
+
+def _definition_meta(definition: LoopDefinition) -> dict:
+    """Names of the nominal and plant parameters (from the derived models),
+    kept on disk so that a new process does not derive the models again."""
+    import json
+
+    path = cache_dir() / f"wmr_loopdef_{_key_digest(definition)}.json"
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        pass
+    f, h, x = velocity_dynamics(wmr_model(definition.controller_variant))
+    nominal = sorted(s.name for s in (f.free_symbols | h.free_symbols) - set(x))
+    meta = {"nominal": nominal, "plant": list(wmr_model(definition.plant_variant).parameters)}
+    _atomic_text(path, json.dumps(meta))
+    return meta
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "w") as fh:
+        fh.write(text)
+    os.replace(tmp, path)
+
+
+def _import_file(path: Path, name: str):
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    sys.modules[name] = module
+    return module
+
+
+def generated_module(
+    definition: LoopDefinition, choices: tuple, flavour: str = "python", build=None
+):
+    """The generated module of one loop and choice of options, from the disk
+    cache or generated now (and cached).
+
+    ``flavour="python"``: ``fused_rhs``/``fused_out`` that catch a division
+    by zero; ``"numba"``: ``rhs``/``out`` without it, plus what ``build``
+    (a function of the source of those two) appends.
+    """
+    stem = f"wmr_fused_{flavour}_{_key_digest(definition, (choices, flavour))}"
+    path = cache_dir() / f"{stem}.py"
+    if not path.exists():
+        rhs_prog, out_prog = definition.programs(choices)
+        python = flavour == "python"
+        rhs_src = program_source(rhs_prog, catch_zero_division=python)
+        out_src = program_source(out_prog, catch_zero_division=python).split("import math\n", 1)[1]
+        if not python:
+            rhs_src = rhs_src.replace("def fused_rhs(", "def rhs(")
+            out_src = out_src.replace("def fused_out(", "def out(")
+        meta = (
+            f"\nGUARDS = {[(g.message, g.signal) for g in rhs_prog.guards]!r}\n"
+            f"STAGES = {[s.name for s in rhs_prog.stages]!r}\n"
+            f"PARAM_SLOTS = {definition.params.slots!r}\n"
+            f"N_PARAMS = {len(rhs_prog.parameters)}\n"
+        )
+        source = rhs_src + "\n\n" + out_src + meta
+        if build is not None:
+            source += build(source)
+        _atomic_text(path, source)
+    return _import_file(path, stem)
 
 
 @cache
 def _compiled(definition: LoopDefinition, choices: tuple):
-    """The Python functions (and their source) of one choice of options."""
-    rhs_prog, out_prog = definition.programs(choices)
-    source = (
-        program_source(rhs_prog, catch_zero_division=True)
-        + "\n\n"
-        + program_source(out_prog, catch_zero_division=True).split("import math\n", 1)[1]
-    )
-    module = load_module(source, "wmr_fused")
-    return module.fused_rhs, module.fused_out, rhs_prog, source
+    """``(rhs, out, module)`` of one choice of options (Python flavour)."""
+    module = generated_module(definition, choices)
+    return module.fused_rhs, module.fused_out, module
+
+
+def slot_values(slots, params: Mapping) -> list[float]:
+    """The parameter vector of a generated module from a params dict."""
+    out = []
+    for key, where in slots:
+        value = params[key]
+        out.append(float(value if where is None else np.asarray(value)[tuple(where)]))
+    return out
 
 
 # --------------------------------------------------------------------------
@@ -602,9 +692,9 @@ class _Evaluator:
         self.definition = _definition(*self.key)
         self.n = len(self.definition.state_labels)
         self.n_out = len(self.definition.output_labels)
-        self._last_params = None
-        self._last_values: tuple = ()
-        self._prepared = None
+        # (params dict, its values, prepared): replaced as one tuple, so that
+        # threads sharing this evaluator never mix two calls' entries.
+        self._cache = (None, (), None)
 
     def __getstate__(self):
         return {"key": self.key, "kind": self.kind}
@@ -614,19 +704,25 @@ class _Evaluator:
         self._setup()
 
     def prepare(self, params: Mapping):
-        """Validated numeric parameters and the functions for their choices."""
+        """Validated numeric parameters and the functions for their choices.
+
+        Cached on the dict and the identity of its values: a dict changed in
+        place (a value replaced, a key added) is validated again.
+        """
+        last_params, last_values, prepared = self._cache
         values = tuple(params.values())
         if (
-            params is self._last_params
-            and len(values) == len(self._last_values)
-            and all(a is b for a, b in zip(values, self._last_values))
+            params is last_params
+            and len(values) == len(last_values)
+            and all(a is b for a, b in zip(values, last_values))
         ):
-            return self._prepared
+            return prepared
         checked = validate_params(self.definition, params)
         choices = tuple(checked[k] for k in CHOICE_KEYS)
-        rhs, out, program, _ = _compiled(self.definition, choices)
-        prepared = (rhs if self.kind == "rhs" else out, self.definition.params.values(checked), program)
-        self._last_params, self._last_values, self._prepared = params, values, prepared
+        rhs, out, module = _compiled(self.definition, choices)
+        fn = rhs if self.kind == "rhs" else out
+        prepared = (fn, slot_values(module.PARAM_SLOTS, checked), module)
+        self._cache = (params, values, prepared)
         return prepared
 
     def __call__(self, t, x, u, params):
@@ -640,13 +736,14 @@ class _Evaluator:
         return out
 
 
-def _status_error(status, t, program, definition, kind, xs) -> SimulationError:
+def _status_error(status, t, module, definition, kind, xs) -> SimulationError:
+    """The :class:`SimulationError` of a generated function's status code."""
     if 0 < status < FIRST_STAGE_CODE:
-        guard = program.guards[status - 1]
-        return SimulationError(guard.message, time=t, signal=guard.signal)
+        message, signal = module.GUARDS[status - 1]
+        return SimulationError(message, time=t, signal=signal)
     if status >= FIRST_STAGE_CODE:
-        stage = program.stages[status - FIRST_STAGE_CODE]
-        return SimulationError(f"division by zero in the {stage.name}", time=t, signal=stage.name)
+        stage = module.STAGES[status - FIRST_STAGE_CODE]
+        return SimulationError(f"division by zero in the {stage}", time=t, signal=stage)
     i = -1 - status
     labels = definition.state_labels if kind == "rhs" else definition.output_labels
     if kind == "rhs":
@@ -678,7 +775,9 @@ def validate_params(definition: LoopDefinition, params: Mapping) -> dict:
     if definition.controller == "oasmc":
         from wmr_control.composite import _check_design
 
-        _check_design("oasmc", {k[len("oasmc_") :]: v for k, v in checked.items() if k.startswith("oasmc_")})
+        _check_design(
+            "oasmc", {k[len("oasmc_") :]: v for k, v in checked.items() if k.startswith("oasmc_")}
+        )
     return checked
 
 
@@ -714,7 +813,8 @@ class FusedLoop(ct.NonlinearIOSystem):
     def source(self) -> str:
         """The generated Python source for the current ``params``' options."""
         checked = validate_params(self.definition, self.params)
-        return _compiled(self.definition, tuple(checked[k] for k in CHOICE_KEYS))[3]
+        module = _compiled(self.definition, tuple(checked[k] for k in CHOICE_KEYS))[2]
+        return Path(module.__file__).read_text()
 
     def choices(self, params: Mapping | None = None) -> tuple:
         checked = validate_params(self.definition, {**self.params, **dict(params or {})})
@@ -760,8 +860,13 @@ def fused_loop(
     if sdot not in SDOT_MODES:
         raise ValueError(f"sdot = {sdot!r} is invalid: allowed values are {SDOT_MODES}")
     if switching not in SWITCHING_MODES:
-        raise ValueError(f"switching = {switching!r} is invalid: allowed values are {SWITCHING_MODES}")
-    for label, variant in (("plant_variant", plant_variant), ("controller_variant", controller_variant)):
+        raise ValueError(
+            f"switching = {switching!r} is invalid: allowed values are {SWITCHING_MODES}"
+        )
+    for label, variant in (
+        ("plant_variant", plant_variant),
+        ("controller_variant", controller_variant),
+    ):
         if not isinstance(variant, WMRVariant):
             raise TypeError(f"{label} must be a WMRVariant, got {variant!r}")
     if not _is_symbolic_path(path):
@@ -775,6 +880,8 @@ def fused_loop(
     definition = _definition(*key)
     values = definition.defaults()
     given = dict(params or {})
+    if isinstance(path, str) and path in SCENARIOS:  # the scenario's events, as closed_loop
+        given = {**SCENARIOS[path].params, **given}
     checked = validate_params(definition, {**values, **given})
     values.update({k: checked[k] for k in given})
     return FusedLoop(key, values, name, reference.initial_heading)
