@@ -190,3 +190,34 @@ def test_events_follow_the_params(runs):
         params={"plant_uncertainty_time": math.inf, "plant_friction_time": math.inf},
     )
     assert plots.event_times(quiet) == []
+
+
+def test_a_figure_is_shown_once_per_notebook_cell(runs, monkeypatch):
+    """Jupyter displays a returned figure, then the inline backend every open
+    figure: the figures of this module show themselves once per cell."""
+    import IPython
+    import IPython.display
+
+    class Events:
+        def __init__(self):
+            self.callbacks = []
+
+        def register(self, name, fn):
+            assert name == "pre_run_cell"
+            self.callbacks.append(fn)
+
+    class Shell:
+        events = Events()
+
+    shell = Shell()
+    shown = []
+    monkeypatch.setattr(IPython, "get_ipython", lambda: shell)
+    monkeypatch.setattr(IPython.display, "display", lambda obj, **kw: shown.append(obj))
+    fig = runs["oasmc"].plot()
+    fig._ipython_display_()  # the cell's value
+    fig._ipython_display_()  # the inline backend at the end of the same cell
+    assert len(shown) == 1 and isinstance(shown[0], IPython.display.Image)
+    for fn in shell.events.callbacks:  # the next cell
+        fn()
+    fig._ipython_display_()
+    assert len(shown) == 2

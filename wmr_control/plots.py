@@ -205,10 +205,57 @@ def _ylabel(name: str) -> str:
     return f"{name} ({unit})" if unit else name
 
 
+def _figure_class():
+    from matplotlib.figure import Figure
+
+    class ResultFigure(Figure):
+        """A pyplot figure that Jupyter shows once.
+
+        A figure returned by the last line of a cell would be shown twice:
+        as the cell's value, then by the inline backend, which shows every
+        open figure when the cell ends. This one shows itself at most once
+        per cell.
+        """
+
+        def _ipython_display_(self):
+            from IPython import get_ipython
+            from IPython.core.pylabtools import print_figure
+            from IPython.display import Image, display
+
+            count = _cell_count(get_ipython())
+            if count is not None and getattr(self, "_shown_in_cell", None) == count:
+                return
+            self._shown_in_cell = count
+            display(Image(print_figure(self, "png", bbox_inches="tight")))
+
+    return ResultFigure
+
+
+_FIGURE_CLASS = None
+_CELLS = {"shell": None, "count": 0}
+
+
+def _cell_count(shell) -> int | None:
+    """How many cells this IPython shell has started running since we asked first."""
+    if shell is None:
+        return None
+    if _CELLS["shell"] is not shell:
+
+        def bump(*args):
+            _CELLS["count"] += 1
+
+        shell.events.register("pre_run_cell", bump)
+        _CELLS["shell"] = shell
+    return _CELLS["count"]
+
+
 def _figure(figsize, title: str | None):
     import matplotlib.pyplot as plt
 
-    fig = plt.figure(figsize=figsize, layout="constrained")
+    global _FIGURE_CLASS
+    if _FIGURE_CLASS is None:
+        _FIGURE_CLASS = _figure_class()
+    fig = plt.figure(figsize=figsize, layout="constrained", FigureClass=_FIGURE_CLASS)
     if title:
         fig.suptitle(title, fontsize=11)
     return fig
