@@ -114,13 +114,19 @@ def test_every_figure_has_units_events_colours_and_an_outside_legend(runs, make)
 
 def test_torques_carry_the_limit(runs):
     fig = plots.torques_figure(runs, "sim1", 8)
-    for ax in fig.axes:
+    full, zoom = fig.axes[0::2], fig.axes[1::2]
+    for ax in full:  # the whole range, with the limit
         assert {15.0, -15.0} <= _hlines(ax)
         low, high = ax.get_ylim()
         assert high > 15.0 and low < -15.0
+    for ax, sig in zip(zoom, ("tau_R", "tau_L")):  # the torques' own range
+        data = np.concatenate([r[sig] for r in runs.values()])
+        low, high = ax.get_ylim()
+        assert low < data.min() and data.max() < high < 15.0
     limited = {k: run_scenario("sim1", k, t_final=1.0, params={"act_tau_max": 4.0}) for k in runs}
     fig = plots.torques_figure(limited, "sim1", 8)
     assert {4.0, -4.0} <= _hlines(fig.axes[0])
+    assert fig.axes[0].get_ylim()[1] >= 4.0
 
 
 def test_position_and_heading_errors_on_separate_axes(runs):

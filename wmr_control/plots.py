@@ -563,17 +563,31 @@ def velocity_errors_figure(results, scenario: str = "", number=None):
 
 
 def torques_figure(results, scenario: str = "", number=None):
-    """Figs 8 and 11: the wheel torques (N m) with the actuator's ±limit."""
+    """Figs 8 and 11: the wheel torques (N m).
+
+    Left: the whole range with the actuator's ±limit; right: the same
+    torques zoomed to their own range, where their shape can be read.
+    """
     runs = _runs(results)
-    fig = _figure((11, 5.4), _fig_title(scenario, number, "wheel torques"))
-    axes = fig.subplots(2, 1, sharex=True)
+    fig = _figure((13, 5.6), _fig_title(scenario, number, "wheel torques"))
+    axes = fig.subplots(2, 2, sharex=True)
     limit = _tau_limit(runs)
-    for ax, sig, what in zip(axes, ("tau_R", "tau_L"), ("right", "left")):
-        _time_axes(ax, runs, (sig,))
-        ax.set_ylabel(f"{sig} ({what}, N m)")
+    for row, sig, what in zip(axes, ("tau_R", "tau_L"), ("right", "left")):
+        full, zoom = row
+        for ax in row:
+            _time_axes(ax, runs, (sig,))
+            ax.set_ylabel(f"{sig} ({what}, N m)")
         peak = max(np.max(np.abs(_signal(r, sig))) for r in runs.values())
-        _mark_limit(ax, limit, peak)
-    _finish_time_axes(list(axes), runs, y=0.9)
+        _mark_limit(full, limit, peak)
+        low = min(np.min(_signal(r, sig)) for r in runs.values())
+        high = max(np.max(_signal(r, sig)) for r in runs.values())
+        pad = 0.08 * max(high - low, 1e-6)
+        zoom.set_ylim(low - pad, high + pad)
+    axes[0, 0].set_title(f"with the actuator limit ±{limit:g} N m", fontsize=9)
+    axes[0, 1].set_title("zoomed to the torques' range", fontsize=9)
+    _finish_time_axes(list(axes[:, 0]), runs, y=0.9)
+    _finish_time_axes(list(axes[:, 1]), runs, text_on=())
+    axes[1, 1].set_xlabel("t (s)")
     _legend(fig, runs)
     return fig
 
