@@ -174,3 +174,17 @@ def test_save_signals_keeps_the_old_file_on_failure(tmp_path, monkeypatch):
         save_signals(small(), path)
     assert path.read_text() == "old\n"
     assert os.listdir(tmp_path) == ["s.csv"]
+
+
+def test_pickles_and_copies_like_a_response():
+    """Runs travel between processes (Monte Carlo) and python-control copies them."""
+    import pickle
+
+    res = small()
+    back = pickle.loads(pickle.dumps(res))
+    assert back.metrics == res.metrics and back.settings == res.settings
+    assert back.state_labels == res.state_labels
+    np.testing.assert_array_equal(back["q1"], res["q1"])
+    copy = res(squeeze=False)
+    assert isinstance(copy, SimulationResponse) and copy.metrics == res.metrics
+    assert "oasmc" in repr(res) and "5 samples" in repr(res)
