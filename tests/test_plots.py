@@ -141,8 +141,9 @@ def test_position_and_heading_errors_on_separate_axes(runs):
 def test_path_has_outlines_and_start_end_markers(runs):
     fig = plots.path_figure(runs)
     ax = fig.axes[0]
-    # sim1's figure-eight is wide: an outline every 4 s (0, 4, 8 s), 4 patches each
-    assert len(ax.patches) == 2 * 3 * 4
+    # sim1's figure-eight is wide: an outline every 4 s (0, 4, 8 s) and at the
+    # end (9 s), 4 patches each
+    assert len(ax.patches) == 2 * 4 * 4
     markers = {(line.get_marker(), mcolors.to_hex(line.get_markeredgecolor())) for line in ax.lines}
     assert {("o", BLUE), ("s", BLUE), ("o", RED), ("s", RED)} <= markers
     texts = [t.get_text() for t in ax.get_legend().get_texts()]

@@ -370,6 +370,8 @@ def _path_axes(ax, runs: Mapping, outline_every="auto") -> None:
         t = np.asarray(res.time)
         if mode == "every":
             marks = [int(np.argmin(np.abs(t - tk))) for tk in np.arange(t[0], t[-1] + 1e-9, step)]
+            if t[-1] - t[marks[-1]] > step / 8:
+                marks.append(t.size - 1)  # and the final pose
         elif mode == "ends":
             marks = [0, t.size - 1]
         else:
@@ -387,7 +389,7 @@ def _path_axes(ax, runs: Mapping, outline_every="auto") -> None:
     keys.append(Line2D([], [], marker="o", ls="", mfc="white", mec="0.2", label="robot start"))
     keys.append(Line2D([], [], marker="s", ls="", color="0.2", label="robot end"))
     if mode != "none":
-        text = f"robot every {step:g} s" if mode == "every" else "robot at start and end"
+        text = f"robot every {step:g} s, at the end" if mode == "every" else "robot at start, end"
         keys.append(
             Line2D([], [], marker="s", ls="", mfc="none", mec="0.2", label=f"{text} (to scale)")
         )
