@@ -11,6 +11,11 @@ block once, after the blocks that feed it.
 :func:`sorted_interconnect` builds the same ``InterconnectedSystem`` (same
 signals, states, ``params``; it works with ``input_output_response`` and
 everything else) whose static-signal computation follows that sorted order.
+Linear interconnections are returned as python-control builds them
+(``LinearICSystem``). The default path of this project does not use this
+module at all: :func:`wmr_control.closed_loop.closed_loop` with
+``fused=True`` (the default of ``run_scenario``) is one generated system.
+
 A block declares that it has no feed-through with the attribute
 ``direct_feedthrough = False``; a block with ``outfcn=None`` or without inputs
 has none either. The result is identical to python-control's (tested).
@@ -46,6 +51,16 @@ class SortedInterconnectedSystem(ct.InterconnectedSystem):
     were absent and re-evaluated once they are known. A genuine algebraic loop
     raises ``RuntimeError`` like python-control.
     """
+
+    def set_connect_map(self, connect_map) -> None:
+        super().set_connect_map(connect_map)
+        self._sorted_plan = None
+        self._evaluation_plan()
+
+    def set_input_map(self, input_map) -> None:
+        super().set_input_map(input_map)
+        self._sorted_plan = None
+        self._evaluation_plan()
 
     def _evaluation_plan(self):
         plan = getattr(self, "_sorted_plan", None)
@@ -138,7 +153,9 @@ def sorted_interconnect(syslist, *args, **kwargs) -> SortedInterconnectedSystem:
     Takes exactly the arguments of :func:`control.interconnect`.
     """
     sys = ct.interconnect(syslist, *args, **kwargs)
-    if not isinstance(sys, ct.InterconnectedSystem):  # pragma: no cover - linear case
-        return sys
+    if not isinstance(sys, ct.InterconnectedSystem) or isinstance(sys, ct.LinearICSystem):
+        return sys  # linear systems keep python-control's own class and evaluation
     sys.__class__ = SortedInterconnectedSystem
+    sys._sorted_plan = None
+    sys._evaluation_plan()  # built once, at construction (rebuilt by set_*_map)
     return sys

@@ -1,0 +1,107 @@
+"""Fast path: per-RHS cost, one 20 s run, Monte Carlo throughput (prints; asserts nothing).
+
+Run: ``python benchmarks/bench_batch.py [--quick]``. Simulation I, OASMC:
+
+- µs per right-hand side at changing states (1000 different states, cycled,
+  so no block's last-call cache can hit): the block loop
+  (``closed_loop(fused=False)``), the fused loop in Python
+  (``closed_loop(fused=True)``), and the compiled fused loop (measured inside
+  the batch engine: wall time of a 200-run batch over its RHS calls, so it
+  includes the integrator's own work);
+- one 20 s run: block loop and fused loop through ``simulate`` (LSODA, the
+  default), the fused loop through ``control.input_output_response`` (RK45),
+  and one compiled batch run;
+- Monte Carlo runs per second for 100, 1 000 and 10 000 runs with ±25 %
+  random mass properties (``monte_carlo``), compilation (or loading from the
+  disk cache) reported separately.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+import timeit
+
+import control as ct
+import numpy as np
+
+from wmr_control.batch import compiled_batch_module, run_batch
+from wmr_control.closed_loop import closed_loop, initial_state
+from wmr_control.montecarlo import monte_carlo
+from wmr_control.scenarios import SCENARIOS
+from wmr_control.simulate import simulate
+
+
+def per_rhs(system, x0, number=3000) -> float:
+    rng = np.random.default_rng(0)
+    states = [x0 + rng.normal(scale=0.05, size=x0.size) for _ in range(1000)]
+    params = dict(system.params)
+    empty = np.zeros(0)
+    fn = system.updfcn
+    it = iter(states * (number // 1000 + 2))
+    fn(1.0, states[0], empty, params)
+    return timeit.timeit(lambda: fn(1.0, next(it), empty, params), number=number) / number * 1e6
+
+
+def main() -> None:
+    quick = "--quick" in sys.argv
+    state = SCENARIOS["sim1"].plant_state
+    t0 = time.perf_counter()
+    fused = closed_loop("sim1", controller="oasmc", fused=True)
+    blocks = closed_loop("sim1", controller="oasmc", fused=False)
+    x0 = initial_state(fused, state)
+    print(f"build both loops: {time.perf_counter() - t0:.2f} s")
+    t0 = time.perf_counter()
+    compiled_batch_module(fused, fused.choices())
+    run_batch(fused, x0, [{}], t_final=0.1)
+    print(
+        f"compile (or load from the disk cache) the batch engine: {time.perf_counter() - t0:.2f} s"
+    )
+
+    block_us = per_rhs(blocks, x0, 1000)
+    fused_us = per_rhs(fused, x0)
+    res = run_batch(fused, x0, [{}] * 200, t_final=20.0)  # warm
+    start = time.perf_counter()
+    res = run_batch(fused, x0, [{}] * 200, t_final=20.0)
+    wall = time.perf_counter() - start
+    compiled_us = wall / res.rhs_calls.sum() * 1e6 * 2  # 2 cores share the calls
+    print("\nµs per right-hand side (changing states):")
+    print(f"  block loop          {block_us:8.1f}")
+    print(f"  fused, Python       {fused_us:8.1f}   (x{block_us / fused_us:.1f} faster)")
+    print(
+        f"  fused, compiled     {compiled_us:8.2f}   (x{block_us / compiled_us:.0f} faster; "
+        "per core, integrator included)"
+    )
+
+    print("\none 20 s run of Simulation I:")
+    for label, system in (
+        ("block loop, simulate (LSODA)", blocks),
+        ("fused, simulate (LSODA)", fused),
+    ):
+        start = time.perf_counter()
+        r = simulate(system, x0, 20.0)
+        print(f"  {label:<36}{time.perf_counter() - start:7.3f} s  ({r.rhs_calls} RHS calls)")
+    times = np.linspace(0, 20, 2001)
+    start = time.perf_counter()
+    ct.input_output_response(
+        fused, times, 0, x0, solve_ivp_method="RK45", solve_ivp_kwargs={"rtol": 1e-5, "atol": 1e-7}
+    )
+    print(f"  {'fused, ct.input_output_response RK45':<36}{time.perf_counter() - start:7.3f} s")
+    start = time.perf_counter()
+    r = run_batch(fused, x0, [{}], t_final=20.0)
+    print(
+        f"  {'compiled batch, 1 run (RK45)':<36}{time.perf_counter() - start:7.3f} s  "
+        f"({r.rhs_calls[0]} RHS calls)"
+    )
+
+    print("\nMonte Carlo, Simulation I, OASMC, ±25 % mass properties (RK45, rtol 1e-5):")
+    for n in (100, 1000) if quick else (100, 1000, 10_000):
+        start = time.perf_counter()
+        table = monte_carlo("sim1", "oasmc", samples=n, seed=0, chunk_size=500)
+        wall = time.perf_counter() - start
+        ok = int((table["status"] == "ok").sum())
+        print(f"  {n:>6} runs  {wall:7.2f} s  {n / wall:7.0f} runs/s  ({ok} ok)")
+
+
+if __name__ == "__main__":
+    main()
