@@ -134,7 +134,9 @@ class _Printer(PythonCodePrinter):
         try:
             return self.names[expr]
         except KeyError:
-            raise ValueError(f"program: the symbol {expr} is neither an argument nor a signal") from None
+            raise ValueError(
+                f"program: the symbol {expr} is neither an argument nor a signal"
+            ) from None
 
     _print_Dummy = _print_Symbol
 
