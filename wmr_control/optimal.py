@@ -627,8 +627,8 @@ def solve_ocp(
     nlp = {"x": w, "f": j * scale, "g": ca.vertcat(*g)}
     opts = {
         "ipopt.max_iter": max_iter,
-        "ipopt.tol": 1e-10,
-        "ipopt.acceptable_tol": 1e-7,
+        "ipopt.tol": 1e-8,
+        "ipopt.acceptable_tol": 1e-6,
         "ipopt.print_level": 5 if verbose else 0,
         "print_time": verbose,
         "ipopt.sb": "yes",
@@ -1032,6 +1032,18 @@ def physical_limit(
         )
         sol.guess = f"refined from n={best.n}"
         record(sol)
+        if not sol.success and np.all(np.isfinite(sol.torques)):
+            # Once more from where IPOPT stopped (usually its iteration limit).
+            sol = solve_ocp(
+                problem,
+                m,
+                (sol.states, sol.torques),
+                grading=grading,
+                substeps=substeps,
+                verbose=verbose,
+            )
+            sol.guess = f"refined from n={best.n}, restarted"
+            record(sol)
         change = abs(sol.value - best.value) / max(abs(best.value), 1e-300)
         if not sol.success:
             break
@@ -1137,7 +1149,7 @@ def limit_figure(result: BoundResult, runs: Mapping | None = None, *, t_max: flo
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
     handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside upper center", ncol=3, fontsize=9, frameon=False)
+    fig.legend(handles, labels, loc="outside lower center", ncol=3, fontsize=9, frameon=False)
     axes[3].text(
         0.99,
         0.04,

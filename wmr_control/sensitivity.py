@@ -17,7 +17,26 @@ from wmr_control.metrics import METRIC_NAMES
 from wmr_control.reproduce import RUNS
 from wmr_control.simulate import run_scenario
 
-__all__ = ["Variant", "VARIANTS", "sensitivity", "sensitivity_text"]
+__all__ = [
+    "Variant",
+    "VARIANTS",
+    "SONTAG_STEP",
+    "SGN_STEP",
+    "sensitivity",
+    "sensitivity_text",
+    "step_convergence",
+    "gain0_sweep",
+]
+
+#: Fixed RK4 steps (s) of the switching rows, from :func:`step_convergence`
+#: (halving the step changes no Table 3 entry by 1 % or more; docs/design.md).
+SONTAG_STEP = 6.25e-5
+SGN_STEP = 5e-4
+
+
+def _rhs_budget(t_final: float, step: float) -> int:
+    """Right-hand-side calls of a fixed-step RK4 run, with room to spare."""
+    return int(4.5 * t_final / step) + 10_000
 
 
 @dataclass(frozen=True)
@@ -58,7 +77,12 @@ VARIANTS = (
     Variant(
         "tracking=sontag",
         "CLF law for a moving x_d",
-        {"tracking": "sontag"},
+        {
+            "tracking": "sontag",
+            "method": "rk4",
+            "fixed_step": SONTAG_STEP,
+            "max_rhs_calls": _rhs_budget(20.0, SONTAG_STEP),
+        },
         controllers=("oasmc",),
     ),
     Variant("sdot=filter", "how s' is obtained", {"sdot": "filter"}, controllers=("oasmc",)),
@@ -80,13 +104,19 @@ VARIANTS = (
         "sgn vs sat in the kinematic law",
         params={"kin_saturation": "linear"},
     ),
+    Variant("gain0=1", "initial adaptive gains", {"gain0": 1.0}),
     Variant("gain0=5", "initial adaptive gains", {"gain0": 5.0}),
     Variant(
         "(21) sgn-like",
         "sgn vs sat in the adaptive law",
         params={"kin_width": 1e-3, "oasmc_width": 1e-3, "asmc_width": 1e-3},
     ),
-    Variant("ASMC sgn", "sgn vs sat in the ASMC", {"switching": "sgn"}, controllers=("asmc",)),
+    Variant(
+        "ASMC sgn",
+        "sgn vs sat in the ASMC",
+        {"switching": "sgn", "method": "rk4", "fixed_step": SGN_STEP},
+        controllers=("asmc",),
+    ),
     Variant(
         "friction=force",
         "friction as force or wheel torque",
@@ -183,3 +213,129 @@ def sensitivity_text(rows: Sequence[Mapping]) -> str:
             f"{row['scenario'] + ' ' + row['controller']:<12}{cells}"
         )
     return "\n".join(lines)
+
+
+#: The switching laws whose fixed RK4 step :func:`step_convergence` checks.
+SWITCHING_CASES = (
+    ("sim1", "oasmc", {"tracking": "sontag"}),
+    ("sim2", "oasmc", {"tracking": "sontag"}),
+    ("sim1", "asmc", {"switching": "sgn"}),
+    ("sim2", "asmc", {"switching": "sgn"}),
+)
+
+
+def step_convergence(
+    cases: Sequence[tuple] = SWITCHING_CASES,
+    *,
+    first_step: float = 1e-3,
+    smallest_step: float = 1e-5,
+    tol: float = 0.01,
+    t_final: float = 20.0,
+    progress: Callable[[str], None] | None = None,
+) -> list[dict]:
+    """Halve the fixed RK4 step of each switching law until Table 3 settles.
+
+    For each ``(scenario, controller, options)`` the step starts at
+    ``first_step`` and is halved until every Table 3 entry changes by less
+    than ``tol`` (relative) from the previous step; outputs at ``dt = 0.01 s``
+    (every step divides it).
+
+    Parameters
+    ----------
+    cases : sequence of (str, str, dict)
+        Scenario, controller and options of :func:`run_scenario`.
+    first_step : float
+        The first step (s), > 0; 1 ms is the setting of such papers.
+    smallest_step : float
+        Stop (unconverged) below this step (s).
+    tol : float
+        Relative change accepted, in (0, 1).
+    t_final : float
+        Final time (s).
+    progress : callable, optional
+        Called with a label after each run.
+
+    Returns
+    -------
+    list of dict
+        One row per run: ``scenario, controller, options, step, metrics,
+        change`` (largest relative change from the previous step, None for
+        the first), ``converged`` (this step's change < tol) and ``wall_time_s``.
+    """
+    for key, value in (("first_step", first_step), ("smallest_step", smallest_step)):
+        if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+            raise ValueError(f"{key} = {value!r} is invalid: must be a finite number > 0 (s)")
+    if not (isinstance(tol, (int, float)) and 0 < tol < 1):
+        raise ValueError(f"tol = {tol!r} is invalid: must be in (0, 1)")
+    rows: list[dict] = []
+    for scenario, controller, options in cases:
+        step, previous = first_step, None
+        while step >= smallest_step:
+            res = run_scenario(
+                scenario,
+                controller,
+                t_final=t_final,
+                dt=0.01,
+                method="rk4",
+                fixed_step=step,
+                max_rhs_calls=_rhs_budget(t_final, step),
+                **options,
+            )
+            metrics = res.metrics
+            change = (
+                None
+                if previous is None
+                else max(abs(metrics[k] / previous[k] - 1.0) for k in METRIC_NAMES)
+            )
+            rows.append(
+                {
+                    "scenario": scenario,
+                    "controller": controller,
+                    "options": dict(options),
+                    "step": step,
+                    "metrics": metrics,
+                    "change": change,
+                    "converged": change is not None and change < tol,
+                    "wall_time_s": res.wall_time,
+                }
+            )
+            if progress is not None:
+                progress(f"{scenario} {controller} {options} step {step:g}")
+            if change is not None and change < tol:
+                break
+            previous, step = metrics, step / 2
+    return rows
+
+
+def gain0_sweep(
+    gains: Sequence[float] = (0.8, 1.0, 2.0, 3.0, 5.0),
+    *,
+    progress: Callable[[str], None] | None = None,
+) -> list[dict]:
+    """Table 3 for each initial value of the adaptive gains (``run_scenario(gain0=g)``).
+
+    Every gain (K1, K2, mu, K_v, K_psidot) starts at ``g``; 0.8 is the
+    default (the floor sigma). Rows ``{gain0, scenario, controller, metrics,
+    change}``, ``change`` relative to the first gain's run.
+    """
+    rows: list[dict] = []
+    base: dict = {}
+    for g in gains:
+        if not (isinstance(g, (int, float)) and np.isfinite(g) and g > 0):
+            raise ValueError(f"gains: {g!r} is invalid: every gain must be a finite number > 0")
+        for scenario, controller in RUNS:
+            metrics = run_scenario(scenario, controller, gain0=float(g)).metrics
+            base.setdefault((scenario, controller), metrics)
+            ref = base[(scenario, controller)]
+            rows.append(
+                {
+                    "gain0": float(g),
+                    "scenario": scenario,
+                    "controller": controller,
+                    "metrics": metrics,
+                    "change": {k: metrics[k] / ref[k] - 1.0 for k in METRIC_NAMES},
+                }
+            )
+            if progress is not None:
+                progress(f"gain0={g}: {scenario} {controller}")
+    return rows
