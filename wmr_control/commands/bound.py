@@ -189,7 +189,7 @@ def _table(args, constraints) -> tuple[str, list]:
                 }
             rows.append(row)
     head = f"{'run':<6}{'quantity':<11}{'bound':>10}{'n':>5}" + "".join(
-        f"{c + ' paper':>13}{'ours':>9}{'paper/b':>9}{'ours/b':>8}" for c in CONTROLLERS
+        f"{c + ' paper':>13} {'ours':>9} {'paper/b':>9} {'ours/b':>9}" for c in CONTROLLERS
     )
     lines = [
         f"Table 3 error integrals and their physical limit (|tau| <= {args.tau_max:g} N m, "
@@ -203,8 +203,8 @@ def _table(args, constraints) -> tuple[str, list]:
             r = row[c]
             mark = "" if r["paper"] >= row["bound"] else "*"
             cells += (
-                f"{r['paper']:>12.4g}{mark or ' '}{r['ours']:>9.4g}"
-                f"{r['paper'] / row['bound']:>9.3g}{r['ours'] / row['bound']:>8.3g}"
+                f"{r['paper']:>12.4g}{mark or ' '} {r['ours']:>9.4g}"
+                f" {r['paper'] / row['bound']:>9.3g} {r['ours'] / row['bound']:>9.3g}"
             )
         conv = "" if row["converged"] else " (not converged)"
         lines.append(
