@@ -17,7 +17,6 @@ import pytest
 
 from wmr_control import atomic
 from wmr_control.atomic import (
-    MANIFEST,
     ConcurrentWriterError,
     IncompleteResultError,
     ResultFolder,
@@ -317,7 +316,7 @@ def test_result_folder_refuses_empty_or_missing_staged_files(tmp_path):
             out.commit()
 
 
-@pytest.mark.parametrize("name", ["../escape.txt", "/abs.txt", MANIFEST])
+@pytest.mark.parametrize("name", ["../escape.txt", "/abs.txt", "manifest.json"])
 def test_result_folder_refuses_names_outside_or_reserved(tmp_path, name):
     with ResultFolder(tmp_path / "r") as out, pytest.raises(ValueError, match="name = "):
         out.stage_path(name)

@@ -1,0 +1,941 @@
+"""The reliability catalogue's rows, checked against the tests and the doc.
+
+``docs/reliability.md`` is generated from :data:`rows` and a pytest run::
+
+    python -m pytest tests/test_reliability.py tests/test_reliability_files.py \\
+        tests/test_reliability_spec.py tests/test_safe_expr.py tests/test_properties.py \\
+        tests/test_cli.py -q -p no:warnings -rA | grep -E "^(PASSED|FAILED|ERROR) " > run.txt
+    python tests/test_reliability_catalogue.py run.txt > docs/reliability.md
+
+The tests below check that every row names an existing test case and that the
+doc lists every row.
+"""
+
+# ruff: noqa: E501  (a table of catalogue rows)
+from __future__ import annotations
+
+import re
+import sys
+from collections import Counter, OrderedDict
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+R, A, S, C, W, P, N = (
+    "refused, names the argument",
+    "accepted and applied",
+    "SimulationError with time and signal",
+    "CLI: one line on stderr, exit 2, before any work",
+    "previous or new complete result",
+    "property holds",
+    "spec: not met yet",
+)
+
+TR, TF, TS, TX, TP, TC = (
+    "test_reliability.py",
+    "test_reliability_files.py",
+    "test_reliability_spec.py",
+    "test_safe_expr.py",
+    "test_properties.py",
+    "test_cli.py",
+)
+
+rows = []  # (group, input, what happens, outcome, test)
+
+
+def row(g, inp, what, out, test):
+    rows.append((g, inp, what, out, test))
+
+
+G1 = "Parameters"
+bad = {
+    "negative-mass": (
+        "`plant_M = -1`",
+        "ValueError: `plant_M = -1.0 is invalid: must be > 0 (kg)`",
+    ),
+    "zero-mass": ("`plant_M = 0`", "ValueError naming `plant_M`, `> 0`"),
+    "nan-mass": ("`plant_M = nan`", "ValueError: must be finite (not NaN or inf)"),
+    "inf-mass": ("`plant_M = inf`", "ValueError: must be finite"),
+    "string-mass": ("`plant_M = 'heavy'`", "ValueError: must be a real number, not a string"),
+    "bool-mass": (
+        "`plant_M = True`",
+        "ValueError: must be a real number, not a bool (was silently 1.0)",
+    ),
+    "list-mass": ("`plant_M = [1, 2]`", "ValueError: must be a real number"),
+    "misspelt-prefix": (
+        "`plnt_M = 7` at simulation time",
+        "ValueError: unknown parameter 'plnt_M': no block of this loop has it; did you mean 'plant_M'? (was silently ignored)",
+    ),
+    "misspelt-name": (
+        "`plant_Mass = 7`",
+        "ValueError naming the key and the nearest known `plant_M`",
+    ),
+    "unknown-key": (
+        "`foo = 1` at simulation time",
+        "ValueError: no block of this loop has it, with the known keys (was silently ignored)",
+    ),
+    "bare-name": ("bare `M = 7` (no block has it)", "ValueError naming the nearest prefixed key"),
+    "zero-boundary-layer": ("`kin_phi = 0`", "ValueError: must be > 0"),
+    "negative-rate": ("`kin_Xi = -0.5`", "ValueError naming `kin_Xi` and its range"),
+    "bad-choice": ("`plant_friction_mode = 'sticky'`", "ValueError listing the allowed values"),
+    "matrix-shape": (
+        "`oasmc_Q` 3 x 3",
+        "ValueError: must be a finite array of shape (2, 2) (value on one line)",
+    ),
+    "matrix-nan": ("`oasmc_Q` with NaN", "ValueError: finite array"),
+    "matrix-asymmetric": ("`oasmc_R` not symmetric", "ValueError: must be symmetric"),
+    "matrix-indefinite": ("`oasmc_R` indefinite", "ValueError: must be positive definite"),
+    "even-alpha": ("`oasmc_alpha = 8`", "ValueError: must be an odd positive integer"),
+    "fractional-alpha": ("`oasmc_alpha = 2.5`", "ValueError: must be an odd positive integer"),
+    "exponent-out-of-range": (
+        "`oasmc_alpha/beta = 11/7`",
+        "ValueError: eq (13) needs 1 < alpha/beta < 1.5",
+    ),
+    "negative-scale": ("`plant_uncertainty_scale = -1`", "ValueError: must be > 0 (a factor)"),
+}
+for k, (i, w) in bad.items():
+    row(G1, i, w, R, f"{TR}::test_bad_parameter_at_simulation_time_is_refused[{k}]")
+good = {
+    "numpy-float32": "`plant_M = np.float32(7)`",
+    "numpy-int64": "`plant_M = np.int64(7)`",
+    "numpy-int-odd": "`oasmc_alpha = np.int64(9)`",
+    "matrix-as-lists": "`oasmc_Q` as nested lists",
+}
+for k, i in good.items():
+    row(
+        G1,
+        i,
+        "accepted; the value changes the result",
+        A,
+        f"{TR}::test_good_parameter_forms_are_applied[{k}]",
+    )
+row(
+    G1,
+    "`closed_loop(params={'plnt_M': 7})`",
+    "ValueError naming `plnt_M` and the block prefixes",
+    R,
+    f"{TR}::test_unknown_key_at_closed_loop_is_refused",
+)
+row(
+    G1,
+    "`bind_known_keys(loop.syslist)`",
+    "returns the union of the blocks' keys; every ParamSet block checks against it",
+    A,
+    f"{TR}::test_bind_known_keys_is_the_union_of_the_blocks_keys",
+)
+row(
+    G1,
+    "a user block with its own bare key `phi` in the loop",
+    "accepted by the other blocks once bound (refused before: 'needs its block prefix'); `phii` refused with 'did you mean phi'",
+    A,
+    f"{TR}::test_user_block_bare_key_passes_when_a_block_of_the_loop_has_it",
+)
+row(
+    G1,
+    "nearest-key suggestions (`plnt_M`, bare `M`, unrelated `zzz`)",
+    "`plant_M`, `plant_M`, none",
+    A,
+    f"{TR}::test_nearest_key",
+)
+row(
+    G1,
+    "scalars `np.float32(0.01)`, `np.int64(2)`, `True`, `'1'`, `None`, NaN, 1e400",
+    "NumPy scalars accepted; the rest refused naming the key",
+    R,
+    f"{TR}::test_check_scalar_accepts_numbers_and_numpy_scalars_only",
+)
+row(
+    G1,
+    "`closed_loop(controller=wmr_oasmc(), params={'oasmc_delta': 40})`",
+    "applied: metrics differ from delta = 2 (were identical)",
+    A,
+    f"{TS}::test_params_given_to_closed_loop_with_a_built_controller_are_applied",
+)
+row(
+    G1,
+    "`simulate(closed_loop(...), params={'plnt_M': 7})` without binding by hand",
+    "ValueError naming `plnt_M` (needs `closed_loop` to call `bind_known_keys`)",
+    N,
+    f"{TS}::test_unknown_key_at_simulation_time_is_refused_without_binding_by_hand",
+)
+
+G2 = "States and time grids"
+runs = {
+    "t_final-zero": "`t_final = 0`",
+    "t_final-negative": "`t_final = -1`",
+    "t_final-nan": "`t_final = nan`",
+    "t_final-inf": "`t_final = inf`",
+    "t_final-string": "`t_final = '1'`",
+    "dt-zero": "`dt = 0`",
+    "dt-beyond-t_final": "`dt = 1 > t_final`",
+    "rtol-zero": "`rtol = 0`",
+    "atol-negative": "`atol = -1e-9`",
+    "budget-zero": "`max_rhs_calls = 0`",
+    "budget-float": "`max_rhs_calls = 2.5`",
+}
+for k, i in runs.items():
+    row(
+        G2,
+        i,
+        "ValueError naming the argument, its value and the allowed range",
+        R,
+        f"{TR}::test_bad_run_settings_are_refused[{k}]",
+    )
+row(
+    G2,
+    "`x0` with 3 entries for 18 states",
+    "ValueError listing the 18 state names",
+    R,
+    f"{TR}::test_bad_run_settings_are_refused[x0-wrong-length]",
+)
+row(
+    G2,
+    "`x0` with a NaN",
+    "SimulationError: non-finite state at t = 0, naming the state",
+    S,
+    f"{TR}::test_bad_run_settings_are_refused[x0-nan]",
+)
+row(
+    G2,
+    "robot state of 3 values",
+    "ValueError: plant_state: need 5 finite values (x, y, psi, v, psidot)",
+    R,
+    f"{TR}::test_bad_initial_robot_state_is_refused[plant-state-short]",
+)
+row(
+    G2,
+    "robot state with NaN speed",
+    "ValueError: need 5 finite values",
+    R,
+    f"{TR}::test_bad_initial_robot_state_is_refused[plant-state-nan]",
+)
+row(
+    G2,
+    "the same run twice",
+    "bit-for-bit identical signals",
+    A,
+    f"{TR}::test_the_paper_s_run_is_bit_for_bit_deterministic",
+)
+row(
+    G2,
+    "`method='rk4'`, `fixed_step` 0.005 and 0.01/3, `dt = 0.01`",
+    "outputs at their stated times (within 1e-4 of a 1e-10 LSODA run)",
+    A,
+    f"{TS}::test_rk4_outputs_are_at_their_stated_times",
+)
+for k, i in {
+    "step-not-dividing-dt": "`fixed_step = 0.004`, `dt = 0.01`",
+    "step-larger-than-dt": "`fixed_step = 0.02 > dt`",
+    "step-larger-than-t_final": "`fixed_step = 10`, `t_final = 0.2`",
+}.items():
+    row(
+        G2,
+        i,
+        "ValueError naming `fixed_step` and `dt` (was: outputs silently taken at the nearest step)",
+        R,
+        f"{TS}::test_a_fixed_step_that_does_not_fit_the_output_grid_is_refused[{k}]",
+    )
+for k in ("t_final", "rtol", "atol", "fixed_step"):
+    row(
+        G2, f"`{k}` as a NumPy scalar", "accepted", A, f"{TS}::test_numpy_scalars_are_accepted[{k}]"
+    )
+row(
+    G2,
+    "`dt = np.float32(0.01)`",
+    "accepted (refused when t_final/dt = 10.0000002 must be a whole number exactly)",
+    N,
+    f"{TS}::test_numpy_scalars_are_accepted[dt]",
+)
+row(
+    G2,
+    "`method='foo'`",
+    "ValueError listing the solvers, 'rk4' included (was SciPy's raw message without 'rk4')",
+    R,
+    f"{TS}::test_unknown_solver_lists_the_allowed_ones_including_rk4",
+)
+
+G3 = "Paths and expressions"
+inj = [
+    "asmc_law f",
+    "composite_controller f",
+    "composite_controller h",
+    "composite_law f",
+    "composite_law h",
+    "generate",
+    "lie_derivatives V",
+    "lie_derivatives f",
+    "reference_expressions xr",
+    "reference_expressions yr",
+    "reference_generator",
+    "sontag_law R",
+]
+for k in inj:
+    row(
+        G3,
+        f"`\"__import__('os').system(...)\"` given to {k.split()[0]} ({' '.join(k.split()[1:]) or 'path'})",
+        "ValueError: a call of ... is not allowed in an expression (allowed: ...); nothing runs (was: the command ran)",
+        R,
+        f"{TX}::test_no_public_entry_point_runs_code_from_a_string[{k}]",
+    )
+row(
+    G3,
+    "any library module calling sympify/parse_expr/eval/exec",
+    "none may (source grep of symbolic/ and wmr_control/)",
+    R,
+    f"{TX}::test_no_module_calls_sympify_parse_expr_or_eval",
+)
+cons = {
+    "__import__('os').system('echo PWNED')": "call of a non-allowed function",
+    "x.__class__": "attribute",
+    "(lambda: 1)()": "call of a lambda",
+    "lambda: 1": "lambda",
+    "x[0]": "subscript",
+    "'abc'": "string constant",
+    "x if y else 1": "conditional",
+    "x < y": "comparison",
+    "x and y": "boolean operator",
+    "open('f')": "`open`",
+    "eval('1')": "`eval`",
+    "sin(x, **{})": "keyword arguments",
+    "sin(*[x])": "star arguments",
+    "_x + 1": "name starting with _",
+    "x ^ 2": "`^` (use `**`)",
+    "x % 2": "`%`",
+    "x // 2": "`//`",
+    "True": "bool constant",
+    "1j": "complex constant",
+    "[x for x in y]": "comprehension",
+    "9**9**9": "a power with ~3.7e8 digits (would hang)",
+    "sin": "function name without a call",
+    "f(x)": "unknown function",
+    "sin(x)(y)": "call of a call",
+}
+for k, w in cons.items():
+    row(
+        G3,
+        f"expression string `{k}`",
+        f"ValueError naming the argument and the construct: {w}",
+        R,
+        f"{TX}::test_refused_constructs_name_argument_and_construct[{k}-",
+    )
+row(
+    G3,
+    "`'x +'`, a 20 000-character string, 150 nested parentheses",
+    "ValueError: not an expression / longer than 10 000 / nesting deeper than 100",
+    R,
+    f"{TX}::test_syntax_error_and_length_limit",
+)
+row(
+    G3,
+    "True, np.bool_, 1+2j, object(), None, bytes as an expression",
+    "refused naming the argument",
+    R,
+    f"{TX}::test_other_objects_refused",
+)
+row(
+    G3,
+    "NaN or inf as an expression",
+    "ValueError: must be finite",
+    R,
+    f"{TX}::test_non_finite_numbers_refused",
+)
+row(
+    G3,
+    "np.int64(2), np.float32(0.5) as expressions",
+    "SymPy numbers",
+    A,
+    f"{TX}::test_numbers_and_sympy_objects_accepted",
+)
+row(
+    G3,
+    "matrices as strings, lists, NumPy object arrays, ImmutableMatrix",
+    "a new Matrix; a string entry parsed safely",
+    A,
+    f"{TX}::test_safe_matrix_forms",
+)
+row(
+    G3,
+    "strings where expressions are expected (`generate`, `lie_derivatives`)",
+    "parsed safely and correct",
+    A,
+    f"{TX}::test_strings_still_work_where_expressions_are_expected",
+)
+row(
+    G3,
+    "a path in the user's own `Symbol('t')` (no assumptions)",
+    "accepted, matched by name; same signals as the library's t (was refused)",
+    A,
+    f"{TR}::test_user_symbol_t_without_assumptions_is_time",
+)
+row(
+    G3,
+    "a path given as strings `('sin(0.6*t)', 'sin(1.2*t)')`",
+    "parsed safely; the same as Simulation I",
+    A,
+    f"{TR}::test_path_given_as_strings_is_parsed_safely",
+)
+row(
+    G3,
+    "`reference_expressions(sin(t), t)` with plain t and as strings",
+    "the same expressions, in the library's t",
+    A,
+    f"{TR}::test_symbolic_reference_expressions_accept_plain_t_and_strings",
+)
+paths = {
+    "abs-path": (
+        "`xr = Abs(sin(t))`",
+        "ValueError: Abs is not smooth; needs three continuous derivatives (was NameError: DiracDelta)",
+    ),
+    "sign-path": ("`xr = sign(t-1) t`", "ValueError: sign is not smooth"),
+    "max-path": ("`xr = 'Max(t, 1)'`", "ValueError: Max is not smooth"),
+    "extra-symbol": ("`xr = a t`", "ValueError: may depend on t only, found ['a']"),
+    "nan-path": (
+        "`xr = sqrt(t - 1)`",
+        "ValueError: reference signal xr is NaN (undefined) at t = 0 s (was: 'speed vanishes')",
+    ),
+    "overflowing-path": (
+        "`xr = exp(100 t)`",
+        "ValueError: ... infinite or NaN (overflow) at t = 2.29 s (was: 'speed vanishes')",
+    ),
+    "stationary-path": ("`(0, 0)`", "ValueError: the reference speed vanishes at t = 0"),
+    "stop-mid-path": (
+        "`xr = (t-1)^3`, `yr = 0`",
+        "ValueError: speed vanishes at t = 1.000 s (found between samples)",
+    ),
+    "complex-infinity": ("`yr = 'zoo*t'`", "ValueError: it contains zoo"),
+    "undefined-function-string": ("`yr = 'x(t)'`", "ValueError: a call of 'x' is not allowed"),
+}
+for k, (i, w) in paths.items():
+    row(G3, i, w, R, f"{TR}::test_bad_path_is_refused_with_its_reason[{k}]")
+for k, i in {
+    "dict-path": "a dict",
+    "three-coordinates": "three coordinates",
+    "object-path": "an object",
+}.items():
+    row(
+        G3,
+        f"path given as {i}",
+        "TypeError listing the accepted forms",
+        R,
+        f"{TR}::test_path_of_the_wrong_kind_lists_the_allowed_forms[{k}]",
+    )
+for k, (i, w) in {
+    "negative-horizon": ("`horizon = -1`", "ValueError naming horizon"),
+    "zero-min-speed": ("`min_speed = 0`", "ValueError naming min_speed"),
+    "unknown-path": ("`path = 'sim3'`", "ValueError listing the built-in paths"),
+}.items():
+    row(G3, i, w, R, f"{TR}::test_bad_reference_options[{k}]")
+
+G4 = "Command line and files"
+cli = {
+    "out-unwritable": "`reproduce --out /proc/wmr-out` (unwritable, even as root)",
+    "out-is-a-file": "`--out` an existing file",
+    "out-under-a-file": "`--out file/sub`",
+    "out-name-too-long": "`--out` with a 300-byte name",
+    "json-missing-folder": "`--json missing/t.json`",
+    "json-is-a-folder": "`--json` an existing folder",
+    "json-name-too-long": "`--json` with a 300-byte name",
+    "json-inside-out-name-too-long": "`--json` inside `--out` with a 300-byte name",
+    "latex-missing-folder": "`derive --latex missing/eom.tex`",
+    "latex-name-too-long": "`--latex` with a 300-byte name",
+    "latex-unwritable": "`--latex /proc/eom.tex`",
+    "signals-bad-suffix": "`--signals s.txt`",
+    "signals-missing-folder": "`--signals missing/s.csv`",
+    "t-final-negative": "`--t-final -1`",
+    "t-final-nan": "`--t-final nan`",
+    "max-rhs-calls-zero": "`--max-rhs-calls 0`",
+    "variant-unknown": "`derive --variant wings`",
+    "sensitivity-json-missing-folder": "`sensitivity --json missing/s.json`",
+    "sensitivity-only-unknown": "`sensitivity --only nope`",
+}
+for k, i in cli.items():
+    row(
+        G4,
+        i,
+        "one line naming the option and the path, exit 2, nothing simulated or derived, nothing created (was: a traceback, mostly after all simulations)",
+        C,
+        f"{TF}::test_cli_output_errors_before_any_work[{k}]",
+    )
+row(
+    G4,
+    "`reproduce --out DIR` while another writer holds DIR",
+    "one line 'another wmr-control process is writing...', exit 2, before any work",
+    C,
+    f"{TF}::test_cli_second_writer_into_one_folder_is_refused_before_any_work",
+)
+row(
+    G4,
+    "disk full (OSError) during the run",
+    "one line with the file and the reason, exit 2, no traceback",
+    C,
+    f"{TF}::test_cli_unforeseen_file_error_is_one_line",
+)
+row(
+    G4,
+    "a simulation fails",
+    "one line 'a simulation failed: ... t = 1.5 ...', exit 1",
+    S,
+    f"{TF}::test_cli_failed_simulation_is_one_line_and_exit_1",
+)
+row(
+    G4,
+    "`reproduce --t-final 5`",
+    "a warning line: not the paper's 20 s, the comparison is not like-for-like",
+    A,
+    f"{TF}::test_cli_t_final_other_than_the_paper_s_warns",
+)
+row(G4, "`reproduce --t-final 20`", "no warning", A, f"{TF}::test_cli_t_final_20_does_not_warn")
+row(
+    G4,
+    "`wmr-control derive | head` (reader gone)",
+    "no BrokenPipeError traceback; exit 0 or 141",
+    A,
+    f"{TF}::test_cli_derive_into_a_closed_pipe_has_no_traceback",
+)
+row(
+    G4,
+    "`reproduce --out R --json R/table3.json --signals s.csv --t-final 0.1`",
+    "a committed folder (manifest with files, settings, versions), the JSON, every signal in CSV",
+    A,
+    f"{TF}::test_cli_reproduce_end_to_end_writes_a_committed_folder",
+)
+row(
+    G4,
+    "`derive --variant Payload` (and 2 more)",
+    "one line, exit 2, nothing derived",
+    C,
+    f"{TC}::test_bad_variant_exits_with_an_error",
+)
+row(G4, "`--version`", "prints `wmr-control 0.1.0`", A, f"{TC}::test_version")
+for k, i in {
+    "file-no-folder": "a file in a missing folder",
+    "file-is-folder": "a folder given as a file",
+    "file-too-long": "a 300-byte name",
+    "file-unwritable": "`/proc/x.json`",
+    "empty-path": "an empty path",
+    "folder-unwritable": "a folder under `/proc`",
+}.items():
+    row(
+        G4,
+        f"`check_output_path`: {i}",
+        "UsageError, one line",
+        C,
+        f"{TF}::test_check_output_path_refuses[{k}]",
+    )
+row(
+    G4,
+    "`check_output_path` on good paths",
+    "returns the path, creates nothing",
+    A,
+    f"{TF}::test_check_output_path_accepts_and_creates_nothing",
+)
+row(
+    G4,
+    "`check_output_path(kind='dir')`",
+    "ValueError listing the kinds",
+    R,
+    f"{TF}::test_check_output_path_refuses_a_bad_kind",
+)
+row(
+    G4,
+    "`os.replace` fails during an atomic write",
+    "the old file is intact, no temporary file left",
+    W,
+    f"{TF}::test_atomic_write_failure_keeps_the_old_file",
+)
+row(
+    G4,
+    "atomic write of a new and of an existing file",
+    "mode 0666 & ~umask, or the existing file's mode",
+    A,
+    f"{TF}::test_atomic_write_keeps_the_file_mode",
+)
+row(
+    G4,
+    "an exception in a ResultFolder before the commit",
+    "previous result intact, stage removed",
+    W,
+    f"{TF}::test_result_folder_exception_before_commit_keeps_the_previous_result",
+)
+row(
+    G4,
+    "a staged file never written, or empty (0 bytes)",
+    "IncompleteResultError, nothing committed",
+    R,
+    f"{TF}::test_result_folder_refuses_empty_or_missing_staged_files",
+)
+for k in ("../escape.txt", "/abs.txt", "manifest.json"):
+    row(
+        G4,
+        f"ResultFolder file name `{k}`",
+        "ValueError: must be a relative path in the folder / reserved",
+        R,
+        f"{TF}::test_result_folder_refuses_names_outside_or_reserved[{k}]",
+    )
+row(
+    G4,
+    "a result file changed after the commit",
+    "read_results: IncompleteResultError 'does not match the manifest'",
+    R,
+    f"{TF}::test_read_results_detects_a_file_changed_after_the_commit",
+)
+
+G5 = "Numerical faults"
+row(
+    G5,
+    "a right-hand side that turns NaN (LSODA)",
+    "SimulationError naming the state and the time",
+    S,
+    f"{TR}::test_nan_right_hand_side_is_a_simulation_error_with_time_and_signal",
+)
+row(
+    G5,
+    "a right-hand side that turns NaN (rk4)",
+    "SimulationError: non-finite",
+    S,
+    f"{TR}::test_nan_right_hand_side_under_rk4_is_a_simulation_error",
+)
+row(
+    G5,
+    "`max_rhs_calls = 10`",
+    "SimulationError naming `max_rhs_calls = 10`",
+    S,
+    f"{TR}::test_exhausted_budget_is_a_simulation_error_naming_the_budget",
+)
+row(
+    G5,
+    "budget exceeded",
+    "the message says the budget was exceeded, not 'step collapsed'",
+    S,
+    f"{TS}::test_budget_exceeded_message_says_budget_not_collapse",
+)
+row(
+    G5,
+    "`max_rhs_calls` default",
+    "None: proportional to t_final (was fixed 400 000)",
+    A,
+    f"{TS}::test_budget_default_scales_with_t_final",
+)
+row(
+    G5,
+    "`run_scenario(max_rhs_calls=20)`",
+    "exposed; SimulationError says 'budget'",
+    S,
+    f"{TS}::test_run_scenario_exposes_the_budget",
+)
+row(
+    G5,
+    "map coordinates ~1e7 m (path and robot)",
+    "not 'diverging' at t = 0: divergence is judged on errors and velocities",
+    A,
+    f"{TS}::test_large_map_coordinates_are_not_divergence",
+)
+row(
+    G5,
+    "`oasmc_a = 1e-7 I` (well conditioned, det 3e-13)",
+    "accepted: judged by the condition number of a h, not |det| > 1e-12",
+    N,
+    f"{TS}::test_a_small_but_well_conditioned_a_is_accepted",
+)
+row(
+    G5,
+    "`oasmc_a` singular",
+    "ValueError naming `oasmc_a`",
+    R,
+    f"{TS}::test_a_singular_a_names_oasmc_a",
+)
+row(
+    G5,
+    "`nominal_r = 1e9` (a h badly scaled, not singular)",
+    "accepted, or refused naming `nominal_r` (not `oasmc_a`)",
+    N,
+    f"{TS}::test_a_badly_scaled_nominal_model_is_not_blamed_on_oasmc_a",
+)
+row(
+    G5,
+    "a path leaving its domain after the checked horizon",
+    "SimulationError: cannot be evaluated (domain/overflow), with the time",
+    S,
+    f"{TR}::test_path_leaving_its_domain_after_the_horizon_is_a_simulation_error",
+)
+row(
+    G5,
+    "the reference speed vanishing during a run",
+    "SimulationError on `vr`",
+    S,
+    f"{TR}::test_reference_speed_vanishing_during_a_run_is_a_simulation_error",
+)
+row(G5, "a closed-loop result", "no NaN in any signal", A, f"{TR}::test_a_result_holds_no_nan")
+row(
+    G5,
+    "unforced robot, random M, I, I_w, l, d, r and speeds (hypothesis)",
+    "kinetic energy from the model's mass matrix conserved to 1e-7 over 1 s",
+    P,
+    f"{TP}::test_unforced_plant_conserves_kinetic_energy",
+)
+row(
+    G5,
+    "Sontag's law, random L_f V, L_h V, r >= 0, R > 0, m = 1..3 (hypothesis)",
+    "V' <= 0, and V' = -sqrt(m^2 + r n^T R^-1 n)",
+    P,
+    f"{TP}::test_sontag_law_gives_a_nonpositive_vdot",
+)
+row(
+    G5,
+    "Sontag's law on lie_derivatives of a random 2-state, 2-input system (hypothesis)",
+    "V' <= 0 at random states",
+    P,
+    f"{TP}::test_sontag_law_on_lie_derivatives_of_a_system_gives_a_nonpositive_vdot",
+)
+row(
+    G5,
+    "the kinematic law outside its boundary layer, random states (hypothesis)",
+    "eq (63): V' = -K1|s1| - K2|s2|, both saturations",
+    P,
+    f"{TP}::test_eq_63_identity",
+)
+row(
+    G5,
+    "random plant parameters, gains and initial poses, both controllers (hypothesis)",
+    "a result has no NaN, or a SimulationError with its time is raised",
+    P,
+    f"{TP}::test_a_result_never_holds_a_nan_without_an_error",
+)
+
+G6 = "Concurrency and caches"
+row(
+    G6,
+    "a params dict changed in place (value, new key) between calls",
+    "`by_params` recomputes (was: stale value)",
+    A,
+    f"{TR}::test_by_params_sees_a_dict_changed_in_place",
+)
+row(
+    G6,
+    "an array or nested list in params changed in place",
+    "`by_params` recomputes",
+    A,
+    f"{TR}::test_by_params_sees_an_array_changed_in_place",
+)
+row(
+    G6,
+    "`LastCall` with the same key after an in-place change",
+    "a miss (was: stale hit)",
+    A,
+    f"{TR}::test_last_call_misses_after_an_in_place_change",
+)
+row(
+    G6,
+    "`ParamSet.resolver` with a dict made invalid in place",
+    "ValueError (was: the old validated values)",
+    R,
+    f"{TR}::test_resolver_validates_a_dict_changed_in_place",
+)
+row(
+    G6,
+    "a block's `updfcn` called with a kept dict whose `plant_M` changes",
+    "the new mass is used",
+    A,
+    f"{TR}::test_block_update_with_a_kept_dict_changed_in_place",
+)
+row(
+    G6,
+    "writing into the cached model's `mass_matrix`, `forcing`, `velocity_dynamics` f, h",
+    "TypeError (ImmutableMatrix); later blocks unaffected",
+    R,
+    f"{TR}::test_cached_model_matrices_cannot_be_poisoned",
+)
+row(
+    G6,
+    "a loop bound with `bind_known_keys`, then another loop built",
+    "the other loop is unaffected",
+    A,
+    f"{TR}::test_bound_blocks_do_not_affect_other_loops",
+)
+row(
+    G6,
+    "two ResultFolder writers into one folder (one process)",
+    "ConcurrentWriterError for the second; free again after",
+    R,
+    f"{TF}::test_two_result_folders_in_one_process_do_not_interleave",
+)
+row(
+    G6,
+    "two `reproduce` processes into one folder",
+    "the second is refused at once (exit 2); the folder holds the first's complete result",
+    W,
+    f"{TF}::test_two_processes_writing_one_folder_do_not_interleave",
+)
+for k in ("simulated", "figure sim1_fig0.png", "figure sim2_fig1.png", "json", "before commit"):
+    row(
+        G6,
+        f"`reproduce` interrupted (exception) at '{k}'",
+        "the previous complete result (manifest and hashes check)",
+        W,
+        f"{TF}::test_reproduce_interrupted_before_the_commit_keeps_the_previous_result[{k}]",
+    )
+for k in ("1", "3", "6"):
+    row(
+        G6,
+        f"`reproduce` interrupted during the commit after {k} move(s)",
+        "the new complete result (finished from the journal)",
+        W,
+        f"{TF}::test_reproduce_interrupted_during_the_commit_completes_to_the_new_result[{k}]",
+    )
+row(
+    G6,
+    "a commit interrupted with no clean-up at all",
+    "the next reader finishes it: the new complete result",
+    W,
+    f"{TF}::test_an_interrupted_commit_is_finished_by_the_next_reader",
+)
+for k, e in (
+    ("figure sim1_fig2.png", "previous"),
+    ("before commit", "previous"),
+    ("rename4", "new"),
+    ("committed", "new"),
+):
+    row(
+        G6,
+        f"`reproduce` killed by SIGKILL at '{k}'",
+        f"the {e} complete result, never a mix or a 0-byte file",
+        W,
+        f"{TF}::test_reproduce_killed_by_sigkill_leaves_a_complete_result[{k}-",
+    )
+
+
+# status from a pytest run
+def render(run_file):
+    status = {}
+    for line in open(run_file):
+        m = re.match(r"(PASSED|FAILED|ERROR) (.+?)(?: - .*)?$", line.rstrip("\n"))
+        if m:
+            status[m.group(2)] = m.group(1)
+
+    def find(test):
+        key = "tests/" + test
+        hits = [
+            k
+            for k in status
+            if k == key or (key.endswith("-") and k.startswith(key)) or k.startswith(key + "[")
+        ]
+        if not hits:
+            if key.endswith("-"):
+                hits = [k for k in status if k.startswith(key[:-1])]
+            if not hits:
+                sys.exit(f"no test for {test}")
+        states = {status[h] for h in hits}
+        return "fails" if "FAILED" in states or "ERROR" in states else "passes"
+
+    out = [
+        "# Reliability catalogue",
+        "",
+        "Bad input, misuse and faults, what the library and the command line do about",
+        "each, and the test that checks it (issue 8). Every row is a test case in",
+        "`tests/` (file::test[id]); run them with",
+        "",
+        "```bash",
+        "python -m pytest tests/test_reliability.py tests/test_reliability_files.py \\",
+        "    tests/test_reliability_spec.py tests/test_safe_expr.py tests/test_properties.py tests/test_cli.py",
+        "```",
+        "",
+        "Outcomes: **refused** — an exception naming the argument, the value and the",
+        "allowed range; **accepted** — the input is taken and changes the result as it",
+        "should; **SimulationError** — the run stops naming the time and the signal;",
+        "**CLI exit 2** — one line on stderr, exit status 2, before any simulation;",
+        "**complete result** — a results folder reads as the previous complete result",
+        "or the new complete one; **property** — a hypothesis property over the allowed",
+        "ranges; **spec: not met yet** — behaviour specified for the simulate /",
+        "closed_loop / composite rework, whose test fails today.",
+        "",
+        "How the classes of issue 8 are fixed at their root:",
+        "",
+        "- *No code runs from strings*: `symbolic.safe_expr` builds SymPy objects from",
+        "  Python's `ast` with an allow-list (numbers, names, `+ - * / **`, unary",
+        "  signs, calls of sin cos tan … atan2 exp log sqrt Abs sign Min Max); every",
+        "  public entry point (`reference_expressions`, `reference_generator`,",
+        "  `generate`, `lie_derivatives`, `sontag_law`, `asmc_law`, `composite_law`,",
+        "  `composite_controller`) converts through it; a source grep keeps",
+        "  `sympify`/`parse_expr`/`eval` out of the library.",
+        "- *Atomic results*: `wmr_control.atomic` (temporary file + fsync +",
+        "  `os.replace`; `ResultFolder` stages a set of files, writes the manifest,",
+        "  then a journal — the commit point — then moves the files, the manifest last;",
+        "  an interrupted commit is finished by the next writer or `read_results`; an",
+        "  `fcntl` lock refuses a second writer).",
+        "- *Command line*: `check_output_path(path, kind=..., option=...)` raises",
+        "  `UsageError`, which `main()` prints as one line with exit 2; `reproduce`",
+        "  checks `--out`, `--json`, `--signals` and the folder's lock before importing",
+        "  anything heavy.",
+        "- *Parameters*: caches compare a snapshot of the dict (keys and values by",
+        "  identity, arrays and lists by content); `bind_known_keys(blocks)` makes every",
+        "  ParamSet block refuse keys outside the loop's union, with the nearest key.",
+        "- *Shared state*: the cached robot model hands out `ImmutableMatrix`.",
+        "- *Paths*: a user's `Symbol('t')` is matched by name; non-smooth functions",
+        "  are refused by name; NaN and overflow are reported as such.",
+        "",
+    ]
+    groups = OrderedDict()
+    for g, *rest in rows:
+        groups.setdefault(g, []).append(rest)
+    counter, gcount = Counter(), Counter()
+    n = 0
+    for g, items in groups.items():
+        out += [
+            f"## {g}",
+            "",
+            "| # | bad input or fault | what happens | outcome | test | today |",
+            "|---|---|---|---|---|---|",
+        ]
+        for inp, what, outcome, test in items:
+            n += 1
+            st = find(test)
+            label = outcome
+            if outcome == N and st == "passes":
+                label = "accepted" if "accepted" in what else "refused"
+            counter[label] += 1
+            gcount[g] += 1
+            shown = test[:-1] + "…]" if test.endswith("-") else test
+            bar = chr(92) + "|"
+            inp_s, what_s = inp.replace("|", bar), what.replace("|", bar)
+            out.append(f"| {n} | {inp_s} | {what_s} | {label} | `{shown}` | {st} |")
+        out.append("")
+    out += ["## Counts", "", f"{n} rows.", "", "| outcome | rows |", "|---|---|"]
+    for k, v in counter.most_common():
+        out.append(f"| {k} | {v} |")
+    out += ["", "| group | rows |", "|---|---|"]
+    for k, v in gcount.items():
+        out.append(f"| {k} | {v} |")
+    fails = [r for r in rows if find(r[4]) == "fails"]
+    out += ["", f"Rows whose test fails today: {len(fails)} (listed as 'fails' above)."]
+    return "\n".join(out)
+
+
+def _parts(test):
+    path, _, case = test.partition("::")
+    name, _, param = case.partition("[")
+    return ROOT / "tests" / path, name, param.rstrip("]").rstrip("-")
+
+
+def test_catalogue_size_and_groups():
+    assert len(rows) >= 60
+    assert [g for g in OrderedDict((r[0], 0) for r in rows)] == [G1, G2, G3, G4, G5, G6]
+
+
+def test_every_row_names_an_existing_test_case():
+    for *_, test in rows:
+        path, name, param = _parts(test)
+        source = path.read_text(encoding="utf-8")
+        assert re.search(rf"^def {name}\(", source, re.M), test
+        assert param in source, test
+
+
+def test_the_doc_lists_every_row():
+    doc = (ROOT / "docs" / "reliability.md").read_text(encoding="utf-8")
+    for *_, test in rows:
+        shown = test[:-1] + "…]" if test.endswith("-") else test
+        assert f"`{shown}`" in doc, test
+    assert f"{len(rows)} rows." in doc
+
+
+if __name__ == "__main__":
+    print(render(sys.argv[1]))
