@@ -188,3 +188,26 @@ def test_pickles_and_copies_like_a_response():
     copy = res(squeeze=False)
     assert isinstance(copy, SimulationResponse) and copy.metrics == res.metrics
     assert "oasmc" in repr(res) and "5 samples" in repr(res)
+
+
+def test_from_a_plain_python_control_response():
+    """A user's own input_output_response gets the same names, metrics and plots."""
+    from wmr_control.closed_loop import initial_state
+
+    loop = closed_loop("sim1")
+    x0 = initial_state(loop, [-0.3, -0.1, np.radians(30), 1.0, 0.0])
+    resp = ct.input_output_response(
+        loop, np.linspace(0, 1, 21), 0, x0, params={"act_tau_max": 12.0}
+    )
+    res = SimulationResponse.from_response(resp)
+    assert res.output_labels == resp.output_labels and res.state_labels == resp.state_labels
+    np.testing.assert_array_equal(res["q1"], resp.outputs["q1"])
+    assert res.metrics["int_q1_sq"] == pytest.approx(float(resp.outputs["int_q1_sq"][-1]))
+    assert res.settings["params"] == {"act_tau_max": 12.0}
+    assert SimulationResponse.from_response(res) is res
+    from wmr_control import plots
+
+    fig = plots.torques_figure(resp)  # plain responses are accepted by the figures
+    assert any(abs(line.get_ydata()[0]) == 12.0 for line in fig.axes[0].get_lines()
+               if len(line.get_ydata()) == 2)  # fmt: skip
+    matplotlib.pyplot.close("all")

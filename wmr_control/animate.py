@@ -65,12 +65,9 @@ def check_output_path(path: str | os.PathLike) -> Path:
 
 
 def _runs(result_or_results) -> dict:
-    if isinstance(result_or_results, Mapping):
-        if not result_or_results:
-            raise ValueError("results is empty: nothing to animate")
-        return dict(result_or_results)
-    label = getattr(result_or_results, "label", None) or "run"
-    return {label: result_or_results}
+    if isinstance(result_or_results, Mapping) and not result_or_results:
+        raise ValueError("results is empty: nothing to animate")
+    return plots._runs(result_or_results)
 
 
 def animate(
@@ -98,7 +95,7 @@ def animate(
     result_or_results : SimulationResponse or mapping
         One run, or ``{name: run}`` (e.g. both controllers on one scenario);
         each needs the signals ``x, y, psi`` and, for the reference,
-        ``xr, yr``.
+        ``xr, yr``. Plain ``control.TimeResponseData`` are accepted too.
     path : path, optional
         Write the animation there: ``.gif`` (Pillow) or ``.mp4`` (ffmpeg),
         atomically (a temporary file in the same folder, then renamed).

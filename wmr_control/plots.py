@@ -98,13 +98,18 @@ def controller_style(name: str) -> dict:
 
 
 def _runs(results) -> dict:
-    """``{name: response}`` from one response or a mapping."""
+    """``{name: SimulationResponse}`` from one response or a mapping (plain
+    python-control responses are converted, :meth:`SimulationResponse.from_response`)."""
+    from wmr_control.response import SimulationResponse
+
     if isinstance(results, Mapping):
         if not results:
             raise ValueError("results is empty: nothing to plot")
-        return dict(results)
-    label = getattr(results, "label", None) or "run"
-    return {label: results}
+        runs = dict(results)
+    else:
+        label = getattr(results, "label", None) or getattr(results, "sysname", None) or "run"
+        runs = {label: results}
+    return {k: SimulationResponse.from_response(v) for k, v in runs.items()}
 
 
 def _style(name, res) -> dict:

@@ -148,6 +148,41 @@ class SimulationResponse(ct.TimeResponseData):
         self.rhs_calls = int(rhs_calls)
         self.wall_time = float(wall_time)
 
+    @classmethod
+    def from_response(
+        cls, resp: ct.TimeResponseData, settings: Mapping | None = None
+    ) -> SimulationResponse:
+        """A :class:`SimulationResponse` of a python-control response.
+
+        Parameters
+        ----------
+        resp : control.TimeResponseData
+            E.g. from ``control.input_output_response`` on
+            :func:`wmr_control.closed_loop.closed_loop` (one trace).
+        settings : dict, optional
+            Stored as :attr:`settings`; by default ``{"params": resp.params}``
+            when the response has parameters, so that the figures find the
+            events and the torque limit given there.
+
+        Returns
+        -------
+        SimulationResponse
+        """
+        if isinstance(resp, cls) and settings is None:
+            return resp
+        if getattr(resp, "ntraces", 0) not in (0, 1):
+            raise ValueError(f"one trace expected, the response has {resp.ntraces}")
+        y = np.asarray(resp.y).reshape(resp.noutputs, -1)
+        signals = dict(zip(resp.output_labels, y))
+        states = {}
+        if resp.x is not None and resp.nstates:
+            states = dict(zip(resp.state_labels, np.asarray(resp.x).reshape(resp.nstates, -1)))
+        if settings is None:
+            settings = {"params": dict(resp.params)} if getattr(resp, "params", None) else {}
+            if getattr(resp, "sysname", None):
+                settings["system"] = resp.sysname
+        return cls(resp.time, signals, states, settings)
+
     # -- signals by name ------------------------------------------------------------------
     @property
     def signals(self) -> SignalMap:
