@@ -500,3 +500,14 @@ def test_bound_blocks_do_not_affect_other_loops(bound_loop):
     x0 = initial_state(fresh, PLANT0)
     res = simulate(fresh, x0, T_SHORT, params={"asmc_k": 3.0})
     assert np.all(np.isfinite(res["q1"]))
+
+
+def test_reference_options_accept_numpy_scalars():
+    from wmr_control.reference import reference_generator
+
+    ref = reference_generator(
+        (np.float32(0.5) * sm.sin(t_plain), np.int64(1) * t_plain),
+        horizon=np.float32(5.0),
+        min_speed=np.float64(1e-6),
+    )
+    assert np.all(np.isfinite(ref.output(1.0, [ref.initial_heading], [])))

@@ -506,6 +506,13 @@ row(
     C,
     f"{TC}::test_bad_variant_exits_with_an_error",
 )
+row(
+    G4,
+    "`reproduce --max-rhs-calls 1234`",
+    "passed to every `run_scenario` as `max_rhs_calls`; a failed run commits nothing",
+    A,
+    f"{TF}::test_cli_max_rhs_calls_reaches_run_scenario",
+)
 row(G4, "`--version`", "prints `wmr-control 0.1.0`", A, f"{TC}::test_version")
 for k, i in {
     "file-no-folder": "a file in a missing folder",

@@ -547,3 +547,19 @@ def test_two_processes_writing_one_folder_do_not_interleave(tmp_path):
     assert time.monotonic() - start < 4  # refused at once, not after waiting
     assert holder.wait(timeout=120) == 0
     assert _generation(folder) == 1.0
+
+
+def test_cli_max_rhs_calls_reaches_run_scenario(tmp_path, capsys, monkeypatch):
+    import wmr_control.reproduce as rp
+    from wmr_control.errors import SimulationError
+
+    seen = {}
+
+    def run(*args, **kwargs):
+        seen.update(kwargs)
+        raise SimulationError("stop here", time=0.0, signal=None)
+
+    monkeypatch.setattr(rp, "run_scenario", run)
+    assert main(["reproduce", "--out", str(tmp_path / "o"), "--max-rhs-calls", "1234"]) == 1
+    assert seen["max_rhs_calls"] == 1234
+    assert not (tmp_path / "o" / "manifest.json").exists()
