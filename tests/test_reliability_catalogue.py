@@ -407,6 +407,13 @@ paths = {
 }
 for k, (i, w) in paths.items():
     row(G3, i, w, R, f"{TR}::test_bad_path_is_refused_with_its_reason[{k}]")
+row(
+    G3,
+    "NumPy scalars in a path and as `horizon`, `min_speed`",
+    "accepted",
+    A,
+    f"{TR}::test_reference_options_accept_numpy_scalars",
+)
 for k, i in {
     "dict-path": "a dict",
     "three-coordinates": "three coordinates",
