@@ -55,8 +55,7 @@ def test_robot_drawn_to_scale_at_each_frame(runs):
     np.testing.assert_allclose((centre_r + centre_l) / 2, [x, y], atol=1e-9)
     length = np.linalg.norm(wheel_r.get_xy()[1] - wheel_r.get_xy()[0])
     assert length == pytest.approx(2 * 0.08)
-    texts = [t.get_text() for t in ax.texts]
-    assert "t =  1.00 s" in texts
+    assert ax.get_title(loc="left") == "Simulation I, OASMC    t =  1.00 s"
     trail = [line for line in ax.get_lines() if line.get_color() == "tab:blue"][0]
     assert trail.get_xdata()[-1] == pytest.approx(x)
 

@@ -74,7 +74,7 @@ def animate(
     result_or_results,
     path: str | os.PathLike | None = None,
     *,
-    fps: int = 15,
+    fps: int = 10,
     speed: float = 1.0,
     t_final: float | None = None,
     trail: float | None = 3.0,
@@ -100,7 +100,8 @@ def animate(
         Write the animation there: ``.gif`` (Pillow) or ``.mp4`` (ffmpeg),
         atomically (a temporary file in the same folder, then renamed).
     fps : int
-        Frames per second of the file.
+        Frames per second of the file. GIF delays are whole hundredths of a
+        second, so 10 (the default), 20, 25 or 50 play at exactly ``speed``.
     speed : float
         Simulated seconds per second of animation (2 = twice as fast).
     t_final : float, optional
@@ -167,8 +168,8 @@ def animate(
     ax.grid(True, lw=0.4, alpha=0.5)
     if title is None:
         title = plots._default_title(runs)
-    if title:
-        ax.set_title(title, fontsize=10)
+    # The time goes in the title line, above the axes, where no robot can hide it.
+    clock = ax.set_title(title or "", fontsize=10, loc="left")
 
     robots = []
     handles = []
@@ -198,7 +199,6 @@ def animate(
     fig.legend(
         handles=handles, loc="outside lower center", ncols=len(handles), fontsize=8, frameon=False
     )
-    clock = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", ha="left", fontsize=10)
     events = plots._all_events(runs)
     keys = ("body", "wheel_R", "wheel_L", "heading")
 
@@ -219,7 +219,8 @@ def animate(
             ref_point.set_data([ref["xr"][k]], [ref["yr"][k]])
             artists.append(ref_point)
         note = ", ".join(label for te, label in events if tk >= te)
-        clock.set_text(f"t = {tk:5.2f} s" + (f"  ({note})" if note else ""))
+        now = f"t = {tk:5.2f} s" + (f" ({note})" if note else "")
+        clock.set_text(f"{title}    {now}" if title else now)
         artists.append(clock)
         return artists
 

@@ -36,7 +36,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument(
         "--t-final", type=float, default=None, metavar="S", help="final time (s), default 20"
     )
-    p.add_argument("--fps", type=int, default=15, metavar="N", help="frames per second (15)")
+    p.add_argument("--fps", type=int, default=10, metavar="N", help="frames per second (10)")
     p.add_argument(
         "--speed",
         type=float,
