@@ -5,7 +5,7 @@ For a control-affine system ``x' = f(x) + h(x) u`` and a CLF ``V(x)``:
 - eq (6): ``V' = L_f V + L_h V u`` with ``L_f V = dV/dx f`` (scalar) and
   ``L_h V = dV/dx h`` (a 1 x m row);
 - eq (8), Sontag's formula with the weight ``R`` (the general form of the
-  paper's ``R = rho I`` print, see ``EQUATIONS.md``), with ``m = L_f V`` and
+  paper's ``R = rho I`` print, see ``docs/equations.md``), with ``m = L_f V`` and
   ``n = (L_h V)^T``::
 
       u1 = -R^-1 n (m + sqrt(m^2 + r(x) n^T R^-1 n)) / (n^T R^-1 n),  n != 0

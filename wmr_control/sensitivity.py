@@ -47,7 +47,7 @@ class Variant:
     ----------
     name : str
     open_point : str
-        Which open point of ``EQUATIONS.md`` it concerns.
+        Which open point of ``docs/equations.md`` it concerns.
     options : dict
         Keyword arguments of :func:`run_scenario` (``tracking``, ``sdot``, ``s0`` …).
     params : dict
