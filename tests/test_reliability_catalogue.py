@@ -520,6 +520,13 @@ row(
     A,
     f"{TF}::test_cli_max_rhs_calls_reaches_run_scenario",
 )
+row(
+    G4,
+    "`--signals` inside `--out`",
+    "written into the stage: listed in the manifest, committed with the figures",
+    W,
+    f"{TF}::test_signals_inside_the_folder_are_part_of_the_commit",
+)
 row(G4, "`--version`", "prints `wmr-control 0.1.0`", A, f"{TC}::test_version")
 for k, i in {
     "file-no-folder": "a file in a missing folder",

@@ -563,3 +563,14 @@ def test_cli_max_rhs_calls_reaches_run_scenario(tmp_path, capsys, monkeypatch):
     assert main(["reproduce", "--out", str(tmp_path / "o"), "--max-rhs-calls", "1234"]) == 1
     assert seen["max_rhs_calls"] == 1234
     assert not (tmp_path / "o" / "manifest.json").exists()
+
+
+def test_signals_inside_the_folder_are_part_of_the_commit(fake_reproduce, tmp_path):
+    import pandas as pd
+
+    folder = tmp_path / "results"
+    fake_reproduce.reproduce(folder, None, t_final=1.0, signals_path=folder / "signals.parquet")
+    manifest = read_results(folder)
+    assert "signals.parquet" in manifest["files"]
+    frame = pd.read_parquet(folder / "signals.parquet")
+    assert len(frame) == 8 and set(frame["controller"]) == {"oasmc", "asmc"}

@@ -15,8 +15,6 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
-
 from wmr_control.atomic import (
     ConcurrentWriterError,
     UsageError,
@@ -97,50 +95,6 @@ def _check_json_beside(path: str, option: str, out_dir: str | None) -> None:
     check_output_path(path, kind="file", option=option)
 
 
-def _save_signals(results, path: str) -> None:
-    """Every signal of every run to ``path`` (Parquet or CSV by suffix), atomically.
-
-    Uses :func:`wmr_control.response.save_signals` for python-control
-    responses; a :class:`~wmr_control.simulate.SimulationResult` (time and
-    signals by name) is tabulated here the same way: ``scenario, controller,
-    time`` then one column per signal.
-    """
-    import control as ct
-
-    from wmr_control.response import save_signals
-
-    runs = [(sc, c, r) for sc, by_c in results.items() for c, r in by_c.items()]
-    if all(isinstance(r, ct.TimeResponseData) for _, _, r in runs):
-        save_signals(results, path)
-        return
-    import tempfile
-
-    import pandas as pd
-
-    frames = []
-    for scenario, controller, res in runs:
-        columns = {"time": np.asarray(res.time, dtype=float)}
-        columns.update({k: np.asarray(v, dtype=float) for k, v in res.signals.items()})
-        frame = pd.DataFrame(columns)
-        frame.insert(0, "controller", controller)
-        frame.insert(0, "scenario", scenario)
-        frames.append(frame)
-    table = pd.concat(frames, ignore_index=True, sort=False)
-    target = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
-    try:
-        if target.suffix.lower() == ".csv":
-            table.to_csv(tmp, index=False)
-        else:
-            table.to_parquet(tmp, index=False)
-        os.replace(tmp, target)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _reproduce(args: argparse.Namespace) -> int:
     # Every output is checked before any simulation runs.
     check_output_path(args.out, kind="folder", option="--out")
@@ -185,14 +139,17 @@ def _reproduce(args: argparse.Namespace) -> int:
     with ProgressBar(len(RUNS), desc="reproduce") as bar:
         try:
             out = reproduce(
-                args.out, args.json, t_final=args.t_final, progress=bar.update, **options
+                args.out,
+                args.json,
+                t_final=args.t_final,
+                progress=bar.update,
+                signals_path=args.signals,
+                **options,
             )
         except (SimulationError, ValueError) as exc:
             bar.close()
             print(f"wmr-control reproduce: a simulation failed: {exc}", file=sys.stderr)
             return 1
-    if args.signals:
-        _save_signals(out["results"], args.signals)
     print("Table 3 (integrals over [0, t_f]): ours, the paper's, ours/paper")
     print(table3_text(out))
     runs = out["settings"]["runs"]

@@ -20,7 +20,7 @@ from wmr_control.metrics import METRIC_NAMES, METRIC_UNITS
 from wmr_control.scenarios import PAPER_TABLE3
 from wmr_control.simulate import DEFAULT_SOLVER, SimulationResult, run_scenario
 
-__all__ = ["reproduce", "table3_text", "RUNS"]
+__all__ = ["reproduce", "save_signals", "table3_text", "RUNS"]
 
 RUNS = (("sim1", "oasmc"), ("sim1", "asmc"), ("sim2", "oasmc"), ("sim2", "asmc"))
 LABELS = {
@@ -67,6 +67,7 @@ def reproduce(
     t_final: float | None = None,
     params: Mapping | None = None,
     progress=None,
+    signals_path: str | Path | None = None,
     **options,
 ) -> dict:
     """Run the four simulations of Table 3.
@@ -87,6 +88,9 @@ def reproduce(
         Parameter overrides for every run.
     progress : callable, optional
         Called with a label after each run.
+    signals_path : path, optional
+        Save every signal of every run (``.parquet``/``.pq`` or ``.csv``);
+        inside ``out_dir`` it is part of the folder's commit.
     **options
         Passed to :func:`wmr_control.simulate.run_scenario` (``s0``,
         ``tracking``, ``sdot``, ``switching``, ``rtol``, ``max_rhs_calls`` …).
@@ -145,6 +149,12 @@ def reproduce(
         if json_inside is not None:
             out.write_json(json_inside, payload)
             _fault_point("json")
+        signals_inside = None
+        if signals_path is not None and out is not None:
+            signals_inside = _inside(Path(signals_path), Path(out_dir))
+        if signals_inside is not None:
+            save_signals(results, out.stage_path(signals_inside))
+            _fault_point("signals")
         if out is not None:
             _fault_point("before commit")
             out.commit(
@@ -155,8 +165,53 @@ def reproduce(
         if json_path is not None and json_inside is None:
             Path(json_path).parent.mkdir(parents=True, exist_ok=True)
             atomic_write_json(json_path, payload)
+        if signals_path is not None and signals_inside is None:
+            save_signals(results, signals_path)
     payload["results"] = results
     return payload
+
+
+def save_signals(results, path) -> Path:
+    """Every signal of every run to ``path`` (Parquet or CSV by suffix), atomically.
+
+    Uses :func:`wmr_control.response.save_signals` for python-control
+    responses; a :class:`~wmr_control.simulate.SimulationResult` (time and
+    signals by name) is tabulated here the same way: ``scenario, controller,
+    time`` then one column per signal.
+    """
+    from wmr_control.response import save_signals as save_responses
+
+    runs = [(sc, c, r) for sc, by_c in results.items() for c, r in by_c.items()]
+    if all(isinstance(r, control.TimeResponseData) for _, _, r in runs):
+        return save_responses(results, path)
+    import os
+    import tempfile
+
+    import pandas as pd
+
+    frames = []
+    for scenario, controller, res in runs:
+        columns = {"time": np.asarray(res.time, dtype=float)}
+        columns.update({k: np.asarray(v, dtype=float) for k, v in res.signals.items()})
+        frame = pd.DataFrame(columns)
+        frame.insert(0, "controller", controller)
+        frame.insert(0, "scenario", scenario)
+        frames.append(frame)
+    table = pd.concat(frames, ignore_index=True, sort=False)
+    target = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    os.close(fd)
+    try:
+        if target.suffix.lower() == ".csv":
+            table.to_csv(tmp, index=False)
+        else:
+            table.to_parquet(tmp, index=False)
+        os.replace(tmp, target)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return target
 
 
 def _jsonable(value):
