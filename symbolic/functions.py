@@ -140,7 +140,11 @@ def small_inverse(mat: sm.Matrix) -> sm.Matrix:
     symbols (a variant robot's mass matrix); the adjugate over the
     determinant stays a compact closed form that ``cse`` handles well.
     """
-    return mat.inv(method="ADJ")
+    # adjugate / det, without SymPy's check that det != 0 (``inv`` proves it
+    # symbolically, which takes seconds on placeholder entries): invertibility
+    # is a property of the numbers, checked numerically where the inverse is
+    # used (the a h guard, the condition number of R).
+    return mat.adjugate() / mat.det()
 
 
 def left_inverse(h: sm.Matrix) -> sm.Matrix:

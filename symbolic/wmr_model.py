@@ -299,6 +299,7 @@ def velocity_dynamics(model: WMRModel) -> tuple[sm.Matrix, sm.Matrix, tuple]:
     With ``x = (v, psidot)`` and the inputs ``U1 = tau_R + tau_L``,
     ``U2 = tau_R - tau_L``, the model's accelerations (friction set to zero:
     the controller's nominal model) are written ``x' = f(x) + h(x) U``.
+    Cached per variant (immutable matrices).
 
     Returns
     -------
@@ -307,17 +308,28 @@ def velocity_dynamics(model: WMRModel) -> tuple[sm.Matrix, sm.Matrix, tuple]:
     x : tuple of Symbol
         ``(v, psidot)``, the plain symbols of :meth:`WMRModel.state_symbols`.
     """
+    return _velocity_dynamics(model.variant)
+
+
+@cache
+def _velocity_dynamics(variant: WMRVariant) -> tuple[sm.Matrix, sm.Matrix, tuple]:
+    model = wmr_model(variant)
     allocation, (u1, u2) = torque_allocation()
     tau_r, tau_l = allocation * sm.Matrix([u1, u2])
     tau = model.inputs
     accel = model.to_plain(model.accelerations).xreplace(
         {tau["tau_R"]: tau_r, tau["tau_L"]: tau_l, tau["F_f"]: 0, tau["tau_f"]: 0}
     )
-    accel = sm.simplify(accel)
-    h = accel.jacobian([u1, u2])
-    f = sm.simplify(accel.xreplace({u1: 0, u2: 0}))
+    # The paper's robot (diagonal mass matrix) simplifies to eqs (66)-(67) at
+    # once; a variant's full simplify takes many seconds and buys nothing
+    # (the generated code eliminates common subexpressions), so only its
+    # rational functions are put over common denominators.
+    tidy = sm.simplify if model.mass_matrix.is_diagonal() else sm.cancel
+    accel = accel.applyfunc(tidy)
+    h = accel.jacobian([u1, u2]).applyfunc(tidy)
+    f = accel.xreplace({u1: 0, u2: 0}).applyfunc(tidy)
     return (
         sm.ImmutableMatrix(f),
-        sm.ImmutableMatrix(sm.simplify(h)),
+        sm.ImmutableMatrix(h),
         tuple(model.state_symbols()[3:]),
     )

@@ -159,7 +159,7 @@ def test_wrong_x0_size_is_refused(loop):
         ({"params": {"plant_M": 0.0}}, "plant_M"),
         ({"params": {"act_tau_max": math.nan}}, "act_tau_max"),
         ({"params": {"plant_friction_mode": "stiction"}}, "plant_friction_mode"),
-        ({"params": {"foo_gain": 1.0}}, r"unknown key\(s\) \['foo_gain'\]"),
+        ({"params": {"foo_gain": 1.0}}, r"unknown (key|parameter).*'foo_gain'"),
     ],
     ids=lambda v: str(v),
 )

@@ -16,9 +16,10 @@ import control as ct
 import numpy as np
 import sympy as sm
 
-from symbolic.codegen import generate
 from symbolic.composite_law import SDOT_MODES, TRACKING_MODES, composite_law
+from symbolic.program import FIRST_STAGE_CODE, Program, Stage, python_function
 from symbolic.safe_expr import safe_matrix, safe_symbols, symbol_map
+from symbolic.staging import ModelStage, placeholders
 from symbolic.wmr_model import WMRVariant, torque_allocation, velocity_dynamics, wmr_model
 from wmr_control.errors import SimulationError
 from wmr_control.parameters import LastCall, Param, ParamSet, by_params
@@ -101,26 +102,115 @@ def _check_design(prefix: str, p: Mapping) -> None:
         )
 
 
+class _StagedLaw:
+    """The composite law generated as a two-stage program: the nominal model
+    (``f``, ``h``, ``dh/dx``) first, then the law built on placeholders for
+    them (:mod:`symbolic.staging`), so the law's code does not grow with the
+    model. ``scalar(*args)`` has the calling convention of
+    :func:`symbolic.codegen.generate`'s functions: ``args`` are the law's
+    arguments, then the model's parameters."""
+
+    def __init__(self, f, h, x, lyapunov, tracking, sdot, name) -> None:
+        n, m = h.shape
+        model_syms = tuple(sorted((f.free_symbols | h.free_symbols) - set(x), key=lambda s: s.name))
+        F, H = placeholders(x, n, m)
+        law = composite_law(F, H, x, lyapunov=lyapunov, tracking=tracking, sdot=sdot)
+        model = ModelStage(f, h, x, F, H, prefix="M_")
+        exprs = [model.unstage(e) for e in list(law["outputs"]) + list(law["rates"])]
+        # Last: the product of the rows' norms of a h, the scale of det(a h)
+        # (Hadamard's bound), for a scale-free singularity test.
+        ah = sm.Matrix(m, n, law["symbols"]["a"]) * model.H
+        exprs.append(sm.Mul(*(sm.sqrt(sum(ah[i, j] ** 2 for j in range(m))) for i in range(m))))
+        targets = tuple(sm.Symbol(f"L_{i}", real=True) for i in range(len(exprs)))
+        self.args = tuple(law["args"]) + model_syms
+        program = Program(
+            f"{name}_law",
+            sm.Symbol("t", real=True),
+            (),
+            self.args,
+            (model.stage, Stage("composite law (8), (9)-(21)", targets, tuple(exprs))),
+            targets,
+        )
+        self._fn = python_function(program)
+        self._size = len(exprs)
+        self.sizes = (n, m)
+        self.symbols = {**law["symbols"], "model": model_syms}
+        self.h = h
+
+    def scalar(self, *values) -> list:
+        out = [0.0] * self._size
+        status = self._fn(0.0, (), values, out)
+        if status >= FIRST_STAGE_CODE:
+            raise ZeroDivisionError("composite law")
+        return out
+
+
+class _LazyLaw(Mapping):
+    """:func:`symbolic.composite_law.composite_law` on the full model, built
+    when first read (for inspecting the law's expressions, ``sys.law``)."""
+
+    def __init__(self, build) -> None:
+        self._build, self._law = build, None
+
+    def _get(self) -> dict:
+        if self._law is None:
+            self._law = self._build()
+        return self._law
+
+    def __getitem__(self, key):
+        return self._get()[key]
+
+    def __iter__(self):
+        return iter(self._get())
+
+    def __len__(self) -> int:
+        return len(self._get())
+
+
 @lru_cache(maxsize=32)
 def _generated_law(f, h, x, lyapunov, tracking, sdot, name):
-    law = composite_law(f, h, x, lyapunov=lyapunov, tracking=tracking, sdot=sdot)
-    exprs = list(law["outputs"]) + list(law["rates"])
-    return law, generate(f"{name}_law", exprs, law["args"])
+    staged = _StagedLaw(sm.Matrix(f), sm.Matrix(h), list(x), lyapunov, tracking, sdot, name)
+    law = {"sizes": staged.sizes, "symbols": staged.symbols, "h": staged.h, "args": staged.args}
+    return law, staged
+
+
+#: Smallest |det(a h)| accepted while simulating, relative to the product of
+#: the norms of the rows of ``a h`` (its largest possible value).
+SINGULAR_RATIO = 1e-12
+#: Largest condition number of ``a h`` accepted (a scale-free test: ``a = 1e-7 I``
+#: is as invertible as ``a = I``).
+MAX_CONDITION = 1e12
+
+
+def check_ah(a, h, prefix: str, nominal_names) -> None:
+    """Refuse an ill-conditioned ``a h`` (eq (20) inverts it), naming the
+    cause: the matrix ``{prefix}_a`` or the nominal model's ``h``."""
+    h = np.asarray(h, dtype=float)
+    a = np.asarray(a, dtype=float)
+    cond = np.linalg.cond(a @ h)
+    if np.isfinite(cond) and cond < MAX_CONDITION:
+        return
+    cond_h = np.linalg.cond(h)
+    if not (np.isfinite(cond_h) and cond_h < MAX_CONDITION):
+        raise ValueError(
+            f"the nominal model's input matrix h = {h.tolist()} is singular (condition "
+            f"number {cond_h:.3g} >= {MAX_CONDITION:g}); check {', '.join(sorted(nominal_names))}"
+        )
+    raise ValueError(
+        f"{prefix}_a = {a.tolist()} is invalid: a h is singular (condition number "
+        f"{cond:.3g} >= {MAX_CONDITION:g}); eq (20) needs a h invertible"
+    )
 
 
 def _check_invertible(law, values: Mapping, prefix: str, nominal_prefix: str, x) -> None:
-    """Refuse an ``a`` with ``a h`` singular where ``h`` does not depend on ``x``."""
-    n, m = law["sizes"]
+    """:func:`check_ah` where ``h`` does not depend on the state (else it is
+    checked at run time)."""
     h_syms = {s_: values[f"{nominal_prefix}_{s_.name}"] for s_ in law["symbols"]["model"]}
-    mat = (sm.Matrix(np.asarray(values[f"{prefix}_a"])) * law["h"]).xreplace(h_syms)
-    if mat.free_symbols:
-        return  # depends on the state: checked at run time
-    det = float(mat.det())
-    if not abs(det) > 1e-12:
-        raise ValueError(
-            f"{prefix}_a = {np.asarray(values[f'{prefix}_a']).tolist()} is invalid: a h is "
-            f"singular (det = {det:.3g}); eq (20) needs a h invertible"
-        )
+    h_num = law["h"].xreplace(h_syms)
+    if h_num.free_symbols:
+        return
+    names = [f"{nominal_prefix}_{s_.name}" for s_ in law["symbols"]["model"]]
+    check_ah(values[f"{prefix}_a"], np.array(h_num.tolist(), dtype=float), prefix, names)
 
 
 def composite_controller(
@@ -277,7 +367,7 @@ def composite_controller(
                 time=float(time),
                 signal=f"u2 of {name}",
             ) from None
-        if not abs(out[5 * m]) > 1e-12:
+        if not abs(out[5 * m]) > SINGULAR_RATIO * out[-1]:
             raise SimulationError(
                 f"{name}: a h(x) is singular (det = {out[5 * m]:.3g}); eq (20) needs it invertible",
                 time=float(time),
@@ -294,7 +384,7 @@ def composite_controller(
         return [*act, *out[:m], *u2, *out[2 * m : 5 * m], xs[n + m]]
 
     def rates(time, xstate, u, params):
-        return evaluate(time, xstate.tolist(), u.tolist(), params)[n_out:]
+        return evaluate(time, xstate.tolist(), u.tolist(), params)[n_out:-1]
 
     s_names = x_names if m == n else [str(i + 1) for i in range(m)]
     inputs = (
@@ -327,7 +417,9 @@ def composite_controller(
         name=name,
         params=defaults,
     )
-    sys.law = law
+    sys.law = _LazyLaw(
+        lambda: composite_law(f, h, x, lyapunov=lyapunov, tracking=tracking, sdot=sdot)
+    )
     # The actuator outputs do not depend on the measured acceleration (only
     # s', I do): lets a sorted interconnection evaluate this block first.
     sys.weak_inputs = tuple(f"{v}_dot" for v in x_names) if sdot == "measured" else ()

@@ -50,6 +50,7 @@ from symbolic.composite_law import SDOT_MODES, TRACKING_MODES, composite_law
 from symbolic.kinematic_smc import kinematic_law
 from symbolic.program import FIRST_STAGE_CODE, Guard, Program, Stage, program_source, source_digest
 from symbolic.reference import REFERENCE_SIGNALS, reference_expressions
+from symbolic.staging import ModelStage, placeholders, replace_symbols
 from symbolic.wmr_model import (
     WMRVariant,
     friction_law,
@@ -191,6 +192,20 @@ class LoopDefinition:
         nominal = ParamSet("nominal", [PHYSICAL[n] for n in self.meta["nominal"]])
         plant = ParamSet("plant", [PHYSICAL[n] for n in self.meta["plant"]] + list(SCENARIO_PARAMS))
         return sets + [nominal, ACTUATOR_PARAMS, plant]
+
+    def nominal_h(self):
+        """``(keys, function)``: the nominal ``h`` of eqs (64)-(67) as a function
+        of the ``nominal_*`` values, or ``(keys, None)`` when ``h`` depends on
+        the state (checked while simulating)."""
+        if not hasattr(self, "_nominal_h"):
+            from symbolic.codegen import generate
+
+            f, h, xv = velocity_dynamics(wmr_model(self.controller_variant))
+            syms = sorted((f.free_symbols | h.free_symbols) - set(xv), key=lambda s: s.name)
+            keys = [f"nominal_{s.name}" for s in syms]
+            fn = None if h.free_symbols & set(xv) else generate("nominal_h", list(h), syms)
+            self._nominal_h = (keys, fn)
+        return self._nominal_h
 
     def defaults(self) -> dict:
         out: dict = {}
@@ -337,46 +352,20 @@ class LoopDefinition:
 
         # The dynamic controller's nominal model, as a stage of its own.
         f, h, xv = velocity_dynamics(wmr_model(self.controller_variant))
-        nominal = {
+        n, m = 2, 2
+        plant_x = {xv[0]: x["wmr_v"], xv[1]: x["wmr_psidot"]}
+        model_bind = {
             s: P.scalar(f"nominal_{s.name}") for s in (f.free_symbols | h.free_symbols) - set(xv)
         }
-        n, m = 2, 2
-        F = sm.Matrix([sm.Function(f"F{i}", real=True)(*xv) for i in range(n)])
-        H = sm.Matrix(n, m, lambda i, j: sm.Function(f"H{i}{j}", real=True)(*xv))
-        plant_x = {xv[0]: x["wmr_v"], xv[1]: x["wmr_psidot"]}
-        F_s = signals([f"F{i}" for i in range(n)])
-        H_s = signals([f"H{i}{j}" for i in range(n) for j in range(m)])
-        dH_s = signals([f"dH{i}{j}_{k}" for i in range(n) for j in range(m) for k in range(n)])
-        model_exprs = [e.xreplace(nominal) for e in f]
-        model_exprs += [h[i, j].xreplace(nominal) for i in range(n) for j in range(m)]
-        model_exprs += [
-            h[i, j].diff(xv[k]).xreplace(nominal)
-            for i in range(n)
-            for j in range(m)
-            for k in range(n)
-        ]
-        stages.append(
-            Stage(
-                "nominal model (64)-(67)",
-                F_s + H_s + dH_s,
-                tuple(e.xreplace(plant_x) for e in model_exprs),
-            )
+        F, H = placeholders(xv, n, m)
+        model = ModelStage(
+            f, h, xv, F, H, name="nominal model (64)-(67)", bind={**model_bind, **plant_x}
         )
-        placeholder = {}
-        for i in range(n):
-            for j in range(m):
-                for k in range(n):
-                    placeholder[H[i, j].diff(xv[k])] = sig[f"dH{i}{j}_{k}"]
-        for i in range(n):
-            placeholder[F[i]] = sig[f"F{i}"]
-            for j in range(m):
-                placeholder[H[i, j]] = sig[f"H{i}{j}"]
+        stages.append(model.stage)
+        H_s = list(model.H)
 
         def unstage(expr, bind):
-            # Symbols are replaced by symbols: nothing needs evaluating again,
-            # and Abs(...) of a long argument must not be re-expanded.
-            with sm.evaluate(False):
-                return expr.xreplace(placeholder).xreplace(plant_x).xreplace(bind)
+            return model.unstage(expr, {**plant_x, **bind})
 
         allocation = torque_allocation()[0]
         if self.controller == "oasmc":
@@ -425,9 +414,8 @@ class LoopDefinition:
             u_total = [U1[i] + x[lbl] for i, lbl in enumerate(("oasmc_u2_U1", "oasmc_u2_U2"))]
             tau_cmd = allocation * sm.Matrix(u_total)
             late_names = ["s_v", "s_psidot", "sdot_v", "sdot_psidot", "I_v", "I_psidot"]
-            with sm.evaluate(False):
-                late_outputs = [e.xreplace(to_u1) for e in outs[2 * m : 5 * m]]
-                late_rates = [e.xreplace(to_u1) for e in rates]
+            late_outputs = [replace_symbols(e, to_u1) for e in outs[2 * m : 5 * m]]
+            late_rates = [replace_symbols(e, to_u1) for e in rates]
             rate_names = ["z_v_rate", "z_psidot_rate", "u2_U1_rate", "u2_U2_rate", "mu_rate"]
             if self.sdot == "filter":
                 rate_names += ["w_v_rate", "w_psidot_rate"]
@@ -773,11 +761,15 @@ def validate_params(definition: LoopDefinition, params: Mapping) -> dict:
     for key, p in known.items():
         checked[key] = p.check(key, params[key]) if key in params else p.check(key, p.default)
     if definition.controller == "oasmc":
-        from wmr_control.composite import _check_design
+        from wmr_control.composite import _check_design, check_ah
 
         _check_design(
             "oasmc", {k[len("oasmc_") :]: v for k, v in checked.items() if k.startswith("oasmc_")}
         )
+        names, h_of = definition.nominal_h()
+        if h_of is not None:
+            h = np.reshape(h_of.scalar(*(checked[k] for k in names)), (2, 2))
+            check_ah(checked["oasmc_a"], h, "oasmc", names)
     return checked
 
 
