@@ -104,12 +104,20 @@ def test_every_figure_has_units_events_colours_and_an_outside_legend(runs, make)
     # one colour per controller (and the reference), the same in every figure
     assert _colours(fig) <= {BLUE, RED, REF}
     assert {BLUE, RED} <= _colours(fig)
-    # one figure legend naming the controllers, outside the axes
+    # one figure legend naming the controllers (then the path's markers),
+    # outside the axes; no legend over the data
     assert len(fig.legends) == 1
-    assert [t.get_text() for t in fig.legends[0].get_texts()] == ["OASMC", "ASMC"]
-    for ax in fig.axes:  # only the path axes has a legend of its own (the markers)
-        if ax.get_legend() is not None:
-            assert ax.get_xlabel() == "x (m)"
+    texts = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert texts[:2] == ["OASMC", "ASMC"]
+    if any(ax.get_xlabel() == "x (m)" for ax in fig.axes):
+        assert "robot start" in texts and "robot end" in texts and "reference" in texts
+    else:
+        assert texts == ["OASMC", "ASMC"]
+    assert all(ax.get_legend() is None for ax in fig.axes)
+    fig.canvas.draw()
+    box = fig.legends[0].get_window_extent()
+    for ax in fig.axes:  # below every axes
+        assert box.y1 <= ax.get_window_extent().y0 + 1e-6
 
 
 def test_torques_carry_the_limit(runs):
@@ -146,7 +154,7 @@ def test_path_has_outlines_and_start_end_markers(runs):
     assert len(ax.patches) == 2 * 4 * 4
     markers = {(line.get_marker(), mcolors.to_hex(line.get_markeredgecolor())) for line in ax.lines}
     assert {("o", BLUE), ("s", BLUE), ("o", RED), ("s", RED)} <= markers
-    texts = [t.get_text() for t in ax.get_legend().get_texts()]
+    texts = [t.get_text() for t in fig.legends[0].get_texts()]
     assert "robot start" in texts and "robot end" in texts
     assert len(plots.path_figure(runs, outline_every=None).axes[0].patches) == 0
 

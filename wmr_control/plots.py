@@ -266,20 +266,22 @@ def _figure(figsize, title: str | None):
     return fig
 
 
-def _legend(fig, runs: Mapping, extra: Sequence = ()) -> None:
-    """One legend for the whole figure, above the axes (never over the data)."""
+def _legend(fig, runs: Mapping, extra: Sequence = (), ncols: int = 8) -> None:
+    """One legend for the whole figure, below the axes (never over the data):
+    the controllers, then ``extra`` handles (the path's markers)."""
     from matplotlib.lines import Line2D
 
-    handles = list(extra)
+    handles = []
     for name, res in runs.items():
         st = _style(name, res)
         handles.append(Line2D([], [], color=st["color"], lw=1.6, label=st["label"]))
+    handles += list(extra)
     fig.legend(
         handles=handles,
         loc="outside lower center",
-        ncols=min(len(handles), 6),
+        ncols=min(len(handles), ncols),
         frameon=False,
-        fontsize=9,
+        fontsize=9 if not extra else 8,
     )
 
 
@@ -359,7 +361,8 @@ def _outline_times(runs: Mapping, outline_every) -> tuple[str, float | None]:
     return ("every", 4.0) if extent >= 5 * width else ("ends", None)
 
 
-def _path_axes(ax, runs: Mapping, outline_every="auto") -> None:
+def _path_axes(ax, runs: Mapping, outline_every="auto") -> list:
+    """Draw the paths on ``ax``; returns the legend handles of its markers."""
     from matplotlib.lines import Line2D
 
     mode, step = _outline_times(runs, outline_every)
@@ -398,7 +401,7 @@ def _path_axes(ax, runs: Mapping, outline_every="auto") -> None:
         keys.append(
             Line2D([], [], marker="s", ls="", mfc="none", mec="0.2", label=f"{text} (to scale)")
         )
-    ax.legend(handles=keys, fontsize=7, loc="best", framealpha=0.85)
+    return keys
 
 
 def _time_axes(ax, runs: Mapping, names: Sequence[str], styles=("-", "--", ":")) -> None:
@@ -438,8 +441,8 @@ def path_figure(results, *, outline_every="auto", title=None, figsize=(6.5, 6)):
     """The paths of the robot(s) and the reference, with outlines and markers."""
     runs = _runs(results)
     fig = _figure(figsize, title)
-    _path_axes(fig.add_subplot(), runs, outline_every)
-    _legend(fig, runs)
+    keys = _path_axes(fig.add_subplot(), runs, outline_every)
+    _legend(fig, runs, keys, ncols=4)
     return fig
 
 
@@ -458,7 +461,7 @@ def overview_figure(results, *, title=None, figsize=(14, 8.5), outline_every="au
     runs = _runs(results)
     fig = _figure(figsize, _default_title(runs) if title is None else title)
     gs = fig.add_gridspec(3, 3, width_ratios=[1.25, 1, 1])
-    _path_axes(fig.add_subplot(gs[:, 0]), runs, outline_every)
+    keys = _path_axes(fig.add_subplot(gs[:, 0]), runs, outline_every)
     axes = []
     share = None
     panels = (
@@ -485,7 +488,7 @@ def overview_figure(results, *, title=None, figsize=(14, 8.5), outline_every="au
         ax.set_xlabel("")
         ax.tick_params(labelbottom=False)
     axes[4].set_xlabel("t (s)")
-    _legend(fig, runs)
+    _legend(fig, runs, keys)
     return fig
 
 
@@ -536,7 +539,7 @@ def paths_errors_figure(results, scenario: str = "", number=None, *, outline_eve
     runs = _runs(results)
     fig = _figure((13, 6.2), _fig_title(scenario, number, "paths and posture errors"))
     gs = fig.add_gridspec(3, 2, width_ratios=[1.1, 1])
-    _path_axes(fig.add_subplot(gs[:, 0]), runs, outline_every)
+    keys = _path_axes(fig.add_subplot(gs[:, 0]), runs, outline_every)
     axes = []
     for k, sig in enumerate(("q1", "q2", "q3")):
         ax = fig.add_subplot(gs[k, 1], sharex=axes[0] if axes else None)
@@ -548,7 +551,7 @@ def paths_errors_figure(results, scenario: str = "", number=None, *, outline_eve
         axes.append(ax)
     axes[0].set_title("q1: along the heading, q2: sideways, q3: heading error", fontsize=9)
     _finish_time_axes(axes, runs)
-    _legend(fig, runs)
+    _legend(fig, runs, keys)
     return fig
 
 
