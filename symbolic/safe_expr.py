@@ -71,7 +71,7 @@ CONSTANTS = {"pi": sm.pi, "E": sm.E}
 
 #: Longest string accepted (characters), and deepest expression tree.
 MAX_LENGTH = 10_000
-MAX_DEPTH = 100
+MAX_DEPTH = 400
 #: A power of two numbers is refused when its result would have more digits.
 MAX_DIGITS = 1_000
 
@@ -130,6 +130,8 @@ def parse_expression(text: str, *, name: str = "expression", symbols: Mapping | 
         tree = ast.parse(text.strip(), mode="eval")
     except SyntaxError as exc:
         raise ValueError(f"{name} = {text!r} is invalid: not an expression ({exc.msg})") from None
+    except (RecursionError, MemoryError):
+        raise _refuse(name, text, f"nesting deeper than {MAX_DEPTH}") from None
 
     def build(node, depth):
         if depth > MAX_DEPTH:

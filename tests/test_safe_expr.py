@@ -86,7 +86,9 @@ def test_syntax_error_and_length_limit():
     with pytest.raises(ValueError, match=f"longer than the allowed {MAX_LENGTH}"):
         parse_expression("x+" * MAX_LENGTH + "x", name="f")
     with pytest.raises(ValueError, match="nesting deeper"):
-        parse_expression("(" * 120 + "x" + ")" * 120 + "+" + "-" * 150 + "x", name="f")
+        parse_expression("-" * 450 + "x", name="f")
+    with pytest.raises(ValueError, match="nesting deeper"):  # Python's own parser gives up
+        parse_expression("+".join(["x"] * 3000), name="f")
 
 
 def test_names_become_given_symbols():
