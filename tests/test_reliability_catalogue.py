@@ -320,8 +320,8 @@ for k, w in cons.items():
     )
 row(
     G3,
-    "`'x +'`, a 20 000-character string, 150 nested parentheses",
-    "ValueError: not an expression / longer than 10 000 / nesting deeper than 100",
+    "`'x +'`, a 20 000-character string, 450 nested signs, a 3000-term sum",
+    "ValueError: not an expression / longer than 10 000 / nesting deeper than 400 (no RecursionError)",
     R,
     f"{TX}::test_syntax_error_and_length_limit",
 )
@@ -407,6 +407,13 @@ paths = {
 }
 for k, (i, w) in paths.items():
     row(G3, i, w, R, f"{TR}::test_bad_path_is_refused_with_its_reason[{k}]")
+row(
+    G3,
+    "a 300-term sum as a string",
+    "accepted (not too deep)",
+    A,
+    f"{TX}::test_a_long_sum_is_not_too_deep",
+)
 row(
     G3,
     "NumPy scalars in a path and as `horizon`, `min_speed`",
