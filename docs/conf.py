@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
+from pathlib import Path
 
 sys.path.insert(0, os.path.abspath(".."))
 
@@ -25,7 +26,7 @@ extensions = [
 # Markdown parser is a dependency) and are copied next to the HTML as they are.
 source_suffix = {".rst": "restructuredtext"}
 exclude_patterns = ["_build", "*.md"]
-html_extra_path = ["design.md", "equations.md"]
+html_extra_path = sorted(p.name for p in Path(__file__).resolve().parent.glob("*.md"))
 
 autosummary_generate = False
 autodoc_default_options = {"members": True, "member-order": "bysource"}
