@@ -161,6 +161,12 @@ def closed_loop(
     sys.blocks = {blk.name: blk for blk in blocks}  # the blocks by name, for users
     # Apply every given value, also to a controller block built by the user
     # (its params were fixed at its construction), and refuse unknown keys.
+    from wmr_control.fused import _other_controller_params
+
+    name_of = dynamic.name if isinstance(controller, ct.NonlinearIOSystem) else controller
+    other = _other_controller_params(name_of) if name_of in CONTROLLERS else {}
+    for key in [k for k in params if k not in sys.params and k in other]:
+        other[key].check(key, params.pop(key))  # the other controller's: checked, not used
     unknown = sorted(k for k in params if k not in sys.params)
     if unknown:
         import difflib

@@ -611,6 +611,19 @@ def _import_file(path: Path, name: str):
     return module
 
 
+def module_stem(definition: LoopDefinition, choices: tuple, flavour: str) -> str:
+    """The cache file name (without ``.py``) of a generated module."""
+    return f"wmr_fused_{flavour}_{_key_digest(definition, (choices, flavour))}"
+
+
+def compiled_on_disk(definition: LoopDefinition, choices: tuple) -> bool:
+    """Whether numba's machine code of the loop's ``rhs`` and ``out`` is in
+    the disk cache (so using it costs no compilation)."""
+    folder = cache_dir() / "__pycache__"
+    stem = module_stem(definition, choices, "numba")
+    return all(any(folder.glob(f"{stem}.{fn}-*.nbi")) for fn in ("rhs", "out"))
+
+
 def generated_module(
     definition: LoopDefinition, choices: tuple, flavour: str = "python", build=None
 ):
@@ -621,7 +634,7 @@ def generated_module(
     by zero; ``"numba"``: ``rhs``/``out`` without it, plus what ``build``
     (a function of the source of those two) appends.
     """
-    stem = f"wmr_fused_{flavour}_{_key_digest(definition, (choices, flavour))}"
+    stem = module_stem(definition, choices, flavour)
     path = cache_dir() / f"{stem}.py"
     if not path.exists():
         rhs_prog, out_prog = definition.programs(choices)
@@ -672,8 +685,8 @@ class _Evaluator:
     generated again (or loaded from the on-disk cache) on the other side.
     """
 
-    def __init__(self, key: tuple, kind: str) -> None:
-        self.key, self.kind = key, kind
+    def __init__(self, key: tuple, kind: str, compiled="auto") -> None:
+        self.key, self.kind, self.compiled = key, kind, compiled
         self._setup()
 
     def _setup(self) -> None:
@@ -685,11 +698,25 @@ class _Evaluator:
         self._cache = (None, (), None)
 
     def __getstate__(self):
-        return {"key": self.key, "kind": self.kind}
+        return {"key": self.key, "kind": self.kind, "compiled": self.compiled}
 
     def __setstate__(self, state) -> None:
         self.key, self.kind = state["key"], state["kind"]
+        self.compiled = state.get("compiled", "auto")
         self._setup()
+
+    def _functions(self, choices: tuple):
+        """``(function, module, compiled?)`` for one choice of options."""
+        use = self.compiled
+        if use == "auto":
+            use = compiled_on_disk(self.definition, choices)
+        if use:
+            from wmr_control.batch import compiled_batch_module
+
+            module = compiled_batch_module_for(self.definition, choices, compiled_batch_module)
+            return (module.rhs if self.kind == "rhs" else module.out), module, True
+        rhs, out, module = _compiled(self.definition, choices)
+        return (rhs if self.kind == "rhs" else out), module, False
 
     def prepare(self, params: Mapping):
         """Validated numeric parameters and the functions for their choices.
@@ -707,21 +734,40 @@ class _Evaluator:
             return prepared
         checked = validate_params(self.definition, params)
         choices = tuple(checked[k] for k in CHOICE_KEYS)
-        rhs, out, module = _compiled(self.definition, choices)
-        fn = rhs if self.kind == "rhs" else out
-        prepared = (fn, slot_values(module.PARAM_SLOTS, checked), module)
+        fn, module, compiled = self._functions(choices)
+        vector = slot_values(module.PARAM_SLOTS, checked)
+        if compiled:
+            vector = np.asarray(vector, dtype=float)
+        prepared = (fn, vector, module, compiled)
         self._cache = (params, values, prepared)
         return prepared
 
     def __call__(self, t, x, u, params):
-        fn, p, program = self.prepare(params)
+        fn, p, module, compiled = self.prepare(params)
         size = self.n if self.kind == "rhs" else self.n_out
-        out = [0.0] * size
-        xs = x.tolist() if hasattr(x, "tolist") else list(x)
-        status = fn(float(t), xs, p, out)
+        if compiled:
+            out = np.empty(size)
+            xs = np.ascontiguousarray(x, dtype=float)  # one compiled signature
+            status = fn(float(t), xs, p, out)
+        else:
+            out = [0.0] * size
+            xs = x.tolist() if hasattr(x, "tolist") else list(x)
+            status = fn(float(t), xs, p, out)
         if status:
-            raise _status_error(status, float(t), program, self.definition, self.kind, xs)
+            raise _status_error(status, float(t), module, self.definition, self.kind, list(xs))
         return out
+
+
+def compiled_batch_module_for(definition: LoopDefinition, choices: tuple, builder):
+    """The numba module of a definition (``builder`` is
+    :func:`wmr_control.batch.compiled_batch_module`, given a loop)."""
+
+    class _Loop:  # what compiled_batch_module reads of a loop
+        pass
+
+    loop = _Loop()
+    loop.definition = definition
+    return builder(loop, choices)
 
 
 def _status_error(status, t, module, definition, kind, xs) -> SimulationError:
@@ -748,7 +794,8 @@ def validate_params(definition: LoopDefinition, params: Mapping) -> dict:
     for pset in definition.param_sets:
         for p in pset.params:
             known[pset.key(p.name)] = p
-    unknown = sorted(k for k in params if k not in known)
+    other = _other_controller_params(definition.controller)
+    unknown = sorted(k for k in params if k not in known and k not in other)
     if unknown:
         import difflib
 
@@ -757,6 +804,9 @@ def validate_params(definition: LoopDefinition, params: Mapping) -> dict:
             close = difflib.get_close_matches(str(k), list(known), n=1)
             hints.append(f"{k!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
         raise ValueError(f"unknown parameter(s) {', '.join(hints)} for this closed loop")
+    for key in params:
+        if key in other and key not in known:
+            other[key].check(key, params[key])  # the other controller's: checked, not used
     checked = {}
     for key, p in known.items():
         checked[key] = p.check(key, params[key]) if key in params else p.check(key, p.default)
@@ -773,6 +823,17 @@ def validate_params(definition: LoopDefinition, params: Mapping) -> dict:
     return checked
 
 
+def _other_controller_params(controller: str) -> dict:
+    """The parameters of the other built-in controller, by key.
+
+    A dict of overrides shared by OASMC and ASMC runs (``reproduce(params=…)``)
+    holds both controllers' keys; each loop checks the other's values (a typo
+    is still refused) and uses only its own.
+    """
+    pset = ASMC_PARAMS if controller == "oasmc" else composite_parameters(2, 2, "oasmc")
+    return {pset.key(p.name): p for p in pset.params}
+
+
 class FusedLoop(ct.NonlinearIOSystem):
     """A closed loop as one generated function (see :func:`fused_loop`).
 
@@ -783,11 +844,14 @@ class FusedLoop(ct.NonlinearIOSystem):
         ``psir(0)`` (rad), the reference's initial state.
     """
 
-    def __init__(self, key: tuple, params: dict, name: str, initial_heading: float) -> None:
+    def __init__(
+        self, key: tuple, params: dict, name: str, initial_heading: float, compiled="auto"
+    ) -> None:
         definition = _definition(*key)
+        self.compiled = compiled
         super().__init__(
-            _Evaluator(key, "rhs"),
-            _Evaluator(key, "out"),
+            _Evaluator(key, "rhs", compiled),
+            _Evaluator(key, "out", compiled),
             inputs=0,
             outputs=list(definition.output_labels),
             states=list(definition.state_labels),
@@ -799,7 +863,10 @@ class FusedLoop(ct.NonlinearIOSystem):
         self.initial_heading = initial_heading
 
     def __reduce__(self):
-        return (_rebuild, (self.key, dict(self.params), self.name, self.initial_heading))
+        return (
+            _rebuild,
+            (self.key, dict(self.params), self.name, self.initial_heading, self.compiled),
+        )
 
     @property
     def source(self) -> str:
@@ -813,8 +880,8 @@ class FusedLoop(ct.NonlinearIOSystem):
         return tuple(checked[k] for k in CHOICE_KEYS)
 
 
-def _rebuild(key, params, name, initial_heading):
-    return FusedLoop(key, params, name, initial_heading)
+def _rebuild(key, params, name, initial_heading, compiled="auto"):
+    return FusedLoop(key, params, name, initial_heading, compiled)
 
 
 def fused_loop(
@@ -829,12 +896,19 @@ def fused_loop(
     switching: str = "sat",
     horizon: float = 60.0,
     name: str = "wmr_closed_loop",
+    compiled: bool | str = "auto",
 ) -> FusedLoop:
     """The closed loop of Fig. 5 as one generated ``NonlinearIOSystem``.
 
     Takes the arguments of :func:`wmr_control.closed_loop.closed_loop`
     (the controller must be ``"oasmc"`` or ``"asmc"`` and the path symbolic)
     and returns a system with the same states, outputs and ``params``.
+
+    ``compiled``: ``"auto"`` (default) evaluates with numba's machine code
+    when it is already in the disk cache (a batch run or ``compiled=True``
+    put it there) and with the generated Python code otherwise; ``True``
+    compiles if needed (about 10-20 s, once per machine and code version);
+    ``False`` always uses Python. Results agree to rounding.
 
     Examples
     --------
@@ -876,4 +950,8 @@ def fused_loop(
         given = {**SCENARIOS[path].params, **given}
     checked = validate_params(definition, {**values, **given})
     values.update({k: checked[k] for k in given})
-    return FusedLoop(key, values, name, reference.initial_heading)
+    if compiled not in ("auto", True, False):
+        raise ValueError(
+            f"compiled = {compiled!r} is invalid: allowed values are 'auto', True, False"
+        )
+    return FusedLoop(key, values, name, reference.initial_heading, compiled)
