@@ -929,7 +929,7 @@ def render(run_file):
             st = find(test)
             label = outcome
             if outcome == N and st == "passes":
-                label = "accepted" if "accepted" in what else "refused"
+                label = A if "accepted" in what else R
             counter[label] += 1
             gcount[g] += 1
             shown = test[:-1] + "…]" if test.endswith("-") else test

@@ -219,3 +219,7 @@ def test_strings_still_work_where_expressions_are_expected():
     LfV, LhV = lie_derivatives(["-x"], [[2]], "x**2/2", ["x"])
     xs = sm.Symbol("x", real=True)
     assert sm.simplify(LfV + xs**2) == 0 and LhV == sm.Matrix([[2 * xs]])
+
+
+def test_a_long_sum_is_not_too_deep():
+    assert len(parse_expression("+".join(f"x{i}" for i in range(300))).args) == 300
