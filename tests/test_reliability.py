@@ -511,3 +511,16 @@ def test_reference_options_accept_numpy_scalars():
         min_speed=np.float64(1e-6),
     )
     assert np.all(np.isfinite(ref.output(1.0, [ref.initial_heading], [])))
+
+
+def test_bind_known_keys_accepts_extra_keys():
+    from wmr_control.asmc import ASMC_PARAMS
+
+    loop = closed_loop("sim1", controller="oasmc")
+    extra = [ASMC_PARAMS.key(p.name) for p in ASMC_PARAMS.params]
+    known = bind_known_keys(list(loop.syslist), extra=extra)
+    assert "asmc_k" in known
+    res = simulate(loop, initial_state(loop, PLANT0), T_SHORT, params={"asmc_k": 3.0})
+    assert np.all(np.isfinite(res["q1"]))
+    with pytest.raises(ValueError, match="did you mean 'asmc_k'"):
+        simulate(loop, initial_state(loop, PLANT0), T_SHORT, params={"asmc_kk": 3.0})

@@ -125,6 +125,13 @@ row(
 )
 row(
     G1,
+    "`bind_known_keys(blocks, extra=ASMC keys)`, then `asmc_k` / `asmc_kk` given to an OASMC loop",
+    "`asmc_k` accepted (one dict for both controllers), `asmc_kk` refused: did you mean 'asmc_k'",
+    A,
+    f"{TR}::test_bind_known_keys_accepts_extra_keys",
+)
+row(
+    G1,
     "a user block with its own bare key `phi` in the loop",
     "accepted by the other blocks once bound (refused before: 'needs its block prefix'); `phii` refused with 'did you mean phi'",
     A,

@@ -317,7 +317,7 @@ def _flatten(blocks) -> list:
     return out
 
 
-def bind_known_keys(blocks) -> frozenset:
+def bind_known_keys(blocks, extra=()) -> frozenset:
     """Make every block of a loop refuse a parameter key no block of it has.
 
     Parameters
@@ -325,6 +325,9 @@ def bind_known_keys(blocks) -> frozenset:
     blocks : iterable of InputOutputSystem
         The loop's blocks (``loop.syslist``; nested interconnections are
         searched too).
+    extra : iterable of str, optional
+        More keys to accept (checked by no block here), e.g. the other
+        built-in controller's, when one params dict serves OASMC and ASMC runs.
 
     Returns
     -------
@@ -338,7 +341,7 @@ def bind_known_keys(blocks) -> frozenset:
     blocks = _flatten(list(blocks))
     known = frozenset(
         k for blk in blocks for k in (getattr(blk, "params", None) or {}) if isinstance(k, str)
-    )
+    ) | frozenset(extra)
     seen: set = set()
     for blk in blocks:
         found: list = []
