@@ -210,3 +210,60 @@ def test_grid_times():
     np.testing.assert_allclose(grid_times(2.0, 4, grading=1.0), [0, 0.5, 1, 1.5, 2])
     with pytest.raises(ValueError, match="grading"):
         grid_times(2.0, 4, grading=0.5)
+
+
+# The open choices measured in the light of the bound (wmr_control.sensitivity).
+
+
+def test_step_convergence_halves_until_settled():
+    from wmr_control.sensitivity import step_convergence
+
+    rows = step_convergence(
+        [("sim1", "asmc", {"switching": "sgn"})], first_step=5e-3, t_final=0.5, tol=0.02
+    )
+    steps = [r["step"] for r in rows]
+    assert steps == [5e-3 / 2**k for k in range(len(steps))]
+    assert rows[0]["change"] is None and not rows[0]["converged"]
+    assert rows[-1]["converged"] and all(not r["converged"] for r in rows[:-1])
+    for prev, row in zip(rows, rows[1:]):
+        expected = max(abs(row["metrics"][k] / prev["metrics"][k] - 1) for k in row["metrics"])
+        assert row["change"] == pytest.approx(expected)
+    assert rows[-1]["change"] < 0.02
+
+
+def test_gain0_sweep_changes_are_relative_to_the_first_gain():
+    from wmr_control.sensitivity import gain0_sweep
+
+    rows = gain0_sweep((0.8, 2.0), runs=[("sim1", "oasmc")], t_final=1.0)
+    assert [r["gain0"] for r in rows] == [0.8, 2.0]
+    assert all(v == 0 for v in rows[0]["change"].values())
+    first, second = rows[0]["metrics"], rows[1]["metrics"]
+    for k, v in rows[1]["change"].items():
+        assert v == pytest.approx(second[k] / first[k] - 1)
+    # larger initial gains remove the initial heading error faster
+    assert second["int_q3_sq"] < first["int_q3_sq"]
+
+
+@pytest.mark.parametrize(
+    "call, word",
+    [
+        (lambda s: s.step_convergence(first_step=0.0), "first_step"),
+        (lambda s: s.step_convergence(tol=1.5), "tol"),
+        (lambda s: s.gain0_sweep((1.0, -2.0)), "gains"),
+    ],
+)
+def test_sensitivity_helpers_refuse_bad_input(call, word):
+    import wmr_control.sensitivity as sens
+
+    with pytest.raises(ValueError, match=word):
+        call(sens)
+
+
+def test_switching_rows_use_the_converged_steps():
+    from wmr_control.sensitivity import SGN_STEP, SONTAG_STEP, VARIANTS
+
+    rows = {v.name: v for v in VARIANTS}
+    assert rows["tracking=sontag"].options["fixed_step"] == SONTAG_STEP
+    assert rows["ASMC sgn"].options["fixed_step"] == SGN_STEP
+    for step in (SONTAG_STEP, SGN_STEP):
+        assert abs(0.01 / step - round(0.01 / step)) < 1e-9  # divides the output step

@@ -245,7 +245,8 @@ def step_convergence(
     cases : sequence of (str, str, dict)
         Scenario, controller and options of :func:`run_scenario`.
     first_step : float
-        The first step (s), > 0; 1 ms is the setting of such papers.
+        The first step (s), > 0, dividing the output step 0.01 s (so do its
+        halvings); 1 ms is the setting of such papers.
     smallest_step : float
         Stop (unconverged) below this step (s).
     tol : float
@@ -310,21 +311,38 @@ def step_convergence(
 def gain0_sweep(
     gains: Sequence[float] = (0.8, 1.0, 2.0, 3.0, 5.0),
     *,
+    runs: Sequence[tuple] = RUNS,
+    t_final: float | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> list[dict]:
     """Table 3 for each initial value of the adaptive gains (``run_scenario(gain0=g)``).
 
-    Every gain (K1, K2, mu, K_v, K_psidot) starts at ``g``; 0.8 is the
-    default (the floor sigma). Rows ``{gain0, scenario, controller, metrics,
-    change}``, ``change`` relative to the first gain's run.
+    Parameters
+    ----------
+    gains : sequence of float
+        Initial values (> 0) of every adaptive gain (K1, K2, mu, K_v,
+        K_psidot); 0.8 is the default (the floor sigma).
+    runs : sequence of (str, str)
+        ``(scenario, controller)`` pairs; the paper's four by default.
+    t_final : float, optional
+        Final time (s); the scenario's (20 s) by default.
+    progress : callable, optional
+        Called with a label after each run.
+
+    Returns
+    -------
+    list of dict
+        ``{gain0, scenario, controller, metrics, change}``, ``change``
+        relative to the first gain's run.
     """
-    rows: list[dict] = []
-    base: dict = {}
     for g in gains:
         if not (isinstance(g, (int, float)) and np.isfinite(g) and g > 0):
             raise ValueError(f"gains: {g!r} is invalid: every gain must be a finite number > 0")
-        for scenario, controller in RUNS:
-            metrics = run_scenario(scenario, controller, gain0=float(g)).metrics
+    rows: list[dict] = []
+    base: dict = {}
+    for g in gains:
+        for scenario, controller in runs:
+            metrics = run_scenario(scenario, controller, gain0=float(g), t_final=t_final).metrics
             base.setdefault((scenario, controller), metrics)
             ref = base[(scenario, controller)]
             rows.append(
