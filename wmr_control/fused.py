@@ -949,7 +949,7 @@ def fused_loop(
     if isinstance(path, str) and path in SCENARIOS:  # the scenario's events, as closed_loop
         given = {**SCENARIOS[path].params, **given}
     checked = validate_params(definition, {**values, **given})
-    values.update({k: checked[k] for k in given})
+    values.update({k: checked[k] for k in given if k in checked})
     if compiled not in ("auto", True, False):
         raise ValueError(
             f"compiled = {compiled!r} is invalid: allowed values are 'auto', True, False"
