@@ -76,11 +76,17 @@ from wmr_control.scenarios import PAPER_TABLE3, SCENARIOS, Scenario
 
 __all__ = [
     "OBJECTIVES",
+    "GUESSES",
+    "BANG_PATTERNS",
     "OCPProblem",
+    "Solve",
+    "Resimulation",
     "BoundResult",
     "physical_limit",
     "solve_ocp",
     "resimulate",
+    "controller_run",
+    "limit_figure",
     "grid_times",
     "first_event",
     "PAPER_TABLE3",
