@@ -35,6 +35,7 @@ def no_work(monkeypatch):
         (["--horizon", "0"], ["--horizon"]),
         (["--tau-max", "-3"], ["--tau-max", "> 0"]),
         (["--n", "1"], ["--n"]),
+        (["--t-max", "-1"], ["--t-max", "> 0"]),
         (["--constraint", "int_tauR_sq<60"], ["--constraint", "<="]),
         (["--constraint", "int_tau_sq<=60"], ["--constraint", "unknown"]),
         (["--objective", "int_q4_sq"], ["--objective", "invalid choice"]),
@@ -73,6 +74,7 @@ def test_bound_json_and_figure(tmp_path, capsys):
     fig = tmp_path / "bound.png"
     argv = ["bound", "--scenario", "sim2", "--objective", "int_q2_sq", "--horizon", "0.3"]
     argv += ["--n", "6", "--max-n", "12", "--json", str(path), "--figure", str(fig)]
+    argv += ["--t-max", "0.2"]
     assert main(argv) == 0
     out = capsys.readouterr().out
     data = json.loads(path.read_text(encoding="utf-8"))

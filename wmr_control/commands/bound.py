@@ -92,6 +92,8 @@ def _validate(args: argparse.Namespace) -> dict:
             f"--horizon {args.horizon:g}: must be in (0, 5] s (the plant is nominal until the "
             "mass uncertainty at 5 s; a longer horizon is no bound for every controller)"
         )
+    if args.t_max is not None and not (math.isfinite(args.t_max) and 0 < args.t_max):
+        raise UsageError(f"--t-max {args.t_max:g}: must be a finite number > 0 (s)")
     if args.n < 2:
         raise UsageError(f"--n {args.n}: must be >= 2")
     if args.max_n < args.n:
@@ -257,7 +259,8 @@ def run(args: argparse.Namespace) -> int:
     if args.figure:
         from wmr_control.optimal import limit_figure
 
-        fig = limit_figure(res, {"OASMC": runs["oasmc"], "ASMC": runs["asmc"]})
+        t_max = res.horizon if args.t_max is None else min(args.t_max, res.horizon)
+        fig = limit_figure(res, {"OASMC": runs["oasmc"], "ASMC": runs["asmc"]}, t_max=t_max)
         fig.savefig(args.figure, dpi=120)
         print(f"figure written to {args.figure}")
     if args.json:
@@ -302,6 +305,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument("--json", metavar="FILE", help="write the results as JSON")
     p.add_argument("--figure", metavar="FILE", help="draw the optimum beside OASMC and ASMC")
+    p.add_argument(
+        "--t-max",
+        type=float,
+        default=None,
+        metavar="S",
+        help="right end of the figure's time axis (s), default the horizon",
+    )
     p.add_argument(
         "--table",
         action="store_true",
