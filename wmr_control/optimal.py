@@ -30,10 +30,10 @@ actuator limit, restricted to ``[0, T]``, is therefore a feasible point of
 the optimal-control problem, and its integral over ``[0, T]`` is at least
 the problem's minimum. Hence ``minimum(T) <= int_0^T q^2 <= int_0^20 q^2``
 for every such controller: the minimum is a lower bound of the 20 s entry,
-and the bound grows with ``T``. This requires ``T <= 5 s`` (the first
-event); a longer horizon would need the uncertain plant (the controller does
-not know the change, but the optimiser would have to optimise against the
-true +25 % robot and the friction), and is refused here.
+and the bound grows with ``T``. This requires ``T <= 5 s`` in the paper's
+scenarios (the first event, :func:`first_event`); a longer horizon would
+need the uncertain plant (the optimiser would have to act on the true +25 %
+robot with friction), and is refused here.
 
 What the number is, and is not
 ------------------------------
@@ -42,8 +42,9 @@ by a local solver. Two approximations sit on opposite sides of the true
 infimum: piecewise-constant torques on a finite grid can only *raise* the
 minimum (refinement lowers it, and :func:`physical_limit` refines until the
 value changes by less than ``rtol``); a local optimum may be above the global
-one (several initial guesses — zero torque, the OASMC's torques, random —
-are tried and the smallest is kept). The optimal torques are re-simulated on
+one (several initial guesses — zero torque, the OASMC's closed-loop run, the
+reference robot's states, short full-torque "bang" starts, random torques —
+are tried on the first grid and the smallest is refined). The optimal torques are re-simulated on
 the project's own plant (:func:`wmr_control.plant.wmr_plant`), reference
 block and posture-error block with ``scipy.integrate.solve_ivp`` at
 ``rtol = 1e-10``, and must reproduce the optimum within ``rtol``.
