@@ -21,6 +21,7 @@ by the chain rule; the dynamic controller uses it as ``x_d'``.
 from __future__ import annotations
 
 from functools import cache
+from types import MappingProxyType
 
 import sympy as sm
 
@@ -43,7 +44,7 @@ def posture_error() -> tuple[sm.Matrix, tuple]:
             sm.atan2(sm.sin(e), sm.cos(e)),
         ]
     )
-    return q, (xr, yr, psir, x, y, psi)
+    return sm.ImmutableMatrix(q), (xr, yr, psir, x, y, psi)
 
 
 def error_dynamics(q, vr, psidot_r, v, psidot) -> sm.Matrix:
@@ -170,13 +171,19 @@ def kinematic_law(saturation: str = "smooth") -> dict:
         psi,
         *args[8:],
     )
-    return {
-        "pose_args": pose_law_args,
-        "pose_outputs": sm.Matrix.vstack(q_of_pose, outputs.xreplace(pose_map)),
-        "pose_gain_rates": gain_rates.xreplace(pose_map),
-        "args": args,
-        "outputs": outputs,
-        "gain_rates": gain_rates,
-        "lyapunov_rate": lyapunov_rate,
-        "surfaces": sm.Matrix([s1, s2]),
-    }
+    # Cached and shared: hand out immutable matrices and a read-only mapping,
+    # so that no caller can change what later blocks are built from.
+    return MappingProxyType(
+        {
+            "pose_args": pose_law_args,
+            "pose_outputs": sm.ImmutableMatrix(
+                sm.Matrix.vstack(q_of_pose, outputs.xreplace(pose_map))
+            ),
+            "pose_gain_rates": sm.ImmutableMatrix(gain_rates.xreplace(pose_map)),
+            "args": args,
+            "outputs": sm.ImmutableMatrix(outputs),
+            "gain_rates": sm.ImmutableMatrix(gain_rates),
+            "lyapunov_rate": lyapunov_rate,
+            "surfaces": sm.ImmutableMatrix([s1, s2]),
+        }
+    )

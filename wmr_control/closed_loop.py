@@ -31,6 +31,7 @@ from wmr_control.composite import wmr_oasmc
 from wmr_control.interconnect import sorted_interconnect
 from wmr_control.kinematic import kinematic_controller
 from wmr_control.metrics import cost_integrals
+from wmr_control.parameters import bind_known_keys
 from wmr_control.plant import wmr_plant
 from wmr_control.reference import reference_generator
 from wmr_control.scenarios import SCENARIOS
@@ -182,6 +183,9 @@ def closed_loop(
         ]
         raise ValueError(f"params: unknown key(s) {', '.join(hints)} for this closed loop")
     sys.params.update(params)
+    # Every block now refuses, while simulating, a key that no block of this
+    # loop has (the other built-in controller's keys pass: shared dicts).
+    bind_known_keys(list(sys.syslist), extra=tuple(other))
     return sys
 
 

@@ -539,7 +539,7 @@ class LoopDefinition:
 def _path_exprs(path) -> tuple:
     if isinstance(path, str):
         return PATHS[path]()
-    return tuple(sm.sympify(p) for p in path)
+    return tuple(path)  # SymPy expressions already (checked by _is_symbolic_path)
 
 
 def _is_symbolic_path(path) -> bool:
@@ -941,7 +941,7 @@ def fused_loop(
             "of t (paths given as callables need the block loop: closed_loop(..., fused=False))"
         )
     reference = reference_generator(path, horizon=horizon)  # checks the path's speed
-    key_path = path if isinstance(path, str) else tuple(sm.sympify(p) for p in path)
+    key_path = path if isinstance(path, str) else tuple(path)
     key = (key_path, controller, plant_variant, controller_variant, tracking, sdot, switching)
     definition = _definition(*key)
     values = definition.defaults()

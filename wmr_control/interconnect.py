@@ -23,10 +23,16 @@ has none either. The result is identical to python-control's (tested).
 
 from __future__ import annotations
 
+import sys as _sys
+
 import control as ct
 import numpy as np
 
 __all__ = ["SortedInterconnectedSystem", "sorted_interconnect", "has_feedthrough"]
+
+#: python-control's own ``interconnect`` (kept even if a test suite replaces
+#: ``control.interconnect`` by :func:`sorted_interconnect`).
+_STOCK_INTERCONNECT = _sys.modules["control.nlsys"].interconnect  # ct.nlsys is the factory
 
 
 def has_feedthrough(sys: ct.NonlinearIOSystem) -> bool:
@@ -152,7 +158,7 @@ def sorted_interconnect(syslist, *args, **kwargs) -> SortedInterconnectedSystem:
 
     Takes exactly the arguments of :func:`control.interconnect`.
     """
-    sys = ct.interconnect(syslist, *args, **kwargs)
+    sys = _STOCK_INTERCONNECT(syslist, *args, **kwargs)
     if not isinstance(sys, ct.InterconnectedSystem) or isinstance(sys, ct.LinearICSystem):
         return sys  # linear systems keep python-control's own class and evaluation
     sys.__class__ = SortedInterconnectedSystem

@@ -281,13 +281,13 @@ def simulate(
     if dt > t_final:
         raise ValueError(f"dt = {dt!r} is invalid: must be <= t_final = {t_final!r}")
     n_out = t_final / dt
-    if abs(n_out - round(n_out)) > 1e-9 * max(1.0, n_out):
+    if abs(n_out - round(n_out)) > 1e-6 * max(1.0, n_out):  # float32 inputs pass
         raise ValueError(
             f"dt = {dt!r} is invalid: t_final = {t_final!r} must be a whole number of output steps"
         )
     if method == "rk4":
         ratio = dt / fixed_step
-        if fixed_step > dt or abs(ratio - round(ratio)) > 1e-9 * ratio:
+        if fixed_step > dt * (1 + 1e-9) or abs(ratio - round(ratio)) > 1e-6 * ratio:
             raise ValueError(
                 f"fixed_step = {fixed_step!r} is invalid: the output step dt = {dt!r} must be a "
                 "whole multiple of it (outputs are at their stated times)"
