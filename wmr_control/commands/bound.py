@@ -168,14 +168,16 @@ def _report(scenario: str, objective: str, res, ours: dict) -> str:
     return "\n".join(lines)
 
 
-def _table(args, constraints) -> tuple[str, list]:
+def _table(args, constraints, done: dict | None = None) -> tuple[str, list]:
     from wmr_control.scenarios import PAPER_TABLE3
 
     rows = []
     for scenario in ("sim1", "sim2"):
         ours, _ = _ours(scenario, args.horizon)
         for objective in ERRORS:
-            res = _limit(args, scenario, objective, constraints)
+            res = (done or {}).get((scenario, objective))  # already computed
+            if res is None:
+                res = _limit(args, scenario, objective, constraints)
             row = {
                 "scenario": scenario,
                 "objective": objective,
@@ -191,11 +193,12 @@ def _table(args, constraints) -> tuple[str, list]:
                 }
             rows.append(row)
     head = f"{'run':<6}{'quantity':<11}{'bound':>10}{'n':>5}" + "".join(
-        f"{c + ' paper':>13} {'ours':>9} {'paper/b':>9} {'ours/b':>9}" for c in CONTROLLERS
+        f"{c + ' paper':>13} {'paper/b':>9} {'ours':>9} {'[0,T]/b':>9}" for c in CONTROLLERS
     )
     lines = [
         f"Table 3 error integrals and their physical limit (|tau| <= {args.tau_max:g} N m, "
-        f"bound over [0, {args.horizon:g}] s; ours over 20 s; x/b = ratio to the bound)",
+        f"bound over [0, {args.horizon:g}] s = T; ours over 20 s; paper/b: the paper's value "
+        "over the bound; [0,T]/b: ours over [0, T] over the bound)",
         head,
         "-" * len(head),
     ]
@@ -205,8 +208,8 @@ def _table(args, constraints) -> tuple[str, list]:
             r = row[c]
             mark = "" if r["paper"] >= row["bound"] else "*"
             cells += (
-                f"{r['paper']:>12.4g}{mark or ' '} {r['ours']:>9.4g}"
-                f" {r['paper'] / row['bound']:>9.3g} {r['ours'] / row['bound']:>9.3g}"
+                f"{r['paper']:>12.4g}{mark or ' '} {r['paper'] / row['bound']:>9.3g}"
+                f" {r['ours']:>9.4g} {r['ours_horizon'] / row['bound']:>9.3g}"
             )
         conv = "" if row["converged"] else " (not converged)"
         lines.append(
@@ -249,7 +252,7 @@ def run(args: argparse.Namespace) -> int:
             "details": res.summary(),
         }
         if args.table:
-            text, rows = _table(args, constraints)
+            text, rows = _table(args, constraints, {(args.scenario, args.objective): res})
             print()
             print(text)
             data["table"] = rows
