@@ -153,3 +153,21 @@ def test_choice_parameter_switches_program():
     assert smooth != linear
     for key in linear:
         assert linear[key] == pytest.approx(reference[key], rel=1e-3)
+
+
+def test_compiled_evaluation_equals_python(rng):
+    """numba's machine code of the same generated program (compiled=True)."""
+    python = fused_loop("sim1", controller="asmc", compiled=False)
+    machine = fused_loop("sim1", controller="asmc", compiled=True)
+    x0 = initial_state(python, SCENARIOS["sim1"].plant_state)
+    params, empty = dict(python.params), np.zeros(0)
+    for _ in range(50):
+        x = x0 + rng.normal(scale=0.3, size=x0.size)
+        t = rng.uniform(0.0, 20.0)
+        a, b = python.updfcn(t, x, empty, params), machine.updfcn(t, x, empty, params)
+        assert np.allclose(a, b, rtol=1e-12, atol=1e-14)
+        ya, yb = python.outfcn(t, x, empty, params), machine.outfcn(t, x, empty, params)
+        assert np.allclose(ya, yb, rtol=1e-12, atol=1e-14)
+    bad = {**params, "kin_min_denominator": 10.0}
+    with pytest.raises(SimulationError, match=r"\(60\)"):
+        machine.updfcn(0.0, x0, empty, bad)

@@ -180,7 +180,7 @@ def test_unknown_parameter_key_at_simulation_time(loop, key):
 
 def test_unprefixed_parameter_is_refused(loop):
     sys, x0 = loop
-    with pytest.raises(ValueError, match="'phi' needs its block prefix"):
+    with pytest.raises(ValueError, match="'phi'.*(needs its block prefix|no block of this loop)"):
         simulate(sys, x0, 0.05, params={"phi": 0.1})
 
 

@@ -21,6 +21,7 @@ from symbolic.program import FIRST_STAGE_CODE, Program, Stage, python_function
 from symbolic.safe_expr import safe_matrix, safe_symbols, symbol_map
 from symbolic.staging import ModelStage, placeholders
 from symbolic.wmr_model import WMRVariant, torque_allocation, velocity_dynamics, wmr_model
+from wmr_control.cache import cache_dir
 from wmr_control.errors import SimulationError
 from wmr_control.parameters import LastCall, Param, ParamSet, by_params
 from wmr_control.plant import PHYSICAL
@@ -131,7 +132,7 @@ class _StagedLaw:
             (model.stage, Stage("composite law (8), (9)-(21)", targets, tuple(exprs))),
             targets,
         )
-        self._fn = python_function(program)
+        self._fn = python_function(program, cache_dir())
         self._size = len(exprs)
         self.sizes = (n, m)
         self.symbols = {**law["symbols"], "model": model_syms}

@@ -31,11 +31,7 @@ How it is made (see also ``docs/performance.md``):
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import os
-import sys
-import tempfile
 from collections.abc import Mapping
 from functools import cache
 from pathlib import Path
@@ -48,7 +44,16 @@ from symbolic.actuator import saturation
 from symbolic.asmc_law import SWITCHING_MODES, asmc_law
 from symbolic.composite_law import SDOT_MODES, TRACKING_MODES, composite_law
 from symbolic.kinematic_smc import kinematic_law
-from symbolic.program import FIRST_STAGE_CODE, Guard, Program, Stage, program_source, source_digest
+from symbolic.program import (
+    FIRST_STAGE_CODE,
+    Guard,
+    Program,
+    Stage,
+    import_source,
+    program_source,
+    source_digest,
+    write_atomically,
+)
 from symbolic.reference import REFERENCE_SIGNALS, reference_expressions
 from symbolic.staging import ModelStage, placeholders, replace_symbols
 from symbolic.wmr_model import (
@@ -60,6 +65,7 @@ from symbolic.wmr_model import (
 )
 from wmr_control.actuator import ACTUATOR_PARAMS
 from wmr_control.asmc import ASMC_PARAMS
+from wmr_control.cache import cache_dir
 from wmr_control.composite import composite_parameters
 from wmr_control.errors import SimulationError
 from wmr_control.kinematic import KINEMATIC_OUTPUTS, KINEMATIC_PARAMS
@@ -83,19 +89,6 @@ CHOICE_KEYS = ("kin_saturation", "kin_derivative", "plant_friction_mode")
 MIN_SPEED = 1e-6
 #: Relative floor of |det(a h)| against the product of its row norms.
 SINGULAR_RATIO = 1e-12
-
-
-def cache_dir() -> Path:
-    """Where generated modules (and numba's compiled code) are kept.
-
-    ``$WMR_CONTROL_CACHE`` if set, else ``$XDG_CACHE_HOME/wmr-control`` or
-    ``~/.cache/wmr-control``.
-    """
-    root = os.environ.get("WMR_CONTROL_CACHE")
-    if root:
-        return Path(root)
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "wmr-control"
 
 
 # --------------------------------------------------------------------------
@@ -589,26 +582,8 @@ def _definition_meta(definition: LoopDefinition) -> dict:
     f, h, x = velocity_dynamics(wmr_model(definition.controller_variant))
     nominal = sorted(s.name for s in (f.free_symbols | h.free_symbols) - set(x))
     meta = {"nominal": nominal, "plant": list(wmr_model(definition.plant_variant).parameters)}
-    _atomic_text(path, json.dumps(meta))
+    write_atomically(path, json.dumps(meta))
     return meta
-
-
-def _atomic_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
-
-
-def _import_file(path: Path, name: str):
-    if name in sys.modules:
-        return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    sys.modules[name] = module
-    return module
 
 
 def module_stem(definition: LoopDefinition, choices: tuple, flavour: str) -> str:
@@ -616,12 +591,12 @@ def module_stem(definition: LoopDefinition, choices: tuple, flavour: str) -> str
     return f"wmr_fused_{flavour}_{_key_digest(definition, (choices, flavour))}"
 
 
-def compiled_on_disk(definition: LoopDefinition, choices: tuple) -> bool:
-    """Whether numba's machine code of the loop's ``rhs`` and ``out`` is in
-    the disk cache (so using it costs no compilation)."""
+def compiled_on_disk(definition: LoopDefinition, choices: tuple, function: str = "rhs") -> bool:
+    """Whether numba's machine code of the loop's ``function`` (``"rhs"`` or
+    ``"out"``) is in the disk cache, so using it costs no compilation."""
     folder = cache_dir() / "__pycache__"
     stem = module_stem(definition, choices, "numba")
-    return all(any(folder.glob(f"{stem}.{fn}-*.nbi")) for fn in ("rhs", "out"))
+    return any(folder.glob(f"{stem}.{function}-*.nbi"))
 
 
 def generated_module(
@@ -653,8 +628,8 @@ def generated_module(
         source = rhs_src + "\n\n" + out_src + meta
         if build is not None:
             source += build(source)
-        _atomic_text(path, source)
-    return _import_file(path, stem)
+        write_atomically(path, source)
+    return import_source(path.read_text(), stem, path.parent)
 
 
 @cache
@@ -709,7 +684,7 @@ class _Evaluator:
         """``(function, module, compiled?)`` for one choice of options."""
         use = self.compiled
         if use == "auto":
-            use = compiled_on_disk(self.definition, choices)
+            use = compiled_on_disk(self.definition, choices, self.kind)
         if use:
             from wmr_control.batch import compiled_batch_module
 
