@@ -197,6 +197,7 @@ def test_bad_input_is_refused_by_name(kwargs, words):
         ({"rtol": 0.0}, "rtol"),
         ({"guesses": ("clever",)}, "guesses"),
         ({"random_starts": 0}, "random_starts"),
+        ({"refine_max_iter": 0}, "refine_max_iter"),
     ],
 )
 def test_bad_solver_options_are_refused_by_name(kwargs, word):

@@ -921,6 +921,8 @@ def physical_limit(
     grading: float = 2.0,
     substeps: int = 4,
     seed: int = 0,
+    max_iter: int = 3000,
+    refine_max_iter: int = 20000,
     verbose: bool = False,
 ) -> BoundResult:
     """The smallest value of a Table 3 integral over [0, T] that any controller can reach.
@@ -962,6 +964,11 @@ def physical_limit(
         ``"random"`` is among ``guesses`` (>= 1).
     grading, substeps, seed, verbose
         See :func:`solve_ocp`.
+    max_iter : int
+        IPOPT's iteration limit for each initial guess on the first grid.
+    refine_max_iter : int
+        The limit on the finer grids (warm-started, so each iteration is
+        useful; the singular arcs of the ∫q2² problems need thousands).
 
     Returns
     -------
@@ -985,6 +992,9 @@ def physical_limit(
         raise ValueError(f"max_n = {max_n!r} is invalid: must be an integer >= n = {n}")
     if not (_is_number(rtol) and 0 < rtol < 1):
         raise ValueError(f"rtol = {rtol!r} is invalid: must be in (0, 1)")
+    for key, value in (("max_iter", max_iter), ("refine_max_iter", refine_max_iter)):
+        if not (isinstance(value, (int, np.integer)) and value >= 1):
+            raise ValueError(f"{key} = {value!r} is invalid: must be an integer >= 1")
     guesses = tuple(guesses)
     bad = [g for g in guesses if g not in GUESSES]
     if bad or not guesses:
@@ -1016,7 +1026,16 @@ def physical_limit(
         runs += [("random", seed + k) for k in range(random_starts)]
     sols = []
     for g, s in runs:
-        sol = solve_ocp(problem, n, g, grading=grading, substeps=substeps, seed=s, verbose=verbose)
+        sol = solve_ocp(
+            problem,
+            n,
+            g,
+            grading=grading,
+            substeps=substeps,
+            seed=s,
+            max_iter=max_iter,
+            verbose=verbose,
+        )
         if g == "random":
             sol.guess = f"random (seed {s})"
         elif g == "bang":
@@ -1035,6 +1054,7 @@ def physical_limit(
             _refined_guess(best, times),
             grading=grading,
             substeps=substeps,
+            max_iter=refine_max_iter,
             verbose=verbose,
         )
         sol.guess = f"refined from n={best.n}"
@@ -1047,6 +1067,7 @@ def physical_limit(
                 (sol.states, sol.torques),
                 grading=grading,
                 substeps=substeps,
+                max_iter=refine_max_iter,
                 verbose=verbose,
             )
             sol.guess = f"refined from n={best.n}, restarted"
