@@ -266,6 +266,24 @@ def _rk4_segment(t0, t1, y, p, step, mask, limit, calls, max_calls, work):
 
 
 @_nb.njit(cache=True)
+def rk4_on_grid(y, p, t_out, step, mask, limit, max_calls, states, calls):
+    # Fixed-step RK4 from t_out[0] through every time of t_out (one segment),
+    # the states at exactly those times written to the columns of states.
+    work = _np.empty((5, y.size))
+    for i in range(y.size):
+        states[i, 0] = y[i]
+    for k in range(1, t_out.size):
+        st, tf = _rk4_segment(
+            t_out[k - 1], t_out[k], y, p, step, mask, limit, calls, max_calls, work
+        )
+        if st != 0:
+            return st, tf
+        for i in range(y.size):
+            states[i, k] = y[i]
+    return 0, t_out[t_out.size - 1]
+
+
+@_nb.njit(cache=True)
 def _one_run(y, p, breaks, nbreaks, method, rtol, atol, step, mask, limit, max_calls, work):
     calls = _np.zeros(1, dtype=_np.int64)
     for k in range(nbreaks - 1):
@@ -339,16 +357,22 @@ class BatchResult:
         return [dict(zip(METRIC_NAMES, map(float, row))) for row in self.metrics]
 
 
+def describe_status(status: int, module, labels) -> tuple[str, str | None]:
+    """``(message, signal)`` of a non-zero status of the compiled code."""
+    if status in STATUS_TEXT:
+        return STATUS_TEXT[status], None
+    if status > 0:
+        return tuple(module.GUARDS[status - 1])
+    i = -1 - status
+    return "non-finite right-hand side", labels[i]
+
+
 def _message(status: int, t: float, module, labels) -> str:
     if status == 0:
         return "ok"
-    if status in STATUS_TEXT:
-        return f"{STATUS_TEXT[status]} (t = {t:.6g} s)"
-    if status > 0:
-        message, signal = module.GUARDS[status - 1]
-        return f"{message} (t = {t:.6g} s, signal {signal!r})"
-    i = -1 - status
-    return f"non-finite right-hand side (t = {t:.6g} s, signal {labels[i]!r})"
+    message, signal = describe_status(status, module, labels)
+    where = f"t = {t:.6g} s" + (f", signal {signal!r}" if signal else "")
+    return f"{message} ({where})"
 
 
 def compiled_batch_module(loop: FusedLoop, choices: tuple):

@@ -70,6 +70,7 @@ def closed_loop(
     horizon: float = 60.0,
     name: str = "wmr_closed_loop",
     fused: bool | None = False,
+    compiled: bool | str = "auto",
 ) -> ct.NonlinearIOSystem:
     """Build the closed loop of Fig. 5.
 
@@ -101,6 +102,9 @@ def closed_loop(
         states, outputs and ``params``, many times faster, picklable).
         ``None``: fused whenever possible (controller ``"oasmc"``/``"asmc"``
         and a symbolic path), else the blocks.
+    compiled : {"auto", True, False}
+        For a fused loop: evaluate with numba's machine code (see
+        :func:`wmr_control.fused.fused_loop`).
 
     Returns
     -------
@@ -127,6 +131,7 @@ def closed_loop(
             switching=switching,
             horizon=horizon,
             name=name,
+            compiled=compiled,
         )
     by_prefix = {}
     for key, value in params.items():

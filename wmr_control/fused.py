@@ -188,16 +188,40 @@ class LoopDefinition:
 
     def nominal_h(self):
         """``(keys, function)``: the nominal ``h`` of eqs (64)-(67) as a function
-        of the ``nominal_*`` values, or ``(keys, None)`` when ``h`` depends on
-        the state (checked while simulating)."""
-        if not hasattr(self, "_nominal_h"):
-            from symbolic.codegen import generate
-
+        of the ``nominal_*`` values (``function(*values)`` gives its entries
+        row by row), or ``(keys, None)`` when ``h`` depends on the state
+        (checked while simulating). Generated once and kept on disk."""
+        if hasattr(self, "_nominal_h"):
+            return self._nominal_h
+        keys = [f"nominal_{n}" for n in self.meta["nominal"]]
+        stem = f"wmr_nominal_h_{_key_digest(self)}"
+        path = cache_dir() / f"{stem}.py"
+        if path.exists():
+            module = import_source(path.read_text(), stem, cache_dir())
+        else:
             f, h, xv = velocity_dynamics(wmr_model(self.controller_variant))
             syms = sorted((f.free_symbols | h.free_symbols) - set(xv), key=lambda s: s.name)
-            keys = [f"nominal_{s.name}" for s in syms]
-            fn = None if h.free_symbols & set(xv) else generate("nominal_h", list(h), syms)
-            self._nominal_h = (keys, fn)
+            targets = tuple(sm.Symbol(f"h_{i}", real=True) for i in range(len(h)))
+            depends = bool(h.free_symbols & set(xv))
+            program = Program(
+                "nominal_h",
+                self.t,
+                tuple(xv) if depends else (),
+                tuple(syms),
+                (Stage("nominal h", targets, tuple(h)),),
+                targets,
+            )
+            source = program_source(program) + f"\nDEPENDS_ON_STATE = {depends!r}\n"
+            module = import_source(source, stem, cache_dir())
+        fn = None
+        if not module.DEPENDS_ON_STATE:
+
+            def fn(*values, _f=module.nominal_h):
+                out = [0.0] * 4
+                _f(0.0, (), values, out)
+                return out
+
+        self._nominal_h = (keys, fn)
         return self._nominal_h
 
     def defaults(self) -> dict:
@@ -793,7 +817,7 @@ def validate_params(definition: LoopDefinition, params: Mapping) -> dict:
         )
         names, h_of = definition.nominal_h()
         if h_of is not None:
-            h = np.reshape(h_of.scalar(*(checked[k] for k in names)), (2, 2))
+            h = np.reshape(h_of(*(checked[k] for k in names)), (2, 2))
             check_ah(checked["oasmc_a"], h, "oasmc", names)
     return checked
 

@@ -7,6 +7,7 @@ optionally writes the figures and a JSON file with the settings used.
 
 from __future__ import annotations
 
+import os
 import platform
 from collections.abc import Mapping
 from pathlib import Path
@@ -106,6 +107,10 @@ def reproduce(
 
     from wmr_control.atomic import ResultFolder, atomic_write_json
 
+    # Machine code for the four loops: compiled once per machine (about half
+    # a minute), loaded from the disk cache in every later run.
+    options.setdefault("compiled", True)
+
     folder = ResultFolder(out_dir) if out_dir is not None else nullcontext()
     with folder as out:  # locks the folder before any simulation
         results: dict = {}
@@ -124,10 +129,8 @@ def reproduce(
         _fault_point("simulated")
         figures = []
         if out is not None:
-            from wmr_control.plots import scenario_figures
-
-            for scenario, by_ctrl in results.items():
-                for path in scenario_figures(by_ctrl, scenario, out.stage):
+            for paths in _render_figures(results, out.stage):
+                for path in paths:
                     name = out.adopt(path)
                     figures.append(str(Path(out_dir) / name))
                     _fault_point(f"figure {name}")
@@ -212,6 +215,40 @@ def save_signals(results, path) -> Path:
             os.unlink(tmp)
         raise
     return target
+
+
+def _render_figures(results: Mapping, folder) -> list[list]:
+    """Each scenario's figures (paths in ``folder``), in scenario order.
+
+    Drawing is most of ``reproduce``'s time: with more than one core, every
+    scenario after the first is drawn in a worker process meanwhile (the
+    figures are the same; if a worker cannot be had, they are drawn here).
+    """
+    from wmr_control.plots import scenario_figures
+
+    items = list(results.items())
+    pending = []
+    pool = None
+    if len(items) > 1 and (os.cpu_count() or 1) > 1:
+        try:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            context = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+            pool = ProcessPoolExecutor(max_workers=len(items) - 1, mp_context=context)
+            pending = [pool.submit(scenario_figures, by, sc, folder) for sc, by in items[1:]]
+        except (OSError, ValueError, ImportError):
+            pool, pending = None, []
+    try:
+        out = [scenario_figures(items[0][1], items[0][0], folder)] if items else []
+        if pool is not None:
+            out += [future.result() for future in pending]
+        else:
+            out += [scenario_figures(by, sc, folder) for sc, by in items[1:]]
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+    return out
 
 
 def _jsonable(value):

@@ -194,6 +194,36 @@ def _system_functions(system, params: Mapping):
     return rhs, out, merged
 
 
+def _compiled_rk4(system, merged: Mapping):
+    """For a fused loop whose right-hand side runs as machine code: fixed-step
+    RK4 inside it (no Python call per step), else ``None``."""
+    updfcn = system.updfcn
+    if not hasattr(updfcn, "prepare"):
+        return None
+    fn, vector, module, compiled = updfcn.prepare(merged)
+    if not compiled:
+        return None
+    mask = _monitored(system.state_labels)
+
+    def run(t_seg, x_seg, step, limit, budget, calls):
+        y = np.array(x_seg, dtype=float)
+        states = np.empty((y.size, len(t_seg)))
+        used = np.zeros(1, dtype=np.int64)
+        used[0] = calls[0]
+        status, t_stop = module.rk4_on_grid(
+            y, vector, np.asarray(t_seg, dtype=float), step, mask, limit, budget, states, used
+        )
+        calls[0] = int(used[0])
+        if status != 0:
+            from wmr_control.batch import describe_status
+
+            message, signal = describe_status(int(status), module, system.state_labels)
+            raise SimulationError(message, time=float(t_stop), signal=signal)
+        return states
+
+    return run
+
+
 def simulate(
     system: ct.NonlinearIOSystem,
     x0,
@@ -320,10 +350,13 @@ def simulate(
     times, states = [], []
     start = _time.perf_counter()
     x_seg = x0
+    machine = _compiled_rk4(system, merged) if method == "rk4" else None
     for k, (ta, tb) in enumerate(zip(breaks[:-1], breaks[1:])):
         inner = grid[(grid > ta + 1e-12) & (grid < tb - 1e-12)]
         t_seg = np.concatenate([[ta], inner, [tb]])
-        if method == "rk4":
+        if machine is not None:
+            seg_states = machine(t_seg, x_seg, fixed_step, divergence_limit, max_rhs_calls, calls)
+        elif method == "rk4":
             seg_states, t_stop, x_bad = _rk4(counted, ta, tb, x_seg, fixed_step, t_seg, None)
             if x_bad is not None:
                 _check_state(system, [t_stop], x_bad[:, None], divergence_limit)
@@ -401,6 +434,7 @@ def run_scenario(
     fixed_step: float = 1e-3,
     max_rhs_calls: int | None = None,
     fused: bool | None = None,
+    compiled: bool | str = "auto",
 ) -> SimulationResult:
     """Run one of the paper's experiments (Section 3.3).
 
@@ -427,6 +461,10 @@ def run_scenario(
         Run the fused loop (one generated function; the default whenever the
         controller is ``"oasmc"``/``"asmc"`` and the path symbolic) or the
         block loop (``False``).
+    compiled : {"auto", True, False}
+        Evaluate the fused loop with numba's machine code: ``"auto"`` when
+        it is already in the disk cache, ``True`` compiling it if needed
+        (seconds, once per machine), ``False`` never. Same results.
 
     Returns
     -------
@@ -456,6 +494,7 @@ def run_scenario(
         switching=switching,
         horizon=max(float(t_final), 1.0),
         fused=fused,
+        compiled=compiled,
     )
     x0 = initial_state(system, sc.plant_state, params, s0=s0, gain0=gain0)
     label = controller if isinstance(controller, str) else controller.name
@@ -468,6 +507,7 @@ def run_scenario(
         "sdot": sdot,
         "switching": switching,
         "plant_state": list(sc.plant_state),
+        "compiled": compiled,
     }
     return simulate(
         system,
