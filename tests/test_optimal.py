@@ -268,3 +268,17 @@ def test_switching_rows_use_the_converged_steps():
     assert rows["ASMC sgn"].options["fixed_step"] == SGN_STEP
     for step in (SONTAG_STEP, SGN_STEP):
         assert abs(0.01 / step - round(0.01 / step)) < 1e-9  # divides the output step
+
+
+def test_a_variant_robot_matches_its_plant_block_and_re_simulates():
+    variant = WMRVariant(payload=True, caster=True, unequal_wheel_radii=True)
+    problem = OCPProblem.make("sim1", "int_q3_sq", horizon=0.4, variant=variant)
+    rhs, _ = _model_functions(variant, "sim1")
+    plant = wmr_plant(variant=variant)
+    x, u = np.array([0.1, 0.2, 0.3, 0.5, 0.7]), np.array([3.0, -2.0])
+    ours = np.asarray(rhs(*x, *u, 0.5, *[v for _, v in problem.physical])).ravel()[:5]
+    np.testing.assert_allclose(ours, plant.dynamics(0.5, x, u, plant.params), rtol=1e-12)
+    sol = solve_ocp(problem, 10, "reference")
+    assert sol.success
+    res = resimulate(problem, sol.times, sol.torques)
+    assert res.metrics["int_q3_sq"] == pytest.approx(sol.value, rel=5e-3)
