@@ -81,3 +81,19 @@ def test_block_loop_refused(x0):
 def test_unknown_override_refused(loop, x0):
     with pytest.raises(ValueError, match="plnt_M"):
         run_batch(loop, x0, [{"plnt_M": 1.0}])
+
+
+def test_grid_of_scenarios_controllers_params_and_states():
+    from wmr_control.batch import run_grid
+
+    states = [SCENARIOS["sim1"].plant_state, (-0.2, 0.0, 0.3, 0.5, 0.0)]
+    table = run_grid(["sim1"], ["oasmc", "asmc"], [{}, {"plant_M": 7.5}], states, t_final=1.0)
+    assert len(table) == 2 * 2 * 2 and (table["status"] == "ok").all()
+    assert set(table["controller"]) == {"oasmc", "asmc"}
+    # each combination is a different run
+    assert table["int_tauR_sq"].nunique() == 8
+    loop = closed_loop("sim1", controller="asmc", fused=True)
+    x0 = initial_state(loop, states[1], {"plant_M": 7.5})
+    single = simulate(loop, x0, 1.0, params={"plant_M": 7.5}, method="RK45")
+    row = table[(table["controller"] == "asmc") & (table["params"] == 1) & (table["state"] == 1)]
+    assert row["int_q1_sq"].item() == pytest.approx(single.metrics["int_q1_sq"], rel=1e-4)

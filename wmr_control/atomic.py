@@ -105,6 +105,26 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     return path
 
 
+#: Table formats of :func:`write_table`, by file suffix.
+TABLE_SUFFIXES = (".parquet", ".pq", ".csv")
+
+
+def write_table(frame, path: str | Path) -> Path:
+    """Write a ``pandas.DataFrame`` atomically as Parquet or CSV (by the suffix
+    of ``path``: ``.parquet``/``.pq`` or ``.csv``)."""
+    import io
+
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in TABLE_SUFFIXES:
+        raise ValueError(f"{path}: unknown table format {suffix!r}; use .parquet or .csv")
+    if suffix == ".csv":
+        return atomic_write_text(path, frame.to_csv(index=False))
+    buffer = io.BytesIO()
+    frame.to_parquet(buffer, index=False)
+    return atomic_write_bytes(path, buffer.getvalue())
+
+
 def atomic_write_text(path: str | Path, text: str, encoding: str = "utf-8") -> Path:
     """Write ``text`` to ``path`` atomically."""
     return atomic_write_bytes(path, text.encode(encoding))

@@ -53,7 +53,7 @@ from wmr_control.simulate import (
     _monitored,
 )
 
-__all__ = ["BatchResult", "run_batch", "STATUS_TEXT"]
+__all__ = ["BatchResult", "run_batch", "run_grid", "STATUS_TEXT", "describe_status"]
 
 #: Integrator status codes (the generated function's own codes are the
 #: guard numbers, and -1 - i for a non-finite rate of state i).
@@ -497,3 +497,79 @@ def run_batch(
     metrics = final[:, idx].copy()
     metrics[status != 0] = np.nan
     return BatchResult(metrics, final, status, t_stop, messages, calls, list(loop.state_labels))
+
+
+def run_grid(
+    scenarios: Sequence[str] = ("sim1", "sim2"),
+    controllers: Sequence[str] = ("oasmc", "asmc"),
+    params: Sequence[Mapping] = ({},),
+    plant_states: Sequence | None = None,
+    *,
+    t_final: float | None = None,
+    gain0: float | None = None,
+    **options,
+):
+    """Every combination of scenarios × controllers × parameter sets × initial
+    robot states, on the batch engine; one row per run.
+
+    Parameters
+    ----------
+    scenarios, controllers : sequences of names
+    params : sequence of dict
+        Parameter overrides, one set per entry (applied on top of each
+        scenario's own events).
+    plant_states : sequence of 5-sequences, optional
+        Initial ``(x, y, psi, v, psidot)`` of the robot; default each
+        scenario's.
+    t_final : float, optional
+        Default: each scenario's.
+    gain0 : float, optional
+        Initial adaptive gains (:func:`wmr_control.closed_loop.initial_state`).
+    **options
+        Passed to :func:`run_batch` (``method``, ``rtol`` …).
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``scenario, controller, params (index), state (index)``, the five
+        Table 3 integrals, ``status`` (``"ok"`` or what failed), ``t_stop``,
+        ``rhs_calls``.
+
+    Examples
+    --------
+    >>> table = run_grid(["sim1"], ["asmc"], [{}, {"plant_M": 7.0}], t_final=1.0)
+    >>> list(table["status"])
+    ['ok', 'ok']
+    """
+    import pandas as pd
+
+    from wmr_control.closed_loop import closed_loop, initial_state
+    from wmr_control.scenarios import get_scenario
+
+    rows = []
+    for name in scenarios:
+        sc = get_scenario(name)
+        states = [sc.plant_state] if plant_states is None else list(plant_states)
+        for controller in controllers:
+            loop = closed_loop(sc.path, controller=controller, params=sc.params, fused=True)
+            combos = [(i, j) for i in range(len(params)) for j in range(len(states))]
+            overrides = [dict(params[i]) for i, _ in combos]
+            x0s = [
+                initial_state(loop, states[j], overrides[k], gain0=gain0)
+                for k, (_, j) in enumerate(combos)
+            ]
+            res = run_batch(
+                loop,
+                np.array(x0s),
+                overrides,
+                t_final=sc.t_final if t_final is None else t_final,
+                **options,
+            )
+            for k, (i, j) in enumerate(combos):
+                row = {"scenario": sc.name, "controller": controller, "params": i, "state": j}
+                row.update(zip(METRIC_NAMES, map(float, res.metrics[k])))
+                row["status"] = "ok" if res.status[k] == 0 else res.messages[k]
+                row["t_stop"] = float(res.t_stop[k])
+                row["rhs_calls"] = int(res.rhs_calls[k])
+                rows.append(row)
+    return pd.DataFrame(rows)

@@ -114,7 +114,7 @@ class _StagedLaw:
     def __init__(self, f, h, x, lyapunov, tracking, sdot, name) -> None:
         n, m = h.shape
         model_syms = tuple(sorted((f.free_symbols | h.free_symbols) - set(x), key=lambda s: s.name))
-        F, H = placeholders(x, n, m)
+        F, H = placeholders(x, n, m, f, h)
         law = composite_law(F, H, x, lyapunov=lyapunov, tracking=tracking, sdot=sdot)
         model = ModelStage(f, h, x, F, H, prefix="M_")
         exprs = [model.unstage(e) for e in list(law["outputs"]) + list(law["rates"])]
@@ -123,7 +123,10 @@ class _StagedLaw:
         ah = sm.Matrix(m, n, law["symbols"]["a"]) * model.H
         exprs.append(sm.Mul(*(sm.sqrt(sum(ah[i, j] ** 2 for j in range(m))) for i in range(m))))
         targets = tuple(sm.Symbol(f"L_{i}", real=True) for i in range(len(exprs)))
-        self.args = tuple(law["args"]) + model_syms
+        # Placeholders that are plain symbols (entries constant in x) are
+        # signals of the model stage, not arguments.
+        staged = set(model.signals)
+        self.args = tuple(a for a in law["args"] if a not in staged) + model_syms
         program = Program(
             f"{name}_law",
             sm.Symbol("t", real=True),
@@ -135,7 +138,10 @@ class _StagedLaw:
         self._fn = python_function(program, cache_dir())
         self._size = len(exprs)
         self.sizes = (n, m)
-        self.symbols = {**law["symbols"], "model": model_syms}
+        self.symbols = {
+            **{k: tuple(s for s in v if s not in staged) for k, v in law["symbols"].items()},
+            "model": model_syms,
+        }
         self.h = h
 
     def scalar(self, *values) -> list:

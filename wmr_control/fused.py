@@ -374,7 +374,7 @@ class LoopDefinition:
         model_bind = {
             s: P.scalar(f"nominal_{s.name}") for s in (f.free_symbols | h.free_symbols) - set(xv)
         }
-        F, H = placeholders(xv, n, m)
+        F, H = placeholders(xv, n, m, f, h)
         model = ModelStage(
             f, h, xv, F, H, name="nominal model (64)-(67)", bind={**model_bind, **plant_x}
         )

@@ -13,7 +13,6 @@ already saved.
 
 from __future__ import annotations
 
-import io
 import json
 import math
 from collections.abc import Callable, Mapping
@@ -289,11 +288,9 @@ def monte_carlo(
 
 
 def _save_chunk(folder: Path, k: int, frame: pd.DataFrame) -> None:
-    from wmr_control.atomic import atomic_write_bytes
+    from wmr_control.atomic import write_table
 
-    buffer = io.BytesIO()
-    frame.to_parquet(buffer, index=False)
-    atomic_write_bytes(folder / f"chunk_{k:05d}.parquet", buffer.getvalue())
+    write_table(frame, folder / f"chunk_{k:05d}.parquet")
 
 
 def _load_checkpoint(folder: Path, settings: Mapping, n_chunks: int) -> dict:

@@ -175,46 +175,12 @@ def reproduce(
 
 
 def save_signals(results, path) -> Path:
-    """Every signal of every run to ``path`` (Parquet or CSV by suffix), atomically.
-
-    Uses :func:`wmr_control.response.save_signals` for python-control
-    responses; a :class:`~wmr_control.simulate.SimulationResult` (time and
-    signals by name) is tabulated here the same way: ``scenario, controller,
-    time`` then one column per signal.
-    """
+    """Every signal of every run of :func:`reproduce` to Parquet or CSV
+    (:func:`wmr_control.response.save_signals`: ``scenario, controller,
+    time``, then one column per signal)."""
     from wmr_control.response import save_signals as save_responses
 
-    runs = [(sc, c, r) for sc, by_c in results.items() for c, r in by_c.items()]
-    if all(isinstance(r, control.TimeResponseData) for _, _, r in runs):
-        return save_responses(results, path)
-    import os
-    import tempfile
-
-    import pandas as pd
-
-    frames = []
-    for scenario, controller, res in runs:
-        columns = {"time": np.asarray(res.time, dtype=float)}
-        columns.update({k: np.asarray(v, dtype=float) for k, v in res.signals.items()})
-        frame = pd.DataFrame(columns)
-        frame.insert(0, "controller", controller)
-        frame.insert(0, "scenario", scenario)
-        frames.append(frame)
-    table = pd.concat(frames, ignore_index=True, sort=False)
-    target = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
-    try:
-        if target.suffix.lower() == ".csv":
-            table.to_csv(tmp, index=False)
-        else:
-            table.to_parquet(tmp, index=False)
-        os.replace(tmp, target)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return target
+    return save_responses(results, path)
 
 
 def _render_figures(results: Mapping, folder) -> list[list]:

@@ -142,11 +142,15 @@ def sensitivity(
     *,
     scenarios: Sequence[str] = ("sim1", "sim2"),
     progress: Callable[[str], None] | None = None,
+    compiled: bool | str = True,
 ) -> list[dict]:
     """Run every variant; rows ``{variant, open_point, scenario, controller, metrics, change}``.
 
     ``change`` is the relative change of each Table 3 entry from the defaults'
-    (the first variant must be ``"defaults"``).
+    (the first variant must be ``"defaults"``). ``compiled`` as for
+    :func:`wmr_control.simulate.run_scenario`: by default every loop runs as
+    machine code (compiled once per machine and loop, then loaded from the
+    disk cache), which the fine fixed steps of the switching rows need.
     """
     rows: list[dict] = []
     base: dict = {}
@@ -154,7 +158,13 @@ def sensitivity(
         for scenario, controller in RUNS:
             if scenario not in scenarios or controller not in variant.controllers:
                 continue
-            res = run_scenario(scenario, controller, params=_params_for(variant), **variant.options)
+            res = run_scenario(
+                scenario,
+                controller,
+                params=_params_for(variant),
+                compiled=compiled,
+                **variant.options,
+            )
             metrics = res.metrics
             if variant.name == "defaults":
                 base[(scenario, controller)] = metrics
@@ -280,6 +290,7 @@ def step_convergence(
                 method="rk4",
                 fixed_step=step,
                 max_rhs_calls=_rhs_budget(t_final, step),
+                compiled=True,
                 **options,
             )
             metrics = res.metrics

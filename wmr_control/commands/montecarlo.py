@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
 
     import pandas as pd
 
-    from wmr_control.atomic import atomic_write_bytes, atomic_write_text
+    from wmr_control.atomic import atomic_write_bytes, atomic_write_text, write_table
     from wmr_control.metrics import METRIC_NAMES
     from wmr_control.montecarlo import figures, monte_carlo, summary
 
@@ -111,12 +111,7 @@ def run(args: argparse.Namespace) -> int:
     table = pd.concat(tables, ignore_index=True)
     stats = summary(table)
     name = f"montecarlo.{args.format}"
-    buffer = io.BytesIO()
-    if args.format == "parquet":
-        table.to_parquet(buffer, index=False)
-    else:
-        buffer.write(table.to_csv(index=False).encode())
-    atomic_write_bytes(out / name, buffer.getvalue())
+    write_table(table, out / name)
     atomic_write_text(out / "summary.csv", stats.to_csv(index=False))
     written = [name, "summary.csv"]
     for key, fig in figures(table).items():
