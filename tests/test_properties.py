@@ -102,8 +102,12 @@ def test_sontag_law_gives_a_nonpositive_vdot(m_inputs, data):
     n = data.draw(st.lists(real(-1e3, 1e3), min_size=m_inputs, max_size=m_inputs), label="n")
     r = data.draw(real(0.0, 1e3), label="r")
     rho = data.draw(st.lists(real(0.01, 100), min_size=m_inputs, max_size=m_inputs), label="R")
-    vdot = float(_sontag(m_inputs)(a, *n, r, *rho))
     q = float(sum(ni * ni / ri for ni, ri in zip(n, rho)))
+    if q == 0.0:
+        # Where L_h V = 0 no input acts on V: a CLF has L_f V < 0 there (the
+        # condition under which Sontag's formula is defined), so draw it so.
+        a = -abs(a)
+    vdot = float(_sontag(m_inputs)(a, *n, r, *rho))
     scale = abs(a) + math.sqrt(r * q) + 1.0
     assert vdot <= 1e-9 * scale
     if q > 1e-12:  # the stated value, eq (8)

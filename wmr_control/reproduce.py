@@ -183,6 +183,16 @@ def save_signals(results, path) -> Path:
     return save_responses(results, path)
 
 
+def _picklable(obj) -> bool:
+    import pickle
+
+    try:
+        pickle.dumps(obj)
+    except (pickle.PicklingError, AttributeError, TypeError):
+        return False
+    return True
+
+
 def _render_figures(results: Mapping, folder) -> list[list]:
     """Each scenario's figures (paths in ``folder``), in scenario order.
 
@@ -195,7 +205,7 @@ def _render_figures(results: Mapping, folder) -> list[list]:
     items = list(results.items())
     pending = []
     pool = None
-    if len(items) > 1 and (os.cpu_count() or 1) > 1:
+    if len(items) > 1 and (os.cpu_count() or 1) > 1 and _picklable(scenario_figures):
         try:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor
