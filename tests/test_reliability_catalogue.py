@@ -161,8 +161,8 @@ row(
 row(
     G1,
     "`simulate(closed_loop(...), params={'plnt_M': 7})` without binding by hand",
-    "ValueError naming `plnt_M` (needs `closed_loop` to call `bind_known_keys`)",
-    N,
+    "ValueError naming `plnt_M` and the nearest key (`closed_loop` binds the loop's keys)",
+    R,
     f"{TS}::test_unknown_key_at_simulation_time_is_refused_without_binding_by_hand",
 )
 
@@ -249,8 +249,8 @@ for k in ("t_final", "rtol", "atol", "fixed_step"):
 row(
     G2,
     "`dt = np.float32(0.01)`",
-    "accepted (refused when t_final/dt = 10.0000002 must be a whole number exactly)",
-    N,
+    "accepted (t_final/dt = 10.0000002 is a whole number within 1e-6)",
+    A,
     f"{TS}::test_numpy_scalars_are_accepted[dt]",
 )
 row(
