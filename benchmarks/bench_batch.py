@@ -3,14 +3,14 @@
 Run: ``python benchmarks/bench_batch.py [--quick]``. Simulation I, OASMC:
 
 - µs per right-hand side at changing states (1000 different states, cycled,
-  so no block's last-call cache can hit): the block loop
-  (``closed_loop(fused=False)``), the fused loop in Python
-  (``closed_loop(fused=True)``), and the compiled fused loop (measured inside
-  the batch engine: wall time of a 200-run batch over its RHS calls, so it
-  includes the integrator's own work);
-- one 20 s run: block loop and fused loop through ``simulate`` (LSODA, the
-  default), the fused loop through ``control.input_output_response`` (RK45),
-  and one compiled batch run;
+  so no block's last-call cache can hit), through the public ``updfcn``: the
+  block loop (``closed_loop(fused=False)``), the fused loop in Python
+  (``compiled=False``) and as machine code (``compiled=True``), and the
+  compiled fused loop inside the batch engine (wall time of a 200-run batch
+  over its RHS calls, so it includes the integrator's own work);
+- one 20 s run: the block loop and the fused loop (Python, machine code)
+  through ``simulate`` (LSODA, the default), the fused loop through
+  ``control.input_output_response`` (RK45), and one compiled batch run;
 - Monte Carlo runs per second for 100, 1 000 and 10 000 runs with ±25 %
   random mass properties (``monte_carlo``), compilation (or loading from the
   disk cache) reported separately.
@@ -47,7 +47,8 @@ def main() -> None:
     quick = "--quick" in sys.argv
     state = SCENARIOS["sim1"].plant_state
     t0 = time.perf_counter()
-    fused = closed_loop("sim1", controller="oasmc", fused=True)
+    fused = closed_loop("sim1", controller="oasmc", fused=True, compiled=False)
+    machine = closed_loop("sim1", controller="oasmc", fused=True, compiled=True)
     blocks = closed_loop("sim1", controller="oasmc", fused=False)
     x0 = initial_state(fused, state)
     print(f"build both loops: {time.perf_counter() - t0:.2f} s")
@@ -60,6 +61,7 @@ def main() -> None:
 
     block_us = per_rhs(blocks, x0, 1000)
     fused_us = per_rhs(fused, x0)
+    machine_us = per_rhs(machine, x0)
     res = run_batch(fused, x0, [{}] * 200, t_final=20.0)  # warm
     start = time.perf_counter()
     res = run_batch(fused, x0, [{}] * 200, t_final=20.0)
@@ -69,6 +71,10 @@ def main() -> None:
     print(f"  block loop          {block_us:8.1f}")
     print(f"  fused, Python       {fused_us:8.1f}   (x{block_us / fused_us:.1f} faster)")
     print(
+        f"  fused, machine code {machine_us:8.2f}   (x{block_us / machine_us:.0f} faster; "
+        "called from Python through updfcn)"
+    )
+    print(
         f"  fused, compiled     {compiled_us:8.2f}   (x{block_us / compiled_us:.0f} faster; "
         "per core, integrator included)"
     )
@@ -76,21 +82,29 @@ def main() -> None:
     print("\none 20 s run of Simulation I:")
     for label, system in (
         ("block loop, simulate (LSODA)", blocks),
-        ("fused, simulate (LSODA)", fused),
+        ("fused Python, simulate (LSODA)", fused),
+        ("fused machine code, simulate (LSODA)", machine),
     ):
         start = time.perf_counter()
         r = simulate(system, x0, 20.0)
-        print(f"  {label:<36}{time.perf_counter() - start:7.3f} s  ({r.rhs_calls} RHS calls)")
+        print(f"  {label:<44}{time.perf_counter() - start:7.3f} s  ({r.rhs_calls} RHS calls)")
     times = np.linspace(0, 20, 2001)
-    start = time.perf_counter()
-    ct.input_output_response(
-        fused, times, 0, x0, solve_ivp_method="RK45", solve_ivp_kwargs={"rtol": 1e-5, "atol": 1e-7}
-    )
-    print(f"  {'fused, ct.input_output_response RK45':<36}{time.perf_counter() - start:7.3f} s")
+    for label, system in (("fused Python", fused), ("fused machine code", machine)):
+        start = time.perf_counter()
+        ct.input_output_response(
+            system,
+            times,
+            0,
+            x0,
+            solve_ivp_method="RK45",
+            solve_ivp_kwargs={"rtol": 1e-5, "atol": 1e-7},
+        )
+        wall = time.perf_counter() - start
+        print(f"  {label + ', ct.input_output_response (RK45)':<44}{wall:7.3f} s")
     start = time.perf_counter()
     r = run_batch(fused, x0, [{}], t_final=20.0)
     print(
-        f"  {'compiled batch, 1 run (RK45)':<36}{time.perf_counter() - start:7.3f} s  "
+        f"  {'compiled batch, 1 run (RK45)':<44}{time.perf_counter() - start:7.3f} s  "
         f"({r.rhs_calls[0]} RHS calls)"
     )
 

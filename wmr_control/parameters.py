@@ -152,10 +152,11 @@ class Snapshot:
         ]
 
     def matches(self, params: Mapping | None) -> bool:
-        if params is not self.obj:
-            return False
-        if params is None:
-            return True
+        # Another dict with the same keys and the same value objects (the
+        # copy python-control makes on every public updfcn/outfcn call)
+        # matches too: what was derived from it is the same.
+        if params is None or self.obj is None:
+            return params is self.obj
         if len(params) != len(self.keys) or tuple(params) != self.keys:
             return False
         values = list(params.values())
