@@ -27,6 +27,7 @@ __all__ = [
     "abs_pow",
     "small_inverse",
     "left_inverse",
+    "hadamard_bound",
 ]
 
 
@@ -145,6 +146,13 @@ def small_inverse(mat: sm.Matrix) -> sm.Matrix:
     # is a property of the numbers, checked numerically where the inverse is
     # used (the a h guard, the condition number of R).
     return mat.adjugate() / mat.det()
+
+
+def hadamard_bound(mat: sm.Matrix) -> sm.Expr:
+    """The product of the norms of the rows of a square ``mat``: the largest
+    ``|det(mat)|`` can be (Hadamard's inequality), so ``|det| / bound`` is a
+    scale-free measure of how near to singular ``mat`` is."""
+    return sm.Mul(*(sm.sqrt(sum(mat[i, j] ** 2 for j in range(mat.cols))) for i in range(mat.rows)))
 
 
 def left_inverse(h: sm.Matrix) -> sm.Matrix:

@@ -44,6 +44,7 @@ from wmr_control.fused import (
     slot_values,
     validate_params,
 )
+from wmr_control.fused import describe_status as fused_status
 from wmr_control.metrics import METRIC_NAMES
 from wmr_control.simulate import (
     DIVERGENCE_LIMIT,
@@ -358,13 +359,14 @@ class BatchResult:
 
 
 def describe_status(status: int, module, labels) -> tuple[str, str | None]:
-    """``(message, signal)`` of a non-zero status of the compiled code."""
+    """``(message, signal)`` of a non-zero status of the compiled code: an
+    integrator's own (:data:`STATUS_TEXT`) or the generated function's."""
     if status in STATUS_TEXT:
         return STATUS_TEXT[status], None
-    if status > 0:
-        return tuple(module.GUARDS[status - 1])
-    i = -1 - status
-    return "non-finite right-hand side", labels[i]
+    message, signal = fused_status(status, module, labels)
+    if status < 0:
+        message = "non-finite right-hand side"
+    return message, signal
 
 
 def _message(status: int, t: float, module, labels) -> str:
@@ -375,10 +377,12 @@ def _message(status: int, t: float, module, labels) -> str:
     return f"{message} ({where})"
 
 
-def compiled_batch_module(loop: FusedLoop, choices: tuple):
-    """The numba flavour of ``loop``'s generated module, with the integrators
+def compiled_batch_module(loop, choices: tuple):
+    """The numba flavour of the generated module of ``loop`` (a fused loop or
+    its :class:`~wmr_control.fused.LoopDefinition`), with the integrators
     (compiled on first use, then loaded from numba's on-disk cache)."""
-    return generated_module(loop.definition, choices, flavour="numba", build=_build)
+    definition = getattr(loop, "definition", loop)
+    return generated_module(definition, choices, flavour="numba", build=_build)
 
 
 def run_batch(

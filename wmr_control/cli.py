@@ -32,6 +32,21 @@ SIGNAL_SUFFIXES = (".parquet", ".pq", ".csv")
 VARIANT_FLAGS = ("payload", "caster", "wheel_diametral_inertia", "unequal_wheel_radii")
 
 
+def file_backend() -> None:
+    """Draw into files (Agg) in a command's own process, without changing the
+    backend of a session that already uses pyplot (a notebook calling
+    :func:`main`): only the default of a process that has not chosen one."""
+    if "matplotlib.pyplot" in sys.modules:
+        return  # pyplot is in use here: its backend is the user's
+    if "matplotlib" in sys.modules:
+        import matplotlib
+
+        if "MPLBACKEND" not in os.environ:
+            matplotlib.rcParams["backend"] = "Agg"
+    else:
+        os.environ.setdefault("MPLBACKEND", "Agg")
+
+
 def _variant(names: str):
     from symbolic.wmr_model import WMRVariant
 
@@ -126,9 +141,9 @@ def _reproduce(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
 
-    import matplotlib
+    from wmr_control.cli import file_backend
 
-    matplotlib.use("Agg")
+    file_backend()
     from wmr_control.errors import SimulationError
     from wmr_control.progress import ProgressBar
     from wmr_control.reproduce import RUNS, reproduce, table3_text

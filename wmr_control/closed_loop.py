@@ -116,7 +116,9 @@ def closed_loop(
     if isinstance(path, str) and path in SCENARIOS:
         params = {**SCENARIOS[path].params, **params}
     if fused is None:
-        fused = isinstance(controller, str) and controller in CONTROLLERS and _symbolic(path)
+        from wmr_control.fused import is_symbolic_path
+
+        fused = isinstance(controller, str) and controller in CONTROLLERS and is_symbolic_path(path)
     if fused:
         from wmr_control.fused import fused_loop
 
@@ -192,18 +194,6 @@ def closed_loop(
     # loop has (the other built-in controller's keys pass: shared dicts).
     bind_known_keys(list(sys.syslist), extra=tuple(other))
     return sys
-
-
-def _symbolic(path) -> bool:
-    import sympy as sm
-
-    if isinstance(path, str):
-        return True
-    return (
-        isinstance(path, (tuple, list))
-        and len(path) == 2
-        and all(isinstance(p, sm.Expr) for p in path)
-    )
 
 
 def initial_state(

@@ -17,6 +17,7 @@ import numpy as np
 import sympy as sm
 
 from symbolic.composite_law import SDOT_MODES, TRACKING_MODES, composite_law
+from symbolic.functions import hadamard_bound
 from symbolic.program import FIRST_STAGE_CODE, Program, Stage, python_function
 from symbolic.safe_expr import safe_matrix, safe_symbols, symbol_map
 from symbolic.staging import ModelStage, placeholders
@@ -120,8 +121,7 @@ class _StagedLaw:
         exprs = [model.unstage(e) for e in list(law["outputs"]) + list(law["rates"])]
         # Last: the product of the rows' norms of a h, the scale of det(a h)
         # (Hadamard's bound), for a scale-free singularity test.
-        ah = sm.Matrix(m, n, law["symbols"]["a"]) * model.H
-        exprs.append(sm.Mul(*(sm.sqrt(sum(ah[i, j] ** 2 for j in range(m))) for i in range(m))))
+        exprs.append(hadamard_bound(sm.Matrix(m, n, law["symbols"]["a"]) * model.H))
         targets = tuple(sm.Symbol(f"L_{i}", real=True) for i in range(len(exprs)))
         # Placeholders that are plain symbols (entries constant in x) are
         # signals of the model stage, not arguments.

@@ -43,6 +43,7 @@ import sympy as sm
 from symbolic.actuator import saturation
 from symbolic.asmc_law import SWITCHING_MODES, asmc_law
 from symbolic.composite_law import SDOT_MODES, TRACKING_MODES, composite_law
+from symbolic.functions import hadamard_bound
 from symbolic.kinematic_smc import kinematic_law
 from symbolic.program import (
     FIRST_STAGE_CODE,
@@ -130,13 +131,6 @@ class _ParamVector:
                     entries.append(sym)
             self.index[key] = sm.Matrix(rows, cols, entries)
         return self.index[key]
-
-    def values(self, params: Mapping) -> list[float]:
-        out = []
-        for key, where in self.slots:
-            value = params[key]
-            out.append(float(value if where is None else np.asarray(value)[where]))
-        return out
 
 
 # --------------------------------------------------------------------------
@@ -406,18 +400,16 @@ class LoopDefinition:
             outs = [unstage(e, bind) for e in law["outputs"]]
             rates = [unstage(e, bind) for e in law["rates"]]
             u1 = [unstage(e, bind) for e in law["u1"]]
-            a_mat = P.matrix("oasmc_a", m, n)
-            ah = a_mat * sm.Matrix(2, 2, list(H_s))
-            row_norms = sm.Mul(*(sm.sqrt(sum(ah[i, j] ** 2 for j in range(m))) for i in range(m)))
-            (det_s,) = signals(["det_ah"])
+            ah = P.matrix("oasmc_a", m, n) * sm.Matrix(2, 2, list(H_s))
+            det_s, scale_s = signals(["det_ah", "det_ah_scale"])
             stages.append(
                 Stage(
                     "OASMC: a h of eq (20)",
-                    (det_s,),
-                    (ah.det(),),
+                    (det_s, scale_s),
+                    (outs[5 * m], hadamard_bound(ah)),  # the law's det(a h), its largest value
                     (
                         Guard(
-                            sm.Abs(det_s) - sm.Max(SINGULAR_RATIO * row_norms, 1e-300),
+                            sm.Abs(det_s) - sm.Max(SINGULAR_RATIO * scale_s, 1e-300),
                             "OASMC: a h(x) is singular (eq (20) needs it invertible; check "
                             "oasmc_a and the nominal model nominal_*)",
                             "u2",
@@ -556,10 +548,12 @@ class LoopDefinition:
 def _path_exprs(path) -> tuple:
     if isinstance(path, str):
         return PATHS[path]()
-    return tuple(path)  # SymPy expressions already (checked by _is_symbolic_path)
+    return tuple(path)  # SymPy expressions already (checked by is_symbolic_path)
 
 
-def _is_symbolic_path(path) -> bool:
+def is_symbolic_path(path) -> bool:
+    """Whether a fused loop can be made for ``path``: a built-in one or a pair
+    of SymPy expressions of t (paths of callables need the block loop)."""
     if isinstance(path, str):
         return path in PATHS
     return (
@@ -712,7 +706,7 @@ class _Evaluator:
         if use:
             from wmr_control.batch import compiled_batch_module
 
-            module = compiled_batch_module_for(self.definition, choices, compiled_batch_module)
+            module = compiled_batch_module(self.definition, choices)
             return (module.rhs if self.kind == "rhs" else module.out), module, True
         rhs, out, module = _compiled(self.definition, choices)
         return (rhs if self.kind == "rhs" else out), module, False
@@ -757,33 +751,29 @@ class _Evaluator:
         return out
 
 
-def compiled_batch_module_for(definition: LoopDefinition, choices: tuple, builder):
-    """The numba module of a definition (``builder`` is
-    :func:`wmr_control.batch.compiled_batch_module`, given a loop)."""
-
-    class _Loop:  # what compiled_batch_module reads of a loop
-        pass
-
-    loop = _Loop()
-    loop.definition = definition
-    return builder(loop, choices)
+def describe_status(status: int, module, labels) -> tuple[str, str | None]:
+    """``(message, signal)`` of a generated function's non-zero status:
+    a failed guard, a division by zero in a stage, or a non-finite result
+    (``labels`` name the results)."""
+    if 0 < status < FIRST_STAGE_CODE:
+        return tuple(module.GUARDS[status - 1])
+    if status >= FIRST_STAGE_CODE:
+        stage = module.STAGES[status - FIRST_STAGE_CODE]
+        return f"division by zero in the {stage}", stage
+    return "non-finite result", labels[-1 - status]
 
 
 def _status_error(status, t, module, definition, kind, xs) -> SimulationError:
     """The :class:`SimulationError` of a generated function's status code."""
-    if 0 < status < FIRST_STAGE_CODE:
-        message, signal = module.GUARDS[status - 1]
-        return SimulationError(message, time=t, signal=signal)
-    if status >= FIRST_STAGE_CODE:
-        stage = module.STAGES[status - FIRST_STAGE_CODE]
-        return SimulationError(f"division by zero in the {stage}", time=t, signal=stage)
-    i = -1 - status
     labels = definition.state_labels if kind == "rhs" else definition.output_labels
-    if kind == "rhs":
+    message, signal = describe_status(status, module, labels)
+    if status < 0 and kind == "rhs":
         bad = [lbl for lbl, v in zip(definition.state_labels, xs) if not math.isfinite(v)]
         what = f"non-finite state {bad}" if bad else "non-finite right-hand side"
-        return SimulationError(f"{what} (rate of {labels[i]})", time=t, signal=labels[i])
-    return SimulationError("non-finite output", time=t, signal=labels[i])
+        message = f"{what} (rate of {signal})"
+    elif status < 0:
+        message = "non-finite output"
+    return SimulationError(message, time=t, signal=signal)
 
 
 def validate_params(definition: LoopDefinition, params: Mapping) -> dict:
@@ -934,7 +924,7 @@ def fused_loop(
     ):
         if not isinstance(variant, WMRVariant):
             raise TypeError(f"{label} must be a WMRVariant, got {variant!r}")
-    if not _is_symbolic_path(path):
+    if not is_symbolic_path(path):
         raise ValueError(
             f"path = {path!r}: a fused loop needs 'sim1', 'sim2' or a pair of SymPy expressions "
             "of t (paths given as callables need the block loop: closed_loop(..., fused=False))"

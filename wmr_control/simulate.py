@@ -124,7 +124,7 @@ def _breaks(system, t_final: float, params: Mapping, extra=()) -> list:
     return sorted(set(points)) + [t_final]
 
 
-def _rk4(fun, t0, t1, x0, step, t_out, budget):
+def _rk4(fun, t0, t1, x0, step, t_out):
     """Classical RK4 (Simulink's ``ode4``) from ``t0`` to ``t1``.
 
     Steps of ``step`` s, each shortened where needed to land exactly on the
@@ -357,7 +357,7 @@ def simulate(
         if machine is not None:
             seg_states = machine(t_seg, x_seg, fixed_step, divergence_limit, max_rhs_calls, calls)
         elif method == "rk4":
-            seg_states, t_stop, x_bad = _rk4(counted, ta, tb, x_seg, fixed_step, t_seg, None)
+            seg_states, t_stop, x_bad = _rk4(counted, ta, tb, x_seg, fixed_step, t_seg)
             if x_bad is not None:
                 _check_state(system, [t_stop], x_bad[:, None], divergence_limit)
         else:

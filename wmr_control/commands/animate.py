@@ -80,9 +80,9 @@ def run(args: argparse.Namespace) -> int:
     except (OSError, ValueError) as exc:
         return _fail(f"--out: {exc}")
 
-    import matplotlib
+    from wmr_control.cli import file_backend
 
-    matplotlib.use("Agg")
+    file_backend()
     from wmr_control.animate import animate
     from wmr_control.errors import SimulationError
     from wmr_control.simulate import run_scenario
