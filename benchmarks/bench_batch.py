@@ -25,11 +25,11 @@ import timeit
 import control as ct
 import numpy as np
 
-from wmr_control.batch import compiled_batch_module, run_batch
-from wmr_control.closed_loop import closed_loop, initial_state
-from wmr_control.montecarlo import monte_carlo
-from wmr_control.scenarios import SCENARIOS
-from wmr_control.simulate import simulate
+from wmr_control.loop.closed_loop import closed_loop, initial_state
+from wmr_control.loop.scenarios import SCENARIOS
+from wmr_control.loop.simulate import simulate
+from wmr_control.studies.batch import compiled_batch_module, run_batch
+from wmr_control.studies.montecarlo import monte_carlo
 
 
 def per_rhs(system, x0, number=3000) -> float:

@@ -5,7 +5,7 @@ with the OASMC and the ASMC:
 
 - the cost of one closed-loop right-hand-side call with python-control's stock
   ``InterconnectedSystem`` (repeated passes) and with the sorted evaluation of
-  ``wmr_control.interconnect`` (the default of ``closed_loop``), and their ratio;
+  ``wmr_control.loop.interconnect`` (the default of ``closed_loop``), and their ratio;
 - one 20 s simulation through ``control.input_output_response`` (the default
   solver, LSODA, and RK45; rtol 1e-5, atol 1e-7): median wall time of 5 runs
   and the RHS calls;
@@ -24,9 +24,9 @@ import timeit
 import control as ct
 import numpy as np
 
-from wmr_control.closed_loop import closed_loop, initial_state
-from wmr_control.scenarios import SCENARIOS
-from wmr_control.simulate import DEFAULT_SOLVER
+from wmr_control.loop.closed_loop import closed_loop, initial_state
+from wmr_control.loop.scenarios import SCENARIOS
+from wmr_control.loop.simulate import DEFAULT_SOLVER
 
 
 def rhs_cost(system, x0, number: int = 3000) -> float:
@@ -84,7 +84,7 @@ def main() -> None:
             [
                 sys.executable,
                 "-m",
-                "wmr_control.cli",
+                "wmr_control.cli.main",
                 "reproduce",
                 "--out",
                 tmp,

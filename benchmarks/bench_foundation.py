@@ -44,26 +44,26 @@ out = {"derive wmr_model() (paper)": t1 - t0,
     "generate": """
 t_start = time.perf_counter()
 import sympy, sympy.physics.mechanics, control
-from wmr_control.plant import plant_functions
+from wmr_control.blocks.plant import plant_functions
 t0 = time.perf_counter()
 plant_functions()
 t1 = time.perf_counter()
 plant_functions()
 t2 = time.perf_counter()
-out = {"import sympy, control, wmr_control.plant": t0 - t_start,
+out = {"import sympy, control, wmr_control.blocks.plant": t0 - t_start,
        "plant_functions() first use (derive + generate)": t1 - t0,
        "plant_functions() second call (cached)": t2 - t1}
 """,
     "first_plant": """
 t0 = time.perf_counter()
-from wmr_control.plant import wmr_plant
+from wmr_control.blocks.plant import wmr_plant
 wmr_plant()
 out = {"cold start: import + first wmr_plant()": time.perf_counter() - t0}
 """,
     "calls": """
 import timeit
 import numpy as np
-from wmr_control.plant import plant_functions, wmr_plant
+from wmr_control.blocks.plant import plant_functions, wmr_plant
 plant = wmr_plant()
 x = np.array([0.1, -0.2, 0.3, 0.8, 0.4]); u = np.array([1.0, -0.5])
 plant._update_params({})
@@ -94,7 +94,7 @@ UNITS = {
     "import sympy": "s",
     "derive wmr_model() (paper)": "s",
     "derive wmr_model(all options)": "s",
-    "import sympy, control, wmr_control.plant": "s",
+    "import sympy, control, wmr_control.blocks.plant": "s",
     "plant_functions() first use (derive + generate)": "s",
     "cold start: import + first wmr_plant()": "s",
     "plant_functions() second call (cached)": "us",

@@ -5,7 +5,7 @@ import sys
 
 import control
 
-from wmr_control.interconnect import sorted_interconnect
+from wmr_control.loop.interconnect import sorted_interconnect
 
 control.interconnect = sorted_interconnect
 sys.modules["control.nlsys"].interconnect = sorted_interconnect

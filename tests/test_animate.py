@@ -12,10 +12,10 @@ from PIL import Image
 
 matplotlib.use("Agg")
 
-from wmr_control import animate as animate_module  # noqa: E402
-from wmr_control.animate import animate, check_output_path  # noqa: E402
-from wmr_control.cli import main  # noqa: E402
-from wmr_control.simulate import run_scenario  # noqa: E402
+from wmr_control.cli.main import main  # noqa: E402
+from wmr_control.loop.simulate import run_scenario  # noqa: E402
+from wmr_control.output import animate as animate_module  # noqa: E402
+from wmr_control.output.animate import animate, check_output_path  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -88,7 +88,7 @@ def test_cli_checks_the_output_before_simulating(tmp_path, capsys, monkeypatch):
     def no_simulation(*args, **kwargs):
         raise AssertionError("simulated before checking the output path")
 
-    monkeypatch.setattr(sys.modules["wmr_control.simulate"], "run_scenario", no_simulation)
+    monkeypatch.setattr(sys.modules["wmr_control.loop.simulate"], "run_scenario", no_simulation)
     status = main(["animate", "sim1", "--out", str(tmp_path / "missing" / "sim1.gif")])
     err = capsys.readouterr().err
     assert status == 2 and err.count("\n") == 1 and "does not exist" in err

@@ -15,10 +15,10 @@ import sympy as sm
 from symbolic.asmc_law import asmc_law
 from symbolic.functions import Sat
 from symbolic.wmr_model import velocity_dynamics, wmr_model
-from wmr_control.asmc import ASMC_PARAMS, wmr_asmc
-from wmr_control.closed_loop import closed_loop, initial_state
-from wmr_control.scenarios import SCENARIOS
-from wmr_control.simulate import run_scenario, simulate
+from wmr_control.blocks.asmc import ASMC_PARAMS, wmr_asmc
+from wmr_control.loop.closed_loop import closed_loop, initial_state
+from wmr_control.loop.scenarios import SCENARIOS
+from wmr_control.loop.simulate import run_scenario, simulate
 
 TABLE2 = {"M": 6.64, "l": 0.065, "d": 0.145, "r": 0.08, "I": 0.06363, "I_w": 0.0008}
 P = ASMC_PARAMS.defaults()

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wmr_control.batch import run_batch
-from wmr_control.closed_loop import closed_loop, initial_state
-from wmr_control.scenarios import SCENARIOS
-from wmr_control.simulate import simulate
+from wmr_control.loop.closed_loop import closed_loop, initial_state
+from wmr_control.loop.scenarios import SCENARIOS
+from wmr_control.loop.simulate import simulate
+from wmr_control.studies.batch import run_batch
 
 
 @pytest.fixture(scope="module")
@@ -84,7 +84,7 @@ def test_unknown_override_refused(loop, x0):
 
 
 def test_grid_of_scenarios_controllers_params_and_states():
-    from wmr_control.batch import run_grid
+    from wmr_control.studies.batch import run_grid
 
     states = [SCENARIOS["sim1"].plant_state, (-0.2, 0.0, 0.3, 0.5, 0.0)]
     table = run_grid(["sim1"], ["oasmc", "asmc"], [{}, {"plant_M": 7.5}], states, t_final=1.0)

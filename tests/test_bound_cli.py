@@ -8,9 +8,9 @@ import os
 
 import pytest
 
-import wmr_control.optimal as optimal
-from wmr_control.cli import main
-from wmr_control.scenarios import PAPER_TABLE3
+import wmr_control.studies.optimal as optimal
+from wmr_control.cli.main import main
+from wmr_control.loop.scenarios import PAPER_TABLE3
 
 
 @pytest.fixture
@@ -21,7 +21,9 @@ def no_work(monkeypatch):
         raise AssertionError("work started before the usage check")
 
     monkeypatch.setattr(optimal, "physical_limit", forbidden)
-    simulate = importlib.import_module("wmr_control.simulate")  # the package exports a function
+    simulate = importlib.import_module(
+        "wmr_control.loop.simulate"
+    )  # the package exports a function
     monkeypatch.setattr(simulate, "run_scenario", forbidden)
 
 

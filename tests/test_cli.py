@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import sympy as sm
 
-from wmr_control.cli import main
+from wmr_control.cli.main import main
 
 l, d, r, M, I, Iw = sm.symbols("l d r M I I_w")  # noqa: E741 (the paper's names)
 #: The paper's eq (44), written here.

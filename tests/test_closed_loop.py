@@ -33,10 +33,10 @@ import math
 import numpy as np
 import pytest
 
-from wmr_control.closed_loop import CONTROLLERS, closed_loop, initial_state
-from wmr_control.metrics import METRIC_NAMES
-from wmr_control.scenarios import PAPER_TABLE3, SCENARIOS
-from wmr_control.simulate import run_scenario
+from wmr_control.blocks.metrics import METRIC_NAMES
+from wmr_control.loop.closed_loop import CONTROLLERS, closed_loop, initial_state
+from wmr_control.loop.scenarios import PAPER_TABLE3, SCENARIOS
+from wmr_control.loop.simulate import run_scenario
 
 TAU_MAX = 15.0
 SIGMA = 0.8  # the default floor of every adaptive gain (kin_, oasmc_, asmc_sigma)

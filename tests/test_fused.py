@@ -8,11 +8,11 @@ import threading
 import numpy as np
 import pytest
 
-from wmr_control.closed_loop import closed_loop, initial_state
-from wmr_control.errors import SimulationError
-from wmr_control.fused import FusedLoop, fused_loop
-from wmr_control.scenarios import SCENARIOS
-from wmr_control.simulate import run_scenario, simulate
+from wmr_control.core.errors import SimulationError
+from wmr_control.loop.closed_loop import closed_loop, initial_state
+from wmr_control.loop.fused import FusedLoop, fused_loop
+from wmr_control.loop.scenarios import SCENARIOS
+from wmr_control.loop.simulate import run_scenario, simulate
 
 CASES = [("sim1", "oasmc"), ("sim1", "asmc"), ("sim2", "oasmc"), ("sim2", "asmc")]
 

@@ -246,7 +246,8 @@ def test_rolling_disc_matches_kanes_method(rolling_disc, rng):
     ga, km, q, u, (r, m, g), kd, cons = rolling_disc
     assert ga.mass_matrix.shape == (5, 5)
     # the independent equations are in q and the independent speeds only
-    assert not ga._mass_ind.has(*u[3:]) and not ga._forcing_ind.has(*u[3:])
+    assert not ga.mass_matrix_independent.has(*u[3:])
+    assert not ga.forcing_independent.has(*u[3:])
     qd_map = km.kindiffdict()
     cons_u = sm.Matrix([me.msubs(c, qd_map) for c in cons])
     args = [*q, *u, r, m, g]
@@ -272,7 +273,7 @@ def test_rolling_disc_matches_fixed_contact_textbook_form(rolling_disc, rng):
     """Independent speeds' accelerations equal those of the fixed-contact formulation."""
     ga, _, q, u, (r, m, g), _, _ = rolling_disc
     q3, u3, (r3, m3, g3), km3 = _rolling_disc_fixed_contact()
-    acc_ga = ga._mass_ind.LUsolve(ga._forcing_ind)
+    acc_ga = ga.mass_matrix_independent.LUsolve(ga.forcing_independent)
     acc_km3 = km3.mass_matrix.LUsolve(km3.forcing)
     for _ in range(5):
         qv = rng.uniform(-1.2, 1.2, 5)
@@ -286,7 +287,7 @@ def test_rolling_disc_matches_fixed_contact_textbook_form(rolling_disc, rng):
 def test_rolling_disc_steady_upright_rolling(rolling_disc):
     """Upright (lean 0), rolling straight at constant spin: an equilibrium motion."""
     ga, _, q, u, consts, _, _ = rolling_disc
-    acc = ga._mass_ind.LUsolve(ga._forcing_ind)
+    acc = ga.mass_matrix_independent.LUsolve(ga.forcing_independent)
     sub = {q[1]: 0, u[0]: 0, u[2]: 0}
     assert is_zero_matrix(acc.xreplace(sub))
 

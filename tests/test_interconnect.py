@@ -13,14 +13,14 @@ import control as ct
 import numpy as np
 import pytest
 
-from wmr_control.closed_loop import closed_loop, initial_state
-from wmr_control.interconnect import (
+from wmr_control.blocks.reference import reference_generator
+from wmr_control.loop.closed_loop import closed_loop, initial_state
+from wmr_control.loop.interconnect import (
     SortedInterconnectedSystem,
     has_feedthrough,
     sorted_interconnect,
 )
-from wmr_control.reference import reference_generator
-from wmr_control.scenarios import SCENARIOS
+from wmr_control.loop.scenarios import SCENARIOS
 
 
 def _pair(build):

@@ -15,10 +15,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from wmr_control.errors import SimulationError
-from wmr_control.kinematic import KINEMATIC_PARAMS, kinematic_controller
-from wmr_control.scenarios import SCENARIOS
-from wmr_control.simulate import run_scenario
+from wmr_control.blocks.kinematic import KINEMATIC_PARAMS, kinematic_controller
+from wmr_control.core.errors import SimulationError
+from wmr_control.loop.scenarios import SCENARIOS
+from wmr_control.loop.simulate import run_scenario
 
 PHI = KINEMATIC_PARAMS.defaults()["kin_phi"]
 OUT = {

@@ -7,9 +7,9 @@ import json
 import pandas as pd
 import pytest
 
-from wmr_control.cli import main
-from wmr_control.metrics import METRIC_NAMES
-from wmr_control.montecarlo import monte_carlo, summary
+from wmr_control.blocks.metrics import METRIC_NAMES
+from wmr_control.cli.main import main
+from wmr_control.studies.montecarlo import monte_carlo, summary
 
 OPTIONS = dict(samples=12, seed=7, t_final=2.0)
 
@@ -38,7 +38,7 @@ def test_same_seed_same_table_whatever_the_chunking(table):
 
 
 def test_resume_from_saved_chunks(tmp_path, table, monkeypatch):
-    import wmr_control.montecarlo as mc
+    import wmr_control.studies.montecarlo as mc
 
     real = mc._run_chunk
     calls = []

@@ -1,4 +1,4 @@
-"""The physical limit (wmr_control.optimal): model, optimiser, re-simulation, bound."""
+"""The physical limit (wmr_control.studies.optimal): model, optimiser, re-simulation, bound."""
 
 from __future__ import annotations
 
@@ -10,7 +10,11 @@ import sympy as sm
 
 from symbolic.reference import t as t_sym
 from symbolic.wmr_model import WMRVariant
-from wmr_control.optimal import (
+from wmr_control.blocks.plant import wmr_plant
+from wmr_control.blocks.reference import posture_error_block, reference_generator
+from wmr_control.loop.scenarios import SCENARIOS
+from wmr_control.loop.simulate import run_scenario
+from wmr_control.studies.optimal import (
     OCPProblem,
     _model_functions,
     first_event,
@@ -19,10 +23,6 @@ from wmr_control.optimal import (
     resimulate,
     solve_ocp,
 )
-from wmr_control.plant import wmr_plant
-from wmr_control.reference import posture_error_block, reference_generator
-from wmr_control.scenarios import SCENARIOS
-from wmr_control.simulate import run_scenario
 
 T = 0.5  # a short horizon: every solve here takes about a second
 
@@ -213,11 +213,11 @@ def test_grid_times():
         grid_times(2.0, 4, grading=0.5)
 
 
-# The open choices measured in the light of the bound (wmr_control.sensitivity).
+# The open choices measured in the light of the bound (wmr_control.studies.sensitivity).
 
 
 def test_step_convergence_halves_until_settled():
-    from wmr_control.sensitivity import step_convergence
+    from wmr_control.studies.sensitivity import step_convergence
 
     rows = step_convergence(
         [("sim1", "asmc", {"switching": "sgn"})], first_step=5e-3, t_final=0.5, tol=0.02
@@ -233,7 +233,7 @@ def test_step_convergence_halves_until_settled():
 
 
 def test_gain0_sweep_changes_are_relative_to_the_first_gain():
-    from wmr_control.sensitivity import gain0_sweep
+    from wmr_control.studies.sensitivity import gain0_sweep
 
     rows = gain0_sweep((0.8, 2.0), runs=[("sim1", "oasmc")], t_final=1.0)
     assert [r["gain0"] for r in rows] == [0.8, 2.0]
@@ -254,14 +254,14 @@ def test_gain0_sweep_changes_are_relative_to_the_first_gain():
     ],
 )
 def test_sensitivity_helpers_refuse_bad_input(call, word):
-    import wmr_control.sensitivity as sens
+    import wmr_control.studies.sensitivity as sens
 
     with pytest.raises(ValueError, match=word):
         call(sens)
 
 
 def test_switching_rows_use_the_converged_steps():
-    from wmr_control.sensitivity import SGN_STEP, SONTAG_STEP, VARIANTS
+    from wmr_control.studies.sensitivity import SGN_STEP, SONTAG_STEP, VARIANTS
 
     rows = {v.name: v for v in VARIANTS}
     assert rows["tracking=sontag"].options["fixed_step"] == SONTAG_STEP

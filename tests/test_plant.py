@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from symbolic.wmr_model import WMRVariant
-from wmr_control.plant import wmr_plant
+from wmr_control.blocks.plant import wmr_plant
 
 ALL = WMRVariant(**{f.name: True for f in fields(WMRVariant)})
 
@@ -100,7 +100,7 @@ def test_default_plant_has_no_events():
 
 
 def test_scenarios_switch_the_papers_events_on():
-    from wmr_control.scenarios import SCENARIOS
+    from wmr_control.loop.scenarios import SCENARIOS
 
     plant = wmr_plant()
     x, u = [0, 0, 0, 0.5, 0], [0.0, 0.0]
@@ -431,7 +431,7 @@ def test_variant_must_be_a_wmrvariant():
         wmr_plant(variant="payload")
 
 
-# -- known bugs in wmr_control/plant.py (reported; strict: they flip to failures once fixed) --
+# -- known bugs in wmr_control/blocks/plant.py (reported; strict: they flip to failures once fixed) --
 def test_bare_name_at_simulation_time_is_not_ignored():
     with pytest.raises(ValueError, match="plant_M"):
         wmr_plant().dynamics(0.0, np.zeros(5), [0, 0], params={"M": -1.0})
@@ -448,6 +448,6 @@ def test_nan_state_is_refused():
 
 
 def test_plant_functions_cached_per_variant():
-    from wmr_control.plant import plant_functions
+    from wmr_control.blocks.plant import plant_functions
 
     assert plant_functions() is plant_functions(WMRVariant())

@@ -13,8 +13,8 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt  # noqa: E402
 
-from wmr_control import plots  # noqa: E402
-from wmr_control.simulate import run_scenario  # noqa: E402
+from wmr_control.loop.simulate import run_scenario  # noqa: E402
+from wmr_control.output import plots  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -57,7 +57,7 @@ def _kinetic_energy():
 def test_unforced_plant_conserves_kinetic_energy(phys, psi, v, w):
     from scipy.integrate import solve_ivp
 
-    from wmr_control.plant import wmr_plant
+    from wmr_control.blocks.plant import wmr_plant
 
     plant = wmr_plant()
     params = {**plant.params, **{f"plant_{k}": val for k, val in phys.items()}}
@@ -186,7 +186,7 @@ def test_eq_63_identity(saturation, s_target, signs, q2, vr, rates, gains):
 
 @pytest.fixture(scope="module")
 def loops():
-    from wmr_control.closed_loop import closed_loop
+    from wmr_control.loop.closed_loop import closed_loop
 
     return {c: closed_loop("sim1", controller=c) for c in ("oasmc", "asmc")}
 
@@ -199,9 +199,9 @@ def loops():
     pose=st.tuples(real(-1, 1), real(-1, 1), real(-math.pi, math.pi), real(-1, 2), real(-2, 2)),
 )
 def test_a_result_never_holds_a_nan_without_an_error(loops, controller, plant, gains, pose):
-    from wmr_control.closed_loop import initial_state
-    from wmr_control.errors import SimulationError
-    from wmr_control.simulate import simulate
+    from wmr_control.core.errors import SimulationError
+    from wmr_control.loop.closed_loop import initial_state
+    from wmr_control.loop.simulate import simulate
 
     loop = loops[controller]
     params = {**plant, **gains}

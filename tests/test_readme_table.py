@@ -7,13 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wmr_control import doc_tables
-from wmr_control.actuator import actuator_saturation
-from wmr_control.asmc import wmr_asmc
-from wmr_control.closed_loop import closed_loop
-from wmr_control.composite import wmr_oasmc
-from wmr_control.kinematic import kinematic_controller
-from wmr_control.plant import wmr_plant
+from wmr_control.blocks.actuator import actuator_saturation
+from wmr_control.blocks.asmc import wmr_asmc
+from wmr_control.blocks.composite import wmr_oasmc
+from wmr_control.blocks.kinematic import kinematic_controller
+from wmr_control.blocks.plant import wmr_plant
+from wmr_control.loop.closed_loop import closed_loop
+from wmr_control.output import doc_tables
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
@@ -23,7 +23,7 @@ def test_readme_table_is_the_generated_one():
     expected = doc_tables.parameter_table_markdown()
     assert ours == expected, (
         "README.md's parameter table differs from the code: run "
-        "`python -m wmr_control.doc_tables README.md`"
+        "`python -m wmr_control.output.doc_tables README.md`"
     )
 
 

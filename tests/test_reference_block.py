@@ -14,13 +14,13 @@ import pytest
 import sympy as sm
 
 from symbolic.reference import t as T_SYM
-from wmr_control.errors import SimulationError
-from wmr_control.reference import (
+from wmr_control.blocks.reference import (
     REFERENCE_SIGNALS,
     posture_error_block,
     ref_initial_heading,
     reference_generator,
 )
+from wmr_control.core.errors import SimulationError
 
 IDX = {name: i for i, name in enumerate(REFERENCE_SIGNALS)}
 

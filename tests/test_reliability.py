@@ -14,9 +14,8 @@ import numpy as np
 import pytest
 import sympy as sm
 
-from wmr_control.closed_loop import closed_loop, initial_state
-from wmr_control.errors import SimulationError
-from wmr_control.parameters import (
+from wmr_control.core.errors import SimulationError
+from wmr_control.core.parameters import (
     LastCall,
     Param,
     ParamSet,
@@ -25,7 +24,8 @@ from wmr_control.parameters import (
     check_scalar,
     nearest_key,
 )
-from wmr_control.simulate import simulate
+from wmr_control.loop.closed_loop import closed_loop, initial_state
+from wmr_control.loop.simulate import simulate
 
 PLANT0 = [-0.3, -0.1, np.radians(30), 1.0, 0.0]
 T_SHORT = 0.05
@@ -133,7 +133,7 @@ def test_bind_known_keys_is_the_union_of_the_blocks_keys(bound_loop):
 
 
 def test_user_block_bare_key_passes_when_a_block_of_the_loop_has_it():
-    from wmr_control.kinematic import kinematic_controller
+    from wmr_control.blocks.kinematic import kinematic_controller
 
     kin = kinematic_controller()
     user = ct.nlsys(
@@ -268,7 +268,7 @@ t_plain = sm.Symbol("t")
 
 
 def _signals_at(path, times=(0.0, 0.7, 3.1)):
-    from wmr_control.reference import reference_generator
+    from wmr_control.blocks.reference import reference_generator
 
     ref = reference_generator(path, horizon=5.0)
     x = [ref.initial_heading]
@@ -317,7 +317,7 @@ BAD_PATHS = [
 
 @pytest.mark.parametrize("path, message", BAD_PATHS)
 def test_bad_path_is_refused_with_its_reason(path, message):
-    from wmr_control.reference import reference_generator
+    from wmr_control.blocks.reference import reference_generator
 
     with pytest.raises(ValueError, match=message):
         reference_generator(path, horizon=5.0)
@@ -332,7 +332,7 @@ def test_bad_path_is_refused_with_its_reason(path, message):
     ],
 )
 def test_path_of_the_wrong_kind_lists_the_allowed_forms(path):
-    from wmr_control.reference import reference_generator
+    from wmr_control.blocks.reference import reference_generator
 
     with pytest.raises(TypeError, match="path must be 'sim1', 'sim2'"):
         reference_generator(path)
@@ -349,14 +349,14 @@ def test_path_of_the_wrong_kind_lists_the_allowed_forms(path):
     ],
 )
 def test_bad_reference_options(kwargs, message):
-    from wmr_control.reference import reference_generator
+    from wmr_control.blocks.reference import reference_generator
 
     with pytest.raises(ValueError, match=message):
         reference_generator(**kwargs)
 
 
 def test_path_leaving_its_domain_after_the_horizon_is_a_simulation_error():
-    from wmr_control.reference import reference_generator
+    from wmr_control.blocks.reference import reference_generator
 
     ref = reference_generator((t_plain, sm.sqrt(5 - t_plain)), horizon=1.0)
     with pytest.raises(SimulationError, match=r"cannot be evaluated .*domain") as err:
@@ -412,7 +412,7 @@ def test_a_result_holds_no_nan(bound_loop):
 
 
 def test_reference_speed_vanishing_during_a_run_is_a_simulation_error():
-    from wmr_control.reference import reference_generator
+    from wmr_control.blocks.reference import reference_generator
 
     ref = reference_generator(((t_plain - 3) ** 3, 0 * t_plain), horizon=1.0)
     with pytest.raises(SimulationError, match="below min_speed") as err:
@@ -468,7 +468,7 @@ def test_resolver_validates_a_dict_changed_in_place():
 
 
 def test_block_update_with_a_kept_dict_changed_in_place():
-    from wmr_control.plant import wmr_plant
+    from wmr_control.blocks.plant import wmr_plant
 
     plant = wmr_plant()
     params = dict(plant.params)
@@ -503,7 +503,7 @@ def test_bound_blocks_do_not_affect_other_loops(bound_loop):
 
 
 def test_reference_options_accept_numpy_scalars():
-    from wmr_control.reference import reference_generator
+    from wmr_control.blocks.reference import reference_generator
 
     ref = reference_generator(
         (np.float32(0.5) * sm.sin(t_plain), np.int64(1) * t_plain),
@@ -514,7 +514,7 @@ def test_reference_options_accept_numpy_scalars():
 
 
 def test_bind_known_keys_accepts_extra_keys():
-    from wmr_control.asmc import ASMC_PARAMS
+    from wmr_control.blocks.asmc import ASMC_PARAMS
 
     loop = closed_loop("sim1", controller="oasmc")
     extra = [ASMC_PARAMS.key(p.name) for p in ASMC_PARAMS.params]

@@ -15,8 +15,9 @@ from pathlib import Path
 
 import pytest
 
-from wmr_control import atomic
-from wmr_control.atomic import (
+from wmr_control.cli.main import main
+from wmr_control.output import atomic
+from wmr_control.output.atomic import (
     ConcurrentWriterError,
     IncompleteResultError,
     ResultFolder,
@@ -26,7 +27,6 @@ from wmr_control.atomic import (
     check_output_path,
     read_results,
 )
-from wmr_control.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 LONG = "n" * 300
@@ -36,7 +36,7 @@ LONG = "n" * 300
 def no_work(monkeypatch):
     """Fail the test if any simulation or derivation starts."""
     import symbolic.wmr_model as wm
-    import wmr_control.reproduce as rp
+    import wmr_control.studies.reproduce as rp
 
     def forbidden(*args, **kwargs):
         raise AssertionError("work started before the outputs were checked")
@@ -124,7 +124,7 @@ CLI_CASES = sorted(_cases(Path(tempfile.mkdtemp(prefix="wmr-cli-cases-"))))
 
 @pytest.mark.parametrize("case", CLI_CASES)
 def test_cli_output_errors_before_any_work(case, tmp_path, capsys, no_work, monkeypatch):
-    import wmr_control.sensitivity as sens
+    import wmr_control.studies.sensitivity as sens
 
     monkeypatch.setattr(sens, "sensitivity", lambda *a, **k: pytest.fail("work started"))
     argv, needles = _cases(tmp_path)[case]
@@ -140,7 +140,7 @@ def test_cli_second_writer_into_one_folder_is_refused_before_any_work(tmp_path, 
 
 
 def test_cli_unforeseen_file_error_is_one_line(tmp_path, capsys, monkeypatch):
-    import wmr_control.reproduce as rp
+    import wmr_control.studies.reproduce as rp
 
     def disk_full(*args, **kwargs):
         raise OSError(28, "No space left on device", str(tmp_path / "x.png"))
@@ -150,8 +150,8 @@ def test_cli_unforeseen_file_error_is_one_line(tmp_path, capsys, monkeypatch):
 
 
 def test_cli_failed_simulation_is_one_line_and_exit_1(tmp_path, capsys, monkeypatch):
-    import wmr_control.reproduce as rp
-    from wmr_control.errors import SimulationError
+    import wmr_control.studies.reproduce as rp
+    from wmr_control.core.errors import SimulationError
 
     def fails(*args, **kwargs):
         raise SimulationError("state diverged", time=1.5, signal="v")
@@ -163,7 +163,7 @@ def test_cli_failed_simulation_is_one_line_and_exit_1(tmp_path, capsys, monkeypa
 
 
 def test_cli_t_final_other_than_the_paper_s_warns(tmp_path, capsys, monkeypatch):
-    import wmr_control.reproduce as rp
+    import wmr_control.studies.reproduce as rp
 
     monkeypatch.setattr(rp, "reproduce", lambda *a, **k: (_ for _ in ()).throw(ValueError("stop")))
     main(["reproduce", "--out", str(tmp_path / "o"), "--t-final", "5"])
@@ -173,7 +173,7 @@ def test_cli_t_final_other_than_the_paper_s_warns(tmp_path, capsys, monkeypatch)
 
 
 def test_cli_t_final_20_does_not_warn(tmp_path, capsys, monkeypatch):
-    import wmr_control.reproduce as rp
+    import wmr_control.studies.reproduce as rp
 
     monkeypatch.setattr(rp, "reproduce", lambda *a, **k: (_ for _ in ()).throw(ValueError("stop")))
     main(["reproduce", "--out", str(tmp_path / "o"), "--t-final", "20"])
@@ -182,7 +182,7 @@ def test_cli_t_final_20_does_not_warn(tmp_path, capsys, monkeypatch):
 
 def test_cli_derive_into_a_closed_pipe_has_no_traceback():
     proc = subprocess.Popen(
-        [sys.executable, "-m", "wmr_control.cli", "derive"],
+        [sys.executable, "-m", "wmr_control.cli.main", "derive"],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -349,10 +349,10 @@ FAKE = textwrap.dedent(
     """
     import numpy as np
     from pathlib import Path
-    import wmr_control.reproduce as rp
-    import wmr_control.plots as plots
-    from wmr_control.simulate import SimulationResult
-    from wmr_control.metrics import METRIC_NAMES
+    import wmr_control.studies.reproduce as rp
+    import wmr_control.output.plots as plots
+    from wmr_control.loop.simulate import SimulationResult
+    from wmr_control.blocks.metrics import METRIC_NAMES
 
     def fake_run(scenario, controller, *, t_final=None, **kw):
         sig = {k: np.array([0.0, float(t_final)]) for k in METRIC_NAMES}
@@ -377,8 +377,8 @@ FAKE = textwrap.dedent(
 def fake_reproduce(monkeypatch):
     namespace: dict = {}
     exec(compile(FAKE, "fake_reproduce", "exec"), namespace)  # noqa: S102 - test double
-    import wmr_control.plots as plots
-    import wmr_control.reproduce as rp
+    import wmr_control.output.plots as plots
+    import wmr_control.studies.reproduce as rp
 
     monkeypatch.setattr(rp, "run_scenario", namespace["fake_run"])
     monkeypatch.setattr(plots, "scenario_figures", namespace["fake_figures"])
@@ -480,7 +480,7 @@ def test_an_interrupted_commit_is_finished_by_the_next_reader(tmp_path, monkeypa
 CHILD = FAKE + textwrap.dedent(
     """
     import os, signal, sys, time
-    import wmr_control.atomic as atomic
+    import wmr_control.output.atomic as atomic
     folder, t_final, moment = sys.argv[1], float(sys.argv[2]), sys.argv[3]
 
     def fault(at):
@@ -550,8 +550,8 @@ def test_two_processes_writing_one_folder_do_not_interleave(tmp_path):
 
 
 def test_cli_max_rhs_calls_reaches_run_scenario(tmp_path, capsys, monkeypatch):
-    import wmr_control.reproduce as rp
-    from wmr_control.errors import SimulationError
+    import wmr_control.studies.reproduce as rp
+    from wmr_control.core.errors import SimulationError
 
     seen = {}
 

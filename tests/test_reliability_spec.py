@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 import sympy as sm
 
-from wmr_control.closed_loop import closed_loop, initial_state
-from wmr_control.errors import SimulationError
-from wmr_control.simulate import run_scenario, simulate
+from wmr_control.core.errors import SimulationError
+from wmr_control.loop.closed_loop import closed_loop, initial_state
+from wmr_control.loop.simulate import run_scenario, simulate
 
 PLANT0 = [-0.3, -0.1, np.radians(30), 1.0, 0.0]
 
@@ -117,7 +117,7 @@ def test_a_badly_scaled_nominal_model_is_not_blamed_on_oasmc_a():
 
 
 def test_params_given_to_closed_loop_with_a_built_controller_are_applied():
-    from wmr_control.composite import wmr_oasmc
+    from wmr_control.blocks.composite import wmr_oasmc
 
     fast = closed_loop("sim1", controller=wmr_oasmc(), params={"oasmc_delta": 40.0})
     slow = closed_loop("sim1", controller=wmr_oasmc(), params={"oasmc_delta": 2.0})

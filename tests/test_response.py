@@ -10,10 +10,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from wmr_control.closed_loop import closed_loop
-from wmr_control.metrics import METRIC_NAMES
-from wmr_control.response import SignalMap, SimulationResponse, save_signals, signals_frame
-from wmr_control.simulate import run_scenario
+from wmr_control.blocks.metrics import METRIC_NAMES
+from wmr_control.loop.closed_loop import closed_loop
+from wmr_control.loop.simulate import run_scenario
+from wmr_control.output.response import SignalMap, SimulationResponse, save_signals, signals_frame
 
 matplotlib.use("Agg")
 
@@ -192,7 +192,7 @@ def test_pickles_and_copies_like_a_response():
 
 def test_from_a_plain_python_control_response():
     """A user's own input_output_response gets the same names, metrics and plots."""
-    from wmr_control.closed_loop import initial_state
+    from wmr_control.loop.closed_loop import initial_state
 
     loop = closed_loop("sim1")
     x0 = initial_state(loop, [-0.3, -0.1, np.radians(30), 1.0, 0.0])
@@ -205,7 +205,7 @@ def test_from_a_plain_python_control_response():
     assert res.metrics["int_q1_sq"] == pytest.approx(float(resp.outputs["int_q1_sq"][-1]))
     assert res.settings["params"] == {"act_tau_max": 12.0}
     assert SimulationResponse.from_response(res) is res
-    from wmr_control import plots
+    from wmr_control.output import plots
 
     fig = plots.torques_figure(resp)  # plain responses are accepted by the figures
     assert any(abs(line.get_ydata()[0]) == 12.0 for line in fig.axes[0].get_lines()

@@ -178,8 +178,8 @@ def _entry_points():
     from symbolic.composite_law import composite_law
     from symbolic.lie import lie_derivatives, sontag_law
     from symbolic.reference import reference_expressions
-    from wmr_control.composite import composite_controller
-    from wmr_control.reference import reference_generator
+    from wmr_control.blocks.composite import composite_controller
+    from wmr_control.blocks.reference import reference_generator
 
     return {
         "reference_expressions xr": lambda: reference_expressions(INJECTION, "t"),

@@ -8,11 +8,11 @@ import control as ct
 import numpy as np
 import pytest
 
-from wmr_control.closed_loop import closed_loop, initial_state
-from wmr_control.errors import SimulationError
-from wmr_control.metrics import METRIC_NAMES
-from wmr_control.scenarios import PAPER_TABLE3, SCENARIOS, get_scenario
-from wmr_control.simulate import DEFAULT_SOLVER, SimulationResult, run_scenario, simulate
+from wmr_control.blocks.metrics import METRIC_NAMES
+from wmr_control.core.errors import SimulationError
+from wmr_control.loop.closed_loop import closed_loop, initial_state
+from wmr_control.loop.scenarios import PAPER_TABLE3, SCENARIOS, get_scenario
+from wmr_control.loop.simulate import DEFAULT_SOLVER, SimulationResult, run_scenario, simulate
 
 
 @pytest.fixture(scope="module")
@@ -286,8 +286,8 @@ def test_scenarios_are_the_papers():
 
 def test_extra_breaks_split_the_integration():
     """A user's own switching times are integration breaks too (sorted, inside (0, t_f))."""
-    from wmr_control.closed_loop import closed_loop, initial_state
-    from wmr_control.simulate import simulate
+    from wmr_control.loop.closed_loop import closed_loop, initial_state
+    from wmr_control.loop.simulate import simulate
 
     system = closed_loop("sim1")
     x0 = initial_state(system, [-0.3, -0.1, 0.5, 1.0, 0.0])

@@ -1,0 +1,524 @@
+"""Running the closed loop: switching times, solver settings, failures.
+
+:func:`simulate` integrates a system without inputs with
+``scipy.integrate.solve_ivp`` through the system's public ``updfcn`` and
+``outfcn`` (the same calls ``control.input_output_response`` makes), with
+what a long or failing run needs on top:
+
+- it integrates piecewise between the plant's switching times (the
+  uncertainty at 5 s and the friction at 8 s), so the adaptive solver never
+  steps across a jump of the right-hand side;
+- it reports numerical trouble — a singular denominator, a non-finite or
+  diverging state, a solver failure — as :class:`SimulationError` with the
+  time and the signal;
+- ``method="rk4"`` integrates with the classical fixed-step Runge–Kutta
+  method (Simulink's ``ode4``), for laws with a true ``sgn`` whose switching
+  would make an adaptive solver's step collapse: the switch is then evaluated
+  at the stated step ``fixed_step``, and the outputs are the states at
+  exactly their stated times;
+- it counts right-hand-side calls against a budget that scales with
+  ``t_final``, so a run stuck on a discontinuity stops with a message.
+
+:func:`run_scenario` builds and runs one of the paper's experiments.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import time as _time
+from collections.abc import Mapping
+
+import control as ct
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from wmr_control.core.errors import SimulationError
+from wmr_control.loop.closed_loop import closed_loop, initial_state
+from wmr_control.loop.scenarios import get_scenario
+
+__all__ = ["SimulationResult", "simulate", "run_scenario", "DEFAULT_SOLVER"]
+
+#: Default solver settings: converged Table 3 values (docs/design.md).
+DEFAULT_SOLVER = {"method": "LSODA", "rtol": 1e-5, "atol": 1e-7}
+#: Largest magnitude accepted for a monitored state or a posture error
+#: (positions and headings are not monitored: map coordinates may be large).
+DIVERGENCE_LIMIT = 1e6
+#: States whose size says nothing about divergence (absolute pose, heading
+#: integrals, the Table 3 integrals).
+UNMONITORED_STATES = ("wmr_x", "wmr_y", "wmr_psi", "reference_psir_int")
+UNMONITORED_PREFIXES = ("metrics_",)
+#: Posture errors checked for divergence when the system outputs them.
+ERROR_SIGNALS = ("q1", "q2", "q3")
+#: Right-hand-side calls allowed per simulated second (and at least
+#: ``MIN_RHS_BUDGET``) when ``max_rhs_calls`` is not given.
+RHS_BUDGET_PER_SECOND = 50_000
+MIN_RHS_BUDGET = 200_000
+#: Solvers: those of ``scipy.integrate.solve_ivp`` and the fixed-step RK4.
+METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA", "rk4")
+#: Parameters holding the times at which the plant's right-hand side jumps.
+SWITCHING_TIME_KEYS = ("plant_uncertainty_time", "plant_friction_time")
+
+
+#: The result of a run: a ``control.TimeResponseData`` with the Table 3
+#: ``metrics`` and the ``settings`` (:mod:`wmr_control.output.response`).
+from wmr_control.output.response import SimulationResponse as SimulationResult  # noqa: E402
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def _monitored(labels) -> np.ndarray:
+    return np.array(
+        [
+            lbl not in UNMONITORED_STATES and not lbl.startswith(UNMONITORED_PREFIXES)
+            for lbl in labels
+        ],
+        dtype=bool,
+    )
+
+
+def _check_state(system, times, states, limit: float = DIVERGENCE_LIMIT) -> None:
+    """Refuse non-finite states anywhere and diverging ones where size means
+    something (velocities, gains, sliding variables; not absolute positions)."""
+    states = np.asarray(states, dtype=float)
+    nonfinite = ~np.isfinite(states)
+    big = np.zeros_like(nonfinite)
+    mon = _monitored(system.state_labels)
+    with np.errstate(invalid="ignore"):
+        big[mon] = np.abs(states[mon]) > limit
+    bad = nonfinite | big
+    if bad.any():
+        col = int(np.argmax(bad.any(axis=0)))
+        row = int(np.argmax(bad[:, col]))
+        what = "non-finite" if nonfinite[row, col] else "diverging"
+        raise SimulationError(
+            f"{what} state {states[row, col]!r} (divergence limit {limit:g})",
+            time=float(times[col]),
+            signal=system.state_labels[row],
+        )
+
+
+def _check_errors(system, times, outputs, limit: float) -> None:
+    for name in ERROR_SIGNALS:
+        if name not in system.output_labels:
+            continue
+        row = outputs[system.output_labels.index(name)]
+        bad = ~np.isfinite(row) | (np.abs(row) > limit)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise SimulationError(
+                f"diverging tracking error {name} = {row[i]!r} (limit {limit:g})",
+                time=float(times[i]),
+                signal=name,
+            )
+
+
+def _breaks(system, t_final: float, params: Mapping, extra=()) -> list:
+    values = dict(system.params)
+    values.update(params)
+    candidates = [float(values.get(key, math.inf)) for key in SWITCHING_TIME_KEYS]
+    candidates += [float(tb) for tb in extra]
+    points = [0.0] + [tb for tb in candidates if 0.0 < tb < t_final]
+    return sorted(set(points)) + [t_final]
+
+
+def _rk4(fun, t0, t1, x0, step, t_out):
+    """Classical RK4 (Simulink's ``ode4``) from ``t0`` to ``t1``.
+
+    Steps of ``step`` s, each shortened where needed to land exactly on the
+    next output time of ``t_out`` or on ``t1``: the states are returned at
+    exactly those times (no rounding of a time to the nearest step).
+    """
+    x = np.array(x0, dtype=float)
+    states = np.empty((x.size, len(t_out)))
+    t = t0
+    k = 0
+    tol = 1e-9 * step
+    while k < len(t_out) and t_out[k] <= t + tol:
+        states[:, k] = x
+        k += 1
+    while t < t1 - tol:
+        target = t_out[k] if k < len(t_out) else t1
+        h = min(step, target - t)
+        if target - (t + h) < tol:
+            h = target - t
+        k1 = fun(t, x)
+        k2 = fun(t + h / 2, x + h / 2 * k1)
+        k3 = fun(t + h / 2, x + h / 2 * k2)
+        k4 = fun(t + h, x + h * k3)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        t = target if abs(target - (t + h)) < tol else t + h
+        if not np.all(np.isfinite(x)):
+            return states, t, x
+        while k < len(t_out) and t_out[k] <= t + tol:
+            states[:, k] = x
+            k += 1
+    return states, t, None
+
+
+def _validate_numbers(**values) -> None:
+    for key, value in values.items():
+        if not (_is_number(value) and math.isfinite(value) and value > 0):
+            raise ValueError(f"{key} = {value!r} is invalid: must be a finite number > 0")
+
+
+def _system_functions(system, params: Mapping):
+    """``(rhs(t, x), out(t, x), merged params)`` through the system's public
+    ``updfcn``/``outfcn``.
+
+    A fused loop keeps no state between calls, so one loop can be simulated
+    from several threads at once. (python-control's ``InterconnectedSystem``
+    stores the parameters of its last call on the instance: simulate a block
+    loop from one thread at a time, or give each thread its own loop.)
+    """
+    merged = {**system.params, **dict(params)}
+    empty = np.zeros(0)
+    updfcn, outfcn = system.updfcn, system.outfcn
+    if hasattr(updfcn, "prepare"):
+        updfcn.prepare(merged)  # validate every key once, before any work
+    if outfcn is None:
+
+        def out(t, x):
+            return np.asarray(x, dtype=float)
+
+    else:
+
+        def out(t, x):
+            return np.asarray(outfcn(t, x, empty, merged), dtype=float).reshape(-1)
+
+    def rhs(t, x):
+        return np.asarray(updfcn(t, x, empty, merged), dtype=float).reshape(-1)
+
+    return rhs, out, merged
+
+
+def _compiled_rk4(system, merged: Mapping):
+    """For a fused loop whose right-hand side runs as machine code: fixed-step
+    RK4 inside it (no Python call per step), else ``None``."""
+    updfcn = system.updfcn
+    if not hasattr(updfcn, "prepare"):
+        return None
+    fn, vector, module, compiled = updfcn.prepare(merged)
+    if not compiled:
+        return None
+    mask = _monitored(system.state_labels)
+
+    def run(t_seg, x_seg, step, limit, budget, calls):
+        y = np.array(x_seg, dtype=float)
+        states = np.empty((y.size, len(t_seg)))
+        used = np.zeros(1, dtype=np.int64)
+        used[0] = calls[0]
+        status, t_stop = module.rk4_on_grid(
+            y, vector, np.asarray(t_seg, dtype=float), step, mask, limit, budget, states, used
+        )
+        calls[0] = int(used[0])
+        if status != 0:
+            from wmr_control.studies.batch import describe_status
+
+            message, signal = describe_status(int(status), module, system.state_labels)
+            raise SimulationError(message, time=float(t_stop), signal=signal)
+        return states
+
+    return run
+
+
+def simulate(
+    system: ct.NonlinearIOSystem,
+    x0,
+    t_final: float,
+    *,
+    params: Mapping | None = None,
+    dt: float = 0.01,
+    method: str = DEFAULT_SOLVER["method"],
+    rtol: float = DEFAULT_SOLVER["rtol"],
+    atol: float = DEFAULT_SOLVER["atol"],
+    fixed_step: float = 1e-3,
+    max_rhs_calls: int | None = None,
+    divergence_limit: float = DIVERGENCE_LIMIT,
+    breaks=(),
+    settings: Mapping | None = None,
+) -> SimulationResult:
+    """Simulate a closed loop without inputs from ``x0`` over ``[0, t_final]``.
+
+    Parameters
+    ----------
+    system : NonlinearIOSystem
+        E.g. from :func:`wmr_control.loop.closed_loop.closed_loop` (fused or block
+        loop), or any system without inputs.
+    x0 : array
+        Initial state (:func:`wmr_control.loop.closed_loop.initial_state`).
+    t_final : float
+        Final time (s), > 0.
+    params : dict, optional
+        Parameter overrides, as for ``input_output_response``; every key must
+        be one of the system's.
+    dt : float
+        Output sampling step (s); the Table 3 integrals are solver states and
+        do not depend on it.
+    method : str
+        One of :data:`METHODS`: a ``scipy.integrate.solve_ivp`` method or
+        ``"rk4"`` (fixed step ``fixed_step``).
+    rtol, atol : float
+        Tolerances of the adaptive solvers.
+    fixed_step : float
+        Step (s) of ``method="rk4"``; ``dt`` must be a whole multiple of it.
+    max_rhs_calls : int, optional
+        Budget of right-hand-side calls; beyond it the run stops with a
+        :class:`SimulationError` instead of hanging. Default:
+        ``RHS_BUDGET_PER_SECOND`` per simulated second (at least
+        ``MIN_RHS_BUDGET``).
+    divergence_limit : float
+        Largest magnitude of a monitored state or posture error.
+    breaks : sequence of float, optional
+        More times (s) at which the right-hand side jumps, for plants of your
+        own; the values of :data:`SWITCHING_TIME_KEYS` in the parameters are
+        always used.
+    settings : dict, optional
+        Stored in the result (for repeating it).
+
+    Returns
+    -------
+    SimulationResult
+        A ``control.TimeResponseData`` with ``metrics`` and ``settings``.
+
+    Raises
+    ------
+    SimulationError
+        With the time and the signal, on a singular denominator, a
+        non-finite or diverging state, a solver failure or an exhausted budget.
+    """
+    _validate_numbers(
+        t_final=t_final,
+        dt=dt,
+        rtol=rtol,
+        atol=atol,
+        fixed_step=fixed_step,
+        divergence_limit=divergence_limit,
+    )
+    t_final, dt, fixed_step = float(t_final), float(dt), float(fixed_step)
+    if method not in METHODS:
+        raise ValueError(f"method = {method!r} is invalid: allowed values are {METHODS}")
+    if max_rhs_calls is None:
+        max_rhs_calls = max(MIN_RHS_BUDGET, int(RHS_BUDGET_PER_SECOND * t_final))
+    if not (
+        isinstance(max_rhs_calls, numbers.Integral)
+        and not isinstance(max_rhs_calls, bool)
+        and max_rhs_calls > 0
+    ):
+        raise ValueError(f"max_rhs_calls = {max_rhs_calls!r} is invalid: must be a positive int")
+    if dt > t_final:
+        raise ValueError(f"dt = {dt!r} is invalid: must be <= t_final = {t_final!r}")
+    n_out = t_final / dt
+    if abs(n_out - round(n_out)) > 1e-6 * max(1.0, n_out):  # float32 inputs pass
+        raise ValueError(
+            f"dt = {dt!r} is invalid: t_final = {t_final!r} must be a whole number of output steps"
+        )
+    if method == "rk4":
+        ratio = dt / fixed_step
+        if fixed_step > dt * (1 + 1e-9) or abs(ratio - round(ratio)) > 1e-6 * ratio:
+            raise ValueError(
+                f"fixed_step = {fixed_step!r} is invalid: the output step dt = {dt!r} must be a "
+                "whole multiple of it (outputs are at their stated times)"
+            )
+    params = dict(params or {})
+    x0 = np.asarray(x0, dtype=float).reshape(-1)
+    if x0.size != system.nstates:
+        raise ValueError(
+            f"x0: expected {system.nstates} states {system.state_labels}, got {x0.size}"
+        )
+    _check_state(system, [0.0], x0[:, None], divergence_limit)
+    rhs, out, merged = _system_functions(system, params)
+    breaks = _breaks(system, t_final, params, breaks)
+    grid = np.linspace(0.0, t_final, int(round(n_out)) + 1)
+    calls = [0]
+
+    def counted(t, x):
+        calls[0] += 1
+        if calls[0] > max_rhs_calls:
+            raise SimulationError(
+                f"the budget of max_rhs_calls = {max_rhs_calls} right-hand-side calls is "
+                f"exhausted at t = {t:.6g} of {t_final:g} s (default: "
+                f"{RHS_BUDGET_PER_SECOND} per simulated second); raise max_rhs_calls, or use "
+                "method='rk4' with a stated fixed_step for a switching law",
+                time=float(t),
+                signal=None,
+            )
+        return rhs(t, x)
+
+    times, states = [], []
+    start = _time.perf_counter()
+    x_seg = x0
+    machine = _compiled_rk4(system, merged) if method == "rk4" else None
+    for k, (ta, tb) in enumerate(zip(breaks[:-1], breaks[1:])):
+        inner = grid[(grid > ta + 1e-12) & (grid < tb - 1e-12)]
+        t_seg = np.concatenate([[ta], inner, [tb]])
+        if machine is not None:
+            seg_states = machine(t_seg, x_seg, fixed_step, divergence_limit, max_rhs_calls, calls)
+        elif method == "rk4":
+            seg_states, t_stop, x_bad = _rk4(counted, ta, tb, x_seg, fixed_step, t_seg)
+            if x_bad is not None:
+                _check_state(system, [t_stop], x_bad[:, None], divergence_limit)
+        else:
+            try:
+                sol = solve_ivp(
+                    counted,
+                    (ta, tb),
+                    x_seg,
+                    method=method,
+                    t_eval=t_seg,
+                    rtol=rtol,
+                    atol=atol,
+                )
+            except ValueError as exc:  # e.g. BDF's check of a NaN right-hand side
+                if "infs or NaNs" not in str(exc):
+                    raise
+                raise SimulationError(
+                    f"solver {method} failed: non-finite right-hand side ({exc})",
+                    time=ta,
+                    signal=None,
+                ) from None
+            if sol.status != 0:
+                raise SimulationError(
+                    f"solver {method} failed: {sol.message}",
+                    time=float(sol.t[-1]) if len(sol.t) else ta,
+                    signal=None,
+                )
+            seg_states = sol.y
+        _check_state(system, t_seg, seg_states, divergence_limit)
+        keep = slice(0, None) if k == 0 else slice(1, None)
+        times.append(t_seg[keep])
+        states.append(seg_states[:, keep])
+        x_seg = seg_states[:, -1]
+    wall = _time.perf_counter() - start
+    time_all = np.concatenate(times)
+    state_all = np.concatenate(states, axis=1)
+    outputs = np.empty((system.noutputs, time_all.size))
+    for i, (t, x) in enumerate(zip(time_all, state_all.T)):
+        outputs[:, i] = out(t, x)
+    _check_errors(system, time_all, outputs, divergence_limit)
+    signals = dict(zip(system.output_labels, outputs))
+    state_map = dict(zip(system.state_labels, state_all))
+    info = {
+        "t_final": t_final,
+        "dt": dt,
+        "method": method,
+        "rtol": rtol,
+        "atol": atol,
+        "fixed_step": fixed_step if method == "rk4" else None,
+        "max_rhs_calls": max_rhs_calls,
+        "params": params,
+        "breaks": breaks,
+        "fused": bool(getattr(system, "definition", None) is not None),
+    }
+    info.update(settings or {})
+    return SimulationResult(time_all, signals, state_map, info, calls[0], wall)
+
+
+def run_scenario(
+    scenario="sim1",
+    controller="oasmc",
+    *,
+    params: Mapping | None = None,
+    t_final: float | None = None,
+    s0: str = "zero",
+    gain0: float | None = None,
+    tracking: str = "feedforward",
+    sdot: str = "measured",
+    switching: str = "sat",
+    dt: float = 0.01,
+    method: str | None = None,
+    rtol: float = DEFAULT_SOLVER["rtol"],
+    atol: float = DEFAULT_SOLVER["atol"],
+    fixed_step: float = 1e-3,
+    max_rhs_calls: int | None = None,
+    fused: bool | None = None,
+    compiled: bool | str = "auto",
+) -> SimulationResult:
+    """Run one of the paper's experiments (Section 3.3).
+
+    Parameters
+    ----------
+    scenario : {"sim1", "sim2"} or Scenario
+    controller : {"oasmc", "asmc"} or NonlinearIOSystem
+    params : dict, optional
+        Overrides for any block (``plant_*``, ``kin_*``, ``oasmc_*`` …).
+    t_final : float, optional
+        Default: the scenario's (20 s).
+    s0 : {"zero", "paper"}
+        Initial integral sliding variable (:func:`initial_state`).
+    gain0 : float, optional
+        Initial value of the adaptive gains (default: their floors sigma).
+    tracking, sdot, switching : str
+        Controller options (:func:`wmr_control.loop.closed_loop.closed_loop`).
+    dt, method, rtol, atol, fixed_step, max_rhs_calls
+        As :func:`simulate`; ``method`` defaults to ``"rk4"`` for the laws
+        that switch (the ``sgn`` ASMC, and the OASMC with
+        ``tracking="sontag"``, whose Sontag law jumps at e = 0) and to
+        ``"LSODA"`` (the default solver) otherwise.
+    fused : bool, optional
+        Run the fused loop (one generated function; the default whenever the
+        controller is ``"oasmc"``/``"asmc"`` and the path symbolic) or the
+        block loop (``False``).
+    compiled : {"auto", True, False}
+        Evaluate the fused loop with numba's machine code: ``"auto"`` when
+        it is already in the disk cache, ``True`` compiling it if needed
+        (seconds, once per machine), ``False`` never. Same results.
+
+    Returns
+    -------
+    SimulationResult
+
+    Examples
+    --------
+    >>> res = run_scenario("sim1", "oasmc", t_final=2.0)
+    >>> sorted(res.metrics)
+    ['int_q1_sq', 'int_q2_sq', 'int_q3_sq', 'int_tauL_sq', 'int_tauR_sq']
+    """
+    sc = get_scenario(scenario)
+    t_final = sc.t_final if t_final is None else t_final
+    _validate_numbers(t_final=t_final)
+    params = {**sc.params, **dict(params or {})}
+    if method is None:
+        discontinuous = (controller == "asmc" and switching == "sgn") or (
+            controller == "oasmc" and tracking == "sontag"
+        )
+        method = "rk4" if discontinuous else DEFAULT_SOLVER["method"]
+    system = closed_loop(
+        sc.path,
+        controller=controller,
+        params=params,
+        tracking=tracking,
+        sdot=sdot,
+        switching=switching,
+        horizon=max(float(t_final), 1.0),
+        fused=fused,
+        compiled=compiled,
+    )
+    x0 = initial_state(system, sc.plant_state, params, s0=s0, gain0=gain0)
+    label = controller if isinstance(controller, str) else controller.name
+    settings = {
+        "scenario": sc.name,
+        "controller": label,
+        "s0": s0,
+        "gain0": gain0,
+        "tracking": tracking,
+        "sdot": sdot,
+        "switching": switching,
+        "plant_state": list(sc.plant_state),
+        "compiled": compiled,
+    }
+    return simulate(
+        system,
+        x0,
+        t_final,
+        params=params,
+        dt=dt,
+        method=method,
+        rtol=rtol,
+        atol=atol,
+        fixed_step=fixed_step,
+        max_rhs_calls=max_rhs_calls,
+        settings=settings,
+    )

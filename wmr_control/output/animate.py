@@ -1,0 +1,259 @@
+"""Animation of runs: the robot drawn to scale following the reference.
+
+:func:`animate` returns a ``matplotlib.animation.FuncAnimation`` (in a
+notebook, ``anim.to_jshtml()`` shows it inline) and, given a path, writes it
+as a GIF (Pillow) or an MP4 (when ffmpeg is installed). It never changes the
+Matplotlib backend.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from wmr_control.output import plots
+
+__all__ = ["animate", "check_output_path", "WRITERS"]
+
+#: Writer of each file suffix.
+WRITERS = {".gif": "pillow", ".mp4": "ffmpeg"}
+
+
+def check_output_path(path: str | os.PathLike) -> Path:
+    """Refuse, before any simulation, a path that cannot be written.
+
+    Parameters
+    ----------
+    path : path
+        Ends in ``.gif`` or ``.mp4``; its folder must exist and be writable.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    ValueError
+        Another suffix, or ``.mp4`` without ffmpeg.
+    FileNotFoundError
+        The folder does not exist.
+    IsADirectoryError
+        ``path`` is a folder.
+    PermissionError
+        The folder (or the existing file) is not writable.
+    """
+    from matplotlib import animation
+
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in WRITERS:
+        raise ValueError(f"{path}: unknown format {suffix!r}; use .gif or .mp4")
+    if suffix == ".mp4" and not animation.writers.is_available("ffmpeg"):
+        raise ValueError(f"{path}: writing .mp4 needs ffmpeg, which is not installed; use .gif")
+    folder = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        raise IsADirectoryError(f"{path}: is a folder, not a file")
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{path}: folder {folder} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise PermissionError(f"{path}: not writable")
+    return path
+
+
+def _runs(result_or_results) -> dict:
+    if isinstance(result_or_results, Mapping) and not result_or_results:
+        raise ValueError("results is empty: nothing to animate")
+    return plots._runs(result_or_results)
+
+
+def animate(
+    result_or_results,
+    path: str | os.PathLike | None = None,
+    *,
+    fps: int = 10,
+    speed: float = 1.0,
+    t_final: float | None = None,
+    trail: float | None = 3.0,
+    figsize: tuple = (6.4, 6.4),
+    dpi: int = 80,
+    title: str | None = None,
+):
+    """Animate one or more runs of the robot.
+
+    Each frame shows the reference path (dashed) and the reference point
+    (a black dot), each robot drawn to scale (body, wheels, heading; the
+    half-track ``d`` and wheel radius ``r`` of its plant, 0.145 m and 0.08 m
+    by default) in its controller's colour with the trail of its axle
+    midpoint, and the time.
+
+    Parameters
+    ----------
+    result_or_results : SimulationResponse or mapping
+        One run, or ``{name: run}`` (e.g. both controllers on one scenario);
+        each needs the signals ``x, y, psi`` and, for the reference,
+        ``xr, yr``. Plain ``control.TimeResponseData`` are accepted too.
+    path : path, optional
+        Write the animation there: ``.gif`` (Pillow) or ``.mp4`` (ffmpeg),
+        atomically (a temporary file in the same folder, then renamed).
+    fps : int
+        Frames per second of the file. GIF delays are whole hundredths of a
+        second, so 10 (the default), 20, 25 or 50 play at exactly ``speed``.
+    speed : float
+        Simulated seconds per second of animation (2 = twice as fast).
+    t_final : float, optional
+        Stop at this time (s); default the end of the runs.
+    trail : float or None
+        Seconds of trail behind each robot; ``None`` for the whole path so far.
+    figsize, dpi
+        Size of the frames (inches, dots per inch).
+    title : str, optional
+        Default: the scenario's name.
+
+    Returns
+    -------
+    matplotlib.animation.FuncAnimation
+        With ``frame_times``, the simulated time (s) of each frame.
+
+    Examples
+    --------
+    >>> from wmr_control import run_scenario
+    >>> anim = animate(run_scenario("sim1", "oasmc", t_final=1.0), fps=5)
+    >>> len(anim.frame_times)
+    6
+    >>> html = anim.to_jshtml()  # in a notebook: IPython.display.HTML(html)
+    """
+    from matplotlib import animation
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+
+    if not (isinstance(fps, int) and fps > 0):
+        raise ValueError(f"fps = {fps!r} is invalid: must be a positive int")
+    if not (np.isfinite(speed) and speed > 0):
+        raise ValueError(f"speed = {speed!r} is invalid: must be a positive number")
+    if path is not None:
+        path = check_output_path(path)
+    runs = _runs(result_or_results)
+    t_end = min(float(r.time[-1]) for r in runs.values())
+    t_start = max(float(r.time[0]) for r in runs.values())
+    if t_final is not None:
+        if not (np.isfinite(t_final) and t_start < t_final):
+            raise ValueError(f"t_final = {t_final!r} is invalid: must be > {t_start:g}")
+        t_end = min(t_end, float(t_final))
+    n_frames = max(2, int(round((t_end - t_start) * fps / speed)) + 1)
+    frame_times = np.linspace(t_start, t_end, n_frames)
+
+    # Pyplot-free figure: nothing is shown twice in a notebook, no backend needed.
+    fig = Figure(figsize=figsize, dpi=dpi, layout="constrained")
+    ax = fig.add_subplot()
+    first = next(iter(runs.values()))
+    has_ref = plots._has(first, "xr")
+    xs = [np.asarray(r["x"]) for r in runs.values()]
+    ys = [np.asarray(r["y"]) for r in runs.values()]
+    if has_ref:
+        xr, yr = np.asarray(first["xr"]), np.asarray(first["yr"])
+        ax.plot(xr, yr, "--", color=plots.REFERENCE_COLOR, lw=1.0)
+        xs.append(xr)
+        ys.append(yr)
+    width = 2 * plots.robot_geometry(first)["d"] + plots.WHEEL_WIDTH
+    margin = 0.6 * width
+    ax.set_xlim(min(map(np.min, xs)) - margin, max(map(np.max, xs)) + margin)
+    ax.set_ylim(min(map(np.min, ys)) - margin, max(map(np.max, ys)) + margin)
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.grid(True, lw=0.4, alpha=0.5)
+    if title is None:
+        title = plots._default_title(runs)
+    # The time goes in the title line, above the axes, where no robot can hide it.
+    clock = ax.set_title(title or "", fontsize=10, loc="left")
+
+    robots = []
+    handles = []
+    for name, res in runs.items():
+        st = plots.controller_style(name)
+        t = np.asarray(res.time)
+        sig = {k: np.interp(frame_times, t, np.asarray(res[k])) for k in ("x", "y", "psi")}
+        (line,) = ax.plot([], [], color=st["color"], lw=1.4)
+        patches = plots.draw_robot(
+            ax,
+            sig["x"][0],
+            sig["y"][0],
+            sig["psi"][0],
+            plots.robot_geometry(res),
+            color=st["color"],
+            alpha=0.85,
+        )
+        robots.append((res, sig, line, patches, plots.robot_geometry(res)))
+        handles.append(Line2D([], [], color=st["color"], lw=1.6, label=st["label"]))
+    ref_point = None
+    if has_ref:
+        t0 = np.asarray(first.time)
+        ref = {k: np.interp(frame_times, t0, np.asarray(first[k])) for k in ("xr", "yr")}
+        (ref_point,) = ax.plot([], [], "o", color="k", ms=5, zorder=6)
+        handles.append(Line2D([], [], ls="--", color=plots.REFERENCE_COLOR, label="reference"))
+        handles.append(Line2D([], [], marker="o", ls="", color="k", ms=5, label="reference point"))
+    fig.legend(
+        handles=handles, loc="outside lower center", ncols=len(handles), fontsize=8, frameon=False
+    )
+    events = plots._all_events(runs)
+    keys = ("body", "wheel_R", "wheel_L", "heading")
+
+    def draw(k: int):
+        tk = frame_times[k]
+        artists = []
+        for res, sig, line, patches, geom in robots:
+            lo = 0 if trail is None else int(np.searchsorted(frame_times, tk - trail))
+            full_t = np.asarray(res.time)
+            mask = (full_t <= tk) & (full_t >= frame_times[lo])
+            line.set_data(np.append(np.asarray(res["x"])[mask], sig["x"][k]),
+                          np.append(np.asarray(res["y"])[mask], sig["y"][k]))  # fmt: skip
+            shapes = plots.robot_outline(sig["x"][k], sig["y"][k], sig["psi"][k], geom)
+            for patch, key in zip(patches, keys):
+                patch.set_xy(shapes[key])
+            artists += [line, *patches]
+        if ref_point is not None:
+            ref_point.set_data([ref["xr"][k]], [ref["yr"][k]])
+            artists.append(ref_point)
+        note = ", ".join(label for te, label in events if tk >= te)
+        now = f"t = {tk:5.2f} s" + (f" ({note})" if note else "")
+        clock.set_text(f"{title}    {now}" if title else now)
+        artists.append(clock)
+        return artists
+
+    draw(0)
+    anim = animation.FuncAnimation(
+        fig, draw, frames=n_frames, interval=1000.0 / fps, blit=False, repeat=True
+    )
+    anim.frame_times = frame_times
+    if path is not None:
+        _save(anim, path, fps, dpi)
+    return anim
+
+
+def _save(anim, path: Path, fps: int, dpi: int) -> None:
+    from matplotlib import animation
+
+    suffix = path.suffix.lower()
+    writer = (
+        animation.PillowWriter(fps=fps) if suffix == ".gif" else animation.FFMpegWriter(fps=fps)
+    )
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        anim.save(tmp, writer=writer, dpi=dpi)
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

@@ -1,0 +1,370 @@
+"""How the paper's open points move Table 3 (``wmr-control sensitivity``).
+
+Each :class:`Variant` changes one open choice from its documented default
+(``docs/design.md``); :func:`sensitivity` runs every variant on both scenarios
+and both controllers (or the one it concerns) and reports each Table 3 entry
+and its change from the defaults.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from wmr_control.blocks.metrics import METRIC_NAMES
+from wmr_control.loop.simulate import run_scenario
+from wmr_control.studies.reproduce import RUNS
+
+__all__ = [
+    "Variant",
+    "VARIANTS",
+    "SONTAG_STEP",
+    "SGN_STEP",
+    "sensitivity",
+    "sensitivity_text",
+    "step_convergence",
+    "gain0_sweep",
+]
+
+#: Fixed RK4 steps (s) of the switching rows, from :func:`step_convergence`
+#: (halving the step changes no Table 3 entry by 1 % or more; docs/design.md).
+SONTAG_STEP = 6.25e-5
+SGN_STEP = 5e-4
+
+
+def _rhs_budget(t_final: float, step: float) -> int:
+    """Right-hand-side calls of a fixed-step RK4 run, with room to spare."""
+    return int(4.5 * t_final / step) + 10_000
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One alternative to a default choice.
+
+    Attributes
+    ----------
+    name : str
+    open_point : str
+        Which open point of ``docs/equations.md`` it concerns.
+    options : dict
+        Keyword arguments of :func:`run_scenario` (``tracking``, ``sdot``, ``s0`` …).
+    params : dict
+        Parameter overrides.
+    controllers : tuple of str
+        The controllers it applies to.
+    """
+
+    name: str
+    open_point: str
+    options: dict = field(default_factory=dict)
+    params: dict = field(default_factory=dict)
+    controllers: tuple = ("oasmc", "asmc")
+
+
+def _nominal_inverse_a() -> list:
+    from symbolic.wmr_model import velocity_dynamics, wmr_model
+    from wmr_control.blocks.plant import PHYSICAL
+
+    _, h, _ = velocity_dynamics(wmr_model())
+    values = {s: PHYSICAL[s.name].default for s in h.free_symbols}
+    return np.linalg.inv(np.array(h.xreplace(values), dtype=float)).tolist()
+
+
+VARIANTS = (
+    Variant("defaults", "-"),
+    Variant(
+        "tracking=sontag",
+        "CLF law for a moving x_d",
+        {
+            "tracking": "sontag",
+            "method": "rk4",
+            "fixed_step": SONTAG_STEP,
+            "max_rhs_calls": _rhs_budget(20.0, SONTAG_STEP),
+        },
+        controllers=("oasmc",),
+    ),
+    Variant("sdot=filter", "how s' is obtained", {"sdot": "filter"}, controllers=("oasmc",)),
+    Variant("xd_dot=0", "how x_d' is obtained", params={"kin_derivative": "none"}),
+    Variant("s0=paper", "s(0) of eq (9)", {"s0": "paper"}, controllers=("oasmc",)),
+    Variant("a=h^-1", "the matrix a", params={"oasmc_a": None}, controllers=("oasmc",)),
+    Variant(
+        "phi x0.2",
+        "boundary-layer widths",
+        params={"kin_phi": 0.01, "oasmc_phi": 0.01, "asmc_phi": 0.01},
+    ),
+    Variant(
+        "phi x4",
+        "boundary-layer widths",
+        params={"kin_phi": 0.2, "oasmc_phi": 0.2, "asmc_phi": 0.2},
+    ),
+    Variant(
+        "kinematic sat linear",
+        "sgn vs sat in the kinematic law",
+        params={"kin_saturation": "linear"},
+    ),
+    Variant("gain0=1", "initial adaptive gains", {"gain0": 1.0}),
+    Variant("gain0=5", "initial adaptive gains", {"gain0": 5.0}),
+    Variant(
+        "(21) sgn-like",
+        "sgn vs sat in the adaptive law",
+        params={"kin_width": 1e-3, "oasmc_width": 1e-3, "asmc_width": 1e-3},
+    ),
+    Variant(
+        "ASMC sgn",
+        "sgn vs sat in the ASMC",
+        {"switching": "sgn", "method": "rk4", "fixed_step": SGN_STEP},
+        controllers=("asmc",),
+    ),
+    Variant(
+        "friction=force",
+        "friction as force or wheel torque",
+        params={"plant_friction_mode": "force"},
+    ),
+    Variant("solver RK45", "solver", {"method": "RK45"}),
+    Variant("rtol x0.1", "solver tolerance", {"rtol": 1e-6, "atol": 1e-8}),
+    Variant("uncertainty -25%", "sign of the 25% change", params={"plant_uncertainty_scale": 0.75}),
+    Variant("t_f=15", "final time", {"t_final": 15.0}),
+    Variant("t_f=30", "final time", {"t_final": 30.0}),
+)
+
+
+def _params_for(variant: Variant) -> dict:
+    params = dict(variant.params)
+    if "oasmc_a" in params and params["oasmc_a"] is None:
+        params["oasmc_a"] = _nominal_inverse_a()
+    return params
+
+
+def sensitivity(
+    variants: Sequence[Variant] = VARIANTS,
+    *,
+    scenarios: Sequence[str] = ("sim1", "sim2"),
+    progress: Callable[[str], None] | None = None,
+    compiled: bool | str = True,
+) -> list[dict]:
+    """Run every variant; rows ``{variant, open_point, scenario, controller, metrics, change}``.
+
+    ``change`` is the relative change of each Table 3 entry from the defaults'
+    (the first variant must be ``"defaults"``). ``compiled`` as for
+    :func:`wmr_control.loop.simulate.run_scenario`: by default every loop runs as
+    machine code (compiled once per machine and loop, then loaded from the
+    disk cache), which the fine fixed steps of the switching rows need.
+    """
+    rows: list[dict] = []
+    base: dict = {}
+    for variant in variants:
+        for scenario, controller in RUNS:
+            if scenario not in scenarios or controller not in variant.controllers:
+                continue
+            res = run_scenario(
+                scenario,
+                controller,
+                params=_params_for(variant),
+                compiled=compiled,
+                **variant.options,
+            )
+            metrics = res.metrics
+            if variant.name == "defaults":
+                base[(scenario, controller)] = metrics
+            ref = base.get((scenario, controller))
+            change = {k: metrics[k] / ref[k] - 1.0 for k in METRIC_NAMES} if ref else None
+            rows.append(
+                {
+                    "variant": variant.name,
+                    "open_point": variant.open_point,
+                    "scenario": scenario,
+                    "controller": controller,
+                    "metrics": metrics,
+                    "change": change,
+                    "wall_time_s": res.wall_time,
+                    "rhs_calls": res.rhs_calls,
+                }
+            )
+            if progress is not None:
+                progress(f"{variant.name}: {scenario} {controller}")
+    return rows
+
+
+def count_runs(
+    variants: Sequence[Variant] = VARIANTS, scenarios: Sequence[str] = ("sim1", "sim2")
+) -> int:
+    """How many simulations :func:`sensitivity` will run."""
+    return sum(1 for v in variants for s, c in RUNS if s in scenarios and c in v.controllers)
+
+
+def sensitivity_text(rows: Sequence[Mapping]) -> str:
+    """The sensitivity table: each entry and its change from the defaults."""
+    short = {
+        "int_q1_sq": "q1^2",
+        "int_q2_sq": "q2^2",
+        "int_q3_sq": "q3^2",
+        "int_tauR_sq": "tauR^2",
+        "int_tauL_sq": "tauL^2",
+    }
+    head = f"{'variant':<22}{'open point':<36}{'run':<12}" + "".join(
+        f"{short[k]:>18}" for k in METRIC_NAMES
+    )
+    lines = [head, "-" * len(head)]
+    for row in rows:
+        cells = ""
+        for k in METRIC_NAMES:
+            value = row["metrics"][k]
+            change = row["change"]
+            txt = (
+                f"{value:.4g}"
+                if not change or row["variant"] == "defaults"
+                else (f"{value:.4g} ({100 * change[k]:+.0f}%)")
+            )
+            cells += f"{txt:>18}"
+        lines.append(
+            f"{row['variant']:<22}{row['open_point'][:35]:<36}"
+            f"{row['scenario'] + ' ' + row['controller']:<12}{cells}"
+        )
+    return "\n".join(lines)
+
+
+#: The switching laws whose fixed RK4 step :func:`step_convergence` checks.
+SWITCHING_CASES = (
+    ("sim1", "oasmc", {"tracking": "sontag"}),
+    ("sim2", "oasmc", {"tracking": "sontag"}),
+    ("sim1", "asmc", {"switching": "sgn"}),
+    ("sim2", "asmc", {"switching": "sgn"}),
+)
+
+
+def step_convergence(
+    cases: Sequence[tuple] = SWITCHING_CASES,
+    *,
+    first_step: float = 1e-3,
+    smallest_step: float = 1e-5,
+    tol: float = 0.01,
+    t_final: float = 20.0,
+    progress: Callable[[str], None] | None = None,
+) -> list[dict]:
+    """Halve the fixed RK4 step of each switching law until Table 3 settles.
+
+    For each ``(scenario, controller, options)`` the step starts at
+    ``first_step`` and is halved until every Table 3 entry changes by less
+    than ``tol`` (relative) from the previous step; outputs at ``dt = 0.01 s``
+    (every step divides it).
+
+    Parameters
+    ----------
+    cases : sequence of (str, str, dict)
+        Scenario, controller and options of :func:`run_scenario`.
+    first_step : float
+        The first step (s), > 0, dividing the output step 0.01 s (so do its
+        halvings); 1 ms is the setting of such papers.
+    smallest_step : float
+        Stop (unconverged) below this step (s).
+    tol : float
+        Relative change accepted, in (0, 1).
+    t_final : float
+        Final time (s).
+    progress : callable, optional
+        Called with a label after each run.
+
+    Returns
+    -------
+    list of dict
+        One row per run: ``scenario, controller, options, step, metrics,
+        change`` (largest relative change from the previous step, None for
+        the first), ``converged`` (this step's change < tol) and ``wall_time_s``.
+    """
+    for key, value in (("first_step", first_step), ("smallest_step", smallest_step)):
+        if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+            raise ValueError(f"{key} = {value!r} is invalid: must be a finite number > 0 (s)")
+    if not (isinstance(tol, (int, float)) and 0 < tol < 1):
+        raise ValueError(f"tol = {tol!r} is invalid: must be in (0, 1)")
+    rows: list[dict] = []
+    for scenario, controller, options in cases:
+        step, previous = first_step, None
+        while step >= smallest_step:
+            res = run_scenario(
+                scenario,
+                controller,
+                t_final=t_final,
+                dt=0.01,
+                method="rk4",
+                fixed_step=step,
+                max_rhs_calls=_rhs_budget(t_final, step),
+                compiled=True,
+                **options,
+            )
+            metrics = res.metrics
+            change = (
+                None
+                if previous is None
+                else max(abs(metrics[k] / previous[k] - 1.0) for k in METRIC_NAMES)
+            )
+            rows.append(
+                {
+                    "scenario": scenario,
+                    "controller": controller,
+                    "options": dict(options),
+                    "step": step,
+                    "metrics": metrics,
+                    "change": change,
+                    "converged": change is not None and change < tol,
+                    "wall_time_s": res.wall_time,
+                }
+            )
+            if progress is not None:
+                progress(f"{scenario} {controller} {options} step {step:g}")
+            if change is not None and change < tol:
+                break
+            previous, step = metrics, step / 2
+    return rows
+
+
+def gain0_sweep(
+    gains: Sequence[float] = (0.8, 1.0, 2.0, 3.0, 5.0),
+    *,
+    runs: Sequence[tuple] = RUNS,
+    t_final: float | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> list[dict]:
+    """Table 3 for each initial value of the adaptive gains (``run_scenario(gain0=g)``).
+
+    Parameters
+    ----------
+    gains : sequence of float
+        Initial values (> 0) of every adaptive gain (K1, K2, mu, K_v,
+        K_psidot); 0.8 is the default (the floor sigma).
+    runs : sequence of (str, str)
+        ``(scenario, controller)`` pairs; the paper's four by default.
+    t_final : float, optional
+        Final time (s); the scenario's (20 s) by default.
+    progress : callable, optional
+        Called with a label after each run.
+
+    Returns
+    -------
+    list of dict
+        ``{gain0, scenario, controller, metrics, change}``, ``change``
+        relative to the first gain's run.
+    """
+    for g in gains:
+        if not (isinstance(g, (int, float)) and np.isfinite(g) and g > 0):
+            raise ValueError(f"gains: {g!r} is invalid: every gain must be a finite number > 0")
+    rows: list[dict] = []
+    base: dict = {}
+    for g in gains:
+        for scenario, controller in runs:
+            metrics = run_scenario(scenario, controller, gain0=float(g), t_final=t_final).metrics
+            base.setdefault((scenario, controller), metrics)
+            ref = base[(scenario, controller)]
+            rows.append(
+                {
+                    "gain0": float(g),
+                    "scenario": scenario,
+                    "controller": controller,
+                    "metrics": metrics,
+                    "change": {k: metrics[k] / ref[k] - 1.0 for k in METRIC_NAMES},
+                }
+            )
+            if progress is not None:
+                progress(f"gain0={g}: {scenario} {controller}")
+    return rows
