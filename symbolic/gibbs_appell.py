@@ -46,7 +46,7 @@ expressions as small as Kane's.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 
 import sympy as sm
 import sympy.physics.mechanics as me
@@ -55,6 +55,7 @@ from sympy.physics.mechanics.functions import find_dynamicsymbols, msubs
 from sympy.physics.mechanics.linearize import Linearizer
 from sympy.physics.mechanics.method import _Methods
 from sympy.physics.vector import Vector
+from sympy.utilities.iterables import iterable
 
 __all__ = ["GibbsAppellMethod", "form_eoms"]
 
@@ -67,7 +68,7 @@ def _column(items, name: str) -> sm.Matrix:
     """A column Matrix of ``items`` (an empty one is 0 x 1)."""
     if items is None:
         return sm.zeros(0, 1)
-    if isinstance(items, (str, bytes)) or not isinstance(items, Iterable):
+    if not iterable(items):
         raise TypeError(f"{name} must be a sequence, got {items!r}")
     items = list(items)
     return sm.Matrix(items) if items else sm.zeros(0, 1)
@@ -102,13 +103,13 @@ def _as_load(load, name: str = "loads") -> me.Force | me.Torque:
 def _as_loads(loads, name: str) -> list | None:
     if loads is None:
         return None
-    if not isinstance(loads, Iterable):
+    if not iterable(loads):
         raise TypeError(f"{name} must be a sequence of loads, got {loads!r}")
     return [_as_load(f, name) for f in loads]
 
 
 def _as_bodies(bodies, name: str = "bodies") -> list:
-    if not isinstance(bodies, Iterable):
+    if not iterable(bodies):
         raise TypeError(f"{name} must be a sequence of RigidBody or Particle, got {bodies!r}")
     bodies = list(bodies)
     for body in bodies:
@@ -902,7 +903,7 @@ def form_eoms(system: me.System, **kwargs) -> sm.Matrix:
     Matrix([[-k*q(t) - m*Derivative(u(t), t)]])
     >>> system.rhs()
     Matrix([
-    [       u(t)],
+    [     u(t)],
     [-k*q(t)/m]])
     """
     method = GibbsAppellMethod.from_system(system, **kwargs)
