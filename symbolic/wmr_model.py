@@ -1,37 +1,54 @@
-"""The paper's differential-drive robot (Fig. 3, Tables 1–2) and its variants.
+"""The differential-drive robot's equations of motion, from a description.
 
-The robot is built with :class:`symbolic.gibbs_appell.GibbsAppellMethod`:
+:func:`wmr_model` derives the robot of a :class:`symbolic.robot.Robot`
+description (or of a :class:`WMRVariant` of the paper's robot, Fig. 3,
+Tables 1–2) with :class:`symbolic.gibbs_appell.GibbsAppellMethod`:
 
-- coordinates ``x, y, psi`` (pose of O, the axle midpoint) and the wheel angles
-  ``theta_R, theta_L``; quasi-velocities ``v_O`` (forward speed of O) and
-  ``omega`` (yaw rate, the paper's psi-dot);
+- coordinates ``x, y, psi`` (pose of O, the midpoint of the driven wheels'
+  contact points; for the paper's robot the point below the axle midpoint,
+  which moves alike) and the wheel angles ``theta_R, theta_L``;
+  quasi-velocities ``v_O`` (forward speed of O) and ``omega`` (yaw rate, the
+  paper's psi-dot);
 - the kinematic equations carry the constraints: no lateral slip of O and
-  rolling without slip of each wheel, eq (33);
-- the platform is a rigid body of mass ``M`` (the paper's MTot: *all* the mass,
-  wheels included) at G, a distance ``l`` ahead of O, with yaw inertia ``I``
-  (ITot) about G; each wheel is a massless disk at ``∓d`` beside O with spin
-  inertia ``I_w`` about its axle (and, as a variant, ``I_wd`` about a diameter);
-- loads: wheel torques ``tau_R, tau_L`` (with their reactions on the platform),
-  a friction force ``F_f`` resisting the translation at O, and resisting
-  torques ``tau_f`` on each wheel (the two readings of the paper's eq (68)).
+  rolling without slip of each wheel, ``theta' = (v_O -/+ y_wheel omega)/r``
+  (eq (33));
+- every body fixed to the platform (platform, payload, sensors, lumped
+  casters) is a rigid body at its centre of mass with its yaw inertia; each
+  wheel is a rigid body at its centre spinning about its own axle, with its
+  inertia averaged over a turn (exact for a wheel symmetric about its axle);
+- loads: wheel torques ``tau_R, tau_L`` about the axles (with their reactions
+  on the platform), a friction force ``F_f`` resisting the translation at O,
+  resisting torques ``tau_f`` on each wheel (the two readings of the paper's
+  eq (68)), and the description's own wheel friction and force at O.
 
-With every variant option off, the equations are the paper's (43)–(46).
+The paper's robot is a platform of mass ``M`` (the paper's MTot: *all* the
+mass, wheels included) at G, a distance ``l`` ahead of O, with yaw inertia
+``I`` (ITot) about G, and massless wheels at ``∓d`` beside O with spin inertia
+``I_w`` (and, as a variant, ``I_wd`` about a diameter). With every variant
+option off, the equations are the paper's (43)–(46).
+
+:func:`explicit_dynamics` is the general route for any other mechanism formed
+with ``GibbsAppellMethod`` or ``KanesMethod`` (``docs/robots.md``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from functools import cache
 
 import sympy as sm
 import sympy.physics.mechanics as me
 
 from symbolic.gibbs_appell import GibbsAppellMethod
+from symbolic.robot import Robot
 
 __all__ = [
     "WMRVariant",
     "WMRModel",
+    "ExplicitDynamics",
     "wmr_model",
+    "explicit_dynamics",
     "friction_law",
     "torque_allocation",
     "velocity_dynamics",
@@ -73,8 +90,9 @@ class WMRModel:
     ----------
     method : GibbsAppellMethod
         The formed method (``mass_matrix``, ``forcing``, ``gibbs_function`` …).
-    variant : WMRVariant
-        The options the model was built with.
+    variant : WMRVariant or None
+        The options the model was built with; ``None`` for a model derived
+        from a :class:`~symbolic.robot.Robot` given directly.
     coordinates : tuple
         ``(x, y, psi, theta_R, theta_L)`` as dynamicsymbols.
     speeds : tuple
@@ -83,17 +101,28 @@ class WMRModel:
         Load symbols by name: ``tau_R``, ``tau_L`` (N m), ``F_f`` (N), ``tau_f`` (N m).
     parameters : dict
         Physical parameter symbols by name (``l, d, r, M, I, I_w`` and the
-        variant's own ones).
+        variant's own ones; per body for a general robot, see
+        :func:`symbolic.robot.default_symbols`).
     mass_matrix, forcing : Matrix
         ``mass_matrix * [v_O', omega'] = forcing``, simplified.
     bodies, loads : list
         What the method was given, for re-use with ``KanesMethod``.
     frame : ReferenceFrame
         The inertial frame ``N``; ``body_frame`` is the platform's ``B``.
+    description : Robot
+        The description the model was derived from (the cache key).
+    parameter_defaults : dict
+        Parameter name to its value in the description (SI units).
+    parameter_info : dict
+        Parameter name to ``(unit, doc)``.
+    mass_properties : tuple of str
+        The parameters a mass-property uncertainty event scales (masses and
+        inertias; for the paper's robot and variants ``M, I, I_w, I_wd`` as
+        the plant block has always done).
     """
 
     method: GibbsAppellMethod
-    variant: WMRVariant
+    variant: WMRVariant | None
     coordinates: tuple
     speeds: tuple
     inputs: dict
@@ -106,6 +135,10 @@ class WMRModel:
     frame: me.ReferenceFrame
     body_frame: me.ReferenceFrame
     extra: dict = field(default_factory=dict)
+    description: Robot | None = None
+    parameter_defaults: dict = field(default_factory=dict)
+    parameter_info: dict = field(default_factory=dict)
+    mass_properties: tuple = ()
 
     @property
     def pose_rates(self) -> sm.Matrix:
@@ -135,18 +168,23 @@ def _solve(mass: sm.Matrix, forcing: sm.Matrix) -> sm.Matrix:
     return (mass.adjugate() * forcing) / mass.det()
 
 
-def wmr_model(variant: WMRVariant = WMRVariant()) -> WMRModel:
+def wmr_model(
+    description: WMRVariant | Robot = WMRVariant(), *, variant: WMRVariant | None = None
+) -> WMRModel:
     """Derive the robot's equations of motion by the Gibbs–Appell method.
 
     Parameters
     ----------
+    description : WMRVariant or Robot, optional
+        Physics options of the paper's robot (the default is the paper's
+        robot, eqs (43)–(46)) or any differential-drive robot description.
     variant : WMRVariant, optional
-        Physics options; the default is the paper's robot, eqs (43)–(46).
+        The older keyword for ``description``.
 
     Returns
     -------
     WMRModel
-        Cached: the same variant is derived once per process.
+        Cached: the same description is derived once per process.
 
     Examples
     --------
@@ -155,29 +193,60 @@ def wmr_model(variant: WMRVariant = WMRVariant()) -> WMRModel:
     Matrix([
     [2*I_w/r**2 + M,                            0],
     [             0, I + 2*I_w*d**2/r**2 + M*l**2]])
+    >>> from symbolic.robot import paper_robot
+    >>> wmr_model(paper_robot()).parameter_defaults["M"]
+    6.64
     """
-    if not isinstance(variant, WMRVariant):
-        raise TypeError(f"variant must be a WMRVariant, got {variant!r}")
-    # Cache on the variant itself: an lru_cache on wmr_model would key
+    if variant is not None:
+        if description != WMRVariant():
+            raise TypeError("give the description once: positionally or as variant=")
+        description = variant
+    # Cache on the description itself: an lru_cache on wmr_model would key
     # wmr_model(), wmr_model(WMRVariant()) and wmr_model(variant=...) apart
     # and derive the same robot up to three times.
-    return _derive(variant)
+    if isinstance(description, WMRVariant):
+        return _from_variant(description)
+    if isinstance(description, Robot):
+        return _derive(description)
+    raise TypeError(f"description must be a WMRVariant or a Robot, got {description!r}")
 
 
 @cache
-def _derive(variant: WMRVariant) -> WMRModel:
+def _from_variant(variant: WMRVariant) -> WMRModel:
+    return replace(_derive(Robot.from_variant(variant)), variant=variant)
+
+
+def _number(value: float) -> sm.Expr:
+    """An exact integer where the float is one (0, 1 …), else the float itself."""
+    if float(value).is_integer():
+        return sm.Integer(int(value))
+    return sm.Float(value)
+
+
+@cache
+def _derive(robot: Robot) -> WMRModel:
     t = me.dynamicsymbols._t
     x, y, psi, th_r, th_l = me.dynamicsymbols("x y psi theta_R theta_L")
     v, w = me.dynamicsymbols("v_O omega")
-    l, d, M, I, Iw = sm.symbols("l d M I I_w", positive=True)
-    params = {"l": l, "d": d, "M": M, "I": I, "I_w": Iw}
-    if variant.unequal_wheel_radii:
-        r_r, r_l = sm.symbols("r_R r_L", positive=True)
-        params.update(r_R=r_r, r_L=r_l)
-    else:
-        r_r = r_l = sm.Symbol("r", positive=True)
-        params["r"] = r_r
     tau_r, tau_l, f_f, tau_f = sm.symbols("tau_R tau_L F_f tau_f", real=True)
+
+    values = robot.quantities()
+    params: dict = {}
+    by_key: dict = {}
+    info: dict = {}
+    defaults: dict = {}
+    scaled: list = []
+    for s in robot.parameter_symbols():
+        if s.name not in params:
+            params[s.name] = sm.Symbol(s.name, **{s.assumption: True})
+            info[s.name] = (s.unit, s.doc)
+            defaults[s.name] = float(values[s.key])
+            if s.mass_property:
+                scaled.append(s.name)
+        by_key[s.key] = params[s.name]
+
+    def q(key: str) -> sm.Expr:
+        return by_key[key] if key in by_key else _number(values[key])
 
     N = me.ReferenceFrame("N")
     B = N.orientnew("B", "Axis", [psi, N.z])
@@ -186,52 +255,53 @@ def _derive(variant: WMRVariant) -> WMRModel:
     origin.set_vel(N, 0)
     O = origin.locatenew("O", x * N.x + y * N.y)
     O.set_vel(N, v * B.x)
-    G = O.locatenew("G", l * B.x)
-    G.v2pt_theory(O, N, B)
 
-    kd_eqs = [
-        x.diff(t) - v * sm.cos(psi),
-        y.diff(t) - v * sm.sin(psi),
-        psi.diff(t) - w,
-        th_r.diff(t) - (v + d * w) / r_r,
-        th_l.diff(t) - (v - d * w) / r_l,
-    ]
-
-    bodies: list = [me.RigidBody("platform", G, B, M, (me.inertia(B, 0, 0, I), G))]
-    i_wd = sm.S.Zero
-    if variant.wheel_diametral_inertia:
-        i_wd = sm.Symbol("I_wd", nonnegative=True)
-        params["I_wd"] = i_wd
-    wheel_frames = []
-    for side, angle, offset in (("R", th_r, -d), ("L", th_l, d)):
-        frame = B.orientnew(f"W{side}", "Axis", [angle, B.y])
-        frame.set_ang_vel(B, angle.diff(t) * B.y)
-        centre = O.locatenew(f"C{side}", offset * B.y)
-        centre.v2pt_theory(O, N, B)
-        inertia = me.inertia(frame, i_wd, Iw, i_wd)
-        bodies.append(me.RigidBody(f"wheel_{side}", centre, frame, 0, (inertia, centre)))
-        wheel_frames.append(frame)
-    for flag, mass_name, px_name, py_name, label in (
-        (variant.payload, "m_p", "p_x", "p_y", "payload"),
-        (variant.caster, "m_c", "c_x", "c_y", "caster"),
-    ):
-        if not flag:
-            continue
-        mass = sm.Symbol(mass_name, nonnegative=True)
-        px, py = sm.symbols(f"{px_name} {py_name}", real=True)
-        params.update({mass_name: mass, px_name: px, py_name: py})
-        point = O.locatenew(label, px * B.x + py * B.y)
+    d = q("half_track")
+    bodies: list = []
+    for body in robot.rigid_bodies():
+        key = "platform" if body is robot.platform else body.name
+        mass, izz = q(f"{key}.mass"), q(f"{key}.izz")
+        point = O.locatenew(f"G_{key}", q(f"{key}.com_x") * B.x + q(f"{key}.com_y") * B.y)
         point.v2pt_theory(O, N, B)
-        bodies.append(me.Particle(label, point, mass))
+        if izz == 0:
+            bodies.append(me.Particle(key, point, mass))
+        else:
+            bodies.append(me.RigidBody(key, point, B, mass, (me.inertia(B, 0, 0, izz), point)))
 
-    w_r, w_l = wheel_frames
-    loads = [
-        (w_r, (tau_r - tau_f) * B.y),
-        (B, -(tau_r - tau_f) * B.y),
-        (w_l, (tau_l - tau_f) * B.y),
-        (B, -(tau_l - tau_f) * B.y),
-        (O, -f_f * B.x),
-    ]
+    unit = me.inertia(B, 1, 1, 1)
+    wheel_frames, axles, rates = [], [], []
+    kd_eqs = [x.diff(t) - v * sm.cos(psi), y.diff(t) - v * sm.sin(psi), psi.diff(t) - w]
+    for side, angle, wheel, offset in (
+        ("R", th_r, robot.right_wheel, -d),
+        ("L", th_l, robot.left_wheel, d),
+    ):
+        a = sum((_number(c) * e for c, e in zip(wheel.axle, (B.x, B.y, B.z))), me.Vector(0))
+        frame = B.orientnew(f"W{side}", "Axis", [angle, a])
+        frame.set_ang_vel(B, angle.diff(t) * a)
+        centre = O.locatenew(f"C{side}", _number(wheel.centre[0]) * B.x + offset * B.y)
+        centre.v2pt_theory(O, N, B)
+        spin, diam = q(f"wheel_{side}.spin"), q(f"wheel_{side}.diametral")
+        inertia = spin * me.outer(a, a) + diam * (unit - me.outer(a, a))
+        mass = q(f"wheel_{side}.mass")
+        bodies.append(me.RigidBody(f"wheel_{side}", centre, frame, mass, (inertia, centre)))
+        # rolling without slip: the centre's forward speed is r theta'
+        rate = (v - offset * w) / q(f"wheel_{side}.radius")
+        kd_eqs.append(angle.diff(t) - rate)
+        wheel_frames.append(frame)
+        axles.append(a)
+        rates.append(rate)
+
+    loads: list = []
+    for side, frame, a, tau, rate in zip("RL", wheel_frames, axles, (tau_r, tau_l), rates):
+        resist = tau_f + q(f"wheel_{side}.viscous") * rate
+        coulomb = q(f"wheel_{side}.coulomb")
+        if coulomb != 0:
+            from symbolic.functions import sat
+
+            resist += coulomb * sat(rate, q("loads.coulomb_speed"))
+        loads += [(frame, (tau - resist) * a), (B, -(tau - resist) * a)]
+    loads.append((O, (q("loads.force_x") - f_f) * B.x))
+
     method = GibbsAppellMethod(N, [x, y, psi, th_r, th_l], [v, w], kd_eqs=kd_eqs)
     method.form_equations(bodies, loads)
     # Immutable: the model is cached and shared by every block built from it.
@@ -242,7 +312,7 @@ def _derive(variant: WMRVariant) -> WMRModel:
     plain_map = dict(zip((x, y, psi, v, w), plain))
     return WMRModel(
         method=method,
-        variant=variant,
+        variant=None,
         coordinates=(x, y, psi, th_r, th_l),
         speeds=(v, w),
         inputs={"tau_R": tau_r, "tau_L": tau_l, "F_f": f_f, "tau_f": tau_f},
@@ -255,6 +325,150 @@ def _derive(variant: WMRVariant) -> WMRModel:
         frame=N,
         body_frame=B,
         extra={"plain_state": plain, "plain_map": plain_map},
+        description=robot,
+        parameter_defaults=defaults,
+        parameter_info=info,
+        mass_properties=tuple(scaled),
+    )
+
+
+# -- the general route ------------------------------------------------------------
+@dataclass(frozen=True)
+class ExplicitDynamics:
+    """Explicit first-order rates ``x' = rates(x, u; p)`` in plain symbols.
+
+    Attributes
+    ----------
+    rates : ImmutableMatrix
+        One rate per state, in the order of ``states``.
+    states, inputs, parameters : tuple of Symbol
+        Plain (time-free) symbols; ``parameters`` are the remaining free
+        symbols, sorted by name.
+    """
+
+    rates: sm.ImmutableMatrix
+    states: tuple
+    inputs: tuple
+    parameters: tuple
+
+    def names(self) -> dict:
+        """``{"states": [...], "inputs": [...], "parameters": [...]}`` as strings."""
+        return {k: [s.name for s in getattr(self, k)] for k in ("states", "inputs", "parameters")}
+
+    def lambdify(self):
+        """A NumPy function ``f(x, u, p) -> x'`` (arrays in the orders of the symbols)."""
+        fn = sm.lambdify([self.states, self.inputs, self.parameters], list(self.rates), "numpy")
+
+        def rates(x, u, p):
+            import numpy as np
+
+            return np.array(fn(tuple(x), tuple(u), tuple(p)), dtype=float)
+
+        return rates
+
+
+def _named(items, what: str) -> dict:
+    if items is None:
+        return {}
+    if isinstance(items, Mapping):
+        return {str(k): v for k, v in items.items()}
+    out = {}
+    for item in items:
+        name = item.func.__name__ if isinstance(item, sm.core.function.AppliedUndef) else None
+        name = name or getattr(item, "name", None)
+        if name is None:
+            raise TypeError(f"{what}: {item!r} is neither a symbol nor a dynamicsymbol")
+        out[name] = item
+    return out
+
+
+def explicit_dynamics(
+    method,
+    states: Sequence | Mapping | None = None,
+    inputs: Sequence | Mapping = (),
+    *,
+    tidy=sm.cancel,
+) -> ExplicitDynamics:
+    """The explicit first-order rates of a formed ``GibbsAppellMethod`` or ``KanesMethod``.
+
+    The coordinate rates come from the kinematic equations
+    (``kindiffdict``), the speed rates from solving
+    ``mass_matrix u' = forcing``; every time-dependent symbol is replaced by
+    a plain one of the same name (or of the name given).
+
+    Parameters
+    ----------
+    method : GibbsAppellMethod or KanesMethod
+        With its equations formed (``form_equations`` / ``kanes_equations``).
+    states : sequence or mapping, optional
+        The coordinates and speeds to keep, in order (a mapping gives each
+        its plain name); default all of ``method.q`` then ``method.u``. A
+        coordinate the rates do not depend on (a wheel angle) may be left out.
+    inputs : sequence or mapping, optional
+        Input symbols or dynamicsymbols (forces, torques).
+    tidy : callable, optional
+        Applied to each rate (default ``sympy.cancel``; ``sympy.simplify``
+        for small systems, ``lambda e: e`` for none).
+
+    Returns
+    -------
+    ExplicitDynamics
+
+    Raises
+    ------
+    ValueError
+        A state that is neither a coordinate nor a speed of the method, or a
+        rate that depends on a time-dependent symbol outside ``states`` and
+        ``inputs`` (named in the message).
+
+    Examples
+    --------
+    >>> import sympy as sm, sympy.physics.mechanics as me
+    >>> q, u = me.dynamicsymbols('q u')
+    >>> m, k = sm.symbols('m k', positive=True)
+    >>> N = me.ReferenceFrame('N'); O = me.Point('O'); O.set_vel(N, 0)
+    >>> P = O.locatenew('P', q * N.x); P.set_vel(N, u * N.x)
+    >>> km = me.KanesMethod(N, [q], [u], kd_eqs=[q.diff() - u])
+    >>> _ = km.kanes_equations([me.Particle('p', P, m)], [(P, -k * q * N.x)])
+    >>> explicit_dynamics(km).rates.T
+    Matrix([[u, -k*q/m]])
+    """
+    t = me.dynamicsymbols._t
+    qs, us = list(method.q), list(method.u)
+    kd = method.kindiffdict()
+    chosen = _named(states, "states") or _named([*qs, *us], "states")
+    ins = _named(inputs, "inputs")
+    undef = sm.core.function.AppliedUndef
+    plain = {name: sm.Symbol(name, real=True) for name in chosen}
+    # a time-dependent input becomes a plain symbol; a plain one stays itself
+    in_syms = {n: sm.Symbol(n, real=True) if isinstance(s, undef) else s for n, s in ins.items()}
+    mass = sm.Matrix(method.mass_matrix)
+    forcing = sm.Matrix(method.forcing).xreplace(kd)
+    udot = _solve(mass, forcing) if mass.shape == (2, 2) else mass.LUsolve(forcing)
+    by_u = dict(zip(us, udot))
+    rates = []
+    for name, s in chosen.items():
+        if s.diff(t) in kd:
+            rates.append(kd[s.diff(t)])
+        elif s in by_u:
+            rates.append(by_u[s])
+        else:
+            raise ValueError(f"states: {name} = {s!r} is neither a coordinate nor a speed")
+    mapping = {s: plain[n] for n, s in chosen.items()}
+    mapping.update({s: in_syms[n] for n, s in ins.items() if isinstance(s, undef)})
+    out = me.msubs(sm.Matrix(rates), mapping)
+    left = out.atoms(undef)
+    if left:
+        names = ", ".join(sorted(str(f) for f in left))
+        raise ValueError(f"the rates depend on {names}, not among the states or inputs")
+    out = out.applyfunc(tidy)
+    used = set(plain.values()) | set(in_syms.values()) | {t}
+    params = sorted(out.free_symbols - used, key=lambda s: s.name)
+    return ExplicitDynamics(
+        rates=sm.ImmutableMatrix(out),
+        states=tuple(plain[n] for n in chosen),
+        inputs=tuple(in_syms.values()),
+        parameters=tuple(params),
     )
 
 
@@ -298,8 +512,9 @@ def velocity_dynamics(model: WMRModel) -> tuple[sm.Matrix, sm.Matrix, tuple]:
 
     With ``x = (v, psidot)`` and the inputs ``U1 = tau_R + tau_L``,
     ``U2 = tau_R - tau_L``, the model's accelerations (friction set to zero:
-    the controller's nominal model) are written ``x' = f(x) + h(x) U``.
-    Cached per variant (immutable matrices).
+    the controller's nominal model) are written ``x' = f(x) + h(x) U``. The
+    description's own wheel friction and force at O stay in ``f``.
+    Cached per description (immutable matrices).
 
     Returns
     -------
@@ -308,12 +523,14 @@ def velocity_dynamics(model: WMRModel) -> tuple[sm.Matrix, sm.Matrix, tuple]:
     x : tuple of Symbol
         ``(v, psidot)``, the plain symbols of :meth:`WMRModel.state_symbols`.
     """
-    return _velocity_dynamics(model.variant)
+    if not isinstance(model, WMRModel) or model.description is None:
+        raise TypeError(f"model must be a WMRModel from wmr_model(), got {model!r}")
+    return _velocity_dynamics(model.description)
 
 
 @cache
-def _velocity_dynamics(variant: WMRVariant) -> tuple[sm.Matrix, sm.Matrix, tuple]:
-    model = wmr_model(variant)
+def _velocity_dynamics(robot: Robot) -> tuple[sm.Matrix, sm.Matrix, tuple]:
+    model = _derive(robot)
     allocation, (u1, u2) = torque_allocation()
     tau_r, tau_l = allocation * sm.Matrix([u1, u2])
     tau = model.inputs
