@@ -37,5 +37,5 @@ def require(module: str, extra: str, purpose: str = "") -> ModuleType:
             raise  # a broken install of something else: not a missing extra
         what = f" for {purpose}" if purpose else ""
         raise MissingExtra(
-            f"{module} is not installed{what}: pip install \"wmr-control[{extra}]\""
+            f'{module} is not installed{what}: pip install "wmr-control[{extra}]"'
         ) from None

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import sympy as sm
 
 __all__ = [
     "LastCall",
@@ -195,13 +196,17 @@ def by_params(fn):
     is computed once per simulation, not once per right-hand-side call; a
     dict changed in place (same object, new values) is seen as new.
     """
-    last: list = [Snapshot(), None, False]
+    # One tuple, replaced whole: threads sharing a block never read one
+    # call's snapshot with another call's value.
+    last: list = [None]
 
     def cached(params: Mapping):
-        if not (last[2] and last[0].matches(params)):
-            value = fn(params)
-            last[0], last[1], last[2] = Snapshot(params), value, True
-        return last[1]
+        entry = last[0]
+        if entry is not None and entry[0].matches(params):
+            return entry[1]
+        value = fn(params)
+        last[0] = (Snapshot(params), value)
+        return value
 
     cached.__wrapped__ = fn
     return cached
@@ -372,6 +377,49 @@ class ParamSet:
 
     def key(self, name: str) -> str:
         return f"{self.prefix}_{name}" if self.prefix else name
+
+    def keys(self) -> tuple[str, ...]:
+        """Every full key, in declaration order."""
+        return tuple(self._by_key)
+
+    def param(self, name: str) -> Param:
+        """The :class:`Param` of a bare name or a full key."""
+        found = self._by_key.get(name) or self._by_key.get(self.key(name))
+        if found is None:
+            raise KeyError(f"{name!r} is not a parameter of {self.prefix!r}: {list(self._by_key)}")
+        return found
+
+    def symbol(self, name: str):
+        """The SymPy symbol of a parameter in declarations: ``P_<key>``, or a
+        matrix of ``P_<key>_<i><j>`` for a matrix parameter."""
+        p = self.param(name)
+        key = self.key(p.name)
+        if p.kind == "choice":
+            raise ValueError(f"{key} is a discrete option: it selects a declaration, no symbol")
+        if p.kind == "matrix":
+            rows, cols = np.shape(p.default)
+            return sm.Matrix(rows, cols, lambda i, j: sm.Symbol(f"P_{key}_{i}{j}", real=True))
+        return sm.Symbol(f"P_{key}", real=True)
+
+    def slots(self) -> list[tuple[str, tuple | None, sm.Symbol]]:
+        """``(key, entry, symbol)`` of every numeric parameter: one slot per
+        scalar, one per matrix entry (row by row); options have none."""
+        out = []
+        for p in self.params:
+            if p.kind == "choice":
+                continue
+            sym = self.symbol(p.name)
+            key = self.key(p.name)
+            if isinstance(sym, sm.MatrixBase):
+                rows, cols = sym.shape
+                out += [(key, (i, j), sym[i, j]) for i in range(rows) for j in range(cols)]
+            else:
+                out.append((key, None, sym))
+        return out
+
+    def all_symbols(self) -> list[sm.Symbol]:
+        """The symbols of every numeric parameter (see :meth:`slots`)."""
+        return [slot[2] for slot in self.slots()]
 
     def defaults(self, overrides: Mapping | None = None) -> dict:
         """The block's ``params`` dict: defaults, then validated ``overrides``.

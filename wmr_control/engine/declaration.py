@@ -1,0 +1,291 @@
+"""One definition per block: a block declared once, in SymPy.
+
+A :class:`Declaration` holds everything a block is: its named inputs, states
+and outputs, its parameters (a :class:`~wmr_control.core.parameters.ParamSet`
+with units, ranges and equation numbers), the SymPy expressions of its state
+rates and outputs, named intermediate signals, guards (a condition, a
+message, a signal), the parameters that are switching times, and a check of
+its parameter values that no single range expresses.
+
+A :class:`BlockSpec` is a block with discrete options: the parameters of kind
+``"choice"`` of its ``ParamSet`` (``kin_saturation``, ``plant_friction_mode``)
+select one declaration each; the signals and parameters are the same for
+every choice. From one spec come
+
+- the ``control.NonlinearIOSystem`` block (:func:`wmr_control.engine.blocksystem.declared_block`),
+- its stages in a fused loop (:mod:`wmr_control.engine.assemble`, which
+  connects declarations by signal names, as ``control.interconnect`` does),
+- the numba machine code of the batch engine and Monte Carlo (through the
+  fused loop).
+
+A user's own block written this way reaches all of them::
+
+    import sympy as sm
+    from wmr_control.core.parameters import Param, ParamSet
+    from wmr_control.engine.declaration import BlockSpec, Declaration, signal_symbols
+
+    PD = ParamSet("pd", [Param("kp", 20.0, "N m s/m", "gain on the speed error")])
+
+    def build(**choices):
+        s = signal_symbols(["v", "v_d"])
+        kp = PD.symbol("kp")
+        tau = kp * (s["v_d"] - s["v"]) / 2
+        return Declaration("pd", inputs=("v", "v_d"), outputs=("tau_R_cmd", "tau_L_cmd"),
+                           output_exprs=(tau, tau), symbols=s, params=PD)
+
+    pd = BlockSpec("pd", PD, build)
+
+Symbols: an input or a state ``v`` is the real symbol named ``v`` (the
+:func:`signal_symbols` helper); a parameter is :meth:`ParamSet.symbol`
+(a symbol named ``P_<key>``, or a matrix of them); time is :data:`TIME`.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import sympy as sm
+
+from symbolic.program import Guard
+from wmr_control.core.parameters import ParamSet
+
+__all__ = ["TIME", "BlockSpec", "Declaration", "Guard", "signal_symbols"]
+
+#: The time symbol of every declaration.
+TIME = sm.Symbol("t", real=True)
+
+
+def signal_symbols(names: Iterable[str]) -> dict[str, sm.Symbol]:
+    """``{name: Symbol(name, real=True)}``: the symbols of inputs and states."""
+    return {name: sm.Symbol(name, real=True) for name in names}
+
+
+def _as_tuple(items) -> tuple:
+    if isinstance(items, sm.MatrixBase):
+        return tuple(items)
+    return tuple(items)
+
+
+@dataclass(frozen=True, eq=False)
+class Declaration:
+    """A block, declared once (module docstring).
+
+    Attributes
+    ----------
+    name : str
+        The default block name (``"kinematic"``); states are labelled
+        ``<block name>_<state>`` in a loop.
+    inputs, states, outputs : tuple of str
+        Signal names. An output may be a state (its expression is the state's
+        symbol).
+    output_exprs, rate_exprs : tuple of Expr
+        One per output and one per state, in the symbols of the inputs, the
+        states, the internals, the parameters and :data:`TIME`.
+    symbols : Mapping
+        The symbol of every input and state name.
+    params : ParamSet
+        The block's parameters; :meth:`ParamSet.symbol` gives their symbols.
+    internals : tuple of (Symbol, Expr)
+        Intermediate signals, in order; later expressions use their symbols
+        (a law's parts computed once, a guarded denominator).
+    guards : tuple of Guard
+        Checked where their signals are known: the block fails with the
+        guard's message and signal unless ``guard.value >= 0``.
+    switching_times : tuple of str
+        Parameter keys holding times (s) at which the expressions jump
+        (``Piecewise`` in :data:`TIME`); simulations restart there.
+    validate : callable, optional
+        ``validate(values)`` with the validated values by full key; raises
+        ``ValueError`` for a combination no single range refuses.
+    equations : str
+        The paper's equation numbers, for stage names and messages.
+    """
+
+    name: str
+    inputs: tuple = ()
+    states: tuple = ()
+    outputs: tuple = ()
+    output_exprs: tuple = ()
+    rate_exprs: tuple = ()
+    symbols: Mapping = field(default_factory=dict)
+    params: ParamSet = field(default_factory=lambda: ParamSet("", []))
+    internals: tuple = ()
+    guards: tuple = ()
+    switching_times: tuple = ()
+    validate: Callable[[dict], None] | None = None
+    equations: str = ""
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        for attr in ("inputs", "states", "outputs", "output_exprs", "rate_exprs"):
+            set_(self, attr, _as_tuple(getattr(self, attr)))
+        set_(self, "internals", tuple((s, sm.sympify(e)) for s, e in self.internals))
+        set_(self, "output_exprs", tuple(sm.S.Zero + e for e in self.output_exprs))
+        set_(self, "rate_exprs", tuple(sm.S.Zero + e for e in self.rate_exprs))
+        self._check()
+
+    def _check(self) -> None:
+        where = f"declaration {self.name!r}"
+        if len(self.output_exprs) != len(self.outputs):
+            raise ValueError(
+                f"{where}: {len(self.outputs)} outputs {list(self.outputs)} but "
+                f"{len(self.output_exprs)} output expressions"
+            )
+        if len(self.rate_exprs) != len(self.states):
+            raise ValueError(
+                f"{where}: {len(self.states)} states {list(self.states)} but "
+                f"{len(self.rate_exprs)} rate expressions"
+            )
+        for label, names in (("inputs", self.inputs), ("states", self.states)):
+            if len(set(names)) != len(names):
+                raise ValueError(f"{where}: {label} {list(names)} repeat a name")
+        if len(set(self.outputs)) != len(self.outputs):
+            raise ValueError(f"{where}: outputs {list(self.outputs)} repeat a name")
+        both = set(self.inputs) & set(self.states)
+        if both:
+            raise ValueError(f"{where}: {sorted(both)} are both inputs and states")
+        missing = [n for n in (*self.inputs, *self.states) if n not in self.symbols]
+        if missing:
+            raise ValueError(f"{where}: no symbol for {missing} (see signal_symbols)")
+        for key in self.switching_times:
+            if key not in self.params.keys():
+                raise ValueError(f"{where}: switching time {key!r} is not one of its parameters")
+        allowed = {TIME, *(self.symbols[n] for n in (*self.inputs, *self.states))}
+        allowed |= set(self.params.all_symbols())
+        for sym, expr in self.internals:
+            self._refuse_strangers(expr, allowed, f"internal {sym}")
+            allowed.add(sym)
+        for name, expr in zip(self.outputs, self.output_exprs):
+            self._refuse_strangers(expr, allowed, f"output {name!r}")
+        for name, expr in zip(self.states, self.rate_exprs):
+            self._refuse_strangers(expr, allowed, f"the rate of state {name!r}")
+        for guard in self.guards:
+            self._refuse_strangers(sm.S.Zero + guard.value, allowed, f"guard {guard.message!r}")
+
+    def _refuse_strangers(self, expr, allowed: set, what: str) -> None:
+        strangers = expr.free_symbols - allowed
+        if strangers:
+            names = sorted(map(str, strangers))
+            raise ValueError(
+                f"declaration {self.name!r}: {what} uses {names}, which are neither its "
+                "inputs, states, internals, parameters (ParamSet.symbol) nor the time t"
+            )
+
+    @property
+    def input_symbols(self) -> tuple:
+        return tuple(self.symbols[n] for n in self.inputs)
+
+    @property
+    def state_symbols(self) -> tuple:
+        return tuple(self.symbols[n] for n in self.states)
+
+
+class BlockSpec:
+    """A declared block with its discrete options (module docstring).
+
+    Parameters
+    ----------
+    name : str
+        The default block name.
+    params : ParamSet
+        Every parameter; those of kind ``"choice"`` are the options.
+    build : callable
+        ``build(**choices) -> Declaration``, with one keyword per option
+        (bare names: ``saturation="smooth"``).
+    key : hashable, optional
+        What identifies the generated code of this spec across processes
+        (the factory's arguments, e.g. ``("kinematic", "smooth")``): a fused
+        loop of specs that all have a key is loaded from the disk cache
+        without building any expression. Without it, the code is generated
+        in each process and addressed by its content.
+    doc : str, optional
+        One line for tables and ``repr``.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        params: ParamSet,
+        build: Callable[..., Declaration],
+        *,
+        key: Any = None,
+        doc: str = "",
+    ) -> None:
+        if not isinstance(params, ParamSet):
+            raise TypeError(f"params must be a ParamSet, got {type(params).__name__}")
+        if not callable(build):
+            raise TypeError(f"build must be callable, got {build!r}")
+        self.name = name
+        self.params = params
+        self._build = build
+        self._key = key
+        self.doc = doc
+        self.options = tuple(p.name for p in params.params if p.kind == "choice")
+        self._declarations: dict = {}
+        self._lock = threading.Lock()
+
+    def __repr__(self) -> str:
+        return f"BlockSpec({self.name!r}, options={self.options})"
+
+    @property
+    def option_keys(self) -> tuple:
+        """The full keys of the options (``kin_saturation`` …)."""
+        return tuple(self.params.key(o) for o in self.options)
+
+    def choices(self, values: Mapping | None = None) -> tuple:
+        """The options' values from a dict of validated values by full key
+        (defaults where absent)."""
+        values = values or {}
+        defaults = {p.name: p.default for p in self.params.params}
+        return tuple(values.get(self.params.key(o), defaults[o]) for o in self.options)
+
+    def declaration(self, choices: tuple | Mapping | None = None) -> Declaration:
+        """The declaration for one choice of the options (default: defaults).
+
+        ``choices`` is a tuple in the order of :attr:`options` or a dict by
+        full key. Built once per choice (thread-safe).
+        """
+        if not isinstance(choices, tuple):
+            choices = self.choices(choices)
+        found = self._declarations.get(choices)
+        if found is not None:
+            return found
+        with self._lock:
+            found = self._declarations.get(choices)
+            if found is None:
+                for option, value in zip(self.options, choices):
+                    self.params.param(option).check(self.params.key(option), value)
+                found = self._build(**dict(zip(self.options, choices)))
+                if not isinstance(found, Declaration):
+                    raise TypeError(
+                        f"block {self.name!r}: build() must return a Declaration, got "
+                        f"{type(found).__name__}"
+                    )
+                self._check_same_signals(found)
+                self._declarations[choices] = found
+        return found
+
+    def _check_same_signals(self, new: Declaration) -> None:
+        for other in self._declarations.values():
+            for attr in ("inputs", "states", "outputs"):
+                if getattr(other, attr) != getattr(new, attr):
+                    raise ValueError(
+                        f"block {self.name!r}: every choice of {self.options} must declare "
+                        f"the same {attr}; got {list(getattr(new, attr))} and "
+                        f"{list(getattr(other, attr))}"
+                    )
+
+    @property
+    def default(self) -> Declaration:
+        """The declaration of the default choices."""
+        return self.declaration()
+
+    @property
+    def key(self):
+        """The identity of this spec's generated code across processes, or
+        ``None``: its code is then addressed by its own content (generated
+        in every process, which costs little for a small block)."""
+        return self._key

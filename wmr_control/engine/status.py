@@ -1,0 +1,33 @@
+"""What a generated function's status code means (one description for the
+block loop, the fused loop and the batch engine)."""
+
+from __future__ import annotations
+
+import math
+
+from symbolic.program import FIRST_STAGE_CODE
+from wmr_control.core.errors import SimulationError
+
+__all__ = ["describe_status", "status_error"]
+
+
+def describe_status(status: int, module, labels) -> tuple[str, str | None]:
+    """``(message, signal)`` of a generated function's non-zero status:
+    a failed guard, a division by zero in a stage, or a non-finite result
+    (``labels`` name the results)."""
+    if 0 < status < FIRST_STAGE_CODE:
+        return tuple(module.GUARDS[status - 1])
+    if status >= FIRST_STAGE_CODE:
+        stage = module.STAGES[status - FIRST_STAGE_CODE]
+        return f"division by zero in the {stage}", stage
+    return "non-finite result", labels[-1 - status]
+
+
+def status_error(status: int, t: float, module, labels, state_labels=(), xs=()) -> SimulationError:
+    """The :class:`SimulationError` of a status code; ``labels`` name the
+    function's results, ``state_labels``/``xs`` the state it was given."""
+    message, signal = describe_status(status, module, labels)
+    if status < 0:
+        bad = [lbl for lbl, v in zip(state_labels, xs) if not math.isfinite(v)]
+        message = f"non-finite state {bad}" if bad else f"non-finite value of {signal}"
+    return SimulationError(message, time=t, signal=signal)
