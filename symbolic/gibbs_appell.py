@@ -71,6 +71,9 @@ def _column(items, name: str) -> sm.Matrix:
     if not iterable(items):
         raise TypeError(f"{name} must be a sequence, got {items!r}")
     items = list(items)
+    for item in items:
+        if isinstance(item, str):  # never parsed: a string is refused
+            raise TypeError(f"{name}: {item!r} is a string, not a SymPy expression")
     return sm.Matrix(items) if items else sm.zeros(0, 1)
 
 
