@@ -189,6 +189,10 @@ class Wheel:
         wheel symmetric about its axle, the usual case).
     width : float
         m, for drawing only.
+    com : tuple of 3 float, optional
+        Its centre of mass (m), the centre by default. A part along the axle
+        (a hub) is kept exactly; a part off the axle (an unbalanced wheel)
+        is averaged over a turn: a ring of that radius about the axle.
     joint_sign : int
         ``+1`` if the joint's own axis points along :attr:`axle`, ``-1`` if
         it points the other way (a URDF ``axis="0 -1 0"``): the joint's rate
@@ -202,10 +206,13 @@ class Wheel:
     mass: float = 0.0
     inertia: tuple = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     width: float = 0.0
+    com: tuple | None = None
     joint_sign: int = 1
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "centre", _vec(self.centre, 3, f"{self.name}.centre"))
+        com = self.centre if self.com is None else self.com
+        object.__setattr__(self, "com", _vec(com, 3, f"{self.name}.com"))
         axle = np.array(_vec(self.axle, 3, f"{self.name}.axle"))
         norm = float(np.linalg.norm(axle))
         if norm == 0:
@@ -230,15 +237,30 @@ class Wheel:
         _check_psd(self.inertia, f"{self.name}.inertia")
 
     @property
+    def axial_offset(self) -> float:
+        """Distance (m) of the centre of mass from the centre along the axle."""
+        return float((np.array(self.com) - np.array(self.centre)) @ np.array(self.axle))
+
+    def _radial_sq(self) -> float:
+        off = np.array(self.com) - np.array(self.centre)
+        radial = off - self.axial_offset * np.array(self.axle)
+        return float(radial @ radial)
+
+    @property
     def spin(self) -> float:
-        """Moment of inertia about the axle (kg m^2)."""
+        """Moment of inertia about the axle (kg m^2), averaged over a turn."""
         a = np.array(self.axle)
-        return float(a @ inertia_matrix(self.inertia) @ a)
+        return float(a @ inertia_matrix(self.inertia) @ a) + self.mass * self._radial_sq()
 
     @property
     def diametral(self) -> float:
-        """Mean moment of inertia about a diameter (kg m^2)."""
-        return 0.5 * (float(np.trace(inertia_matrix(self.inertia))) - self.spin)
+        """Mean moment of inertia about a diameter through the centre of mass on
+        the axle (kg m^2), averaged over a turn."""
+        a = np.array(self.axle)
+        own = float(np.trace(inertia_matrix(self.inertia))) - float(
+            a @ inertia_matrix(self.inertia) @ a
+        )
+        return 0.5 * own + 0.5 * self.mass * self._radial_sq()
 
     @property
     def tilt(self) -> float:
@@ -547,8 +569,14 @@ class Robot:
             platform=replace(self.platform, com=move(self.platform.com)),
             bodies=tuple(replace(b, com=move(b.com)) for b in self.bodies),
             casters=tuple(replace(b, com=move(b.com)) for b in self.casters),
-            right_wheel=replace(self.right_wheel, centre=move(self.right_wheel.centre)),
-            left_wheel=replace(self.left_wheel, centre=move(self.left_wheel.centre)),
+            right_wheel=replace(
+                self.right_wheel,
+                centre=move(self.right_wheel.centre),
+                com=move(self.right_wheel.com),
+            ),
+            left_wheel=replace(
+                self.left_wheel, centre=move(self.left_wheel.centre), com=move(self.left_wheel.com)
+            ),
             footprint=tuple(replace(b, centre=move(b.centre)) for b in self.footprint),
         )
 

@@ -223,6 +223,24 @@ def _number(value: float) -> sm.Expr:
     return sm.Float(value)
 
 
+def _axle_frame(B: me.ReferenceFrame, axle: tuple, side: str) -> me.ReferenceFrame:
+    """``B`` itself for an axle along ``B.y``, else a frame fixed in ``B`` whose
+    ``y`` is the axle (the numbers of the description, exactly)."""
+    if tuple(axle) == (0.0, 1.0, 0.0):
+        return B
+    import numpy as np
+
+    a = np.array(axle)
+    e1 = np.array([1.0, 0.0, 0.0]) - a[0] * a
+    e1 /= np.linalg.norm(e1)
+    e3 = np.cross(e1, a)
+    A = me.ReferenceFrame(f"A{side}")
+    # rows: A's unit vectors in B
+    A.orient_explicit(B, sm.Matrix([[_number(c) for c in row] for row in (e1, a, e3)]).T)
+    A.set_ang_vel(B, 0)
+    return A
+
+
 @cache
 def _derive(robot: Robot) -> WMRModel:
     t = me.dynamicsymbols._t
@@ -268,22 +286,28 @@ def _derive(robot: Robot) -> WMRModel:
         else:
             bodies.append(me.RigidBody(key, point, B, mass, (me.inertia(B, 0, 0, izz), point)))
 
-    unit = me.inertia(B, 1, 1, 1)
     wheel_frames, axles, rates = [], [], []
     kd_eqs = [x.diff(t) - v * sm.cos(psi), y.diff(t) - v * sm.sin(psi), psi.diff(t) - w]
     for side, angle, wheel, offset in (
         ("R", th_r, robot.right_wheel, -d),
         ("L", th_l, robot.left_wheel, d),
     ):
-        a = sum((_number(c) * e for c, e in zip(wheel.axle, (B.x, B.y, B.z))), me.Vector(0))
-        frame = B.orientnew(f"W{side}", "Axis", [angle, a])
-        frame.set_ang_vel(B, angle.diff(t) * a)
+        # The axle frame A (fixed in B, A.y along the axle as described) and
+        # the wheel frame W turning about A.y: the wheel's inertia is constant
+        # in W, exactly, however the axle tilts.
+        axle_frame = _axle_frame(B, wheel.axle, side)
+        a = axle_frame.y
+        frame = axle_frame.orientnew(f"W{side}", "Axis", [angle, a])
         centre = O.locatenew(f"C{side}", _number(wheel.centre[0]) * B.x + offset * B.y)
         centre.v2pt_theory(O, N, B)
         spin, diam = q(f"wheel_{side}.spin"), q(f"wheel_{side}.diametral")
-        inertia = spin * me.outer(a, a) + diam * (unit - me.outer(a, a))
+        inertia = me.inertia(frame, diam, spin, diam)
         mass = q(f"wheel_{side}.mass")
-        bodies.append(me.RigidBody(f"wheel_{side}", centre, frame, mass, (inertia, centre)))
+        hub = centre
+        if wheel.axial_offset != 0:  # a centre of mass off the wheel's plane, on its axle
+            hub = centre.locatenew(f"H{side}", _number(wheel.axial_offset) * a)
+            hub.v2pt_theory(O, N, B)
+        bodies.append(me.RigidBody(f"wheel_{side}", hub, frame, mass, (inertia, hub)))
         # rolling without slip: the centre's forward speed is r theta'
         rate = (v - offset * w) / q(f"wheel_{side}.radius")
         kd_eqs.append(angle.diff(t) - rate)
