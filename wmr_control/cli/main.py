@@ -4,14 +4,23 @@ Every output path is checked before any work (:func:`check_output_path`); a
 usage or file error prints one line on stderr and exits with status 2, a
 failed simulation exits with 1. Sub-commands in :mod:`wmr_control.cli.commands`
 use the same helpers: raise :class:`UsageError` (or call
-:func:`check_output_path`) and :func:`main` does the rest.
+:func:`check_output_path`) and :func:`main` does the rest. A missing optional
+dependency (:class:`wmr_control.core.extras.MissingExtra`) is one line naming
+the pip extra, with exit status 2.
+
+Every command runs on ``--scenario`` and ``--controller`` (comma-separated
+lists where a command can run several). Only the standard library is
+imported until a command runs: ``wmr-control --version`` and ``--help``
+answer at once.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import sys
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -22,7 +31,14 @@ from wmr_control.output.atomic import (
     check_output_path,
 )
 
-__all__ = ["PAPER_T_FINAL", "UsageError", "check_output_path", "main"]
+__all__ = [
+    "PAPER_T_FINAL",
+    "OneLineParser",
+    "UsageError",
+    "check_output_path",
+    "main",
+    "name_list",
+]
 
 #: The paper's final time (s): Table 3's values are integrals over [0, 20 s].
 PAPER_T_FINAL = 20.0
@@ -30,6 +46,42 @@ PAPER_T_FINAL = 20.0
 SIGNAL_SUFFIXES = (".parquet", ".pq", ".csv")
 
 VARIANT_FLAGS = ("payload", "caster", "wheel_diametral_inertia", "unequal_wheel_radii")
+SCENARIOS = ("sim1", "sim2")
+CONTROLLERS = ("oasmc", "asmc")
+#: Optional modules and the pip extra that installs each (for a module that
+#: imports one directly instead of through ``core.extras.require``).
+OPTIONAL_MODULES = {
+    "casadi": "optimal",
+    "dask": "cluster",
+    "distributed": "cluster",
+    "pyarrow": "parquet",
+    "ipywidgets": "notebooks",
+    "ipykernel": "notebooks",
+}
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line on stderr, exit 2."""
+
+    def error(self, message: str):  # noqa: D401 - argparse's interface
+        print(f"{self.prog}: error: {_one_line(message)} (see {self.prog} --help)", file=sys.stderr)
+        sys.exit(2)
+
+
+def name_list(text: str, option: str, allowed: tuple) -> list[str]:
+    """A comma-separated option as a list of names, or :class:`UsageError`
+    naming the option, the value and what is allowed.
+
+    >>> name_list("sim2, sim1", "--scenario", ("sim1", "sim2"))
+    ['sim2', 'sim1']
+    """
+    names = [n.strip() for n in str(text).split(",") if n.strip()]
+    bad = [n for n in names if n not in allowed]
+    if bad or not names:
+        raise UsageError(f"{option} {text!r}: allowed names are {', '.join(allowed)}")
+    if len(set(names)) != len(names):
+        raise UsageError(f"{option} {text!r}: a name is given twice")
+    return names
 
 
 def file_backend() -> None:
@@ -72,12 +124,13 @@ def _derive(args: argparse.Namespace) -> int:
     mass = model.mass_matrix
     forcing = model.forcing.xreplace(plain)
     accel = sm.Matrix([sm.Symbol("vdot_O"), sm.Symbol("psiddot")])
+    width = shutil.get_terminal_size((100, 24)).columns
     print("Equations of motion of the WMR by the Gibbs-Appell method, eq (43):")
     print("  I_Theta * [vdot_O, psiddot]^T = T")
     print("\nI_Theta (mass matrix, eq (44)):")
-    sm.pprint(mass, use_unicode=False)
+    print(_matrix_text(mass, "I_Theta", width))
     print("\nT (forcing, eq (46); F_f: friction force at O, tau_f: friction torque per wheel):")
-    sm.pprint(forcing, use_unicode=False)
+    print(_matrix_text(forcing, "T", width))
     print("\nPose kinematics: x' = v_O cos(psi), y' = v_O sin(psi), psi' = psidot")
     if args.latex:
         text = (
@@ -91,6 +144,38 @@ def _derive(args: argparse.Namespace) -> int:
         atomic_write_text(args.latex, text)
         print(f"\nLaTeX written to {args.latex}")
     return 0
+
+
+def _matrix_text(matrix, name: str, width: int) -> str:
+    """A SymPy matrix for a terminal ``width`` columns wide: drawn as a matrix
+    when it fits; otherwise entry by entry (``T[1] = ...``), each drawn when
+    it fits and else as one plain expression wrapped at its + and - signs
+    (SymPy's own wrapping cuts a wide matrix into unreadable strips)."""
+    import sympy as sm
+
+    drawn = sm.pretty(matrix, use_unicode=False, wrap_line=False)
+    if max(map(len, drawn.splitlines())) <= width:
+        return drawn
+    rows, cols = matrix.shape
+    out = []
+    for i in range(rows):
+        for j in range(cols):
+            entry = matrix[i, j]
+            label = f"{name}[{i + 1}]" if cols == 1 else f"{name}[{i + 1},{j + 1}]"
+            pretty = sm.pretty(entry, use_unicode=False, wrap_line=False)
+            if max(map(len, pretty.splitlines())) + 4 <= width:
+                out.append(f"{label} =")
+                out.extend("    " + line for line in pretty.splitlines())
+            else:
+                out.append(
+                    textwrap.fill(
+                        f"{label} = {sm.sstr(entry)}",
+                        width=max(40, width),
+                        subsequent_indent="    ",
+                        break_on_hyphens=False,
+                    )
+                )
+    return "\n".join(out)
 
 
 def _check_json_beside(path: str, option: str, out_dir: str | None) -> None:
@@ -110,7 +195,21 @@ def _check_json_beside(path: str, option: str, out_dir: str | None) -> None:
     check_output_path(path, kind="file", option=option)
 
 
+def _check_signals_format(path: str) -> None:
+    """A ``.parquet`` signals file needs pyarrow (the ``parquet`` extra)."""
+    if Path(path).suffix.lower() in (".parquet", ".pq"):
+        import importlib.util
+
+        if importlib.util.find_spec("pyarrow") is None:
+            raise UsageError(
+                f"--signals {path}: writing Parquet needs pyarrow: "
+                'pip install "wmr-control[parquet]", or give a .csv name'
+            )
+
+
 def _reproduce(args: argparse.Namespace) -> int:
+    scenarios = name_list(args.scenario, "--scenario", SCENARIOS)
+    controllers = name_list(args.controller, "--controller", CONTROLLERS)
     # Every output is checked before any simulation runs.
     check_output_path(args.out, kind="folder", option="--out")
     check_folder_free(args.out)
@@ -123,6 +222,7 @@ def _reproduce(args: argparse.Namespace) -> int:
                 f"{', '.join(SIGNAL_SUFFIXES)}"
             )
         _check_json_beside(args.signals, "--signals", args.out)
+        _check_signals_format(args.signals)
     if args.t_final is not None and not (0 < args.t_final < float("inf")):
         raise UsageError(f"--t-final {args.t_final}: must be a finite time > 0 (s)")
     if args.max_rhs_calls is not None:
@@ -146,12 +246,15 @@ def _reproduce(args: argparse.Namespace) -> int:
     file_backend()
     from wmr_control.core.errors import SimulationError
     from wmr_control.output.progress import ProgressBar
-    from wmr_control.studies.reproduce import RUNS, reproduce, table3_text
+    from wmr_control.studies.reproduce import discrepancies, reproduce, select_runs, table3_text
 
+    runs = select_runs(scenarios, controllers)
     options = {}
     if args.max_rhs_calls is not None:
         options["max_rhs_calls"] = args.max_rhs_calls
-    with ProgressBar(len(RUNS), desc="reproduce") as bar:
+    if runs != select_runs():
+        options["runs"] = runs
+    with ProgressBar(len(runs), desc="reproduce", log_lines=True) as bar:
         try:
             out = reproduce(
                 args.out,
@@ -167,9 +270,14 @@ def _reproduce(args: argparse.Namespace) -> int:
             return 1
     print("Table 3 (integrals over [0, t_f]): ours, the paper's, ours/paper")
     print(table3_text(out))
-    runs = out["settings"]["runs"]
-    total = sum(r["wall_time_s"] for r in runs.values())
-    print(f"\n4 simulations, {total:.2f} s of integration; settings in --json")
+    notes = discrepancies(out)
+    if notes:
+        print("Marked entries, and where docs/design.md explains them:")
+        for line in notes:
+            print(f"  {line}")
+    done = out["settings"]["runs"]
+    total = sum(r["wall_time_s"] for r in done.values())
+    print(f"\n{len(done)} simulations, {total:.2f} s of integration; settings in --json")
     if args.out:
         print(f"figures and manifest.json written to {args.out}/")
         for path in out["settings"]["figures"]:
@@ -188,6 +296,8 @@ def _sensitivity(args: argparse.Namespace) -> int:
     from wmr_control.output.progress import ProgressBar
     from wmr_control.studies.sensitivity import VARIANTS, count_runs, sensitivity, sensitivity_text
 
+    scenarios = name_list(args.scenario, "--scenario", SCENARIOS)
+    controllers = name_list(args.controller, "--controller", CONTROLLERS)
     variants = VARIANTS
     if args.only:
         wanted = {"defaults", *args.only.split(",")}
@@ -199,9 +309,12 @@ def _sensitivity(args: argparse.Namespace) -> int:
             )
     if args.json:
         check_output_path(args.json, kind="file", option="--json")
-    with ProgressBar(count_runs(variants), desc="sensitivity") as bar:
+    total = count_runs(variants, scenarios, controllers)
+    with ProgressBar(total, desc="sensitivity", log_lines=True) as bar:
         try:
-            rows = sensitivity(variants, progress=bar.update)
+            rows = sensitivity(
+                variants, scenarios=scenarios, controllers=controllers, progress=bar.update
+            )
         except (SimulationError, ValueError) as exc:
             bar.close()
             print(f"wmr-control sensitivity: a simulation failed: {exc}", file=sys.stderr)
@@ -216,14 +329,19 @@ def _sensitivity(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="wmr-control",
         description="Composite optimal-robust (OASMC) control of a wheeled mobile robot "
         "(Shafei & Bahrami 2021) on python-control.",
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("derive", help="print the robot's equations of motion (Gibbs-Appell)")
+    p = sub.add_parser(
+        "derive",
+        help="print the robot's equations of motion (Gibbs-Appell)",
+        description="Derive and print the equations of motion of the robot (or a variant) "
+        "by the Gibbs-Appell method. It runs no scenario and no controller.",
+    )
     p.add_argument("--latex", metavar="FILE", help="also write the equations as LaTeX")
     p.add_argument(
         "--variant",
@@ -233,9 +351,30 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_derive)
 
+    def runs_options(p, what: str) -> None:
+        p.add_argument(
+            "--scenario",
+            default="sim1,sim2",
+            metavar="NAMES",
+            help=f"comma-separated scenarios {what}: sim1, sim2 (default both)",
+        )
+        p.add_argument(
+            "--controller",
+            default="oasmc,asmc",
+            metavar="NAMES",
+            help=f"comma-separated controllers {what}: oasmc, asmc (default both)",
+        )
+
     p = sub.add_parser(
-        "reproduce", help="run Simulations I and II with OASMC and ASMC: Table 3, Figs 6-11"
+        "reproduce",
+        help="run Simulations I and II with OASMC and ASMC: Table 3, Figs 6-11",
+        description="Run the paper's Simulations I and II with the OASMC and the ASMC, "
+        "print Table 3 beside the paper's values (with a line for each marked "
+        "discrepancy and the section of docs/design.md that explains it) and write "
+        "Figs 6-11. The first run on a machine compiles the loops to machine code "
+        "(once per machine, about half a minute).",
     )
+    runs_options(p, "to run")
     p.add_argument(
         "--out",
         metavar="DIR",
@@ -264,7 +403,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_reproduce)
 
-    p = sub.add_parser("sensitivity", help="how each open choice moves the Table 3 numbers")
+    p = sub.add_parser(
+        "sensitivity",
+        help="how each open choice moves the Table 3 numbers",
+        description="Run every open choice of the paper (docs/design.md) and print how "
+        "each moves the Table 3 integrals from the defaults.",
+    )
+    runs_options(p, "to run")
     p.add_argument("--json", metavar="FILE", help="write the rows as JSON")
     p.add_argument(
         "--only", metavar="NAMES", help="comma-separated variant names (defaults always run)"
@@ -300,12 +445,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     prog = f"wmr-control {getattr(args, 'command', '')}".strip()
+    from wmr_control.core.extras import MissingExtra
+
     try:
         status = args.func(args)
         sys.stdout.flush()
         return status
-    except (UsageError, ConcurrentWriterError) as exc:
+    except (UsageError, ConcurrentWriterError, MissingExtra) as exc:
         print(f"{prog}: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:
+        top = (exc.name or "").split(".")[0]
+        if top not in OPTIONAL_MODULES:
+            raise
+        print(
+            f"{prog}: error: {top} is not installed: "
+            f'pip install "wmr-control[{OPTIONAL_MODULES[top]}]"',
+            file=sys.stderr,
+        )
         return 2
     except BrokenPipeError:
         # Python flushes stdout at exit too: point it at /dev/null first.

@@ -21,9 +21,82 @@ from wmr_control.blocks.metrics import METRIC_NAMES, METRIC_UNITS
 from wmr_control.loop.scenarios import PAPER_TABLE3
 from wmr_control.loop.simulate import DEFAULT_SOLVER, SimulationResult, run_scenario
 
-__all__ = ["reproduce", "save_signals", "table3_text", "RUNS"]
+__all__ = [
+    "reproduce",
+    "save_signals",
+    "table3_text",
+    "discrepancies",
+    "select_runs",
+    "RUNS",
+    "PHYSICAL_LIMITS",
+    "DESIGN_SECTIONS",
+]
 
 RUNS = (("sim1", "oasmc"), ("sim1", "asmc"), ("sim2", "oasmc"), ("sim2", "asmc"))
+SCENARIO_NAMES = {"sim1": "Simulation I", "sim2": "Simulation II"}
+CONTROLLER_NAMES = {"oasmc": "OASMC", "asmc": "ASMC"}
+
+#: The physical limit of each Table 3 error integral: the smallest value any
+#: controller can reach over [0, 5 s] with |tau| <= 15 N m from the paper's
+#: initial conditions (``wmr-control bound --table``; docs/design.md,
+#: "The bounds against Table 3"). A 20 s integral is at least its [0, 5 s] part.
+PHYSICAL_LIMITS = {
+    ("sim1", "int_q1_sq"): 0.00477,
+    ("sim1", "int_q2_sq"): 4.461e-05,
+    ("sim1", "int_q3_sq"): 0.008548,
+    ("sim2", "int_q1_sq"): 0.002041,
+    ("sim2", "int_q2_sq"): 0.0001382,
+    ("sim2", "int_q3_sq"): 0.01821,
+}
+#: Where docs/design.md explains each kind of discrepancy with the paper.
+DESIGN_SECTIONS = {
+    "limit": 'docs/design.md, "Physical limits" > "The bounds against Table 3"',
+    "effort": 'docs/design.md, "8. The ASMC baseline" and "Is the OASMC a good controller?"',
+    "gains": 'docs/design.md, "5. Adaptive gains: parameters and initial values" and '
+    '"The initial adaptive gains in the light of the bound"',
+}
+#: ours / paper beyond this factor (either way) marks an error integral.
+FAR = 3.0
+#: The ASMC / OASMC effort ratio marked when ours and the paper's differ by more.
+EFFORT_FAR = 2.0
+
+
+def select_runs(scenarios=None, controllers=None) -> tuple:
+    """The runs of :data:`RUNS` with the given scenarios and controllers.
+
+    Parameters
+    ----------
+    scenarios, controllers : sequence of str, optional
+        Default all (``sim1, sim2``; ``oasmc, asmc``).
+
+    Raises
+    ------
+    ValueError
+        An unknown or repeated name, or none, naming what is allowed.
+
+    Examples
+    --------
+    >>> select_runs(["sim2"], ["asmc", "oasmc"])
+    (('sim2', 'oasmc'), ('sim2', 'asmc'))
+    """
+    chosen = {}
+    for what, names, allowed in (
+        ("scenario", scenarios, ("sim1", "sim2")),
+        ("controller", controllers, ("oasmc", "asmc")),
+    ):
+        names = list(allowed if names is None else names)
+        bad = [n for n in names if n not in allowed]
+        if bad or not names:
+            raise ValueError(
+                f"{what} {','.join(map(str, names)) or '(none)'}: allowed names are "
+                f"{', '.join(allowed)}"
+            )
+        if len(set(names)) != len(names):
+            raise ValueError(f"{what} {','.join(names)}: a name is given twice")
+        chosen[what] = set(names)
+    return tuple((s, c) for s, c in RUNS if s in chosen["scenario"] and c in chosen["controller"])
+
+
 LABELS = {
     "int_q1_sq": "int q1^2 dt",
     "int_q2_sq": "int q2^2 dt",
@@ -69,6 +142,7 @@ def reproduce(
     params: Mapping | None = None,
     progress=None,
     signals_path: str | Path | None = None,
+    runs=RUNS,
     **options,
 ) -> dict:
     """Run the four simulations of Table 3.
@@ -92,6 +166,8 @@ def reproduce(
     signals_path : path, optional
         Save every signal of every run (``.parquet``/``.pq`` or ``.csv``);
         inside ``out_dir`` it is part of the folder's commit.
+    runs : sequence of (scenario, controller), optional
+        A subset of :data:`RUNS` (:func:`select_runs`); default all four.
     **options
         Passed to :func:`wmr_control.loop.simulate.run_scenario` (``s0``,
         ``tracking``, ``sdot``, ``switching``, ``rtol``, ``max_rhs_calls`` …).
@@ -106,7 +182,12 @@ def reproduce(
     from contextlib import nullcontext
 
     from wmr_control.output.atomic import ResultFolder, atomic_write_json
+    from wmr_control.output.progress import step
 
+    runs = tuple((str(s), str(c)) for s, c in runs)
+    unknown = [r for r in runs if r not in RUNS]
+    if unknown or not runs:
+        raise ValueError(f"runs {unknown or '(none)'}: each must be one of {list(RUNS)}")
     # Machine code for the four loops: compiled once per machine (about half
     # a minute), loaded from the disk cache in every later run.
     options.setdefault("compiled", True)
@@ -116,8 +197,9 @@ def reproduce(
         results: dict = {}
         metrics: dict = {}
         settings: dict = {}
-        for scenario, controller in RUNS:
-            res = run_scenario(scenario, controller, params=params, t_final=t_final, **options)
+        for scenario, controller in runs:
+            with _compiling(scenario, controller, options["compiled"]):
+                res = run_scenario(scenario, controller, params=params, t_final=t_final, **options)
             results.setdefault(scenario, {})[controller] = res
             metrics.setdefault(scenario, {})[controller] = res.metrics
             settings[f"{scenario}/{controller}"] = _jsonable(res.settings) | {
@@ -129,7 +211,9 @@ def reproduce(
         _fault_point("simulated")
         figures = []
         if out is not None:
-            for paths in _render_figures(results, out.stage):
+            with step(f"drawing the figures into {out_dir}", after=1.0):
+                rendered = _render_figures(results, out.stage)
+            for paths in rendered:
                 for path in paths:
                     name = out.adopt(path)
                     figures.append(str(Path(out_dir) / name))
@@ -172,6 +256,29 @@ def reproduce(
             save_signals(results, signals_path)
     payload["results"] = results
     return payload
+
+
+def _compiling(scenario: str, controller: str, compiled):
+    """Say so when a run compiles its loop (it is still running after 1.5 s;
+    a run whose machine code is on disk takes a fraction of that)."""
+    from contextlib import nullcontext
+
+    from wmr_control.output.progress import step
+
+    if compiled is not True:
+        return nullcontext()
+    try:
+        from wmr_control.engine.cache import cache_dir
+
+        where = f", kept in {cache_dir()}"
+    except Exception:  # noqa: BLE001 - only for the message
+        where = ""
+    return step(
+        f"compiling the {SCENARIO_NAMES.get(scenario, scenario)} loop with the "
+        f"{CONTROLLER_NAMES.get(controller, controller)} to machine code "
+        f"(once per machine, 5-25 s{where})",
+        after=1.5,
+    )
 
 
 def save_signals(results, path) -> Path:
@@ -241,30 +348,123 @@ def _jsonable(value):
     return value if isinstance(value, (str, int, float, bool, type(None))) else repr(value)
 
 
+def _runs_of(metrics: Mapping) -> tuple:
+    return tuple((s, c) for s, c in RUNS if isinstance(metrics.get(s), Mapping) and c in metrics[s])
+
+
+def _mark(scenario: str, controller: str, key: str, ours: float) -> str:
+    """``*`` for a paper value below the physical limit, ``!`` for ours / paper
+    beyond :data:`FAR` on an error integral, else ``""``."""
+    paper = PAPER_TABLE3[scenario][controller][key]
+    limit = PHYSICAL_LIMITS.get((scenario, key))
+    if limit is not None and paper < limit:
+        return "*"
+    if key in ERROR_KEYS and not (1 / FAR <= ours / paper <= FAR):
+        return "!"
+    return ""
+
+
+ERROR_KEYS = ("int_q1_sq", "int_q2_sq", "int_q3_sq")
+
+
+def _effort(values: Mapping) -> float:
+    return values["int_tauR_sq"] + values["int_tauL_sq"]
+
+
 def table3_text(metrics: Mapping) -> str:
-    """Table 3 as text: ours, the paper's, and ours / paper for each entry."""
+    """Table 3 as text: ours, the paper's, and ours / paper for each entry.
+
+    The ratio carries ``*`` where the paper's value is below the physical
+    limit and ``!`` where ours is more than :data:`FAR` times off on an error
+    integral; :func:`discrepancies` explains them. With both controllers of a
+    scenario, a line gives the ASMC / OASMC effort ratio beside the paper's.
+    """
+    runs = _runs_of(metrics)
     lines = []
-    header = f"{'quantity':<16}{'unit':<11}" + "".join(f"{s + ' ' + c:>30}" for s, c in RUNS)
+    header = f"{'quantity':<16}{'unit':<11}" + "".join(f"{s + ' ' + c:>31}" for s, c in runs)
     lines.append(header)
-    lines.append(" " * 27 + "".join(f"{'ours  paper  ratio':>30}" for _ in RUNS))
+    lines.append(" " * 27 + "".join(f"{'ours  paper  ratio':>30} " for _ in runs))
     for key, unit in zip(METRIC_NAMES, METRIC_UNITS):
         row = f"{LABELS[key]:<16}{unit:<11}"
-        for scenario, controller in RUNS:
+        for scenario, controller in runs:
             ours = metrics[scenario][controller][key]
             paper = PAPER_TABLE3[scenario][controller][key]
-            row += f"{ours:>12.4g} {paper:>8.4g} {ours / paper:>7.3g}".rjust(30)
-        lines.append(row)
+            mark = _mark(scenario, controller, key, ours)
+            row += f"{ours:>12.4g} {paper:>8.4g} {ours / paper:>7.3g}".rjust(30) + f"{mark:<1}"
+        lines.append(row.rstrip())
     for scenario in ("sim1", "sim2"):
-        ours = {
-            c: sum(metrics[scenario][c][k] for k in ("int_tauR_sq", "int_tauL_sq"))
-            for c in ("oasmc", "asmc")
-        }
-        paper = {
-            c: sum(PAPER_TABLE3[scenario][c][k] for k in ("int_tauR_sq", "int_tauL_sq"))
-            for c in ("oasmc", "asmc")
-        }
+        if (scenario, "oasmc") not in runs or (scenario, "asmc") not in runs:
+            continue
+        ours = _effort(metrics[scenario]["asmc"]) / _effort(metrics[scenario]["oasmc"])
+        paper = _effort(PAPER_TABLE3[scenario]["asmc"]) / _effort(PAPER_TABLE3[scenario]["oasmc"])
+        far = "" if 1 / EFFORT_FAR <= ours / paper <= EFFORT_FAR else " !"
         lines.append(
-            f"{scenario}: control effort ASMC / OASMC = {ours['asmc'] / ours['oasmc']:.3g} "
-            f"(paper: {paper['asmc'] / paper['oasmc']:.3g})"
+            f"{scenario}: control effort ASMC / OASMC = {ours:.3g} (paper: {paper:.3g}){far}"
         )
     return "\n".join(lines)
+
+
+def discrepancies(metrics: Mapping) -> list[str]:
+    """One line per kind of marked discrepancy of :func:`table3_text` with the
+    paper, each naming the section of ``docs/design.md`` that explains it.
+
+    Parameters
+    ----------
+    metrics : dict
+        ``{scenario: {controller: {metric: value}}}`` (what :func:`reproduce`
+        returns).
+
+    Returns
+    -------
+    list of str
+        Empty when nothing is marked.
+    """
+    runs = _runs_of(metrics)
+    lines = []
+    below = [
+        (s, c, k)
+        for s, c in runs
+        for k in ERROR_KEYS
+        if PAPER_TABLE3[s][c][k] < PHYSICAL_LIMITS.get((s, k), 0.0)
+    ]
+    if below:
+        what = "; ".join(
+            f"{s} {c.upper()} {LABELS[k]} {PAPER_TABLE3[s][c][k]:.4g} < "
+            f"{PHYSICAL_LIMITS[(s, k)]:.4g}"
+            for s, c, k in below
+        )
+        lines.append(
+            f"* the paper's value is below the physical limit ({what}): no controller with "
+            f"|tau| <= 15 N m reaches it from the stated initial pose; {DESIGN_SECTIONS['limit']}"
+        )
+    far_effort = []
+    for scenario in ("sim1", "sim2"):
+        if (scenario, "oasmc") in runs and (scenario, "asmc") in runs:
+            ours = _effort(metrics[scenario]["asmc"]) / _effort(metrics[scenario]["oasmc"])
+            paper = _effort(PAPER_TABLE3[scenario]["asmc"]) / _effort(
+                PAPER_TABLE3[scenario]["oasmc"]
+            )
+            if not 1 / EFFORT_FAR <= ours / paper <= EFFORT_FAR:
+                far_effort.append(f"{scenario} {ours:.3g} against {paper:.3g}")
+    if far_effort:
+        lines.append(
+            f"! ASMC / OASMC effort far from the paper's ({'; '.join(far_effort)}): the "
+            "paper does not specify its ASMC; ours is a textbook ASMC on the same model "
+            f"and gains, and neither is tuned to confirm the claim; {DESIGN_SECTIONS['effort']}"
+        )
+    far = [
+        (metrics[s][c][k] / PAPER_TABLE3[s][c][k], s, c, k)
+        for s, c in runs
+        for k in ERROR_KEYS
+        if _mark(s, c, k, metrics[s][c][k]) == "!"
+    ]
+    if far:
+        worst = max(far, key=lambda x: max(x[0], 1 / x[0]))
+        lines.append(
+            f"! {len(far)} error integral(s) more than {FAR:g}x off the paper's (up to "
+            f"{worst[0]:.3g}x, {worst[1]} {worst[2].upper()} {LABELS[worst[3]]}): they are "
+            "dominated by the first second's transient, set by the initial adaptive gains "
+            "the paper does not state (gain0 = 5 lowers sim1 OASMC int q1^2 by 76 %); "
+            f"{DESIGN_SECTIONS['gains']}"
+        )
+    return lines

@@ -141,6 +141,7 @@ def sensitivity(
     variants: Sequence[Variant] = VARIANTS,
     *,
     scenarios: Sequence[str] = ("sim1", "sim2"),
+    controllers: Sequence[str] = ("oasmc", "asmc"),
     progress: Callable[[str], None] | None = None,
     compiled: bool | str = True,
 ) -> list[dict]:
@@ -151,12 +152,16 @@ def sensitivity(
     :func:`wmr_control.loop.simulate.run_scenario`: by default every loop runs as
     machine code (compiled once per machine and loop, then loaded from the
     disk cache), which the fine fixed steps of the switching rows need.
+    ``scenarios`` and ``controllers`` restrict the runs (a variant of a
+    controller not chosen is skipped).
     """
     rows: list[dict] = []
     base: dict = {}
     for variant in variants:
         for scenario, controller in RUNS:
             if scenario not in scenarios or controller not in variant.controllers:
+                continue
+            if controller not in controllers:
                 continue
             res = run_scenario(
                 scenario,
@@ -188,10 +193,17 @@ def sensitivity(
 
 
 def count_runs(
-    variants: Sequence[Variant] = VARIANTS, scenarios: Sequence[str] = ("sim1", "sim2")
+    variants: Sequence[Variant] = VARIANTS,
+    scenarios: Sequence[str] = ("sim1", "sim2"),
+    controllers: Sequence[str] = ("oasmc", "asmc"),
 ) -> int:
     """How many simulations :func:`sensitivity` will run."""
-    return sum(1 for v in variants for s, c in RUNS if s in scenarios and c in v.controllers)
+    return sum(
+        1
+        for v in variants
+        for s, c in RUNS
+        if s in scenarios and c in v.controllers and c in controllers
+    )
 
 
 def sensitivity_text(rows: Sequence[Mapping]) -> str:
