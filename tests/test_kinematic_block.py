@@ -309,7 +309,7 @@ def test_denominator_60_vanishing_raises_naming_time_and_signal(kin):
     # the threshold is the parameter kin_min_denominator
     strict = kinematic_controller({"kin_min_denominator": 0.05})
     u = _pose_inputs(rng, [-1.0 + 0.03, 0.0, 0.1], 1.0, 0.0, 0.2)  # D = 0.03
-    with pytest.raises(SimulationError, match="kin_min_denominator = 0.05"):
+    with pytest.raises(SimulationError, match=r"= 0.03 \(\|\.\| < kin_min_denominator\)"):
         strict.output(1.0, [1.0, 1.0], u)
 
 

@@ -447,7 +447,8 @@ def test_nan_state_is_refused():
         wmr_plant().dynamics(0.0, [0, 0, 0, np.nan, 0], [1.0, 1.0])
 
 
-def test_plant_functions_cached_per_variant():
-    from wmr_control.blocks.plant import plant_functions
+def test_plant_declaration_cached_per_variant():
+    from wmr_control.blocks.plant import plant_spec
 
-    assert plant_functions() is plant_functions(WMRVariant())
+    assert plant_spec() is plant_spec(WMRVariant())
+    assert plant_spec().default is plant_spec(WMRVariant()).declaration({})

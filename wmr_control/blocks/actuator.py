@@ -1,4 +1,5 @@
-"""Actuator saturation block, ``|tau_R|, |tau_L| <= tau_max`` (Section 3.3)."""
+"""Actuator saturation block, ``|tau_R|, |tau_L| <= tau_max`` (Section 3.3),
+declared from :func:`symbolic.actuator.saturation`."""
 
 from __future__ import annotations
 
@@ -7,20 +8,38 @@ from functools import cache
 import control as ct
 
 from symbolic.actuator import saturation
-from symbolic.codegen import generate
 from wmr_control.core.parameters import Param, ParamSet
+from wmr_control.engine.blocksystem import declared_block
+from wmr_control.engine.declaration import BlockSpec, Declaration, signal_symbols
 
-__all__ = ["ACTUATOR_PARAMS", "actuator_saturation"]
+__all__ = ["ACTUATOR_PARAMS", "actuator_saturation", "actuator_spec"]
 
 ACTUATOR_PARAMS = ParamSet(
     "act", [Param("tau_max", 15.0, "N m", "wheel torque limit, Section 3.3")]
 )
+INPUTS = ("tau_R_cmd", "tau_L_cmd")
+OUTPUTS = ("tau_R", "tau_L")
+
+
+def _declare() -> Declaration:
+    exprs, (tr, tl, tmax) = saturation()
+    s = signal_symbols(INPUTS)
+    bind = {tr: s["tau_R_cmd"], tl: s["tau_L_cmd"], tmax: ACTUATOR_PARAMS.symbol("tau_max")}
+    return Declaration(
+        "actuator",
+        inputs=INPUTS,
+        outputs=OUTPUTS,
+        output_exprs=[e.xreplace(bind) for e in exprs],
+        symbols=s,
+        params=ACTUATOR_PARAMS,
+        equations="Section 3.3",
+    )
 
 
 @cache
-def _saturation_function():
-    exprs, args = saturation()
-    return generate("saturation", exprs, args)
+def actuator_spec() -> BlockSpec:
+    """The declared saturation block."""
+    return BlockSpec("actuator", ACTUATOR_PARAMS, _declare, key=("actuator",))
 
 
 def actuator_saturation(
@@ -37,18 +56,4 @@ def actuator_saturation(
     >>> [float(v) for v in sat.output(0, [], [20.0, -3.0])]
     [15.0, -3.0]
     """
-    defaults = ACTUATOR_PARAMS.defaults(params)
-    resolve = ACTUATOR_PARAMS.resolver()
-    fn = _saturation_function().scalar
-
-    def output(time, x, u, params):
-        return fn(float(u[0]), float(u[1]), resolve(params)["tau_max"])
-
-    return ct.nlsys(
-        None,
-        output,
-        inputs=["tau_R_cmd", "tau_L_cmd"],
-        outputs=["tau_R", "tau_L"],
-        name=name,
-        params=defaults,
-    )
+    return declared_block(actuator_spec(), params, name=name)

@@ -10,16 +10,24 @@ from __future__ import annotations
 from functools import cache
 
 import control as ct
-import numpy as np
+import sympy as sm
 
 from symbolic.asmc_law import SWITCHING_MODES, asmc_law
-from symbolic.codegen import generate
-from symbolic.wmr_model import WMRVariant, velocity_dynamics, wmr_model
-from wmr_control.blocks.composite import WMR_ALLOCATION
-from wmr_control.blocks.plant import PHYSICAL
-from wmr_control.core.parameters import LastCall, Param, ParamSet, by_params
+from symbolic.staging import ModelStage, placeholders
+from symbolic.wmr_model import WMRVariant, torque_allocation, velocity_dynamics, wmr_model
+from wmr_control.blocks.plant import plant_parameters
+from wmr_control.core.parameters import Param, ParamSet
+from wmr_control.engine.blocksystem import declared_block
+from wmr_control.engine.declaration import BlockSpec, Declaration, signal_symbols
 
-__all__ = ["ASMC_PARAMS", "wmr_asmc"]
+__all__ = [
+    "ASMC_PARAMS",
+    "asmc_parameters",
+    "asmc_spec",
+    "nominal_parameters",
+    "nominal_symbols",
+    "wmr_asmc",
+]
 
 ASMC_PARAMS = ParamSet(
     "asmc",
@@ -46,17 +54,94 @@ ASMC_PARAMS = ParamSet(
 )
 
 
+LAW_PARAMS = ("k", "phi", "Xi", "sigma", "varsigma", "width", "band")
+INPUTS = ("v", "psidot", "v_d", "psidot_d", "v_d_dot", "psidot_d_dot")
+OUTPUTS = ("tau_R_cmd", "tau_L_cmd", "U1", "U2", "s_v", "s_psidot", "K_v", "K_psidot")
+
+
+def _declare(description, switching: str) -> Declaration:
+    f, h, xv = velocity_dynamics(wmr_model(description))
+    n, m = h.shape
+    F, H = placeholders(xv, n, m, f, h)
+    law = asmc_law(F, H, xv, switching=switching)
+    pset = asmc_parameters(description)
+    P = pset.symbol
+    s = signal_symbols((*INPUTS, "K_v", "K_psidot"))
+    model = ModelStage(
+        f,
+        h,
+        xv,
+        F,
+        H,
+        name="nominal model (64)-(67)",
+        bind={
+            **{sym: P(f"nominal_{sym.name}") for sym in nominal_symbols(f, h, xv)},
+            xv[0]: s["v"],
+            xv[1]: s["psidot"],
+        },
+    )
+    args = law["args"]
+    bind = dict(zip(args[:8], (s[k] for k in (*INPUTS, "K_v", "K_psidot"))))
+    bind.update(zip(args[8:15], (P(k) for k in LAW_PARAMS)))
+    outs = [model.unstage(e, bind) for e in law["outputs"]]
+    rates = [model.unstage(e, bind) for e in law["rates"]]
+    U = [sm.Symbol("U1", real=True), sm.Symbol("U2", real=True)]
+    tau = torque_allocation()[0] * sm.Matrix(U)
+    return Declaration(
+        "asmc",
+        inputs=INPUTS,
+        states=("K_v", "K_psidot"),
+        outputs=OUTPUTS,
+        output_exprs=[*tau, *U, outs[2], outs[3], s["K_v"], s["K_psidot"]],
+        rate_exprs=rates,
+        symbols=s,
+        params=pset,
+        internals=(*zip(model.stage.targets, model.stage.exprs), *zip(U, outs[:2])),
+        equations="(ASMC, (21))",
+    )
+
+
+def nominal_symbols(f, h, x) -> list:
+    """The nominal model's parameters: every free symbol of ``f`` and ``h``
+    other than the state, sorted by name."""
+    return sorted((f.free_symbols | h.free_symbols) - set(x), key=lambda s: s.name)
+
+
 @cache
-def _asmc_function(variant: WMRVariant, switching: str):
-    f, h, x = velocity_dynamics(wmr_model(variant))
-    law = asmc_law(f, h, x, switching=switching)
-    return generate("asmc", list(law["outputs"]) + list(law["rates"]), law["args"]), law["model"]
+def nominal_parameters(description=WMRVariant()) -> ParamSet:
+    """The controllers' nominal model parameters (prefix ``nominal_``):
+    Table 2 (or the description's values) for every parameter of eqs (64)-(67)."""
+    f, h, x = velocity_dynamics(wmr_model(description))
+    plant = plant_parameters(description)
+    return ParamSet("nominal", [plant.param(s.name) for s in nominal_symbols(f, h, x)])
+
+
+@cache
+def asmc_parameters(description=WMRVariant()) -> ParamSet:
+    """The ASMC's design parameters and its nominal model's."""
+    return ParamSet.union(ASMC_PARAMS, nominal_parameters(description))
+
+
+@cache
+def asmc_spec(description=WMRVariant(), switching: str = "sat") -> BlockSpec:
+    """The declared ASMC for the robot ``description`` believes in."""
+    if switching not in SWITCHING_MODES:
+        raise ValueError(
+            f"switching = {switching!r} is invalid: allowed values are {SWITCHING_MODES}"
+        )
+    return BlockSpec(
+        "asmc",
+        asmc_parameters(description),
+        lambda: _declare(description, switching),
+        key=("asmc", description, switching),
+    )
 
 
 def wmr_asmc(
     params: dict | None = None,
     *,
-    variant: WMRVariant = WMRVariant(),
+    variant=WMRVariant(),
+    robot=None,
     switching: str = "sat",
     name: str = "asmc",
 ) -> ct.NonlinearIOSystem:
@@ -69,6 +154,8 @@ def wmr_asmc(
         (``nominal_*``, Table 2 by default; shared with the OASMC).
     variant : WMRVariant, optional
         The robot the controller believes in.
+    robot : symbolic.robot.Robot, optional
+        A robot description it believes in instead (replaces ``variant``).
     switching : {"sat", "sgn"}
         Boundary layer (default) or true ``sgn``; simulate ``"sgn"`` on a fixed
         step (:func:`wmr_control.loop.simulate.simulate` with ``method="rk4"``).
@@ -87,49 +174,5 @@ def wmr_asmc(
     >>> [round(float(v), 4) for v in ctrl.output(0, [0.8, 0.8], [1, 0, 1, 0, 0, 0])[:2]]
     [0.0, 0.0]
     """
-    if switching not in SWITCHING_MODES:
-        raise ValueError(
-            f"switching = {switching!r} is invalid: allowed values are {SWITCHING_MODES}"
-        )
-    gen, model_syms = _asmc_function(variant, switching)
-    fn = gen.scalar
-    nominal = ParamSet("nominal", [PHYSICAL[s.name] for s in model_syms])
-    params = dict(params or {})
-    nominal_overrides = {k: params.pop(k) for k in list(params) if k.startswith("nominal_")}
-    defaults = {**ASMC_PARAMS.defaults(params), **nominal.defaults(nominal_overrides)}
-    design_resolve, model_resolve = ASMC_PARAMS.resolver(), nominal.resolver()
-    allocation = np.asarray(WMR_ALLOCATION)
-    names = ("k", "phi", "Xi", "sigma", "varsigma", "width", "band")
-
-    def law_arguments(params):
-        p, mp = design_resolve(params), model_resolve(params)
-        return (*(p[k] for k in names), *(mp[s.name] for s in model_syms))
-
-    tail = by_params(law_arguments)
-    last = LastCall()
-
-    def evaluate(xs, us, params):
-        key = (*xs, *us)
-        hit = last.get(key, params)
-        if hit is not None:
-            return hit
-        return last.put(key, params, fn(*us, *xs, *tail(params)))
-
-    def output(time, x, u, params):
-        xs = x.tolist()
-        out = evaluate(xs, u.tolist(), params)
-        tau = (allocation @ np.asarray(out[:2])).tolist()
-        return [*tau, *out[:4], *xs]
-
-    def rates(time, x, u, params):
-        return evaluate(x.tolist(), u.tolist(), params)[4:6]
-
-    return ct.nlsys(
-        rates,
-        output,
-        inputs=["v", "psidot", "v_d", "psidot_d", "v_d_dot", "psidot_d_dot"],
-        outputs=["tau_R_cmd", "tau_L_cmd", "U1", "U2", "s_v", "s_psidot", "K_v", "K_psidot"],
-        states=["K_v", "K_psidot"],
-        name=name,
-        params=defaults,
-    )
+    description = variant if robot is None else robot
+    return declared_block(asmc_spec(description, switching), params, name=name)

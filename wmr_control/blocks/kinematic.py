@@ -10,7 +10,8 @@ needs as ``x_d'``.
 The denominator of (60), ``1 + vr q1 / (1 + (q2 vr)^2)``, vanishes when
 ``vr q1 = -(1 + (q2 vr)^2)``; the block raises :class:`SimulationError` (with
 the time) when its magnitude falls below ``kin_min_denominator`` rather than
-divide by nearly zero.
+divide by nearly zero: a guard of the block's declaration, checked before
+anything divides by it.
 """
 
 from __future__ import annotations
@@ -18,13 +19,14 @@ from __future__ import annotations
 from functools import cache
 
 import control as ct
+import sympy as sm
 
-from symbolic.codegen import generate
 from symbolic.kinematic_smc import kinematic_law
-from wmr_control.core.errors import SimulationError
-from wmr_control.core.parameters import LastCall, Param, ParamSet, by_params
+from wmr_control.core.parameters import Param, ParamSet
+from wmr_control.engine.blocksystem import declared_block
+from wmr_control.engine.declaration import BlockSpec, Declaration, Guard, signal_symbols
 
-__all__ = ["KINEMATIC_PARAMS", "kinematic_controller"]
+__all__ = ["KINEMATIC_PARAMS", "kinematic_controller", "kinematic_spec"]
 
 KINEMATIC_INPUTS = (
     "xr",
@@ -96,11 +98,58 @@ KINEMATIC_PARAMS = ParamSet(
 )
 
 
-@cache
-def _kinematic_function(saturation: str = "smooth"):
+LAW_PARAMS = ("phi", "Xi", "sigma", "varsigma", "width", "band")
+
+
+def _declare(saturation: str, derivative: str) -> Declaration:
     law = kinematic_law(saturation)
-    exprs = list(law["pose_outputs"]) + list(law["pose_gain_rates"])
-    return generate("kinematic_asmc", exprs, law["pose_args"])
+    s = signal_symbols((*KINEMATIC_INPUTS, "K1", "K2"))
+    P = KINEMATIC_PARAMS.symbol
+    bind = dict(
+        zip(
+            law["pose_args"],
+            (
+                *(s[n] for n in KINEMATIC_INPUTS),
+                s["K1"],
+                s["K2"],
+                *(P(n) for n in LAW_PARAMS),
+            ),
+        )
+    )
+    out = [e.xreplace(bind) for e in law["pose_outputs"]]
+    rates = [e.xreplace(bind) for e in law["pose_gain_rates"]]
+    d60 = sm.Symbol("D60", real=True)
+    exprs = list(out[:9])
+    if derivative == "none":
+        exprs[5] = exprs[6] = sm.S.Zero
+    return Declaration(
+        "kinematic",
+        inputs=KINEMATIC_INPUTS,
+        states=("K1", "K2"),
+        outputs=KINEMATIC_OUTPUTS,
+        output_exprs=[*exprs, s["K1"], s["K2"]],
+        rate_exprs=rates,
+        symbols=s,
+        params=KINEMATIC_PARAMS,
+        internals=((d60, out[9]),),
+        guards=(
+            Guard(
+                sm.Abs(d60) - P("min_denominator"),
+                "kinematic law (60): denominator 1 + vr q1/(1 + (q2 vr)^2) = {value:.3g} "
+                "(|.| < kin_min_denominator)",
+                "psidot_d",
+                d60,
+            ),
+        ),
+        equations="(57)-(60), (21)",
+    )
+
+
+@cache
+def kinematic_spec() -> BlockSpec:
+    """The declared kinematic controller (options ``kin_saturation``,
+    ``kin_derivative``)."""
+    return BlockSpec("kinematic", KINEMATIC_PARAMS, _declare, key=("kinematic",))
 
 
 def kinematic_controller(
@@ -120,12 +169,10 @@ def kinematic_controller(
         Inputs: the reference ``xr, yr, psir, vr, vr_dot, psidot_r, vr_ddot,
         psidot_r_dot`` and the robot's ``x, y, psi, v, psidot``; states ``K1,
         K2``; outputs ``q1, q2, q3`` (the posture error, the same function as
-        :func:`wmr_control.blocks.reference.posture_error_block`; computing it here
-        saves the loop one pass of signal propagation), ``v_d`` (m/s),
-        ``psidot_d`` (rad/s), ``v_d_dot``, ``psidot_d_dot``, ``s1``, ``s2``,
-        ``K1``, ``K2``.
-        Start the gains at ``kin_sigma`` (the floor of (21)) unless you know
-        better.
+        :func:`wmr_control.blocks.reference.posture_error_block`), ``v_d``
+        (m/s), ``psidot_d`` (rad/s), ``v_d_dot``, ``psidot_d_dot``, ``s1``,
+        ``s2``, ``K1``, ``K2``. Start the gains at ``kin_sigma`` (the floor
+        of (21)) unless you know better.
 
     Examples
     --------
@@ -137,56 +184,4 @@ def kinematic_controller(
     >>> [round(float(v), 6) for v in y[3:5]]
     [1.2, 0.3]
     """
-    defaults = KINEMATIC_PARAMS.defaults(params)
-    resolve = KINEMATIC_PARAMS.resolver()
-    law_names = ("phi", "Xi", "sigma", "varsigma", "width", "band")
-
-    def law_arguments(params):
-        p = resolve(params)
-        return p, _kinematic_function(p["saturation"]).scalar, tuple(p[k] for k in law_names)
-
-    prepared = by_params(law_arguments)
-    last = LastCall()
-
-    def evaluate(time, x, u, params):
-        key = (x[0], x[1], *u)
-        hit = last.get(key, params)
-        if hit is not None:
-            return hit
-        p, fn, tail = prepared(params)
-        try:
-            out = fn(*u, x[0], x[1], *tail)
-        except ZeroDivisionError:
-            raise SimulationError(
-                "kinematic law (60): division by zero (denominator 1 + vr q1/(1 + (q2 vr)^2) "
-                "= 0, or vr = 0)",
-                time=float(time),
-                signal="psidot_d",
-            ) from None
-        if not abs(out[9]) >= p["min_denominator"]:
-            raise SimulationError(
-                f"kinematic law (60): denominator 1 + vr q1/(1 + (q2 vr)^2) = {out[9]:.3g} "
-                f"(|.| < kin_min_denominator = {p['min_denominator']:g})",
-                time=float(time),
-                signal="psidot_d",
-            )
-        if p["derivative"] == "none":
-            out[5] = out[6] = 0.0
-        return last.put(key, params, out)
-
-    def output(time, x, u, params):
-        out = evaluate(time, x.tolist(), u.tolist(), params)
-        return [*out[:9], x[0], x[1]]
-
-    def rates(time, x, u, params):
-        return evaluate(time, x.tolist(), u.tolist(), params)[10:12]
-
-    return ct.nlsys(
-        rates,
-        output,
-        inputs=list(KINEMATIC_INPUTS),
-        outputs=list(KINEMATIC_OUTPUTS),
-        states=["K1", "K2"],
-        name=name,
-        params=defaults,
-    )
+    return declared_block(kinematic_spec(), params, name=name)

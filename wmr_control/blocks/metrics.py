@@ -6,14 +6,37 @@ integrates them to its own tolerance, independent of the output time grid.
 
 from __future__ import annotations
 
+from functools import cache
+
 import control as ct
 
-__all__ = ["METRIC_SIGNALS", "METRIC_NAMES", "cost_integrals"]
+from wmr_control.core.parameters import ParamSet
+from wmr_control.core.signals import METRIC_NAMES, METRIC_SIGNALS, METRIC_UNITS
+from wmr_control.engine.blocksystem import declared_block
+from wmr_control.engine.declaration import BlockSpec, Declaration, signal_symbols
 
-#: Integrated signals and the Table 3 key of each integral.
-METRIC_SIGNALS = ("q1", "q2", "q3", "tau_R", "tau_L")
-METRIC_NAMES = ("int_q1_sq", "int_q2_sq", "int_q3_sq", "int_tauR_sq", "int_tauL_sq")
-METRIC_UNITS = ("m^2 s", "m^2 s", "rad^2 s", "N^2 m^2 s", "N^2 m^2 s")
+__all__ = ["METRIC_SIGNALS", "METRIC_NAMES", "METRIC_UNITS", "cost_integrals", "metrics_spec"]
+
+
+def _declare() -> Declaration:
+    s = signal_symbols((*METRIC_SIGNALS, *METRIC_NAMES))
+    return Declaration(
+        "metrics",
+        inputs=METRIC_SIGNALS,
+        states=METRIC_NAMES,
+        outputs=METRIC_NAMES,
+        output_exprs=[s[m] for m in METRIC_NAMES],
+        rate_exprs=[s[q] ** 2 for q in METRIC_SIGNALS],
+        symbols=s,
+        params=ParamSet("metrics", []),
+        equations="Table 3",
+    )
+
+
+@cache
+def metrics_spec() -> BlockSpec:
+    """The declared integrators of Table 3."""
+    return BlockSpec("metrics", ParamSet("metrics", []), _declare, key=("metrics",))
 
 
 def cost_integrals(name: str = "metrics") -> ct.NonlinearIOSystem:
@@ -22,15 +45,4 @@ def cost_integrals(name: str = "metrics") -> ct.NonlinearIOSystem:
     Inputs ``q1, q2, q3, tau_R, tau_L``; states and outputs ``int_q1_sq``,
     ``int_q2_sq``, ``int_q3_sq``, ``int_tauR_sq``, ``int_tauL_sq``.
     """
-
-    def rates(time, x, u, params):
-        return [float(v) * float(v) for v in u]
-
-    return ct.nlsys(
-        rates,
-        None,
-        inputs=list(METRIC_SIGNALS),
-        outputs=list(METRIC_NAMES),
-        states=list(METRIC_NAMES),
-        name=name,
-    )
+    return declared_block(metrics_spec(), name=name)

@@ -27,21 +27,21 @@ to the paper's values, so setting a time alone switches on the paper's event.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from functools import cache
 
 import control as ct
-import numpy as np
+import sympy as sm
 
-from symbolic.codegen import GeneratedFunction, generate
 from symbolic.wmr_model import WMRVariant, friction_law, wmr_model
-from wmr_control.core.parameters import LastCall, Param, ParamSet, by_params
+from wmr_control.core.parameters import Param, ParamSet
+from wmr_control.engine.blocksystem import declared_block
+from wmr_control.engine.declaration import TIME, BlockSpec, Declaration, signal_symbols
 
 __all__ = [
     "STATE_NAMES",
     "INPUT_NAMES",
     "plant_parameters",
-    "plant_functions",
+    "plant_spec",
     "wmr_plant",
 ]
 
@@ -119,59 +119,101 @@ SCENARIO_PARAMS = (
 )
 
 
-def plant_parameters(variant: WMRVariant = WMRVariant()) -> ParamSet:
-    """The plant's parameters (prefix ``plant_``) for a variant."""
-    names = list(wmr_model(variant).parameters)
-    return ParamSet("plant", [PHYSICAL[n] for n in names] + list(SCENARIO_PARAMS))
-
-
-@dataclass(frozen=True)
-class PlantFunctions:
-    """Generated numeric functions of one robot variant.
-
-    Attributes
-    ----------
-    rhs : GeneratedFunction
-        ``(x, y, psi, v, psidot, tau_R, tau_L, F_f, tau_f, *parameters)`` to
-        ``[x', y', psi', v', psidot']``.
-    friction : GeneratedFunction
-        ``(v, F_C, B, v_eps)`` to ``d1`` of eq (68).
-    parameter_names : tuple of str
-        The order of the physical parameters in ``rhs``.
-    """
-
-    rhs: GeneratedFunction
-    friction: GeneratedFunction
-    parameter_names: tuple
-
-
-def plant_functions(variant: WMRVariant = WMRVariant()) -> PlantFunctions:
-    """Generate (once per process and variant) the plant's numeric functions."""
-    if not isinstance(variant, WMRVariant):
-        raise TypeError(f"variant must be a WMRVariant, got {variant!r}")
-    return _generate_plant(variant)
+def _physical(model, name: str) -> Param:
+    """The parameter of a model symbol: Table 2 for the paper's robot and its
+    variants, else the description's value, unit and meaning."""
+    if isinstance(model.variant, WMRVariant) and model.description is None and name in PHYSICAL:
+        return PHYSICAL[name]
+    if name in PHYSICAL and getattr(model, "parameter_defaults", {}).get(name) in (
+        None,
+        PHYSICAL[name].default,
+    ):
+        return PHYSICAL[name]
+    unit, doc = model.parameter_info.get(name, ("", f"{name} of the robot description"))
+    kind = "nonnegative" if unit in ("kg", "kg m^2", "kg m²") else "real"
+    return Param(name, float(model.parameter_defaults[name]), unit, doc, kind)
 
 
 @cache
-def _generate_plant(variant: WMRVariant) -> PlantFunctions:
-    model = wmr_model(variant)
-    rates = model.to_plain(model.pose_rates.col_join(model.accelerations))
-    names = tuple(model.parameters)
-    args = (
-        *model.state_symbols(),
-        *(model.inputs[k] for k in ("tau_R", "tau_L", "F_f", "tau_f")),
-        *(model.parameters[n] for n in names),
+def plant_parameters(description=WMRVariant()) -> ParamSet:
+    """The plant's parameters (prefix ``plant_``) for a robot description
+    (a :class:`WMRVariant` or a :class:`symbolic.robot.Robot`)."""
+    model = wmr_model(description)
+    return ParamSet(
+        "plant", [_physical(model, n) for n in model.parameters] + list(SCENARIO_PARAMS)
     )
-    rhs = generate("wmr_rhs", rates, args)
-    d1, sym = friction_law()
-    friction = generate("friction_d1", [d1], [sym[k] for k in ("v", "F_C", "B", "v_eps")])
-    return PlantFunctions(rhs, friction, names)
+
+
+def _declare(description, accelerations: bool, friction_mode: str) -> Declaration:
+    model = wmr_model(description)
+    pset = plant_parameters(description)
+    P = pset.symbol
+    t = TIME
+    names = (*STATE_NAMES, *INPUT_NAMES)
+    s = signal_symbols(names)
+    rates = model.to_plain(model.pose_rates.col_join(model.accelerations))
+    scaled = set(getattr(model, "mass_properties", ()) or MASS_PROPERTIES)
+    off = sm.Piecewise((P("uncertainty_scale"), t >= P("uncertainty_time")), (1, True))
+    bind = {
+        sym: P(name) * off if name in scaled else P(name)
+        for name, sym in model.parameters.items()
+    }
+    d1, fsym = friction_law()
+    d1 = d1.xreplace(
+        {
+            fsym["v"]: s["v"],
+            fsym["F_C"]: P("friction_FC"),
+            fsym["B"]: P("friction_B"),
+            fsym["v_eps"]: P("friction_v_eps"),
+        }
+    )
+    acting = sm.Piecewise((d1, t >= P("friction_time")), (0, True))
+    loads = model.inputs
+    bind[loads["tau_R"]] = s["tau_R"]
+    bind[loads["tau_L"]] = s["tau_L"]
+    bind[loads["F_f"]] = acting if friction_mode == "force" else sm.S.Zero
+    bind[loads["tau_f"]] = acting if friction_mode == "wheel_torque" else sm.S.Zero
+    for other in set(loads) - {"tau_R", "tau_L", "F_f", "tau_f"}:
+        bind[loads[other]] = sm.S.Zero
+    bind.update(zip(model.state_symbols(), (s[n] for n in STATE_NAMES)))
+    rate_exprs = [e.xreplace(bind) for e in rates]
+    outputs = [s[n] for n in STATE_NAMES]
+    out_names = list(STATE_NAMES)
+    if accelerations:
+        outputs += rate_exprs[3:5]
+        out_names += list(ACCELERATION_NAMES)
+    return Declaration(
+        "wmr",
+        inputs=INPUT_NAMES,
+        states=STATE_NAMES,
+        outputs=out_names,
+        output_exprs=outputs,
+        rate_exprs=rate_exprs,
+        symbols=s,
+        params=pset,
+        switching_times=("plant_uncertainty_time", "plant_friction_time"),
+        equations="(43)-(46)",
+    )
+
+
+@cache
+def plant_spec(description=WMRVariant(), accelerations: bool = False) -> BlockSpec:
+    """The declared robot (option ``plant_friction_mode``)."""
+    if not isinstance(description, WMRVariant) and type(description).__name__ != "Robot":
+        raise TypeError(f"variant must be a WMRVariant or a Robot, got {description!r}")
+    return BlockSpec(
+        "wmr",
+        plant_parameters(description),
+        lambda friction_mode: _declare(description, accelerations, friction_mode),
+        key=("plant", description, bool(accelerations)),
+    )
 
 
 def wmr_plant(
     params: dict | None = None,
     *,
-    variant: WMRVariant = WMRVariant(),
+    variant=WMRVariant(),
+    robot=None,
     accelerations: bool = False,
     name: str = "wmr",
 ) -> ct.NonlinearIOSystem:
@@ -181,11 +223,16 @@ def wmr_plant(
     ----------
     params : dict, optional
         Overrides of the defaults, by prefixed key (``plant_M``) or bare name
-        (``M``). Defaults: Table 2, and no events (``plant_uncertainty_time``
-        and ``plant_friction_time`` are ``inf``; the paper's scenarios set them
-        to 5 s and 8 s). See :func:`plant_parameters`.
+        (``M``). Defaults: Table 2 (or the description's values), and no
+        events (``plant_uncertainty_time`` and ``plant_friction_time`` are
+        ``inf``; the paper's scenarios set them to 5 s and 8 s). See
+        :func:`plant_parameters`.
     variant : WMRVariant, optional
-        Physics options (payload, caster, wheel diametral inertia, unequal radii).
+        Physics options of the paper's robot (payload, caster, wheel
+        diametral inertia, unequal radii).
+    robot : symbolic.robot.Robot, optional
+        Any differential-drive robot description (Python or URDF,
+        :func:`symbolic.urdf.load_urdf`); replaces ``variant``.
     accelerations : bool, optional
         Also output the accelerations ``v_dot`` (m/s^2) and ``psidot_dot``
         (rad/s^2), an ideal accelerometer. They depend on the torques
@@ -205,80 +252,7 @@ def wmr_plant(
     >>> [round(float(v), 4) for v in plant.dynamics(0.0, [0, 0, 0, 1.0, 0], [1.0, 1.0])]
     [1.0, 0.0, 0.0, 3.6284, 0.0]
     """
-    if not isinstance(variant, WMRVariant):
-        raise TypeError(f"variant must be a WMRVariant, got {variant!r}")
-    pset = plant_parameters(variant)
-    defaults = pset.defaults(params)
-    fns = plant_functions(variant)
-    rhs_fn, friction_fn = fns.rhs.scalar, fns.friction.scalar
-    names = fns.parameter_names
-    scaled = [n in MASS_PROPERTIES for n in names]
-
-    def prepare(values: dict):
-        base = [values[n] for n in names]
-        off = [v * values["uncertainty_scale"] if s else v for v, s in zip(base, scaled)]
-        return (
-            base,
-            off,
-            values["uncertainty_time"],
-            values["friction_time"],
-            values["friction_mode"],
-            values["friction_FC"],
-            values["friction_B"],
-            values["friction_v_eps"],
-        )
-
-    resolve = pset.resolver()
-    prepared = by_params(lambda params: prepare(resolve(params)))
-
-    def rates(t: float, x, u, params: dict) -> list:
-        if len(x) != 5:
-            raise ValueError(
-                f"x: the state of {name!r} has 5 entries {STATE_NAMES}, got shape {np.shape(x)}"
-            )
-        if len(u) != 2:
-            raise ValueError(
-                f"u: the input of {name!r} has 2 entries {INPUT_NAMES}, got shape {np.shape(u)}"
-            )
-        base, off, t_unc, t_fric, mode, f_c, b, v_eps = prepared(params)
-        xs = x.tolist() if hasattr(x, "tolist") else list(x)
-        if not all(map(math.isfinite, xs)):
-            bad = [n for n, v in zip(STATE_NAMES, xs) if not math.isfinite(v)]
-            raise ValueError(f"x: the state of {name!r} must be finite; NaN or inf in {bad}")
-        f_f = tau_f = 0.0
-        if t >= t_fric and mode != "none":
-            d1 = friction_fn(xs[3], f_c, b, v_eps)[0]
-            if mode == "force":
-                f_f = d1
-            else:
-                tau_f = d1
-        p = off if t >= t_unc else base
-        return rhs_fn(*xs, float(u[0]), float(u[1]), f_f, tau_f, *p)
-
-    outputs = list(STATE_NAMES)
-    outfcn = None
-    if accelerations:
-        outputs += list(ACCELERATION_NAMES)
-
-        last = LastCall()
-
-        def outfcn(t, x, u, params):
-            key = (t, *x.tolist(), *u.tolist())
-            hit = last.get(key, params)
-            if hit is not None:
-                return hit
-            r = rates(t, x, u, params)
-            return last.put(key, params, [*key[1:6], r[3], r[4]])
-
-    sys = ct.nlsys(
-        rates,
-        outfcn,
-        inputs=list(INPUT_NAMES),
-        outputs=outputs,
-        states=list(STATE_NAMES),
-        name=name,
-        params=defaults,
-    )
-    # Only the accelerations depend on the torques (for sorted interconnection).
-    sys.feedthrough_outputs = ACCELERATION_NAMES if accelerations else ()
-    return sys
+    description = variant if robot is None else robot
+    if not isinstance(description, WMRVariant) and type(description).__name__ != "Robot":
+        raise TypeError(f"variant must be a WMRVariant (robot= a Robot), got {description!r}")
+    return declared_block(plant_spec(description, bool(accelerations)), params, name=name)

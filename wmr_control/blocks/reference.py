@@ -28,10 +28,15 @@ from symbolic.reference import (
     t,
 )
 from wmr_control.core.errors import SimulationError
-from wmr_control.core.parameters import LastCall
+from wmr_control.core.parameters import ParamSet
+from wmr_control.engine.blocksystem import declared_block
+from wmr_control.engine.declaration import BlockSpec, Declaration, Guard, signal_symbols
 
 __all__ = [
     "PATHS",
+    "continuous_heading",
+    "posture_error_spec",
+    "reference_spec",
     "REFERENCE_SIGNALS",
     "posture_error_block",
     "ref_initial_heading",
@@ -237,24 +242,94 @@ def reference_generator(
             )
         return values
 
-    two_pi = 2.0 * np.pi
+    symbolic = _symbolic_pair(path)
+    if symbolic is not None:
+        sys = declared_block(reference_spec(*symbolic, min_speed=min_speed), name=name)
+    else:
+        sys = _callable_reference(evaluate, name)
+    sys.initial_heading = float(scalar(0.0)[2])
+    return sys
 
-    last = LastCall()
+
+def continuous_heading(wrapped, psir_int):
+    """The reference heading ``psir`` on the branch nearest ``psir_int``:
+    ``wrapped + 2 pi floor((psir_int - wrapped) / (2 pi) + 1/2)`` (a tie goes
+    up). SymPy in, SymPy out; numbers in, a float out (the same formula)."""
+    if isinstance(wrapped, sm.Basic) or isinstance(psir_int, sm.Basic):
+        two_pi = 2 * sm.pi
+        return wrapped + two_pi * sm.floor((psir_int - wrapped) / two_pi + sm.S.Half)
+    turn = 2.0 * math.pi
+    return wrapped + turn * math.floor((psir_int - wrapped) / turn + 0.5)
+
+
+def _symbolic_pair(path):
+    if isinstance(path, str):
+        return PATHS[path]() if path in PATHS else None
+    if (
+        isinstance(path, Sequence)
+        and len(path) == 2
+        and all(isinstance(p, (sm.Expr, str, numbers.Real)) for p in path)
+    ):
+        return _path_expr(path[0], "xr"), _path_expr(path[1], "yr")
+    return None
+
+
+def _declare_reference(xr, yr, min_speed) -> Declaration:
+    exprs = reference_expressions(xr, yr)
+    s = signal_symbols(["psir_int"])
+    wrapped = sm.Symbol("psir_wrapped", real=True)
+    vr = sm.Symbol("vr_value", real=True)
+    outputs = {k: exprs[k] for k in REFERENCE_SIGNALS}
+    outputs["psir"] = continuous_heading(wrapped, s["psir_int"])
+    outputs["vr"] = vr
+    return Declaration(
+        "reference",
+        states=("psir_int",),
+        outputs=REFERENCE_SIGNALS,
+        output_exprs=[outputs[k] for k in REFERENCE_SIGNALS],
+        rate_exprs=[exprs["psidot_r"]],
+        symbols=s,
+        params=ParamSet("reference", []),
+        internals=((wrapped, exprs["psir"]), (vr, exprs["vr"])),
+        guards=(
+            Guard(
+                vr - min_speed,
+                "reference speed vr = {value:.3g} m/s below min_speed = "
+                f"{min_speed:g} m/s; heading undefined",
+                "vr",
+                vr,
+            ),
+        ),
+        equations="(71)",
+    )
+
+
+@cache
+def reference_spec(xr: sm.Expr, yr: sm.Expr, min_speed: float = 1e-6) -> BlockSpec:
+    """The declared reference of a symbolic path ``(xr(t), yr(t))`` (eq (71))."""
+    xr, yr = _path_expr(xr, "xr"), _path_expr(yr, "yr")
+    key = ("reference", sm.srepr(xr), sm.srepr(yr), float(min_speed))
+    return BlockSpec(
+        "reference",
+        ParamSet("reference", []),
+        lambda: _declare_reference(xr, yr, min_speed),
+        key=key,
+    )
+
+
+def _callable_reference(evaluate, name: str) -> ct.NonlinearIOSystem:
+    """The reference of a path given as callables (a plain block: no
+    declaration, so loops with it are not fused)."""
 
     def output(time, x, u, params):
-        key = (time, float(x[0]))
-        hit = last.get(key)
-        if hit is not None:
-            return hit
         values = evaluate(time)
-        wrapped = values[2]
-        values[2] = wrapped + two_pi * round((key[1] - wrapped) / two_pi)
-        return last.put(key, None, values)
+        values[2] = continuous_heading(values[2], float(x[0]))
+        return values
 
     def rates(time, x, u, params):
         return [evaluate(time)[5]]
 
-    sys = ct.nlsys(
+    return ct.nlsys(
         rates,
         output,
         inputs=0,
@@ -262,8 +337,6 @@ def reference_generator(
         states=["psir_int"],
         name=name,
     )
-    sys.initial_heading = float(scalar(0.0)[2])
-    return sys
 
 
 def ref_initial_heading(reference: ct.NonlinearIOSystem) -> float:
@@ -271,10 +344,28 @@ def ref_initial_heading(reference: ct.NonlinearIOSystem) -> float:
     return reference.initial_heading
 
 
-@cache
-def _posture_function():
+POSTURE_INPUTS = ("xr", "yr", "psir", "x", "y", "psi")
+
+
+def _declare_posture() -> Declaration:
     q, args = posture_error()
-    return generate("posture_error", q, args)
+    s = signal_symbols(POSTURE_INPUTS)
+    bind = dict(zip(args, (s[n] for n in POSTURE_INPUTS)))
+    return Declaration(
+        "posture_error",
+        inputs=POSTURE_INPUTS,
+        outputs=("q1", "q2", "q3"),
+        output_exprs=[e.xreplace(bind) for e in q],
+        symbols=s,
+        params=ParamSet("posture", []),
+        equations="(47)-(48)",
+    )
+
+
+@cache
+def posture_error_spec() -> BlockSpec:
+    """The declared posture error (47)-(48)."""
+    return BlockSpec("posture_error", ParamSet("posture", []), _declare_posture, key=("posture",))
 
 
 def posture_error_block(name: str = "posture_error") -> ct.NonlinearIOSystem:
@@ -290,15 +381,4 @@ def posture_error_block(name: str = "posture_error") -> ct.NonlinearIOSystem:
     >>> [round(float(v), 3) for v in blk.output(0, [], [1.0, 0.0, 0.0, 0.0, 0.0, np.pi / 2])]
     [0.0, -1.0, -1.571]
     """
-    fn = _posture_function().scalar
-
-    def output(time, x, u, params):
-        return fn(*u.tolist())
-
-    return ct.nlsys(
-        None,
-        output,
-        inputs=["xr", "yr", "psir", "x", "y", "psi"],
-        outputs=["q1", "q2", "q3"],
-        name=name,
-    )
+    return declared_block(posture_error_spec(), name=name)

@@ -370,13 +370,33 @@ class ParamSet:
     params : iterable of Param
     """
 
-    def __init__(self, prefix: str, params: Iterable[Param]) -> None:
+    def __init__(self, prefix: str, params: Iterable[Param], *, groups: tuple = ()) -> None:
         self.prefix = prefix
         self.params = tuple(params)
+        self.groups = tuple(groups) if groups else ((prefix,) if prefix else ())
+        self._bare: dict = {}
+        if not prefix:  # a union: names are full keys, bare names by group
+            for p in self.params:
+                for g in self.groups:
+                    if p.name.startswith(g + "_"):
+                        self._bare.setdefault(p.name[len(g) + 1 :], p.name)
         self._by_key = {self.key(p.name): p for p in self.params}
 
+    @classmethod
+    def union(cls, *sets: ParamSet) -> ParamSet:
+        """One set holding several prefixed sets (a block with design and
+        nominal-model parameters): keys stay ``<prefix>_<name>``."""
+        from dataclasses import replace
+
+        params = [replace(p, name=pset.key(p.name)) for pset in sets for p in pset.params]
+        return cls("", params, groups=tuple(g for pset in sets for g in pset.groups))
+
     def key(self, name: str) -> str:
-        return f"{self.prefix}_{name}" if self.prefix else name
+        if self.prefix:
+            return f"{self.prefix}_{name}"
+        if name in getattr(self, "_by_key", ()):
+            return name
+        return self._bare.get(name, name)
 
     def keys(self) -> tuple[str, ...]:
         """Every full key, in declaration order."""
@@ -451,8 +471,8 @@ class ParamSet:
         :func:`bind_known_keys`), refuse any key outside it and accept a bare
         name that some block of the loop has.
         """
-        head = self.prefix + "_"
-        names = {p.name for p in self.params}
+        heads = tuple(g + "_" for g in self.groups)
+        names = set(self._bare) if not self.prefix else {p.name for p in self.params}
         for key in params:
             if not isinstance(key, str):
                 continue
@@ -465,14 +485,14 @@ class ParamSet:
                         f"(known keys: {', '.join(sorted(known))})"
                     )
                 continue
-            if key.startswith(head) and key not in self._by_key:
+            if heads and key.startswith(heads) and key not in self._by_key:
                 guess = nearest_key(key, self._by_key)
                 hint = f" (did you mean {guess!r}?)" if guess else ""
                 raise ValueError(
                     f"unknown parameter {key!r}{hint}; the {self.prefix!r} block knows "
                     f"{sorted(self._by_key)}"
                 )
-            if key in names:
+            if key in names and key not in self._by_key:
                 raise ValueError(
                     f"parameter {key!r} needs its block prefix here: use {self.key(key)!r}"
                 )

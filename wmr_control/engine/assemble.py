@@ -167,11 +167,29 @@ def assemble(
             nodes.append((f"{bname}_{s}'", sym, replace_symbols(expr, rename), b, 2))
         for guard in decl.guards:
             value = replace_symbols(sm.S.Zero + guard.value, rename)
-            guards.append((Guard(value, guard.message, guard.signal), b))
+            shown = guard.quantity
+            if shown is not None:
+                shown = replace_symbols(sm.S.Zero + shown, rename)
+            guards.append((Guard(value, guard.message, guard.signal, shown), b))
 
     by_sym = {node[1]: idx for idx, node in enumerate(nodes)}
     deps = [[by_sym[s] for s in node[2].free_symbols if s in by_sym] for node in nodes]
     level = _levels(nodes, deps)
+    # A guard protects what follows it: the rest of its block waits until the
+    # guard's signals are known and checked (no division by the very value a
+    # guard refuses).
+    floor = [0] * len(nodes)
+    for guard, b in guards:
+        used = [by_sym[s] for s in guard.value.free_symbols if s in by_sym]
+        if not used:
+            continue
+        needed = _closure(used, deps, nodes, b)
+        after = 1 + max(level[i] for i in used)
+        for i, node in enumerate(nodes):
+            if node[3] == b and i not in needed:
+                floor[i] = max(floor[i], after)
+    if any(floor):
+        level = _levels(nodes, deps, floor)
 
     order = sorted(range(len(nodes)), key=lambda i: (level[i], nodes[i][3], nodes[i][4], i))
     groups: list[tuple[int, int, list[int]]] = []
@@ -225,8 +243,21 @@ def _block_levels(groups, b) -> int:
     return sum(1 for _, gb, _ in groups if gb == b)
 
 
-def _levels(nodes, deps) -> list[int]:
-    """Longest-path level of every node; a cycle raises AlgebraicLoopError."""
+def _closure(start, deps, nodes, block) -> set:
+    """``start`` and what it reads inside ``block``."""
+    seen, todo = set(), list(start)
+    while todo:
+        i = todo.pop()
+        if i in seen:
+            continue
+        seen.add(i)
+        todo += [d for d in deps[i] if nodes[d][3] == block]
+    return seen
+
+
+def _levels(nodes, deps, floor=None) -> list[int]:
+    """Longest-path level of every node (at least ``floor``); a cycle raises
+    AlgebraicLoopError."""
     n = len(nodes)
     level = [-1] * n
     state = [0] * n  # 0 new, 1 on the stack, 2 done
@@ -239,7 +270,10 @@ def _levels(nodes, deps) -> list[int]:
             node, it = stack[-1]
             nxt = next(it, None)
             if nxt is None:
-                level[node] = 1 + max((level[d] for d in deps[node]), default=-1)
+                level[node] = max(
+                    1 + max((level[d] for d in deps[node]), default=-1),
+                    floor[node] if floor else 0,
+                )
                 state[node] = 2
                 stack.pop()
             elif state[nxt] == 1:

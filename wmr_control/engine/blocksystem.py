@@ -12,10 +12,12 @@ could see.
 
 from __future__ import annotations
 
+import math
 import threading
 from collections.abc import Mapping
 
 import control as ct
+import numpy as np
 
 from wmr_control.core.parameters import by_params
 from wmr_control.engine.assemble import assemble
@@ -77,12 +79,21 @@ class _Evaluator:
 
     def evaluate(self, t, x, u, params) -> list:
         fn, vector, module = self._prepared(params)
-        xs = [float(v) for v in x] + [float(v) for v in u]
-        if len(xs) != self.n_states + self.n_inputs:
+        if len(x) != self.n_states:
             raise ValueError(
-                f"block {self.name!r}: expected {self.n_states} states {self.arg_labels[: self.n_states]} "
-                f"and {self.n_inputs} inputs {self.arg_labels[self.n_states :]}, got "
-                f"{len(x)} and {len(u)} values"
+                f"x: the state of {self.name!r} has {self.n_states} entries "
+                f"{self.arg_labels[: self.n_states]}, got shape {np.shape(x)}"
+            )
+        if len(u) != self.n_inputs:
+            raise ValueError(
+                f"u: the input of {self.name!r} has {self.n_inputs} entries "
+                f"{self.arg_labels[self.n_states :]}, got shape {np.shape(u)}"
+            )
+        xs = [float(v) for v in x] + [float(v) for v in u]
+        if not all(map(math.isfinite, xs)):
+            bad = [n for n, v in zip(self.arg_labels, xs) if not math.isfinite(v)]
+            raise ValueError(
+                f"x, u: the state and input of {self.name!r} must be finite; NaN or inf in {bad}"
             )
         t = float(t)
         last = getattr(self._local, "last", None)
@@ -91,7 +102,7 @@ class _Evaluator:
         out = [0.0] * len(self.labels)
         status = fn(t, xs, vector, out)
         if status:
-            raise status_error(status, t, module, self.labels, self.arg_labels, xs)
+            raise status_error(status, t, module, self.labels, self.arg_labels, xs, out)
         self._local.last = (t, xs, vector, out)
         return out
 
@@ -138,7 +149,7 @@ def declared_block(
         evaluator.output,
         inputs=list(decl.inputs),
         outputs=list(decl.outputs),
-        states=list(decl.states),
+        states=list(decl.states) if decl.states else None,
         name=name,
         params=defaults,
     )

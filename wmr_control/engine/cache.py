@@ -1,11 +1,82 @@
-"""Where generated code (and numba's machine code for it) is kept on disk."""
+"""Where generated code (and numba's machine code for it) is kept on disk,
+and why it can be trusted.
+
+The cache only ever runs code this process would have generated:
+
+- **Private folders only.** Code is imported, and numba's on-disk cache is
+  used, only from a folder owned by this user (or root) that no one else can
+  write, below folders that no one else can rename it out of (owned by this
+  user or root, not writable by others unless sticky, like ``/tmp``). A
+  folder that fails is not used: a warning names it and its mode, and the
+  code is compiled in memory (:func:`trusted_folder`).
+- **Every file verified on load.** A keyed module (its name digested from
+  what generates it, :func:`load_module`) has a sidecar ``<stem>.sha256``
+  with the SHA-256 of its content and :func:`code_key`; a file that does not
+  match (edited, truncated, another code version) is regenerated with a
+  warning, and numba's machine code for it removed. Content-addressed
+  modules (:func:`symbolic.program.import_source`) are compared with the
+  source the caller generated. Imports run the verified bytes held in
+  memory, never a second read of the file, and no ``.pyc`` is written or read.
+- **Atomic writes and a lock per entry.** Files are written to a temporary
+  name and renamed; the generation and writing of one entry is serialised
+  across processes by an ``fcntl`` lock (``locks/<stem>.lock``).
+- **Degrade, never fail forever.** A read-only, full or broken cache
+  folder, a module that does not import, a numba cache that does not load:
+  each gives one warning and the code is compiled in memory; a broken entry
+  is removed so that the next run regenerates it.
+
+``wmr-control cache info|clear|prune`` shows and manages the folder
+(:func:`cache_info`, :func:`clear_cache`, :func:`prune_cache`).
+"""
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import os
+import stat
+import sys
+import time
+import warnings
 from pathlib import Path
 
-__all__ = ["cache_dir", "load_module"]
+__all__ = [
+    "CacheWarning",
+    "UnsafeCacheError",
+    "cache_dir",
+    "cache_info",
+    "check_private_folder",
+    "clear_cache",
+    "code_key",
+    "entry_lock",
+    "environment",
+    "load_module",
+    "numba_cache_allowed",
+    "prune_cache",
+    "purge_entry",
+    "trusted_folder",
+]
+
+#: Files of the package whose content shapes generated code (relative to the
+#: repository root): the key of every cache entry covers them.
+GENERATING = (
+    "symbolic/*.py",
+    "wmr_control/core/*.py",
+    "wmr_control/engine/*.py",
+    "wmr_control/blocks/*.py",
+    "wmr_control/loop/*.py",
+    "wmr_control/studies/batch.py",
+)
+SIDECAR = ".sha256"
+LOCKS = "locks"
+
+
+class CacheWarning(UserWarning):
+    """The cache folder or one of its files was not used (and why)."""
+
+
+class UnsafeCacheError(RuntimeError):
+    """A folder or file of the cache can be written by another user."""
 
 
 def cache_dir() -> Path:
@@ -19,17 +90,389 @@ def cache_dir() -> Path:
     return Path(base) / "wmr-control"
 
 
+# --------------------------------------------------------------------------
+# What shapes the code
+# --------------------------------------------------------------------------
+
+_KEY: dict = {}
+
+
+def environment() -> dict:
+    """Versions and options that change the generated or compiled code."""
+    import importlib.metadata as md
+
+    import numpy
+    import sympy
+
+    env = {
+        "python": sys.version,
+        "cache_tag": sys.implementation.cache_tag,
+        "numpy": numpy.__version__,
+        "sympy": sympy.__version__,
+    }
+    try:
+        env["wmr-control"] = md.version("wmr-control")
+    except md.PackageNotFoundError:  # pragma: no cover - a bare source tree
+        env["wmr-control"] = "source"
+    for dist in ("numba", "llvmlite"):
+        try:
+            env[dist] = md.version(dist)
+        except md.PackageNotFoundError:  # pragma: no cover - numba is a core dependency
+            env[dist] = None
+    try:
+        import llvmlite.binding as llvm  # 25 ms; numba's own import is 0.5 s
+
+        env["llvm"] = ".".join(map(str, llvm.llvm_version_info))
+    except ImportError:  # pragma: no cover
+        env["llvm"] = None
+    # numba's options (NUMBA_OPT, NUMBA_FASTMATH, NUMBA_CPU_NAME ...)
+    env["numba_options"] = {k: v for k, v in sorted(os.environ.items()) if k.startswith("NUMBA_")}
+    return env
+
+
+def code_key() -> str:
+    """A digest of every generating module (:data:`GENERATING`) and of
+    :func:`environment`: what a cache entry's name and sidecar are keyed by."""
+    if "key" not in _KEY:
+        import json
+
+        root = Path(__file__).resolve().parents[2]
+        h = hashlib.sha256()
+        for pattern in GENERATING:
+            for path in sorted(root.glob(pattern)):
+                h.update(path.relative_to(root).as_posix().encode() + b"\0")
+                h.update(path.read_bytes() + b"\0")
+        h.update(json.dumps(environment(), sort_keys=True).encode())
+        _KEY["key"] = h.hexdigest()[:20]
+    return _KEY["key"]
+
+
+# --------------------------------------------------------------------------
+# Trust: owner and mode of folders and files
+# --------------------------------------------------------------------------
+
+_WARNED: set = set()
+_CHECKED: dict = {}
+
+
+def warn_once(message: str) -> None:
+    """A :class:`CacheWarning`, once per process and message."""
+    if message not in _WARNED:
+        _WARNED.add(message)
+        warnings.warn(message, CacheWarning, stacklevel=3)
+
+
+def _mode(st) -> str:
+    return oct(stat.S_IMODE(st.st_mode))
+
+
+def _owner_ok(st) -> bool:
+    return st.st_uid in (os.getuid(), 0)
+
+
+def check_private_folder(folder: Path) -> None:
+    """Raise :class:`UnsafeCacheError` unless ``folder`` is a directory of this
+    user that only this user can write, and every folder above it is owned
+    by this user or root and not writable by others (or sticky)."""
+    folder = Path(folder)
+    st = os.lstat(folder)
+    if stat.S_ISLNK(st.st_mode) or not stat.S_ISDIR(st.st_mode):
+        raise UnsafeCacheError(f"{folder}: not a folder (a symbolic link or a file)")
+    if st.st_uid != os.getuid():
+        raise UnsafeCacheError(
+            f"{folder}: owned by uid {st.st_uid}, not by this user (uid {os.getuid()})"
+        )
+    if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        raise UnsafeCacheError(
+            f"{folder}: mode {_mode(st)} lets other users write into it (needs 0o700 or 0o755)"
+        )
+    for parent in folder.resolve().parents:
+        pst = os.stat(parent)
+        if not _owner_ok(pst):
+            raise UnsafeCacheError(
+                f"{folder}: the folder above it, {parent}, is owned by uid {pst.st_uid}"
+            )
+        if pst.st_mode & (stat.S_IWGRP | stat.S_IWOTH) and not pst.st_mode & stat.S_ISVTX:
+            raise UnsafeCacheError(
+                f"{folder}: the folder above it, {parent}, has mode {_mode(pst)} (others can "
+                "replace what is below it)"
+            )
+
+
+def check_private_file(path: Path) -> None:
+    """Raise :class:`UnsafeCacheError` unless ``path`` is a regular file of
+    this user that others cannot write."""
+    st = os.lstat(path)
+    if not stat.S_ISREG(st.st_mode):
+        raise UnsafeCacheError(f"{path}: not a regular file")
+    if st.st_uid != os.getuid():
+        raise UnsafeCacheError(f"{path}: owned by uid {st.st_uid}, not by this user")
+    if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        raise UnsafeCacheError(f"{path}: mode {_mode(st)} lets other users change it")
+
+
+def _make_private(folder: Path) -> None:
+    if not folder.exists():
+        folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+
+
+def trusted_folder(folder: Path | None = None) -> Path | None:
+    """``folder`` (default :func:`cache_dir`, created with mode 0o700) when
+    code may be imported from it and written into it; else ``None`` after one
+    warning naming the folder and why (then compile in memory)."""
+    folder = Path(cache_dir() if folder is None else folder)
+    key = str(folder)
+    now = time.monotonic()
+    hit = _CHECKED.get(key)
+    if hit is not None and now - hit[1] < 1.0:
+        return hit[0]
+    result: Path | None = folder
+    try:
+        _make_private(folder)
+        check_private_folder(folder)
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise OSError(f"{folder}: not writable")
+    except UnsafeCacheError as exc:
+        warn_once(f"wmr-control cache not used: {exc}; compiling in memory")
+        result = None
+    except OSError as exc:
+        warn_once(
+            f"wmr-control cache {folder} cannot be used ({exc.strerror or exc}); "
+            "compiling in memory"
+        )
+        result = None
+    _CHECKED[key] = (result, now)
+    return result
+
+
+def numba_cache_folder(folder: Path) -> Path:
+    """Where numba keeps the machine code of modules in ``folder``."""
+    custom = os.environ.get("NUMBA_CACHE_DIR")
+    if custom:
+        return Path(custom)
+    return Path(folder) / "__pycache__"
+
+
+def numba_cache_allowed(folder: Path, stem: str) -> bool:
+    """Whether numba may keep (and load, its index files are pickles) the
+    machine code of module ``stem`` of ``folder`` on disk: its cache folder
+    is private and every file of the entry is this user's and not writable
+    by others (those that are not are removed, with a warning)."""
+    nb_folder = numba_cache_folder(folder)
+    try:
+        _make_private(nb_folder)
+        check_private_folder(nb_folder)
+    except (OSError, UnsafeCacheError) as exc:
+        warn_once(f"numba's cache not used: {exc}; compiling in memory")
+        return False
+    for path in nb_folder.glob(f"{stem}.*"):
+        try:
+            check_private_file(path)
+        except UnsafeCacheError as exc:
+            warn_once(f"numba's cache file removed: {exc}")
+            with contextlib.suppress(OSError):
+                path.unlink()
+        except OSError:
+            pass
+    return True
+
+
+def purge_entry(folder: Path, stem: str) -> None:
+    """Remove a cache entry: its module, sidecar and numba's files."""
+    folder = Path(folder)
+    for path in (folder / f"{stem}.py", folder / f"{stem}{SIDECAR}"):
+        with contextlib.suppress(OSError):
+            path.unlink()
+    for path in numba_cache_folder(folder).glob(f"{stem}.*"):
+        with contextlib.suppress(OSError):
+            path.unlink()
+
+
+@contextlib.contextmanager
+def entry_lock(folder: Path | None, stem: str):
+    """An exclusive ``fcntl`` lock on one cache entry (across processes); no
+    lock when ``folder`` is None or locks cannot be taken."""
+    if folder is None:
+        yield
+        return
+    import fcntl
+
+    fd = None
+    try:
+        locks = Path(folder) / LOCKS
+        _make_private(locks)
+        fd = os.open(locks / f"{stem}.lock", os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o600)
+        fcntl.flock(fd, fcntl.LOCK_EX)
+    except OSError:
+        if fd is not None:
+            os.close(fd)
+        fd = None
+    try:
+        yield
+    finally:
+        if fd is not None:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            os.close(fd)
+
+
+def sha256_text(text: str) -> str:
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def read_sidecar(folder: Path, stem: str) -> tuple[str, str] | None:
+    """``(sha256, code_key)`` recorded for an entry, or None."""
+    path = Path(folder) / f"{stem}{SIDECAR}"
+    try:
+        check_private_file(path)
+        parts = path.read_text().split()
+    except (OSError, UnicodeError, UnsafeCacheError):
+        return None
+    return (parts[0], parts[1]) if len(parts) == 2 else None
+
+
+def write_sidecar(folder: Path, stem: str, text: str) -> None:
+    from symbolic.program import write_atomically
+
+    write_atomically(Path(folder) / f"{stem}{SIDECAR}", f"{sha256_text(text)} {code_key()}\n")
+
+
+def _read_verified(folder: Path, stem: str) -> str | None:
+    """The content of a keyed entry when it matches its sidecar (this code
+    version), else None (with a warning when a file was there)."""
+    path = Path(folder) / f"{stem}.py"
+    if not path.exists():
+        return None
+    try:
+        check_private_file(path)
+        text = path.read_bytes().decode()
+    except (OSError, UnicodeError, UnsafeCacheError) as exc:
+        warn_once(f"wmr-control cache: {path} cannot be used ({exc}); regenerating it")
+        return None
+    recorded = read_sidecar(folder, stem)
+    if recorded is None or recorded[0] != sha256_text(text):
+        warn_once(
+            f"wmr-control cache: {path} does not match its recorded SHA-256 (edited or "
+            "corrupted); regenerating it"
+        )
+        return None
+    if recorded[1] != code_key():
+        return None  # written by another code version: regenerated silently
+    return text
+
+
 def load_module(stem: str, make_source):
     """The generated module ``stem`` from the cache folder, generating its
-    source with ``make_source()`` (and writing it atomically) when absent.
+    source with ``make_source()`` when it is absent or does not match its
+    sidecar (module doc); compiled in memory when the folder cannot be used.
 
-    The one place where generated code is read from disk and imported (its
-    trust checks belong here).
+    The one place where keyed generated code is read from disk.
     """
-    from symbolic.program import import_source, write_atomically
+    from symbolic.program import import_source
 
-    folder = cache_dir()
-    path = folder / f"{stem}.py"
-    if not path.exists():
-        write_atomically(path, make_source())
-    return import_source(path.read_text(), stem, folder)
+    if stem in sys.modules:
+        return sys.modules[stem]
+    folder = trusted_folder()
+    if folder is None:
+        return import_source(make_source(), stem, None)
+    with entry_lock(folder, stem):
+        text = _read_verified(folder, stem)
+        if text is None:
+            purge_entry(folder, stem)
+            text = make_source()
+        try:
+            return import_source(text, stem, folder, locked=True)
+        except Exception as exc:  # a module that does not run: never kept
+            purge_entry(folder, stem)
+            warn_once(f"wmr-control cache: {stem} failed to import ({exc}); regenerated")
+            return import_source(make_source(), stem, None)
+
+
+# --------------------------------------------------------------------------
+# info, clear, prune
+# --------------------------------------------------------------------------
+
+
+def _entries(folder: Path) -> dict:
+    """``{stem: [paths]}`` of every file of the cache folder."""
+    entries: dict = {}
+    if not folder.is_dir():
+        return entries
+    for path in folder.iterdir():
+        if path.is_file() and path.name.startswith("wmr_"):
+            stem = path.name.split(".", 1)[0]
+            entries.setdefault(stem, []).append(path)
+    nb = numba_cache_folder(folder)
+    if nb.is_dir():
+        for path in nb.iterdir():
+            if path.name.startswith("wmr_"):
+                entries.setdefault(path.name.split(".", 1)[0], []).append(path)
+    return entries
+
+
+def cache_info(folder: Path | None = None) -> dict:
+    """What the cache holds: folder, whether it is trusted (and why not),
+    entries, files, bytes, and the entries that a current run would not use
+    (a sidecar of another code version, or a mismatched file)."""
+    folder = Path(cache_dir() if folder is None else folder)
+    info = {"folder": str(folder), "exists": folder.is_dir(), "trusted": True, "problem": None}
+    if folder.is_dir():
+        try:
+            check_private_folder(folder)
+        except (OSError, UnsafeCacheError) as exc:
+            info["trusted"], info["problem"] = False, str(exc)
+    entries = _entries(folder)
+    stale = []
+    for stem, paths in entries.items():
+        module = folder / f"{stem}.py"
+        recorded = read_sidecar(folder, stem)
+        if module.exists() and recorded is not None:
+            try:
+                ok = recorded[0] == sha256_text(module.read_text()) and recorded[1] == code_key()
+            except (OSError, UnicodeError):
+                ok = False
+            if not ok:
+                stale.append(stem)
+        elif not module.exists():
+            stale.append(stem)  # machine code or sidecar without its module
+    info.update(
+        entries=len(entries),
+        files=sum(len(p) for p in entries.values()),
+        bytes=sum(p.stat().st_size for ps in entries.values() for p in ps if p.exists()),
+        stale=sorted(stale),
+        code_key=code_key(),
+    )
+    return info
+
+
+def clear_cache(folder: Path | None = None) -> int:
+    """Remove every entry of the cache folder; the number of files removed."""
+    folder = Path(cache_dir() if folder is None else folder)
+    n = 0
+    for paths in _entries(folder).values():
+        for path in paths:
+            with contextlib.suppress(OSError):
+                path.unlink()
+                n += 1
+    return n
+
+
+def prune_cache(folder: Path | None = None, *, older_than_days: float | None = None) -> int:
+    """Remove the entries a current run would not use (:func:`cache_info`'s
+    ``stale``), and with ``older_than_days`` those not used for that long;
+    the number of files removed."""
+    folder = Path(cache_dir() if folder is None else folder)
+    info = cache_info(folder)
+    doomed = set(info["stale"])
+    if older_than_days is not None:
+        limit = time.time() - older_than_days * 86400.0
+        for stem, paths in _entries(folder).items():
+            if all(max(p.stat().st_atime, p.stat().st_mtime) < limit for p in paths):
+                doomed.add(stem)
+    n = 0
+    for stem, paths in _entries(folder).items():
+        if stem in doomed:
+            for path in paths:
+                with contextlib.suppress(OSError):
+                    path.unlink()
+                    n += 1
+    return n

@@ -23,10 +23,15 @@ def describe_status(status: int, module, labels) -> tuple[str, str | None]:
     return "non-finite result", labels[-1 - status]
 
 
-def status_error(status: int, t: float, module, labels, state_labels=(), xs=()) -> SimulationError:
+def status_error(
+    status: int, t: float, module, labels, state_labels=(), xs=(), out=()
+) -> SimulationError:
     """The :class:`SimulationError` of a status code; ``labels`` name the
-    function's results, ``state_labels``/``xs`` the state it was given."""
+    function's results, ``state_labels``/``xs`` the state it was given and
+    ``out`` its output buffer (a failed guard's quantity is ``out[0]``)."""
     message, signal = describe_status(status, module, labels)
+    if 0 < status < FIRST_STAGE_CODE and len(out) and "{value" in message:
+        message = message.format(value=out[0])
     if status < 0:
         bad = [lbl for lbl, v in zip(state_labels, xs) if not math.isfinite(v)]
         message = f"non-finite state {bad}" if bad else f"non-finite value of {signal}"

@@ -1,0 +1,437 @@
+"""Declared blocks as one discrete-time controller: ``control.nlsys(..., dt=Ts)``.
+
+A controller made of declarations (the kinematic law and the OASMC or ASMC,
+:mod:`wmr_control.blocks`) runs on a robot once per sample. This module
+connects the declarations with :func:`wmr_control.engine.assemble.assemble`
+(external inputs: the measured robot signals and the reference), and adds
+one stage to the program: the state update of one sample,
+
+    x[k+1] = x[k] + Ts * x'(x[k], u[k])        (forward Euler of the rates)
+
+for every state of the laws, and ``x[k+1] = u[k]`` for the *delay* states
+(the previous sample of a measured signal, used to difference it). The
+outputs at ``t_k`` are computed from ``x[k]`` and the measurements at
+``t_k`` and are held by the loop until ``t_(k+1)`` (zero-order hold).
+
+Why forward Euler (docs/embedded.md, "Discretisation"): the loop's
+measurements exist only at the sample instants and its torques are held
+constant between them, so the sampled loop is first order in ``Ts``
+whatever the controller's update; a higher-order update (Runge–Kutta) needs
+the measurements between samples, which a board does not have. Forward
+Euler is explicit (one evaluation of the laws per sample, the cheapest on
+a microcontroller), keeps every guard of the continuous laws where it was,
+and converges to the continuous controller as ``Ts -> 0`` (order 1, as the
+hold). The measured rate ``s'`` of the OASMC (``sdot="measured"``, an ideal
+accelerometer in the continuous loop) is replaced by the backward difference
+of the measured velocities: :func:`difference_spec` (``v_dot[k] = (v[k] -
+v[k-1]) / Ts``), two delay states.
+
+The same :class:`DiscreteProgram` is printed as Python (the ``nlsys`` of
+:func:`discrete_system`) and as C (:mod:`wmr_control.engine.ccode`): one
+set of SymPy expressions, one common-subexpression elimination per stage.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import control as ct
+import numpy as np
+import sympy as sm
+
+from symbolic.program import Program, Stage, python_function
+from wmr_control.core.parameters import Param, ParamSet, by_params
+from wmr_control.engine.assemble import assemble
+from wmr_control.engine.cache import cache_dir
+from wmr_control.engine.declaration import BlockSpec, Declaration, signal_symbols
+from wmr_control.engine.generated import slot_values
+from wmr_control.engine.status import status_error
+
+__all__ = [
+    "METHODS",
+    "SAMPLE_PARAMS",
+    "DiscreteProgram",
+    "difference_spec",
+    "discrete_program",
+    "discrete_system",
+]
+
+#: Discretisations of the controller's state rates.
+METHODS = ("euler",)
+
+#: The sample time, a parameter of every discrete program (key ``sample_time``).
+SAMPLE_PARAMS = ParamSet(
+    "sample",
+    [Param("time", 0.005, "s", "controller sample time Ts (the state update is one Ts)")],
+)
+SAMPLE_TIME_KEY = SAMPLE_PARAMS.key("time")
+TS = SAMPLE_PARAMS.symbol("time")
+
+
+def _declare_difference(signals: tuple) -> Declaration:
+    names = (*signals, *(f"{s}_prev" for s in signals))
+    s = signal_symbols(names)
+    rates = [(s[n] - s[f"{n}_prev"]) / TS for n in signals]
+    return Declaration(
+        "difference",
+        inputs=signals,
+        states=tuple(f"{n}_prev" for n in signals),
+        outputs=tuple(f"{n}_dot" for n in signals),
+        output_exprs=rates,
+        # The continuous equivalent of "the previous sample": a lag of time
+        # constant Ts (its forward-Euler step at Ts is the delay itself).
+        # discrete_program replaces this update by x[k+1] = u[k] exactly.
+        rate_exprs=rates,
+        symbols=s,
+        params=SAMPLE_PARAMS,
+        equations="backward difference",
+    )
+
+
+_DIFF_SPECS: dict = {}
+
+
+def difference_spec(signals: Sequence[str] = ("v", "psidot")) -> BlockSpec:
+    """Backward differences ``<s>_dot = (s[k] - s[k-1]) / Ts`` of measured
+    signals (states ``<s>_prev``, the previous samples; delay states of
+    :func:`discrete_program`)."""
+    signals = tuple(signals)
+    spec = _DIFF_SPECS.get(signals)
+    if spec is None:
+        spec = BlockSpec(
+            "difference",
+            SAMPLE_PARAMS,
+            lambda: _declare_difference(signals),
+            key=("difference", signals),
+            doc="backward difference of measured signals",
+        )
+        _DIFF_SPECS[signals] = spec
+    return spec
+
+
+@dataclass(frozen=True)
+class DiscreteProgram:
+    """A discrete controller's program and what describes it.
+
+    Attributes
+    ----------
+    name : str
+    program : Program
+        Arguments ``x = states + external inputs``, parameters the slots;
+        results ``outputs + next states`` (``len(output_labels)`` then
+        ``len(state_labels)``).
+    state_labels, input_labels, output_labels : list of str
+        ``<block>_<state>``; the external inputs; every block output.
+    slots : list of (key, entry)
+        The parameter vector (``sample_time`` among them).
+    delays : dict
+        ``{state label: input}`` for the states updated as ``x[k+1] = u[k]``.
+    blocks : tuple of (name, BlockSpec, choices)
+    method : str
+    units : dict
+        Unit of every parameter key (for C comments and docs).
+    """
+
+    name: str
+    program: Program
+    state_labels: list
+    input_labels: list
+    output_labels: list
+    slots: list
+    delays: dict
+    blocks: tuple
+    method: str = "euler"
+    params: tuple = field(default_factory=tuple)
+
+    @property
+    def guards(self) -> tuple:
+        return self.program.guards
+
+    @property
+    def n_outputs(self) -> int:
+        return len(self.output_labels)
+
+    def param_sets(self) -> list[ParamSet]:
+        """Every ParamSet of the blocks (once each, by prefix)."""
+        out, seen = [], set()
+        for _, spec, _ in self.blocks:
+            if spec.params.prefix not in seen:
+                seen.add(spec.params.prefix)
+                out.append(spec.params)
+        if SAMPLE_PARAMS.prefix not in seen:
+            out.append(SAMPLE_PARAMS)
+        return out
+
+    def param(self, key: str) -> Param:
+        """The :class:`Param` of a full key."""
+        for pset in self.param_sets():
+            if key in pset.keys():
+                return pset.param(key)
+        raise KeyError(f"{key!r} is not a parameter of {self.name!r}")
+
+    def defaults(self, overrides: Mapping | None = None) -> dict:
+        """Every parameter by full key (options included), defaults then
+        validated ``overrides``; unknown keys are refused, naming them."""
+        overrides = dict(overrides or {})
+        out: dict = {}
+        for pset in self.param_sets():
+            own = {k: v for k, v in overrides.items() if k in pset.keys()}
+            out.update(pset.defaults(own))
+        unknown = sorted(k for k in overrides if k not in out)
+        if unknown:
+            raise ValueError(
+                f"params: unknown key(s) {unknown} for the discrete controller {self.name!r}; "
+                f"known: {sorted(out)}"
+            )
+        for bname, spec, choices in self.blocks:
+            now = spec.choices(out)
+            if now != choices:
+                opts = dict(zip(spec.option_keys, choices))
+                raise ValueError(
+                    f"params: the options {dict(zip(spec.option_keys, now))} of block {bname!r} "
+                    f"differ from the ones this controller was generated for ({opts}); build "
+                    "another controller with them"
+                )
+            decl = spec.declaration(choices)
+            if decl.validate is not None:
+                decl.validate(out)
+        return out
+
+    def vector(self, values: Mapping) -> list[float]:
+        """The parameter vector of validated values by full key."""
+        return slot_values(self.slots, values)
+
+
+def discrete_program(
+    blocks: Sequence[tuple[str, BlockSpec, tuple | Mapping | None]],
+    *,
+    external: Sequence[str],
+    delays: Mapping[str, str] | None = None,
+    method: str = "euler",
+    name: str = "controller",
+) -> DiscreteProgram:
+    """Connect declared blocks and discretise their states (module doc).
+
+    Parameters
+    ----------
+    blocks : sequence of (name, BlockSpec, choices)
+        ``choices`` as for :meth:`BlockSpec.declaration` (``None``: defaults).
+    external : sequence of str
+        The inputs of the discrete controller (measurements and reference);
+        every other input must be a block's output.
+    delays : dict, optional
+        ``{state label: signal}``: states updated as ``x[k+1] = signal[k]``
+        (the previous sample); every other state by ``method``. By default
+        the states of :func:`difference_spec` blocks.
+    method : {"euler"}
+        Forward Euler of the rates (the module doc says why).
+    name : str
+        The program's (and the C library's) name.
+
+    Returns
+    -------
+    DiscreteProgram
+    """
+    if method not in METHODS:
+        raise ValueError(f"method = {method!r} is invalid: allowed values are {METHODS}")
+    resolved = []
+    decls = []
+    for bname, spec, choices in blocks:
+        if not isinstance(spec, BlockSpec):
+            raise TypeError(f"block {bname!r}: expected a BlockSpec, got {type(spec).__name__}")
+        if not isinstance(choices, tuple):
+            choices = spec.choices(choices)
+        decl = spec.declaration(choices)
+        resolved.append((bname, spec, choices))
+        decls.append((bname, decl))
+    asm = assemble(decls, external=external)
+    if delays is None:
+        delays = {}
+        for bname, spec, _ in resolved:
+            if spec.key is not None and spec.key[0] == "difference":
+                for sig in spec.key[1]:
+                    delays[f"{bname}_{sig}_prev"] = sig
+    delays = dict(delays)
+    unknown = sorted(set(delays) - set(asm.state_labels))
+    if unknown:
+        raise ValueError(f"delays: {unknown} are not states of {asm.state_labels}")
+    signal_of = dict(zip(asm.external, asm.inputs))
+    signal_of.update(zip(asm.output_labels, asm.outputs))
+    for label, sig in delays.items():
+        if sig not in signal_of:
+            raise ValueError(f"delays: {label!r} follows {sig!r}, which is no signal of the loop")
+    used_time = set()
+    for stage in asm.stages:
+        for expr in stage.exprs:
+            used_time |= {s for s in expr.free_symbols if s.name == "t"}
+    if used_time:
+        raise ValueError(
+            f"discrete controller {name!r}: a law depends on the time t; a sampled controller "
+            "takes time only through its inputs"
+        )
+    slots = list(asm.slots)
+    parameters = list(asm.parameters)
+    if (SAMPLE_TIME_KEY, None) not in slots:
+        slots.append((SAMPLE_TIME_KEY, None))
+        parameters.append(TS)
+    targets, exprs = [], []
+    for label, state, rate in zip(asm.state_labels, asm.states, asm.rates):
+        targets.append(sm.Symbol(f"n_{label}", real=True))
+        exprs.append(signal_of[delays[label]] if label in delays else state + TS * rate)
+    update = Stage(f"state update ({method}: x + Ts x')", tuple(targets), tuple(exprs))
+    program = Program(
+        name,
+        sm.Symbol("t", real=True),
+        tuple(asm.states) + tuple(asm.inputs),
+        tuple(parameters),
+        tuple(asm.stages) + (update,),
+        tuple(asm.outputs) + tuple(targets),
+    )
+    return DiscreteProgram(
+        name=name,
+        program=program,
+        state_labels=list(asm.state_labels),
+        input_labels=list(asm.external),
+        output_labels=list(asm.output_labels),
+        slots=slots,
+        delays=delays,
+        blocks=tuple(resolved),
+        method=method,
+    )
+
+
+_FUNCTIONS: dict = {}
+_FUNCTIONS_LOCK = threading.Lock()
+
+
+def python_step(dp: DiscreteProgram):
+    """The Python function of a discrete program, ``fn(t, x, p, out) ->
+    status`` (:func:`symbolic.program.program_source`, a division by zero
+    caught), imported from a content-addressed file in the cache folder."""
+    found = _FUNCTIONS.get(id(dp))
+    if found is not None and found[0] is dp:
+        return found[1]
+    fn = python_function(dp.program, cache_dir())
+    with _FUNCTIONS_LOCK:
+        _FUNCTIONS[id(dp)] = (dp, fn)
+    return fn
+
+
+class _Evaluator:
+    """Outputs and next state of a discrete program, evaluated together and
+    kept per thread for the calls python-control makes with the same
+    arguments (``outfcn`` then ``updfcn``)."""
+
+    def __init__(self, dp: DiscreteProgram, sample_time: float, name: str) -> None:
+        self.dp, self.name = dp, name
+        self.sample_time = sample_time
+        self.fn = python_step(dp)
+        self.n_out, self.n_states = dp.n_outputs, len(dp.state_labels)
+        self.labels = [*dp.output_labels, *(f"{s}[k+1]" for s in dp.state_labels)]
+        self.arg_labels = [*dp.state_labels, *dp.input_labels]
+        self._vector = by_params(self._prepare)
+        self._local = threading.local()
+        self.module = _ModuleInfo(dp)
+
+    def _prepare(self, params: Mapping):
+        values = self.dp.defaults({k: v for k, v in params.items()})
+        ts = values[SAMPLE_TIME_KEY]
+        if ts != self.sample_time:
+            raise ValueError(
+                f"{SAMPLE_TIME_KEY} = {ts!r} is invalid: this discrete block has dt = "
+                f"{self.sample_time!r} s; build another one for another sample time"
+            )
+        return self.dp.vector(values)
+
+    def evaluate(self, t, x, u, params) -> list:
+        vector = self._vector(params)
+        xs = [float(v) for v in x] + [float(v) for v in u]
+        if len(xs) != len(self.arg_labels):
+            raise ValueError(
+                f"discrete controller {self.name!r}: expected {self.n_states} states and "
+                f"{len(self.dp.input_labels)} inputs {self.dp.input_labels}, got {len(x)} and "
+                f"{len(u)} values"
+            )
+        t = float(t)
+        last = getattr(self._local, "last", None)
+        if last is not None and last[2] is vector and last[0] == t and last[1] == xs:
+            return last[3]
+        out = [0.0] * len(self.labels)
+        status = self.fn(t, xs, vector, out)
+        if status:
+            raise status_error(status, t, self.module, self.labels, self.arg_labels, xs)
+        self._local.last = (t, xs, vector, out)
+        return out
+
+    def output(self, t, x, u, params):
+        return self.evaluate(t, x, u, params)[: self.n_out]
+
+    def update(self, t, x, u, params):
+        return self.evaluate(t, x, u, params)[self.n_out :]
+
+
+class _ModuleInfo:
+    """What :func:`wmr_control.engine.status.status_error` reads of a module."""
+
+    def __init__(self, dp: DiscreteProgram) -> None:
+        self.GUARDS = [(g.message, g.signal) for g in dp.guards]
+        self.STAGES = [s.name for s in dp.program.stages]
+
+
+def discrete_system(
+    dp: DiscreteProgram,
+    sample_time: float,
+    params: Mapping | None = None,
+    *,
+    name: str | None = None,
+) -> ct.NonlinearIOSystem:
+    """The python-control discrete block of a :class:`DiscreteProgram`.
+
+    Parameters
+    ----------
+    dp : DiscreteProgram
+    sample_time : float
+        ``Ts`` (s), > 0: the block's ``dt`` and the parameter ``sample_time``.
+    params : dict, optional
+        Overrides by full key, validated here (key, value and range named).
+    name : str, optional
+
+    Returns
+    -------
+    NonlinearIOSystem
+        ``dt = sample_time``; ``updfcn`` gives ``x[k+1]``, ``outfcn`` the
+        outputs at ``t_k``; ``params`` holds every parameter by full key.
+        ``sys.program`` is ``dp``; ``sys.step_function`` the generated
+        function (``fn(t, x, p, out) -> status``).
+    """
+    params = dict(params or {})
+    ts = SAMPLE_PARAMS.param("time").check(SAMPLE_TIME_KEY, sample_time)
+    given = params.get(SAMPLE_TIME_KEY, ts)
+    if given != ts:
+        raise ValueError(
+            f"{SAMPLE_TIME_KEY} = {given!r} is invalid: it must equal sample_time = {ts!r}"
+        )
+    params[SAMPLE_TIME_KEY] = ts
+    defaults = dp.defaults(params)
+    name = dp.name if name is None else name
+    ev = _Evaluator(dp, ts, name)
+    sys = ct.nlsys(
+        ev.update,
+        ev.output,
+        inputs=list(dp.input_labels),
+        outputs=list(dp.output_labels),
+        states=list(dp.state_labels),
+        dt=ts,
+        name=name,
+        params=defaults,
+    )
+    sys.program = dp
+    sys.step_function = ev.fn
+    sys.evaluator = ev
+    return sys
+
+
+def as_array(values) -> np.ndarray:
+    return np.asarray(values, dtype=float).reshape(-1)
