@@ -1,0 +1,665 @@
+"""A discrete controller as a self-contained C99 library.
+
+:func:`c_library` prints a :class:`~wmr_control.engine.discrete.DiscreteProgram`
+(the stages of the connected declarations and the state update) with SymPy's
+C99 code printer (:class:`sympy.printing.c.C99CodePrinter`), one common-
+subexpression elimination per stage exactly as the Python program
+(:func:`symbolic.program.program_source`): the same expressions, the same
+temporaries, in the same order, so the C step equals the Python one to
+rounding (the tests ask 1e-12 relative; in practice they agree bit for bit
+where the C library and CPython share the platform's ``libm``).
+
+The library (``<prefix>.h`` and ``<prefix>.c``) has no ``malloc``, no global
+or static variables, and includes only ``<math.h>``:
+
+- ``<prefix>_params``: every numeric parameter by its key (matrices as 2-D
+  arrays), each documented with its unit, meaning and default;
+  ``<prefix>_default_params(&p)`` fills the defaults;
+- ``<prefix>_state``: the controller's states (adaptive gains, integral
+  sliding-mode states, previous samples);
+- ``<prefix>_measurements`` and ``<prefix>_reference``: the inputs of one
+  sample;
+- ``<prefix>_init(&p, &s, &m0)``: the state at the first sample;
+- ``<prefix>_step(&p, &s, &m, &r, torques)``: one sample: the laws, the
+  torques, the state update; returns 0 or a guard's code (the state and the
+  torques are then left as they were);
+- ``<prefix>_evaluate(...)``: the same without changing anything, every
+  output of the laws and the next state (for tests and logging);
+- ``<prefix>_status_message(code)``: what a code means.
+
+:func:`compile_library` builds a shared object with the system compiler
+(``cc -std=c99 -O2 -Wall -Wextra -Werror -pedantic``) and :class:`CController`
+calls it through ``ctypes``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+import sympy as sm
+from sympy.printing.c import C99CodePrinter
+
+from wmr_control.engine.discrete import DiscreteProgram
+
+__all__ = [
+    "CFLAGS",
+    "CController",
+    "CompilerNotFound",
+    "c_compiler",
+    "c_library",
+    "compile_library",
+    "write_c_library",
+]
+
+#: The flags the library is checked with (and built with by compile_library).
+CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic")
+
+
+class CompilerNotFound(RuntimeError):
+    """No C compiler on this machine (``$CC``, ``cc``, ``gcc`` or ``clang``)."""
+
+
+class _Printer(C99CodePrinter):
+    """C99 with every symbol by a fixed C name and the project's functions.
+
+    Numbers print as Python's ``repr`` of the double (round-trip exact);
+    ``pi`` as its digits (``M_PI`` is not C99); ``x^(-1/2)`` as
+    ``1.0/sqrt(x)`` and ``x^(1/3)`` as ``pow`` (Python's forms: no ``cbrt``).
+    """
+
+    def __init__(self, names: Mapping) -> None:
+        super().__init__({"strict": True})
+        self.names = names
+
+    def _print_Symbol(self, expr):
+        try:
+            return self.names[expr]
+        except KeyError:
+            raise ValueError(
+                f"C code: the symbol {expr} is neither an argument nor a signal"
+            ) from None
+
+    _print_Dummy = _print_Symbol
+
+    def _print_Float(self, expr):
+        return repr(float(expr))
+
+    def _print_Pi(self, expr):
+        return repr(float(sm.pi))
+
+    def _print_Exp1(self, expr):
+        return repr(float(sm.E))
+
+    def _print_Pow(self, expr):
+        base, exp = expr.args
+        if exp == -sm.S.Half:
+            return f"(1.0/sqrt({self._print(base)}))"
+        if exp == sm.Rational(1, 3):
+            return f"pow({self._print(base)}, 1.0/3.0)"
+        return super()._print_Pow(expr)
+
+    def _print_Piecewise(self, expr):
+        if expr.args[-1].cond != sm.true:
+            raise ValueError(f"C code: Piecewise {expr} has no otherwise branch")
+        text = self._print(expr.args[-1].expr)
+        for value, cond in reversed(expr.args[:-1]):
+            text = f"(({self._print(cond)}) ? ({self._print(value)}) : ({text}))"
+        return text
+
+    # symbolic.functions: the same templates as their Python forms.
+    def _print_Sat(self, expr):
+        z = self._print(expr.args[0])
+        return f"fmin(1.0, fmax(-1.0, {z}))"
+
+    def _print_SatSlope(self, expr):
+        z = self._print(expr.args[0])
+        return f"((fabs({z}) < 1.0) ? 1.0 : 0.0)"
+
+    def _print_SmoothSat(self, expr):
+        z = self._print(expr.args[0])
+        return f"((fabs({z}) < 1.0) ? (0.5*({z})*(3.0 - pow({z}, 2))) : (({z}) > 0 ? 1.0 : -1.0))"
+
+    def _print_SmoothSatSlope(self, expr):
+        z = self._print(expr.args[0])
+        return f"((fabs({z}) < 1.0) ? (1.5*(1.0 - pow({z}, 2))) : 0.0)"
+
+    def _print_sign(self, expr):
+        z = self._print(expr.args[0])
+        return f"(({z}) == 0 ? 0.0 : copysign(1.0, {z}))"
+
+
+_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+def _ident(name: str, what: str) -> str:
+    if not _IDENT.match(name):
+        raise ValueError(f"{what} {name!r} is not a C identifier")
+    return name
+
+
+def _c_string(text: str) -> str:
+    text = re.sub(r"\{[^}]*\}", "?", text)
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _comment(text: str) -> str:
+    return text.replace("*/", "* /")
+
+
+def _wrap(text: str, indent: str, width: int = 96) -> list[str]:
+    words, lines, line = text.split(), [], ""
+    for w in words:
+        if line and len(indent) + len(line) + 1 + len(w) > width:
+            lines.append(indent + line)
+            line = w
+        else:
+            line = f"{line} {w}" if line else w
+    if line:
+        lines.append(indent + line)
+    return lines
+
+
+def _number(value) -> str:
+    return repr(float(value))
+
+
+def c_library(
+    dp: DiscreteProgram,
+    *,
+    prefix: str,
+    measurements: Sequence[str],
+    reference: Sequence[str],
+    torques: Sequence[str] = ("tau_R_cmd", "tau_L_cmd"),
+    defaults: Mapping | None = None,
+    init: Mapping[str, tuple] | None = None,
+    units: Mapping[str, str] | None = None,
+    title: str = "",
+    notes: Sequence[str] = (),
+) -> tuple[str, str]:
+    """The header and the source of the C library of ``dp`` (module doc).
+
+    Parameters
+    ----------
+    dp : DiscreteProgram
+    prefix : str
+        Names of the files, types and functions (``"wmr_oasmc"``).
+    measurements, reference : sequence of str
+        ``dp.input_labels`` split into the two input structs (every input in
+        exactly one).
+    torques : pair of str
+        The outputs ``step`` writes to ``torques_out[0]`` and ``[1]``.
+    defaults : dict, optional
+        Values by full key (``dp.defaults()`` by default): the documented
+        defaults and ``<prefix>_default_params``.
+    init : dict, optional
+        ``{state label: ("param", key) | ("input", name) | ("value", x)}``:
+        how ``<prefix>_init`` sets each state (unlisted states start at 0).
+    units : dict, optional
+        Units of measurements, reference signals and states (for comments).
+    title : str
+        One line for the header comment.
+    notes : sequence of str
+        More paragraphs for the header comment.
+
+    Returns
+    -------
+    (str, str)
+        The header and the source.
+    """
+    prefix = _ident(prefix, "prefix")
+    up = prefix.upper()
+    defaults = dict(dp.defaults() if defaults is None else defaults)
+    init = dict(init or {})
+    units = dict(units or {})
+    measurements, reference = list(measurements), list(reference)
+    both = set(measurements) & set(reference)
+    if both:
+        raise ValueError(f"inputs {sorted(both)} are both measurements and reference")
+    missing = [i for i in dp.input_labels if i not in measurements and i not in reference]
+    extra = [i for i in (*measurements, *reference) if i not in dp.input_labels]
+    if missing or extra:
+        raise ValueError(
+            f"measurements + reference must be the inputs {dp.input_labels}: missing {missing}, "
+            f"not inputs {extra}"
+        )
+    for t in torques:
+        if t not in dp.output_labels:
+            raise ValueError(f"torques: {t!r} is not an output of {dp.output_labels}")
+    program = dp.program
+    n_states, n_out = len(dp.state_labels), len(dp.output_labels)
+
+    # -- names of every argument ----------------------------------------------
+    names: dict = {}
+    for label, sym in zip(dp.state_labels, program.state[:n_states]):
+        names[sym] = f"s->{_ident(label, 'state')}"
+    for label, sym in zip(dp.input_labels, program.state[n_states:]):
+        struct = "m" if label in measurements else "r"
+        names[sym] = f"{struct}->{_ident(label, 'input')}"
+    shapes: dict = {}
+    for (key, entry), sym in zip(dp.slots, program.parameters):
+        _ident(key, "parameter")
+        if entry is None:
+            names[sym] = f"p->{key}"
+            shapes.setdefault(key, None)
+        else:
+            names[sym] = f"p->{key}[{entry[0]}][{entry[1]}]"
+            shape = shapes.get(key) or (0, 0)
+            shapes[key] = (max(shape[0], entry[0] + 1), max(shape[1], entry[1] + 1))
+    printer = _Printer(names)
+
+    # -- which stage targets are read later (the rest is not computed) ----------
+    needed: set = set()
+    for expr in program.results:
+        needed |= expr.free_symbols
+    for stage in reversed(program.stages):
+        for guard in stage.guards:
+            needed |= (sm.S.Zero + guard.value).free_symbols
+            if getattr(guard, "quantity", None) is not None:
+                needed |= (sm.S.Zero + guard.quantity).free_symbols
+        for target, expr in zip(stage.targets, stage.exprs):
+            if target in needed:
+                needed |= expr.free_symbols
+
+    # -- the body of evaluate --------------------------------------------------
+    counter = [0]
+
+    def fresh(kind: str) -> str:
+        counter[0] += 1
+        return f"{kind}{counter[0]}"
+
+    body: list[str] = []
+    guard_number = 0
+    guard_info = []
+    for stage in program.stages:
+        body.append(f"    /* {_comment(stage.name)} */")
+        # The same CSE as the Python program (whole stage), then only what is read.
+        temps, reduced = sm.cse(list(stage.exprs), symbols=sm.numbered_symbols("_c"), order="none")
+        pairs = [(t, e) for t, e in zip(stage.targets, reduced) if t in needed]
+        used_temps = _used_temps(temps, [e for _, e in pairs])
+        for temp, expr in temps:
+            if temp in used_temps:
+                names[temp] = fresh("c")
+                body.append(f"    const double {names[temp]} = {printer.doprint(expr)};")
+        for target, expr in pairs:
+            names[target] = fresh("v")
+            body.append(f"    const double {names[target]} = {printer.doprint(expr)};")
+        for guard in stage.guards:
+            guard_number += 1
+            guard_info.append(guard)
+            body.append(f"    if (!({printer.doprint(sm.S.Zero + guard.value)} >= 0.0)) {{")
+            quantity = getattr(guard, "quantity", None)
+            if quantity is not None:
+                body.append(f"        out[0] = {printer.doprint(sm.S.Zero + quantity)};")
+            body.append(f"        return {guard_number};")
+            body.append("    }")
+    body.append("    /* results: the outputs, then the next state */")
+    for i, expr in enumerate(program.results[:n_out]):
+        body.append(f"    out[{i}] = {printer.doprint(expr)};")
+    for label, expr in zip(dp.state_labels, program.results[n_out:]):
+        body.append(f"    next->{label} = {printer.doprint(expr)};")
+    for i in range(n_out):
+        body.append(f"    if (!isfinite(out[{i}])) return {-1 - i};")
+    for j, label in enumerate(dp.state_labels):
+        body.append(f"    if (!isfinite(next->{label})) return {-1 - n_out - j};")
+    body.append("    return 0;")
+
+    # -- header ------------------------------------------------------------------
+    h: list[str] = [f"/* {prefix}.h: {_comment(title)}", " *"]
+    for para in notes:
+        h += [" * " + line.strip() for line in _wrap(_comment(para), "")] + [" *"]
+    h += [
+        " * Generated by wmr-control (wmr_control.engine.ccode) from the SymPy",
+        " * expressions of the laws; do not edit. C99, only <math.h>, no malloc,",
+        " * no global or static variables: every call works on the structs it is given.",
+        " */",
+        f"#ifndef {up}_H",
+        f"#define {up}_H",
+        "",
+        "#include <math.h>",
+        "",
+        f"#define {up}_N_STATES {n_states}",
+        f"#define {up}_N_OUTPUTS {n_out}",
+        "",
+        "/* Return codes of _step and _evaluate. */",
+        f"#define {up}_OK 0",
+    ]
+    for k, guard in enumerate(guard_info, start=1):
+        macro = f"{up}_GUARD_{re.sub(r'[^A-Za-z0-9]+', '_', guard.signal).strip('_').upper()}"
+        h.append(f"#define {macro} {k} /* {_comment(re.sub(r'{[^}]*}', '?', guard.message))} */")
+    h += [
+        f"/* A code < 0: output -1-code (or, from {up}_N_OUTPUTS on, next state",
+        f"   -1-code-{up}_N_OUTPUTS) is not finite. */",
+        "",
+        "/* Indices of the outputs of _evaluate. */",
+    ]
+    for i, label in enumerate(dp.output_labels):
+        h.append(f"#define {up}_OUT_{label.upper()} {i}")
+    h += [
+        "",
+        "/* Parameters: ",
+        " * defaults from _default_params; SI units. */",
+        "typedef struct {",
+    ]
+    for key, shape in shapes.items():
+        param = dp.param(key)
+        value = defaults[key]
+        if shape is None:
+            h.append(f"    double {key};")
+            shown = _number(value)
+        else:
+            h.append(f"    double {key}[{shape[0]}][{shape[1]}];")
+            shown = np.asarray(value, dtype=float).tolist()
+        h += _wrap(f"/* {param.unit}: {_comment(param.doc)}; default {shown} */", "        ")
+    h += ["}" + f" {prefix}_params;", ""]
+    h += ["/* The controller's state (set by _init, advanced by _step). */", "typedef struct {"]
+    for label in dp.state_labels:
+        h.append(f"    double {label};")
+        how = init.get(label, ("value", 0.0))
+        start = {
+            "param": lambda v: f"starts at p->{v}",
+            "input": lambda v: f"starts at the measured {v}",
+            "value": lambda v: f"starts at {_number(v)}",
+        }[how[0]](how[1])
+        what = units.get(label, "")
+        h += _wrap(f"/* {_comment(what)}; {start} */", "        ")
+    h += ["}" + f" {prefix}_state;", ""]
+    for struct, fields, what in (
+        ("measurements", measurements, "What the robot measures at each sample."),
+        ("reference", reference, "The reference at the sample time."),
+    ):
+        h += [f"/* {what} */", "typedef struct {"]
+        for name in fields:
+            h.append(
+                f"    double {name};" + (f" /* {_comment(units[name])} */" if name in units else "")
+            )
+        h += ["}" + f" {prefix}_{struct};", ""]
+    sig_eval = (
+        f"int {prefix}_evaluate(const {prefix}_params *p, const {prefix}_state *s,\n"
+        f"    const {prefix}_measurements *m, const {prefix}_reference *r,\n"
+        f"    double out[{up}_N_OUTPUTS], {prefix}_state *next)"
+    )
+    sig_step = (
+        f"int {prefix}_step(const {prefix}_params *p, {prefix}_state *s,\n"
+        f"    const {prefix}_measurements *m, const {prefix}_reference *r, double torques_out[2])"
+    )
+    sig_init = (
+        f"void {prefix}_init(const {prefix}_params *p, {prefix}_state *s,\n"
+        f"    const {prefix}_measurements *m)"
+    )
+    h += [
+        "/* The default parameters (the values documented above). */",
+        f"void {prefix}_default_params({prefix}_params *p);",
+        "",
+        "/* The state at the first sample, from the first measurements. */",
+        sig_init + ";",
+        "",
+        f"/* One sample: torques_out[0] = {torques[0]}, torques_out[1] = {torques[1]} (N m),",
+        "   then *s becomes the next sample's state. Returns 0, or a code above",
+        "   (nothing is written then: the caller keeps or zeroes its torques). */",
+        sig_step + ";",
+        "",
+        "/* One sample without side effects: every output and the next state. */",
+        sig_eval + ";",
+        "",
+        "/* What a return code means (a string literal). */",
+        f"const char *{prefix}_status_message(int code);",
+        "",
+        f"#endif /* {up}_H */",
+        "",
+    ]
+
+    # -- source ------------------------------------------------------------------
+    c: list[str] = [
+        f"/* {prefix}.c: generated by wmr-control from the SymPy expressions; do not edit. */",
+        f'#include "{prefix}.h"',
+        "",
+        f"void {prefix}_default_params({prefix}_params *p)",
+        "{",
+    ]
+    for key, shape in shapes.items():
+        value = defaults[key]
+        if shape is None:
+            c.append(f"    p->{key} = {_number(value)};")
+        else:
+            arr = np.asarray(value, dtype=float)
+            for i in range(shape[0]):
+                for j in range(shape[1]):
+                    c.append(f"    p->{key}[{i}][{j}] = {_number(arr[i, j])};")
+    c += ["}", "", sig_init, "{", "    (void)p;", "    (void)m;"]
+    for label in dp.state_labels:
+        kind, what = init.get(label, ("value", 0.0))
+        if kind == "param":
+            if what not in shapes or shapes[what] is not None:
+                raise ValueError(f"init: {label!r} starts at {what!r}, not a scalar parameter")
+            c.append(f"    s->{label} = p->{what};")
+        elif kind == "input":
+            if what not in measurements:
+                raise ValueError(f"init: {label!r} starts at {what!r}, not a measurement")
+            c.append(f"    s->{label} = m->{what};")
+        elif kind == "value":
+            c.append(f"    s->{label} = {_number(what)};")
+        else:
+            raise ValueError(f"init: {label!r}: unknown kind {kind!r}")
+    c += ["}", "", sig_eval, "{", "    (void)p;", "    (void)s;", "    (void)m;", "    (void)r;"]
+    c += body
+    idx = [dp.output_labels.index(t) for t in torques]
+    c += [
+        "}",
+        "",
+        sig_step,
+        "{",
+        f"    double out[{up}_N_OUTPUTS];",
+        f"    {prefix}_state next;",
+        f"    const int status = {prefix}_evaluate(p, s, m, r, out, &next);",
+        "    if (status != 0) return status;",
+        "    *s = next;",
+        f"    torques_out[0] = out[{idx[0]}];",
+        f"    torques_out[1] = out[{idx[1]}];",
+        "    return 0;",
+        "}",
+        "",
+        f"const char *{prefix}_status_message(int code)",
+        "{",
+        "    switch (code) {",
+        '    case 0: return "ok";',
+    ]
+    for k, guard in enumerate(guard_info, start=1):
+        c.append(f"    case {k}: return {_c_string(guard.message)};")
+    c += [
+        "    default: break;",
+        "    }",
+        f'    if (code < 0 && code >= -{n_out}) return "an output is not finite";',
+        f'    if (code < -{n_out}) return "a next state is not finite";',
+        '    return "unknown code";',
+        "}",
+        "",
+    ]
+    return "\n".join(h), "\n".join(c)
+
+
+def _used_temps(temps, exprs) -> set:
+    """CSE temporaries that the kept expressions need (directly or through
+    other temporaries)."""
+    needed: set = set()
+    for e in exprs:
+        needed |= e.free_symbols
+    for temp, expr in reversed(temps):
+        if temp in needed:
+            needed |= expr.free_symbols
+    return {t for t, _ in temps if t in needed}
+
+
+def write_c_library(
+    folder: str | os.PathLike, prefix: str, header: str, source: str
+) -> tuple[Path, Path]:
+    """Write ``<prefix>.h`` and ``<prefix>.c`` into ``folder`` atomically."""
+    from wmr_control.output.atomic import atomic_write_text
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    h = atomic_write_text(folder / f"{prefix}.h", header)
+    c = atomic_write_text(folder / f"{prefix}.c", source)
+    return h, c
+
+
+def c_compiler() -> str | None:
+    """The C compiler: ``$CC``, else ``cc``, ``gcc`` or ``clang`` on the PATH."""
+    cc = os.environ.get("CC")
+    if cc and shutil.which(cc):
+        return shutil.which(cc)
+    for name in ("cc", "gcc", "clang"):
+        found = shutil.which(name)
+        if found:
+            return found
+    return None
+
+
+def compile_library(
+    source: str | os.PathLike, out: str | os.PathLike | None = None, *, flags: Sequence[str] = ()
+) -> Path:
+    """Build a shared object from ``<prefix>.c`` with :data:`CFLAGS` (plus
+    ``-shared -fPIC -lm``); warnings are errors. Returns its path.
+
+    Raises
+    ------
+    CompilerNotFound
+        When no C compiler exists.
+    RuntimeError
+        With the compiler's messages, when it fails.
+    """
+    cc = c_compiler()
+    if cc is None:
+        raise CompilerNotFound("no C compiler found ($CC, cc, gcc or clang)")
+    source = Path(source)
+    if out is None:
+        out = Path(tempfile.mkdtemp(prefix="wmr-c-")) / f"lib{source.stem}.so"
+    out = Path(out)
+    cmd = [cc, *CFLAGS, *flags, "-shared", "-fPIC", "-o", str(out), str(source), "-lm"]
+    done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed:\n{done.stdout}{done.stderr}")
+    return out
+
+
+class CController:
+    """A compiled C controller, called through ``ctypes``.
+
+    Parameters
+    ----------
+    library : path
+        The shared object (:func:`compile_library`).
+    dp : DiscreteProgram
+        The program it was generated from (for the struct layouts).
+    prefix : str
+    measurements, reference : sequence of str
+        As given to :func:`c_library`.
+    """
+
+    def __init__(self, library, dp: DiscreteProgram, prefix: str, measurements, reference) -> None:
+        self.dp, self.prefix = dp, prefix
+        self.lib = ctypes.CDLL(str(library))
+        shapes: dict = {}
+        for key, entry in dp.slots:
+            if entry is None:
+                shapes.setdefault(key, None)
+            else:
+                shape = shapes.get(key) or (0, 0)
+                shapes[key] = (max(shape[0], entry[0] + 1), max(shape[1], entry[1] + 1))
+        self.shapes = shapes
+        d = ctypes.c_double
+        pfields = [(k, d if s is None else (d * s[1]) * s[0]) for k, s in shapes.items()]
+        self.Params = type("Params", (ctypes.Structure,), {"_fields_": pfields})
+        self.State = type(
+            "State", (ctypes.Structure,), {"_fields_": [(n, d) for n in dp.state_labels]}
+        )
+        self.Measurements = type(
+            "Measurements", (ctypes.Structure,), {"_fields_": [(n, d) for n in measurements]}
+        )
+        self.Reference = type(
+            "Reference", (ctypes.Structure,), {"_fields_": [(n, d) for n in reference]}
+        )
+        self.measurements, self.reference = list(measurements), list(reference)
+        P, S, M, R = (
+            ctypes.POINTER(t) for t in (self.Params, self.State, self.Measurements, self.Reference)
+        )
+        lib = self.lib
+        self._evaluate = getattr(lib, f"{prefix}_evaluate")
+        self._evaluate.argtypes = [P, S, M, R, ctypes.POINTER(d), S]
+        self._evaluate.restype = ctypes.c_int
+        self._step = getattr(lib, f"{prefix}_step")
+        self._step.argtypes = [P, S, M, R, ctypes.POINTER(d)]
+        self._step.restype = ctypes.c_int
+        self._init = getattr(lib, f"{prefix}_init")
+        self._init.argtypes = [P, S, M]
+        self._init.restype = None
+        self._defaults = getattr(lib, f"{prefix}_default_params")
+        self._defaults.argtypes = [P]
+        self._defaults.restype = None
+        self._message = getattr(lib, f"{prefix}_status_message")
+        self._message.argtypes = [ctypes.c_int]
+        self._message.restype = ctypes.c_char_p
+        n_in = len(dp.input_labels)
+        self._in_index = [dp.input_labels.index(n) for n in (*measurements, *reference)]
+        self._n_in = n_in
+        self._out = (d * len(dp.output_labels))()
+
+    def default_params(self):
+        p = self.Params()
+        self._defaults(ctypes.byref(p))
+        return p
+
+    def params(self, values: Mapping):
+        """The params struct of validated values by full key."""
+        p = self.Params()
+        for key, shape in self.shapes.items():
+            if shape is None:
+                setattr(p, key, float(values[key]))
+            else:
+                arr = np.asarray(values[key], dtype=float)
+                field = getattr(p, key)
+                for i in range(shape[0]):
+                    for j in range(shape[1]):
+                        field[i][j] = float(arr[i, j])
+        return p
+
+    def state(self, x):
+        return self.State(*[float(v) for v in x])
+
+    def inputs(self, u):
+        """(measurements, reference) structs from values in ``dp.input_labels`` order."""
+        u = [float(v) for v in u]
+        ordered = [u[i] for i in self._in_index]
+        k = len(self.measurements)
+        return self.Measurements(*ordered[:k]), self.Reference(*ordered[k:])
+
+    def evaluate(self, params, x, u) -> tuple[int, np.ndarray, np.ndarray]:
+        """``(status, outputs, next state)`` of one sample (nothing changes)."""
+        s = self.state(x)
+        m, r = self.inputs(u)
+        nxt = self.State()
+        status = self._evaluate(
+            ctypes.byref(params),
+            ctypes.byref(s),
+            ctypes.byref(m),
+            ctypes.byref(r),
+            self._out,
+            ctypes.byref(nxt),
+        )
+        out = np.frombuffer(self._out, dtype=float).copy()
+        return int(status), out, np.array([getattr(nxt, n) for n in self.dp.state_labels])
+
+    def init(self, params, m):
+        s = self.State()
+        self._init(ctypes.byref(params), ctypes.byref(s), ctypes.byref(m))
+        return np.array([getattr(s, n) for n in self.dp.state_labels])
+
+    def message(self, code: int) -> str:
+        return self._message(int(code)).decode()
