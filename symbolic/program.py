@@ -30,7 +30,9 @@ divided by zero.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import importlib.abc
 import importlib.util
 import os
 import sys
@@ -60,11 +62,15 @@ class Guard:
         What failed, for the error message.
     signal : str
         The signal to blame.
+    quantity : Expr, optional
+        The value to report when the guard fails (e.g. the denominator
+        itself, not its margin): written to ``out[0]`` before returning.
     """
 
     value: sm.Expr
     message: str
     signal: str
+    quantity: sm.Expr | None = None
 
 
 @dataclass(frozen=True)
@@ -198,6 +204,8 @@ def program_source(program: Program, *, catch_zero_division: bool = False) -> st
         for guard in stage.guards:
             guard_number += 1
             body.append(f"    if not ({printer.doprint(guard.value)} >= 0.0):")
+            if guard.quantity is not None and program.results:
+                body.append(f"        out[0] = {printer.doprint(guard.quantity)}")
             body.append(f"        return {guard_number}")
     for i, expr in enumerate(program.results):
         body.append(_line(printer, f"out[{i}]", expr))
@@ -220,7 +228,8 @@ def program_source(program: Program, *, catch_zero_division: bool = False) -> st
 
 
 def source_digest(*parts: str | Sequence[str]) -> str:
-    """A short content hash (for cache file names)."""
+    """A short content hash (for cache file names): the same for the same
+    parts in every process (no hash randomisation)."""
     h = hashlib.sha256()
     for part in parts:
         if isinstance(part, str):
@@ -233,27 +242,147 @@ def source_digest(*parts: str | Sequence[str]) -> str:
 
 
 def write_atomically(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Write ``text`` to ``path`` through a temporary file (mode 0o600,
+    ``fsync``) and ``os.replace``; the folder is created with mode 0o700.
+
+    A module (``.py``) gets a sidecar ``<stem>.sha256`` first, recording its
+    SHA-256 and the code key (:func:`wmr_control.engine.cache.code_key`), so
+    that a later load can tell this file from an edited or foreign one.
+    """
+    path = Path(path)
+    path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+    if path.suffix == ".py":
+        from wmr_control.engine.cache import SIDECAR, code_key
+
+        digest = hashlib.sha256(text.encode()).hexdigest()
+        _write(path.with_name(path.stem + SIDECAR), f"{digest} {code_key()}\n")
+    _write(path, text)
+
+
+def _write(path: Path, text: str) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
 
 
-def import_source(source: str, stem: str, folder: Path):
-    """Import generated ``source`` as the module ``stem`` from a file in
-    ``folder`` (written once, atomically; a file is what numba's on-disk
-    cache and tracebacks need)."""
-    if stem in sys.modules:
-        return sys.modules[stem]
-    path = Path(folder) / f"{stem}.py"
-    if not path.exists() or path.read_text() != source:
-        write_atomically(path, source)
-    spec = importlib.util.spec_from_file_location(stem, path)
+class StaleCacheEntry(RuntimeError):
+    """A cached module read back from disk did not match what was recorded
+    when it was written; it has been removed (generate it again)."""
+
+
+class _VerifiedLoader(importlib.abc.SourceLoader):
+    """Runs the verified source held in memory: never a second read of the
+    file, never a ``.pyc`` (``path_stats`` refuses, so none is read or written)."""
+
+    def __init__(self, source: str, filename: str) -> None:
+        self._source, self._filename = source, filename
+
+    def get_filename(self, fullname):
+        return self._filename
+
+    def get_data(self, path):
+        return self._source.encode()
+
+    def path_stats(self, path):
+        raise OSError("generated modules are never cached as bytecode")
+
+
+def _verify_on_disk(source: str, stem: str, folder: Path) -> None:
+    """Make ``folder/stem.py`` hold ``source`` (lock held): check the file
+    that is there against the source and its sidecar, rewrite what differs."""
+    from wmr_control.engine import cache
+
+    path = folder / f"{stem}.py"
+    digest = hashlib.sha256(source.encode()).hexdigest()
+    on_disk = None
+    if path.exists() or path.is_symlink():
+        try:
+            cache.check_private_file(path)
+            on_disk = path.read_bytes().decode()
+        except (OSError, UnicodeError, cache.UnsafeCacheError) as exc:
+            cache.warn_once(f"wmr-control cache: {path} cannot be used ({exc}); rewriting it")
+    if on_disk == source:
+        recorded = cache.read_sidecar(folder, stem)
+        named = stem.endswith(source_digest(source))
+        if recorded is None and not named:
+            cache.write_sidecar(folder, stem, source)  # written before sidecars existed
+        elif recorded is not None and recorded[0] != digest and not named:
+            # The caller read this file from disk, and it is not what was written.
+            cache.purge_entry(folder, stem)
+            raise StaleCacheEntry(
+                f"{path} does not match its recorded SHA-256 (edited or corrupted); removed, "
+                "it is generated again on the next load"
+            )
+        return
+    if on_disk is not None:
+        cache.warn_once(
+            f"wmr-control cache: {path} does not match the code generated for it; rewritten"
+        )
+    cache.purge_entry(folder, stem)
+    write_atomically(path, source)
+
+
+def import_source(source: str, stem: str, folder: Path | None, *, locked: bool = False):
+    """Import generated ``source`` as the module ``stem``.
+
+    With ``folder`` a trusted cache folder
+    (:func:`wmr_control.engine.cache.trusted_folder`), the source is kept
+    there as ``stem.py`` (written once, atomically, under the entry's lock;
+    a file that differs from ``source`` is rewritten with a warning) — a
+    file is what numba's on-disk cache and tracebacks need. The module runs
+    the verified ``source`` held in memory. With ``folder`` None, or one
+    that cannot be trusted or written, it is imported from memory only.
+
+    The module gets ``NUMBA_CACHE``: whether numba may keep its machine
+    code on disk (:func:`wmr_control.engine.cache.numba_cache_allowed`).
+    """
+    digest = hashlib.sha256(source.encode()).hexdigest()
+    module = sys.modules.get(stem)
+    if module is not None and getattr(module, "__wmr_sha256__", None) == digest:
+        return module
+    from wmr_control.engine import cache
+
+    trusted = cache.trusted_folder(folder) if folder is not None else None
+    numba_cache = False
+    filename = f"<wmr-control generated {stem}>"
+    if trusted is not None:
+        try:
+            if locked:
+                _verify_on_disk(source, stem, trusted)
+            else:
+                with cache.entry_lock(trusted, stem):
+                    _verify_on_disk(source, stem, trusted)
+            filename = str(trusted / f"{stem}.py")
+            numba_cache = cache.numba_cache_allowed(trusted, stem)
+        except OSError as exc:
+            cache.warn_once(
+                f"wmr-control cache {trusted} cannot be written ({exc.strerror or exc}); "
+                "compiling in memory"
+            )
+    loader = _VerifiedLoader(source, filename)
+    spec = importlib.util.spec_from_loader(stem, loader, origin=filename)
     module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module.__file__ = filename
+    module.__wmr_sha256__ = digest
+    module.NUMBA_CACHE = numba_cache
+    if filename.startswith("<"):
+        import linecache
+
+        linecache.cache[filename] = (len(source), None, source.splitlines(True), filename)
     sys.modules[stem] = module
+    try:
+        loader.exec_module(module)
+    except BaseException:
+        sys.modules.pop(stem, None)
+        raise
     return module
 
 

@@ -422,7 +422,7 @@ def cache_info(folder: Path | None = None) -> dict:
             info["trusted"], info["problem"] = False, str(exc)
     entries = _entries(folder)
     stale = []
-    for stem, paths in entries.items():
+    for stem in entries:
         module = folder / f"{stem}.py"
         recorded = read_sidecar(folder, stem)
         if module.exists() and recorded is not None:

@@ -264,7 +264,9 @@ def rk4_on_grid(y, p, t_out, step, mask, limit, max_calls, states, calls):
     for i in range(y.size):
         states[i, 0] = y[i]
     for k in range(1, t_out.size):
-        st, tf = _rk4_segment(t_out[k - 1], t_out[k], y, p, step, mask, limit, calls, max_calls, work)
+        st, tf = _rk4_segment(
+            t_out[k - 1], t_out[k], y, p, step, mask, limit, calls, max_calls, work
+        )
         if st != 0:
             return st, tf
         for i in range(y.size):

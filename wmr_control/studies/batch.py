@@ -34,291 +34,126 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from wmr_control.blocks.metrics import METRIC_NAMES
-from wmr_control.loop.fused import (
-    CHOICE_KEYS,
-    FusedLoop,
-    generated_module,
-    slot_values,
-    validate_params,
+from wmr_control.engine import integrators
+from wmr_control.engine.integrators import (
+    BUDGET_EXHAUSTED,
+    DIVERGING,
+    INTERNAL_ERROR,
+    NONFINITE_STATE,
+    NOT_FINISHED,
+    STEP_TOO_SMALL,
 )
+from wmr_control.loop import fused as _fused
+from wmr_control.loop.fused import FusedLoop, slot_values, validate_params
 from wmr_control.loop.fused import describe_status as fused_status
 from wmr_control.loop.simulate import (
     DIVERGENCE_LIMIT,
     MIN_RHS_BUDGET,
     RHS_BUDGET_PER_SECOND,
-    SWITCHING_TIME_KEYS,
     _monitored,
 )
 
 __all__ = ["BatchResult", "run_batch", "run_grid", "STATUS_TEXT", "describe_status"]
 
-#: Integrator status codes (the generated function's own codes are the
-#: guard numbers, and -1 - i for a non-finite rate of state i).
-STEP_TOO_SMALL = -100_000
-BUDGET_EXHAUSTED = -100_001
-DIVERGING = -100_002
-NONFINITE_STATE = -100_003
+#: Status of a run that stopped before its final time without a reason the
+#: integrator could give (never reported as "ok").
+INCOMPLETE = -100_006
 STATUS_TEXT = {
-    STEP_TOO_SMALL: "the step size fell below the spacing of floating-point numbers",
+    STEP_TOO_SMALL: "the step size fell below the spacing of floating-point numbers "
+    "(or was not a positive finite number)",
     BUDGET_EXHAUSTED: "the budget of right-hand-side calls is exhausted",
     DIVERGING: "a state diverged",
     NONFINITE_STATE: "a state became non-finite",
+    NOT_FINISHED: "the run was not finished by the compiled loop",
+    INTERNAL_ERROR: "an exception inside the compiled loop",
+    INCOMPLETE: "the run stopped before its final time",
 }
 
-# The integrators, appended to the generated module (numba flavour), where
-# they call its ``rhs``. Dormand-Prince coefficients and step control follow
-# scipy.integrate.RK45.
-_INTEGRATORS = """
 
-import numba as _nb
-import numpy as _np
-
-rhs = _nb.njit(cache=True, error_model="numpy")(rhs)
-out = _nb.njit(cache=True, error_model="numpy")(out)
-
-_C = _np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0])
-_A = _np.array([
-    [0.0, 0.0, 0.0, 0.0, 0.0],
-    [1 / 5, 0.0, 0.0, 0.0, 0.0],
-    [3 / 40, 9 / 40, 0.0, 0.0, 0.0],
-    [44 / 45, -56 / 15, 32 / 9, 0.0, 0.0],
-    [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0.0],
-    [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656],
-])
-_B = _np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
-_E = _np.array([-71 / 57600, 0.0, 71 / 16695, -71 / 1920, 17253 / 339200, -22 / 525, 1 / 40])
+def _integrators_source() -> str:
+    """The source of :mod:`wmr_control.engine.integrators`, appended to the
+    generated module, with its digest (checked on load)."""
+    text = Path(integrators.__file__).read_text(encoding="utf-8")
+    return f"\n\n{text}\nINTEGRATORS_SHA = {_digest(text)!r}\n"
 
 
-@_nb.njit(cache=True)
-def _rms(v, scale):
-    s = 0.0
-    for i in range(v.size):
-        z = v[i] / scale[i]
-        s += z * z
-    return math.sqrt(s / v.size)
+def _digest(text: str) -> str:
+    import hashlib
+
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
-@_nb.njit(cache=True)
-def _bad_state(x, mask, limit):
-    for i in range(x.size):
-        if not math.isfinite(x[i]):
-            return -100_003
-        if mask[i] and abs(x[i]) > limit:
-            return -100_002
-    return 0
+def _choice_keys(definition) -> tuple:
+    return tuple(getattr(definition, "choice_keys", None) or _fused.CHOICE_KEYS)
 
 
-@_nb.njit(cache=True)
-def _rk45_segment(t0, t1, y, p, rtol, atol, mask, limit, calls, max_calls, work):
-    n = y.size
-    f = work[0]
-    K = work[1:8]
-    ytmp = work[8]
-    scale = work[9]
-    status = rhs(t0, y, p, f)
-    calls[0] += 1
-    if status != 0:
-        return status, t0
-    # Initial step, as scipy's select_initial_step (order 4).
-    for i in range(n):
-        scale[i] = atol + abs(y[i]) * rtol
-    d0 = _rms(y, scale)
-    d1 = _rms(f, scale)
-    interval = t1 - t0
-    if d0 < 1e-5 or d1 < 1e-5:
-        h0 = 1e-6
-    else:
-        h0 = 0.01 * d0 / d1
-    h0 = min(h0, interval)
-    for i in range(n):
-        ytmp[i] = y[i] + h0 * f[i]
-    status = rhs(t0 + h0, ytmp, p, K[0])
-    calls[0] += 1
-    if status != 0:
-        return status, t0 + h0
-    s = 0.0
-    for i in range(n):
-        z = (K[0][i] - f[i]) / scale[i]
-        s += z * z
-    d2 = math.sqrt(s / n) / h0
-    if d1 <= 1e-15 and d2 <= 1e-15:
-        h1 = max(1e-6, h0 * 1e-3)
-    else:
-        h1 = (0.01 / max(d1, d2)) ** (1.0 / 5.0)
-    h_abs = min(100 * h0, h1, interval)
-    t = t0
-    y_new = work[10]
-    f_new = work[11]
-    while t < t1:
-        min_step = 10 * abs(_np.nextafter(t, _np.inf) - t)
-        if h_abs < min_step:
-            h_abs = min_step
-        rejected = False
-        while True:
-            if h_abs < min_step:
-                return -100_000, t
-            h = h_abs
-            t_new = t + h
-            if t_new - t1 > 0:
-                t_new = t1
-            h = t_new - t
-            h_abs = abs(h)
-            for i in range(n):
-                K[0][i] = f[i]
-            for s_ in range(1, 6):
-                for i in range(n):
-                    acc = 0.0
-                    for j in range(s_):
-                        acc += K[j][i] * _A[s_, j]
-                    ytmp[i] = y[i] + acc * h
-                status = rhs(t + _C[s_] * h, ytmp, p, K[s_])
-                calls[0] += 1
-                if status != 0:
-                    return status, t + _C[s_] * h
-            for i in range(n):
-                acc = 0.0
-                for j in range(6):
-                    acc += K[j][i] * _B[j]
-                y_new[i] = y[i] + h * acc
-            status = rhs(t + h, y_new, p, f_new)
-            calls[0] += 1
-            if status != 0:
-                return status, t + h
-            for i in range(n):
-                K[6][i] = f_new[i]
-            s = 0.0
-            for i in range(n):
-                acc = 0.0
-                for j in range(7):
-                    acc += K[j][i] * _E[j]
-                sc = atol + max(abs(y[i]), abs(y_new[i])) * rtol
-                z = acc * h / sc
-                s += z * z
-            error_norm = math.sqrt(s / n)
-            if calls[0] > max_calls:
-                return -100_001, t
-            if error_norm < 1:
-                if error_norm == 0:
-                    factor = 10.0
-                else:
-                    factor = min(10.0, 0.9 * error_norm ** (-1.0 / 5.0))
-                if rejected:
-                    factor = min(1.0, factor)
-                h_abs *= factor
-                break
-            h_abs *= max(0.2, 0.9 * error_norm ** (-1.0 / 5.0))
-            rejected = True
-        t = t_new
-        for i in range(n):
-            y[i] = y_new[i]
-            f[i] = f_new[i]
-        bad = _bad_state(y, mask, limit)
-        if bad != 0:
-            return bad, t
-    return 0, t1
+def _switching_time_keys(definition) -> tuple:
+    keys = getattr(definition, "switching_time_keys", None)
+    if keys is None:
+        from wmr_control.loop.simulate import SWITCHING_TIME_KEYS as keys
+    return tuple(keys)
 
 
-@_nb.njit(cache=True)
-def _rk4_segment(t0, t1, y, p, step, mask, limit, calls, max_calls, work):
-    n = y.size
-    k1 = work[0]
-    k2 = work[1]
-    k3 = work[2]
-    k4 = work[3]
-    ytmp = work[4]
-    t = t0
-    tol = 1e-9 * step
-    while t < t1 - tol:
-        h = min(step, t1 - t)
-        if t1 - (t + h) < tol:
-            h = t1 - t
-        st = rhs(t, y, p, k1)
-        if st != 0:
-            return st, t
-        for i in range(n):
-            ytmp[i] = y[i] + h / 2 * k1[i]
-        st = rhs(t + h / 2, ytmp, p, k2)
-        if st != 0:
-            return st, t + h / 2
-        for i in range(n):
-            ytmp[i] = y[i] + h / 2 * k2[i]
-        st = rhs(t + h / 2, ytmp, p, k3)
-        if st != 0:
-            return st, t + h / 2
-        for i in range(n):
-            ytmp[i] = y[i] + h * k3[i]
-        st = rhs(t + h, ytmp, p, k4)
-        if st != 0:
-            return st, t + h
-        calls[0] += 4
-        for i in range(n):
-            y[i] = y[i] + h / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
-        t = t1 if abs(t1 - (t + h)) < tol else t + h
-        bad = _bad_state(y, mask, limit)
-        if bad != 0:
-            return bad, t
-        if calls[0] > max_calls:
-            return -100_001, t
-    return 0, t1
+def _validate(definition, params):
+    validate = getattr(definition, "validate", None)
+    return validate(params) if validate is not None else validate_params(definition, params)
 
 
-@_nb.njit(cache=True)
-def rk4_on_grid(y, p, t_out, step, mask, limit, max_calls, states, calls):
-    # Fixed-step RK4 from t_out[0] through every time of t_out (one segment),
-    # the states at exactly those times written to the columns of states.
-    work = _np.empty((5, y.size))
-    for i in range(y.size):
-        states[i, 0] = y[i]
-    for k in range(1, t_out.size):
-        st, tf = _rk4_segment(
-            t_out[k - 1], t_out[k], y, p, step, mask, limit, calls, max_calls, work
-        )
-        if st != 0:
-            return st, tf
-        for i in range(y.size):
-            states[i, k] = y[i]
-    return 0, t_out[t_out.size - 1]
+def _generated(definition, choices: tuple, extra: str):
+    if hasattr(definition, "module"):  # the declared engine
+        return definition.module(choices, flavour="numba", extra_source=extra)
+    return _fused.generated_module(definition, choices, flavour="numba", build=lambda _: extra)
 
 
-@_nb.njit(cache=True)
-def _one_run(y, p, breaks, nbreaks, method, rtol, atol, step, mask, limit, max_calls, work):
-    calls = _np.zeros(1, dtype=_np.int64)
-    for k in range(nbreaks - 1):
-        if method == 0:
-            st, tf = _rk45_segment(
-                breaks[k], breaks[k + 1], y, p, rtol, atol, mask, limit, calls, max_calls, work
-            )
-        else:
-            st, tf = _rk4_segment(
-                breaks[k], breaks[k + 1], y, p, step, mask, limit, calls, max_calls, work
-            )
-        if st != 0:
-            return st, tf, calls[0]
-    return 0, breaks[nbreaks - 1], calls[0]
+_MODULES: dict = {}
 
 
-@_nb.njit(cache=True, parallel=True)
-def run_many(x0, params, breaks, nbreaks, method, rtol, atol, step, mask, limit, max_calls,
-             status, t_stop, calls):
-    n_runs, n = x0.shape
-    for r in _nb.prange(n_runs):
-        work = _np.empty((12, n))
-        st, tf, c = _one_run(
-            x0[r], params[r], breaks[r], nbreaks[r], method, rtol, atol, step, mask, limit,
-            max_calls, work,
-        )
-        status[r] = st
-        t_stop[r] = tf
-        calls[r] = c
-"""
+def compiled_batch_module(loop, choices: tuple):
+    """The numba flavour of the generated module of ``loop`` (a fused loop or
+    its definition) with the integrators of
+    :mod:`wmr_control.engine.integrators`, compiled (on first use, then
+    loaded from numba's on-disk cache when the cache folder is trusted)."""
+    from symbolic.program import StaleCacheEntry
+
+    definition = getattr(loop, "definition", loop)
+    extra = _integrators_source()
+    module = None
+    for attempt in range(3):
+        try:
+            module = _generated(definition, choices, extra)
+        except StaleCacheEntry:
+            if attempt == 2:
+                raise
+            continue
+        if getattr(module, "INTEGRATORS_SHA", None) == _digest(
+            Path(integrators.__file__).read_text(encoding="utf-8")
+        ):
+            break
+        # An entry written with other integrators (an older version): regenerate.
+        _drop(module)
+        module = None
+    if module is None:
+        raise RuntimeError("the batch engine's generated module could not be made current")
+    module.jit(cache=bool(getattr(module, "NUMBA_CACHE", False)))
+    return module
 
 
-def _build(source: str) -> str:
-    return _INTEGRATORS
+def _drop(module) -> None:
+    """Forget a module and remove its cache entry (it is generated again)."""
+    import sys
+
+    from wmr_control.engine.cache import purge_entry
+
+    name = module.__name__
+    sys.modules.pop(name, None)
+    file = getattr(module, "__file__", "") or ""
+    if not file.startswith("<"):
+        purge_entry(Path(file).parent, name)
 
 
 @dataclass
@@ -377,12 +212,50 @@ def _message(status: int, t: float, module, labels) -> str:
     return f"{message} ({where})"
 
 
-def compiled_batch_module(loop, choices: tuple):
-    """The numba flavour of the generated module of ``loop`` (a fused loop or
-    its :class:`~wmr_control.loop.fused.LoopDefinition`), with the integrators
-    (compiled on first use, then loaded from numba's on-disk cache)."""
-    definition = getattr(loop, "definition", loop)
-    return generated_module(definition, choices, flavour="numba", build=_build)
+def _integrate(module, y, p, starts, args) -> dict:
+    """Run ``module.run_many`` on the rows of ``y`` (in place); if the
+    compiled loop raises (a broken numba cache file, an exception inside the
+    parallel loop), compile again in memory and run each run on its own, so
+    that only a run that raises gets ``INTERNAL_ERROR``. Returns
+    ``{row: exception text}`` of those."""
+    status, t_stop, calls = args[-3:]
+    try:
+        module.run_many(y, p, *args)
+        return {}
+    except Exception as exc:  # reported per run below, never as "ok"
+        first = exc
+    import warnings
+
+    warnings.warn(
+        f"batch engine: the compiled loop raised {type(first).__name__}: {first}; "
+        "compiling it again in memory and running each run on its own",
+        RuntimeWarning,
+        stacklevel=3,
+    )
+    _drop_numba_cache(module)
+    module.jit(cache=False, again=True)
+    errors = {}
+    y[:] = starts
+    for r in range(y.shape[0]):
+        try:
+            module.run_one(r, y, p, *args)
+        except Exception as exc:
+            status[r], t_stop[r], calls[r] = INTERNAL_ERROR, 0.0, 0
+            errors[r] = f"{type(exc).__name__}: {exc}"
+    return errors
+
+
+def _drop_numba_cache(module) -> None:
+    from wmr_control.engine.cache import numba_cache_folder
+
+    file = getattr(module, "__file__", "") or ""
+    if file.startswith("<"):
+        return
+    for path in numba_cache_folder(Path(file).parent).glob(f"{module.__name__}.*"):
+        try:
+            path.unlink()
+        except OSError:
+            pass
 
 
 def run_batch(
@@ -453,11 +326,14 @@ def run_batch(
     if max_rhs_calls is None:
         max_rhs_calls = max(MIN_RHS_BUDGET, int(RHS_BUDGET_PER_SECOND * t_final))
     n_runs = x0.shape[0]
-    checked = [validate_params(loop.definition, {**loop.params, **dict(o)}) for o in overrides]
+    definition = loop.definition
+    checked = [_validate(definition, {**loop.params, **dict(o)}) for o in overrides]
+    choice_keys = _choice_keys(definition)
+    switching = _switching_time_keys(definition)
     groups: dict = {}
     for i, c in enumerate(checked):
-        groups.setdefault(tuple(c[k] for k in CHOICE_KEYS), []).append(i)
-    status = np.zeros(n_runs, dtype=np.int64)
+        groups.setdefault(tuple(c[k] for k in choice_keys), []).append(i)
+    status = np.full(n_runs, NOT_FINISHED, dtype=np.int64)
     t_stop = np.zeros(n_runs)
     calls = np.zeros(n_runs, dtype=np.int64)
     final = x0.copy()
@@ -466,20 +342,19 @@ def run_batch(
     for choices, rows in groups.items():
         module = compiled_batch_module(loop, choices)
         p = np.array([slot_values(module.PARAM_SLOTS, checked[i]) for i in rows], dtype=float)
-        brk = np.zeros((len(rows), len(SWITCHING_TIME_KEYS) + 2))
+        p = p.reshape(len(rows), -1)
+        brk = np.zeros((len(rows), len(switching) + 2))
         nbrk = np.zeros(len(rows), dtype=np.int64)
         for r, i in enumerate(rows):
-            times = [float(checked[i][k]) for k in SWITCHING_TIME_KEYS]
+            times = [float(checked[i][k]) for k in switching]
             points = sorted({0.0, *(tb for tb in times if 0.0 < tb < t_final)}) + [float(t_final)]
             brk[r, : len(points)] = points
             nbrk[r] = len(points)
         y = np.ascontiguousarray(x0[rows])
-        st = np.zeros(len(rows), dtype=np.int64)
+        st = np.full(len(rows), NOT_FINISHED, dtype=np.int64)
         ts = np.zeros(len(rows))
         cs = np.zeros(len(rows), dtype=np.int64)
-        module.run_many(
-            y,
-            p,
+        args = (
             brk,
             nbrk,
             0 if method == "RK45" else 1,
@@ -493,10 +368,16 @@ def run_batch(
             ts,
             cs,
         )
+        errors = _integrate(module, y, p, x0[rows], args)
         for r, i in enumerate(rows):
-            status[i], t_stop[i], calls[i] = st[r], ts[r], cs[r]
+            code, t_end = int(st[r]), float(ts[r])
+            if code == 0 and not (t_end >= t_final * (1 - 1e-12) and np.isfinite(y[r]).all()):
+                code = INCOMPLETE  # never "ok" before the final time
+            status[i], t_stop[i], calls[i] = code, t_end, cs[r]
             final[i] = y[r]
-            messages[i] = _message(int(st[r]), float(ts[r]), module, loop.state_labels)
+            messages[i] = _message(code, t_end, module, loop.state_labels)
+            if r in errors:
+                messages[i] += f": {errors[r]}"
     idx = [loop.state_labels.index(f"metrics_{m}") for m in METRIC_NAMES]
     metrics = final[:, idx].copy()
     metrics[status != 0] = np.nan
