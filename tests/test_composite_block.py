@@ -327,7 +327,7 @@ def test_filter_mode_sdot(rng):
     blk = wmr_oasmc({"oasmc_T_f": 0.02}, sdot="filter")
     assert blk.input_labels == ["v", "psidot", "v_d", "psidot_d", "v_d_dot", "psidot_d_dot"]
     assert blk.state_labels[-2:] == ["w_v", "w_psidot"]
-    assert blk.weak_inputs == ()
+    assert not any("_dot" in i and "_d_" not in i for i in blk.input_labels)
     for _ in range(10):
         x, xd, xd_dot, _ = _random_inputs(rng)
         z, w = x + rng.normal(scale=0.2, size=2), rng.normal(scale=0.2, size=2)
@@ -341,8 +341,11 @@ def test_filter_mode_sdot(rng):
 
 
 def test_actuator_outputs_do_not_depend_on_the_measured_acceleration(oasmc, rng):
-    """What weak_inputs declares: tau_*_cmd is independent of v_dot, psidot_dot."""
-    assert set(oasmc.weak_inputs) == {"v_dot", "psidot_dot"}
+    """What the declaration says: tau_*_cmd is independent of v_dot, psidot_dot
+    (only s', I use them), so the loop evaluates the torques before the plant."""
+    reads = oasmc.spec.default.feedthrough()
+    assert not {"v_dot", "psidot_dot"} & set(reads["tau_R_cmd"] + reads["tau_L_cmd"])
+    assert {"v_dot", "psidot_dot"} <= set(reads["sdot_v"] + reads["sdot_psidot"])
     x, xd, xd_dot, xdot = _random_inputs(rng)
     state = [*x, 0.3, -0.2, 1.0]
     a = oasmc.output(0.0, state, [*x, *xd, *xd_dot, *xdot])
@@ -470,15 +473,14 @@ def test_singular_a_h_is_refused_clearly():
         wmr_oasmc(params={"oasmc_a": SINGULAR_A})
 
 
-def test_singular_a_h_at_run_time_is_a_simulation_error():
-    """An a given at run time (past the construction check) is refused when the law is
-    evaluated: SimulationError with the time and the block's u2, not ZeroDivisionError."""
+def test_singular_a_h_given_at_run_time_is_refused_before_evaluating():
+    """An a given at run time (past the construction check) is refused, naming
+    oasmc_a, before the law is evaluated: not ZeroDivisionError."""
     blk = wmr_oasmc()
     x, u = [0.5, 0.1, 0.0, 0.0, 0.8], [0.5, 0.1, 0.6, 0.2, 0.0, 0.0, 0.1, 0.1]
     assert np.all(np.isfinite(blk.output(1.0, x, u)))
-    with pytest.raises(SimulationError, match=r"singular.*t = 1 s.*'u2 of oasmc'") as err:
+    with pytest.raises(ValueError, match=r"^oasmc_a = .*a h is singular"):
         blk.output(1.0, x, u, params={"oasmc_a": SINGULAR_A})
-    assert err.value.time == 1.0 and err.value.signal == "u2 of oasmc"
 
 
 def test_singular_a_h_in_a_simulation():
@@ -487,9 +489,8 @@ def test_singular_a_h_in_a_simulation():
     # a loop built with the default a and simulated with the singular one
     sys = closed_loop("sim1")
     x0 = initial_state(sys, SCENARIOS["sim1"].plant_state)
-    with pytest.raises(SimulationError, match="singular") as err:
+    with pytest.raises(ValueError, match=r"^oasmc_a = .*a h is singular"):
         simulate(sys, x0, 0.1, params={"oasmc_a": SINGULAR_A})
-    assert err.value.time == 0.0 and err.value.signal == "u2 of oasmc"
 
 
 def test_state_dependent_h_singular_at_run_time():

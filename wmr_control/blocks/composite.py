@@ -10,7 +10,7 @@ Gibbs–Appell model (nothing retyped). The law itself is
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from functools import lru_cache
+from functools import cache
 
 import control as ct
 import numpy as np
@@ -18,16 +18,24 @@ import sympy as sm
 
 from symbolic.composite_law import SDOT_MODES, TRACKING_MODES, composite_law
 from symbolic.functions import hadamard_bound
-from symbolic.program import FIRST_STAGE_CODE, Program, Stage, python_function
 from symbolic.safe_expr import safe_matrix, safe_symbols, symbol_map
-from symbolic.staging import ModelStage, placeholders
+from symbolic.staging import ModelStage, placeholders, replace_symbols
 from symbolic.wmr_model import WMRVariant, torque_allocation, velocity_dynamics, wmr_model
+from wmr_control.blocks.asmc import nominal_parameters
 from wmr_control.blocks.plant import PHYSICAL
-from wmr_control.core.errors import SimulationError
-from wmr_control.core.parameters import LastCall, Param, ParamSet, by_params
-from wmr_control.engine.cache import cache_dir
+from wmr_control.core.parameters import Param, ParamSet
+from wmr_control.engine.blocksystem import declared_block
+from wmr_control.engine.declaration import BlockSpec, Declaration, Guard, signal_symbols
 
-__all__ = ["composite_controller", "composite_parameters", "wmr_oasmc", "WMR_ALLOCATION"]
+__all__ = [
+    "WMR_ALLOCATION",
+    "check_ah",
+    "composite_controller",
+    "composite_parameters",
+    "composite_spec",
+    "oasmc_spec",
+    "wmr_oasmc",
+]
 
 #: Wheel torques from (U1, U2) = (tau_R + tau_L, tau_R - tau_L).
 WMR_ALLOCATION = tuple(tuple(float(v) for v in row) for row in torque_allocation()[0].tolist())
@@ -104,54 +112,6 @@ def _check_design(prefix: str, p: Mapping) -> None:
         )
 
 
-class _StagedLaw:
-    """The composite law generated as a two-stage program: the nominal model
-    (``f``, ``h``, ``dh/dx``) first, then the law built on placeholders for
-    them (:mod:`symbolic.staging`), so the law's code does not grow with the
-    model. ``scalar(*args)`` has the calling convention of
-    :func:`symbolic.codegen.generate`'s functions: ``args`` are the law's
-    arguments, then the model's parameters."""
-
-    def __init__(self, f, h, x, lyapunov, tracking, sdot, name) -> None:
-        n, m = h.shape
-        model_syms = tuple(sorted((f.free_symbols | h.free_symbols) - set(x), key=lambda s: s.name))
-        F, H = placeholders(x, n, m, f, h)
-        law = composite_law(F, H, x, lyapunov=lyapunov, tracking=tracking, sdot=sdot)
-        model = ModelStage(f, h, x, F, H, prefix="M_")
-        exprs = [model.unstage(e) for e in list(law["outputs"]) + list(law["rates"])]
-        # Last: the product of the rows' norms of a h, the scale of det(a h)
-        # (Hadamard's bound), for a scale-free singularity test.
-        exprs.append(hadamard_bound(sm.Matrix(m, n, law["symbols"]["a"]) * model.H))
-        targets = tuple(sm.Symbol(f"L_{i}", real=True) for i in range(len(exprs)))
-        # Placeholders that are plain symbols (entries constant in x) are
-        # signals of the model stage, not arguments.
-        staged = set(model.signals)
-        self.args = tuple(a for a in law["args"] if a not in staged) + model_syms
-        program = Program(
-            f"{name}_law",
-            sm.Symbol("t", real=True),
-            (),
-            self.args,
-            (model.stage, Stage("composite law (8), (9)-(21)", targets, tuple(exprs))),
-            targets,
-        )
-        self._fn = python_function(program, cache_dir())
-        self._size = len(exprs)
-        self.sizes = (n, m)
-        self.symbols = {
-            **{k: tuple(s for s in v if s not in staged) for k, v in law["symbols"].items()},
-            "model": model_syms,
-        }
-        self.h = h
-
-    def scalar(self, *values) -> list:
-        out = [0.0] * self._size
-        status = self._fn(0.0, (), values, out)
-        if status >= FIRST_STAGE_CODE:
-            raise ZeroDivisionError("composite law")
-        return out
-
-
 class _LazyLaw(Mapping):
     """:func:`symbolic.composite_law.composite_law` on the full model, built
     when first read (for inspecting the law's expressions, ``sys.law``)."""
@@ -174,19 +134,26 @@ class _LazyLaw(Mapping):
         return len(self._get())
 
 
-@lru_cache(maxsize=32)
-def _generated_law(f, h, x, lyapunov, tracking, sdot, name):
-    staged = _StagedLaw(sm.Matrix(f), sm.Matrix(h), list(x), lyapunov, tracking, sdot, name)
-    law = {"sizes": staged.sizes, "symbols": staged.symbols, "h": staged.h, "args": staged.args}
-    return law, staged
-
-
 #: Smallest |det(a h)| accepted while simulating, relative to the product of
 #: the norms of the rows of ``a h`` (its largest possible value).
 SINGULAR_RATIO = 1e-12
 #: Largest condition number of ``a h`` accepted (a scale-free test: ``a = 1e-7 I``
 #: is as invertible as ``a = I``).
 MAX_CONDITION = 1e12
+
+DESIGN_NAMES = (
+    "alpha",
+    "beta",
+    "lambda",
+    "delta",
+    "Xi",
+    "sigma",
+    "varsigma",
+    "width",
+    "band",
+    "phi",
+    "T_f",
+)
 
 
 def check_ah(a, h, prefix: str, nominal_names) -> None:
@@ -209,15 +176,202 @@ def check_ah(a, h, prefix: str, nominal_names) -> None:
     )
 
 
-def _check_invertible(law, values: Mapping, prefix: str, nominal_prefix: str, x) -> None:
-    """:func:`check_ah` where ``h`` does not depend on the state (else it is
-    checked at run time)."""
-    h_syms = {s_: values[f"{nominal_prefix}_{s_.name}"] for s_ in law["symbols"]["model"]}
-    h_num = law["h"].xreplace(h_syms)
-    if h_num.free_symbols:
-        return
-    names = [f"{nominal_prefix}_{s_.name}" for s_ in law["symbols"]["model"]]
-    check_ah(values[f"{prefix}_a"], np.array(h_num.tolist(), dtype=float), prefix, names)
+def _validator(h, x, prefix: str, nominal_prefix: str, model_syms):
+    """``validate(values)``: eq (13)'s exponent, Q and R, and (where ``h``
+    does not depend on the state) the condition of ``a h`` at construction
+    and before every simulation (a state-dependent ``h`` is guarded while
+    simulating)."""
+    names = [f"{nominal_prefix}_{s.name}" for s in model_syms]
+    constant = not (sm.Matrix(h).free_symbols & set(x))
+    shape = sm.Matrix(h).shape
+    h_of = sm.lambdify(list(model_syms), list(sm.Matrix(h)), "math") if constant else None
+
+    def validate(values: dict) -> None:
+        design = {k[len(prefix) + 1 :]: v for k, v in values.items() if k.startswith(prefix + "_")}
+        _check_design(prefix, design)
+        if h_of is not None:
+            h_num = np.reshape(np.asarray(h_of(*(values[n] for n in names)), float), shape)
+            check_ah(values[f"{prefix}_a"], h_num, prefix, names)
+
+    return validate
+
+
+def _declare_composite(
+    f, h, x, x_names, u_names, out_mat, out_names, lyapunov, tracking, sdot, pset, prefix,
+    nominal_prefix,
+) -> Declaration:
+    n, m = h.shape
+    model_syms = _model_symbols(f, h, x)
+    F, H = placeholders(x, n, m, f, h)
+    law = composite_law(F, H, x, lyapunov=lyapunov, tracking=tracking, sdot=sdot)
+    sy = law["symbols"]
+    P = pset.symbol
+    s_names = x_names if m == n else [str(i + 1) for i in range(m)]
+    inputs, states = _signals(x_names, u_names, s_names, sdot)
+    s = signal_symbols((*inputs, *states))
+    x_sig = [s[v] for v in x_names]
+    bind = dict(zip(sy["design"], (P(f"{prefix}_{k}") for k in DESIGN_NAMES)))
+    for key in ("Q", "R", "a"):
+        bind.update(zip(sy[key], P(f"{prefix}_{key}")))
+    bind.update(zip(sy["x"], x_sig))
+    bind.update(zip(sy["xd"], (s[f"{v}_d"] for v in x_names)))
+    bind.update(zip(sy["xd_dot"], (s[f"{v}_d_dot"] for v in x_names)))
+    bind.update(zip(sy["xdot"], (s[f"{v}_dot"] for v in x_names)))
+    bind.update(zip(sy["z"], (s[f"z_{v}"] for v in x_names)))
+    bind.update(zip(sy["u2"], (s[f"u2_{u}"] for u in u_names)))
+    bind[sy["mu"][0]] = s["mu"]
+    bind.update(zip(sy["w"], (s[f"w_{v}"] for v in s_names)))
+    model = ModelStage(
+        f,
+        h,
+        x,
+        F,
+        H,
+        name="nominal model",
+        bind={**{q: P(f"{nominal_prefix}_{q.name}") for q in model_syms}, **dict(zip(x, x_sig))},
+    )
+    outs = [model.unstage(e, bind) for e in law["outputs"]]
+    rates = [model.unstage(e, bind) for e in law["rates"]]
+    u1 = [model.unstage(e, bind) for e in law["u1"]]
+    U1 = [sm.Symbol(f"u1_{u}", real=True) for u in u_names]
+    to_u1 = dict(zip(u1, U1))
+    det_ah, scale = sm.Symbol("det_ah", real=True), sm.Symbol("det_ah_scale", real=True)
+    ah = P(f"{prefix}_a") * model.H
+    u_total = sm.Matrix([U1[i] + s[f"u2_{u}"] for i, u in enumerate(u_names)])
+    act = list(sm.Matrix(out_mat) * u_total) if out_mat is not None else list(u_total)
+    late = [replace_symbols(e, to_u1) for e in outs[2 * m : 5 * m]]
+    internals = [
+        *zip(model.stage.targets, model.stage.exprs),
+        (det_ah, outs[5 * m]),
+        (scale, hadamard_bound(ah)),
+        *zip(U1, u1),
+    ]
+    return Declaration(
+        prefix if prefix else "composite",
+        inputs=inputs,
+        states=states,
+        outputs=_outputs(out_names, u_names, s_names),
+        output_exprs=[*act, *U1, *(s[f"u2_{u}"] for u in u_names), *late, s["mu"]],
+        rate_exprs=[replace_symbols(e, to_u1) for e in rates],
+        symbols=s,
+        params=pset,
+        internals=tuple(internals),
+        guards=(
+            Guard(
+                sm.Abs(det_ah) - sm.Max(SINGULAR_RATIO * scale, 1e-300),
+                "a h(x) is singular (det = {value:.3g}); eq (20) needs it invertible: check "
+                f"{prefix}_a and the nominal model {nominal_prefix}_*",
+                "u2",
+                det_ah,
+            ),
+        ),
+        validate=_validator(h, x, prefix, nominal_prefix, model_syms),
+        equations="(1)-(21)",
+    )
+
+
+def _model_symbols(f, h, x) -> tuple:
+    return tuple(sorted((f.free_symbols | h.free_symbols) - set(x), key=lambda s: s.name))
+
+
+def _signals(x_names, u_names, s_names, sdot) -> tuple[tuple, tuple]:
+    inputs = (
+        [*x_names]
+        + [f"{v}_d" for v in x_names]
+        + [f"{v}_d_dot" for v in x_names]
+        + ([f"{v}_dot" for v in x_names] if sdot == "measured" else [])
+    )
+    states = (
+        [f"z_{v}" for v in x_names]
+        + [f"u2_{u}" for u in u_names]
+        + ["mu"]
+        + ([f"w_{v}" for v in s_names] if sdot == "filter" else [])
+    )
+    return tuple(inputs), tuple(states)
+
+
+def _outputs(out_names, u_names, s_names) -> tuple:
+    return tuple(
+        [*out_names]
+        + [f"u1_{u}" for u in u_names]
+        + [f"u2_{u}" for u in u_names]
+        + [f"s_{v}" for v in s_names]
+        + [f"sdot_{v}" for v in s_names]
+        + [f"I_{v}" for v in s_names]
+        + ["mu"]
+    )
+
+
+def composite_spec(
+    f,
+    h,
+    x: Sequence[sm.Symbol],
+    *,
+    x_names: Sequence[str],
+    u_names: Sequence[str],
+    nominal: Mapping[sm.Symbol, float] | None = None,
+    output_matrix=None,
+    output_names: Sequence[str] | None = None,
+    lyapunov: Callable | None = None,
+    tracking: str = "feedforward",
+    sdot: str = "measured",
+    prefix: str = "oasmc",
+    nominal_prefix: str = "nominal",
+    name: str | None = None,
+    nominal_params: ParamSet | None = None,
+    key=None,
+) -> BlockSpec:
+    """The declared composite controller for ``x' = f(x) + h(x) u`` (the
+    arguments of :func:`composite_controller`). ``nominal_params`` replaces
+    the parameter set made from ``nominal``; ``key`` names the generated
+    code across processes (see :class:`BlockSpec`)."""
+    if tracking not in TRACKING_MODES:
+        raise ValueError(f"tracking = {tracking!r} is invalid: allowed values are {TRACKING_MODES}")
+    if sdot not in SDOT_MODES:
+        raise ValueError(f"sdot = {sdot!r} is invalid: allowed values are {SDOT_MODES}")
+    x = safe_symbols(x, name="x")
+    known = symbol_map(x, [k for k in (nominal or {}) if isinstance(k, sm.Symbol)])
+    f = sm.ImmutableMatrix(safe_matrix(f, name="f", symbols=known))
+    h = sm.ImmutableMatrix(safe_matrix(h, name="h", symbols=known))
+    n, m = h.shape
+    if f.shape != (n, 1):
+        raise ValueError(f"f must have {n} entries (one per state), got shape {f.shape}")
+    x_names, u_names = list(x_names), list(u_names)
+    if len(x_names) != n or len(u_names) != m:
+        raise ValueError(f"x_names needs {n} names and u_names {m}, got {x_names}, {u_names}")
+    model_syms = _model_symbols(f, h, x)
+    if nominal_params is None:
+        nominal = dict(nominal or {})
+        missing = [s.name for s in model_syms if s not in nominal]
+        if missing:
+            raise ValueError(f"nominal: give a value for every model parameter; missing {missing}")
+        nominal_params = ParamSet(
+            nominal_prefix,
+            [
+                PHYSICAL[s.name]
+                if s.name in PHYSICAL and float(PHYSICAL[s.name].default) == float(nominal[s])
+                else Param(s.name, float(nominal[s]), "", f"nominal value of {s.name}", "real")
+                for s in model_syms
+            ],
+        )
+    out_mat = None if output_matrix is None else np.asarray(output_matrix, dtype=float)
+    if out_mat is not None and (out_mat.ndim != 2 or out_mat.shape[1] != m):
+        raise ValueError(f"output_matrix must have {m} columns, got shape {out_mat.shape}")
+    rows = m if out_mat is None else out_mat.shape[0]
+    out_names = list(output_names) if output_names is not None else [f"{u}_cmd" for u in u_names]
+    if len(out_names) != rows:
+        raise ValueError(f"output_names needs {rows} names, got {out_names}")
+    pset = ParamSet.union(composite_parameters(n, m, prefix), nominal_params)
+    mat = None if out_mat is None else sm.Matrix(out_mat.tolist())
+    return BlockSpec(
+        name or prefix,
+        pset,
+        lambda: _declare_composite(
+            f, h, x, x_names, u_names, mat, out_names, lyapunov, tracking, sdot, pset, prefix,
+            nominal_prefix,
+        ),
+        key=key,
+    )
 
 
 def composite_controller(
@@ -262,7 +416,8 @@ def composite_controller(
     sdot : {"measured", "filter"}
         See :mod:`symbolic.composite_law`.
     params : dict, optional
-        Overrides of the design parameters (:func:`composite_parameters`).
+        Overrides of the design parameters (:func:`composite_parameters`)
+        and of the nominal ones.
     prefix, nominal_prefix, name : str
 
     Returns
@@ -273,7 +428,7 @@ def composite_controller(
         start it at the initial state so that ``s(0) = 0``), ``u2_{u}``,
         ``mu`` (start at ``sigma``), and ``w_{i}`` for the filter. Outputs: the
         actuator outputs, ``u1_{u}``, ``u2_{u}``, ``s_{i}``, ``sdot_{i}``,
-        ``I_{i}``, ``mu``.
+        ``I_{i}``, ``mu``. A declared block: loops with it can be fused.
 
     Examples
     --------
@@ -286,157 +441,57 @@ def composite_controller(
     >>> ctrl.input_labels
     ['x1', 'x1_d', 'x1_d_dot', 'x1_dot']
     """
-    if tracking not in TRACKING_MODES:
-        raise ValueError(f"tracking = {tracking!r} is invalid: allowed values are {TRACKING_MODES}")
-    if sdot not in SDOT_MODES:
-        raise ValueError(f"sdot = {sdot!r} is invalid: allowed values are {SDOT_MODES}")
-    x = safe_symbols(x, name="x")
-    known = symbol_map(x, [k for k in (nominal or {}) if isinstance(k, sm.Symbol)])
-    f = sm.ImmutableMatrix(safe_matrix(f, name="f", symbols=known))
-    h = sm.ImmutableMatrix(safe_matrix(h, name="h", symbols=known))
-    law, generated = _generated_law(f, h, x, lyapunov, tracking, sdot, name)
-    n, m = law["sizes"]
-    x_names, u_names = list(x_names), list(u_names)
-    if len(x_names) != n or len(u_names) != m:
-        raise ValueError(f"x_names needs {n} names and u_names {m}, got {x_names}, {u_names}")
-    nominal = dict(nominal or {})
-    model_syms = law["symbols"]["model"]
-    missing = [s.name for s in model_syms if s not in nominal]
-    if missing:
-        raise ValueError(f"nominal: give a value for every model parameter; missing {missing}")
-    out_mat = np.eye(m) if output_matrix is None else np.asarray(output_matrix, dtype=float)
-    if out_mat.ndim != 2 or out_mat.shape[1] != m:
-        raise ValueError(f"output_matrix must have {m} columns, got shape {out_mat.shape}")
-    out_names = list(output_names) if output_names is not None else [f"{u}_cmd" for u in u_names]
-    if len(out_names) != out_mat.shape[0]:
-        raise ValueError(f"output_names needs {out_mat.shape[0]} names, got {out_names}")
-
-    design = composite_parameters(n, m, prefix)
-    model_params = ParamSet(
-        nominal_prefix,
-        [
-            PHYSICAL[s.name]
-            if s.name in PHYSICAL and float(PHYSICAL[s.name].default) == float(nominal[s])
-            else Param(s.name, float(nominal[s]), "", f"nominal value of {s.name}", "real")
-            for s in model_syms
-        ],
-    )
-    params = dict(params or {})
-    nominal_overrides = {
-        k: params.pop(k) for k in list(params) if k.startswith(nominal_prefix + "_")
-    }
-    defaults = {**design.defaults(params), **model_params.defaults(nominal_overrides)}
-    _check_design(prefix, design.resolver()(defaults))
-    _check_invertible(law, defaults, prefix, nominal_prefix, x)
-
-    fn = generated.scalar
-    n_out = 5 * m + 1
-    design_resolve, model_resolve = design.resolver(), model_params.resolver()
-    design_names = (
-        "alpha",
-        "beta",
-        "lambda",
-        "delta",
-        "Xi",
-        "sigma",
-        "varsigma",
-        "width",
-        "band",
-        "phi",
-        "T_f",
-    )
-
-    def law_arguments(params):
-        p = design_resolve(params)
-        _check_design(prefix, p)
-        mp = model_resolve(params)
-        return (
-            *(float(p[k]) for k in design_names),
-            *p["Q"].ravel().tolist(),
-            *p["R"].ravel().tolist(),
-            *p["a"].ravel().tolist(),
-            *(mp[s.name] for s in model_syms),
-        )
-
-    tail = by_params(law_arguments)
-    last = LastCall()
-
-    def evaluate(time, xs, us, params):
-        key = (*xs, *us)
-        hit = last.get(key, params)
-        if hit is not None:
-            return hit
-        try:
-            out = fn(*us, *xs, *tail(params))
-        except ZeroDivisionError:
-            raise SimulationError(
-                f"{name}: division by zero in the composite law ({prefix}_a h(x) singular?)",
-                time=float(time),
-                signal=f"u2 of {name}",
-            ) from None
-        if not abs(out[5 * m]) > SINGULAR_RATIO * out[-1]:
-            raise SimulationError(
-                f"{name}: a h(x) is singular (det = {out[5 * m]:.3g}); eq (20) needs it invertible",
-                time=float(time),
-                signal=f"u2 of {name}",
-            )
-        return last.put(key, params, out)
-
-    def output(time, xstate, u, params):
-        xs, us = xstate.tolist(), u.tolist()
-        out = evaluate(time, xs, us, params)
-        u_total = out[m : 2 * m]
-        act = (out_mat @ np.asarray(u_total)).tolist() if output_matrix is not None else u_total
-        u2 = xs[n : n + m]
-        return [*act, *out[:m], *u2, *out[2 * m : 5 * m], xs[n + m]]
-
-    def rates(time, xstate, u, params):
-        return evaluate(time, xstate.tolist(), u.tolist(), params)[n_out:-1]
-
-    s_names = x_names if m == n else [str(i + 1) for i in range(m)]
-    inputs = (
-        x_names
-        + [f"{v}_d" for v in x_names]
-        + [f"{v}_d_dot" for v in x_names]
-        + ([f"{v}_dot" for v in x_names] if sdot == "measured" else [])
-    )
-    states = (
-        [f"z_{v}" for v in x_names]
-        + [f"u2_{u}" for u in u_names]
-        + ["mu"]
-        + ([f"w_{v}" for v in s_names] if sdot == "filter" else [])
-    )
-    outputs = (
-        out_names
-        + [f"u1_{u}" for u in u_names]
-        + [f"u2_{u}" for u in u_names]
-        + [f"s_{v}" for v in s_names]
-        + [f"sdot_{v}" for v in s_names]
-        + [f"I_{v}" for v in s_names]
-        + ["mu"]
-    )
-    sys = ct.nlsys(
-        rates,
-        output,
-        inputs=inputs,
-        outputs=outputs,
-        states=states,
+    spec = composite_spec(
+        f,
+        h,
+        x,
+        x_names=x_names,
+        u_names=u_names,
+        nominal=nominal,
+        output_matrix=output_matrix,
+        output_names=output_names,
+        lyapunov=lyapunov,
+        tracking=tracking,
+        sdot=sdot,
+        prefix=prefix,
+        nominal_prefix=nominal_prefix,
         name=name,
-        params=defaults,
     )
+    sys = declared_block(spec, params, name=name)
     sys.law = _LazyLaw(
         lambda: composite_law(f, h, x, lyapunov=lyapunov, tracking=tracking, sdot=sdot)
     )
-    # The actuator outputs do not depend on the measured acceleration (only
-    # s', I do): lets a sorted interconnection evaluate this block first.
-    sys.weak_inputs = tuple(f"{v}_dot" for v in x_names) if sdot == "measured" else ()
     return sys
+
+
+@cache
+def oasmc_spec(
+    description=WMRVariant(), tracking: str = "feedforward", sdot: str = "measured"
+) -> BlockSpec:
+    """The declared OASMC for the robot ``description`` believes in
+    (eqs (64)-(67) from its Gibbs–Appell model; ``u = (U1, U2)``)."""
+    f, h, x = velocity_dynamics(wmr_model(description))
+    return composite_spec(
+        f,
+        h,
+        x,
+        x_names=["v", "psidot"],
+        u_names=["U1", "U2"],
+        output_matrix=WMR_ALLOCATION,
+        output_names=["tau_R_cmd", "tau_L_cmd"],
+        tracking=tracking,
+        sdot=sdot,
+        prefix="oasmc",
+        nominal_params=nominal_parameters(description),
+        key=("oasmc", description, tracking, sdot),
+    )
 
 
 def wmr_oasmc(
     params: dict | None = None,
     *,
-    variant: WMRVariant = WMRVariant(),
+    variant=WMRVariant(),
+    robot=None,
     tracking: str = "feedforward",
     sdot: str = "measured",
     name: str = "oasmc",
@@ -444,8 +499,9 @@ def wmr_oasmc(
     """The paper's dynamic controller (OASMC) for the robot, Section 3.2.2.
 
     The nominal model is eqs (64)–(67), generated from the Gibbs–Appell model of
-    ``variant`` (the paper's robot by default) with the Table 2 values under
-    the keys ``nominal_*``; ``u = (U1, U2) = (tau_R + tau_L, tau_R - tau_L)``.
+    ``variant`` (the paper's robot by default; or ``robot``, any description)
+    with the Table 2 values under the keys ``nominal_*``;
+    ``u = (U1, U2) = (tau_R + tau_L, tau_R - tau_L)``.
 
     Parameters
     ----------
@@ -454,6 +510,8 @@ def wmr_oasmc(
         ``Q = I``, ``a = I``) and nominal-model overrides (``nominal_*``).
     variant : WMRVariant, optional
         The robot the controller *believes* in.
+    robot : symbolic.robot.Robot, optional
+        A robot description it believes in instead (replaces ``variant``).
     tracking, sdot : str
         See :mod:`symbolic.composite_law`.
     name : str
@@ -466,21 +524,8 @@ def wmr_oasmc(
         ``tau_R_cmd, tau_L_cmd`` (N m), ``u1_U1, u1_U2, u2_U1, u2_U2``,
         ``s_v, s_psidot, sdot_v, sdot_psidot, I_v, I_psidot, mu``.
     """
-    f, h, x = velocity_dynamics(wmr_model(variant))
-    model_syms = sorted((f.free_symbols | h.free_symbols) - set(x), key=lambda s: s.name)
-    nominal = {s: PHYSICAL[s.name].default for s in model_syms}
-    return composite_controller(
-        f,
-        h,
-        x,
-        x_names=["v", "psidot"],
-        u_names=["U1", "U2"],
-        nominal=nominal,
-        output_matrix=WMR_ALLOCATION,
-        output_names=["tau_R_cmd", "tau_L_cmd"],
-        tracking=tracking,
-        sdot=sdot,
-        params=params,
-        prefix="oasmc",
-        name=name,
-    )
+    description = variant if robot is None else robot
+    f, h, x = velocity_dynamics(wmr_model(description))
+    sys = declared_block(oasmc_spec(description, tracking, sdot), params, name=name)
+    sys.law = _LazyLaw(lambda: composite_law(f, h, x, tracking=tracking, sdot=sdot))
+    return sys

@@ -174,6 +174,28 @@ class Declaration:
                 "inputs, states, internals, parameters (ParamSet.symbol) nor the time t"
             )
 
+    def feedthrough(self) -> dict[str, tuple[str, ...]]:
+        """The inputs each output depends on directly (through internals,
+        not through states): ``{}`` entries are outputs of the state alone."""
+        by_symbol = {self.symbols[n]: n for n in self.inputs}
+        reads: dict = {}
+        for sym, expr in self.internals:
+            found = set()
+            for f in expr.free_symbols:
+                if f in by_symbol:
+                    found.add(by_symbol[f])
+                found |= reads.get(f, set())
+            reads[sym] = found
+        out = {}
+        for name, expr in zip(self.outputs, self.output_exprs):
+            found = set()
+            for f in expr.free_symbols:
+                if f in by_symbol:
+                    found.add(by_symbol[f])
+                found |= reads.get(f, set())
+            out[name] = tuple(n for n in self.inputs if n in found)
+        return out
+
     @property
     def input_symbols(self) -> tuple:
         return tuple(self.symbols[n] for n in self.inputs)
