@@ -89,14 +89,66 @@ def test_cli_checks_the_output_before_simulating(tmp_path, capsys, monkeypatch):
         raise AssertionError("simulated before checking the output path")
 
     monkeypatch.setattr(sys.modules["wmr_control.loop.simulate"], "run_scenario", no_simulation)
-    status = main(["animate", "sim1", "--out", str(tmp_path / "missing" / "sim1.gif")])
+    status = main(
+        ["animate", "--scenario", "sim1", "--out", str(tmp_path / "missing" / "sim1.gif")]
+    )
     err = capsys.readouterr().err
     assert status == 2 and err.count("\n") == 1 and "does not exist" in err
-    assert main(["animate", "sim1", "--controller", "oasmc,pid"]) == 2
-    assert main(["animate", "sim9"]) == 2
-    assert main(["animate", "sim1", "--out", str(tmp_path / "a.txt")]) == 2
-    assert main(["animate", "sim1", "--fps", "0", "--out", str(tmp_path / "a.gif")]) == 2
+    gif = str(tmp_path / "a.gif")
+    bad = {
+        "--controller": ["--controller", "oasmc,pid"],
+        "--scenario": ["--scenario", "sim9"],
+        ".gif or .mp4": ["--out", str(tmp_path / "a.txt")],
+        "--fps 0": ["--fps", "0", "--out", gif],
+        "at most 50": ["--fps", "51", "--out", gif],
+        "memory budget": ["--fps", "50", "--speed", "0.5", "--out", gif],
+        "--speed": ["--speed", "nan", "--out", gif],
+        "--t-final": ["--t-final", "-1", "--out", gif],
+        "twice": ["--controller", "asmc,asmc", "--out", gif],
+    }
+    for needle, argv in bad.items():
+        assert main(["animate", *argv]) == 2, argv
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and needle in err, (argv, err)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_cli_old_positional_scenario_is_one_clear_line(tmp_path, capsys, monkeypatch):
+    def no_simulation(*args, **kwargs):
+        raise AssertionError("simulated")
+
+    monkeypatch.setattr(sys.modules["wmr_control.loop.simulate"], "run_scenario", no_simulation)
+    assert main(["animate", "sim1", "--out", str(tmp_path / "a.gif")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--scenario sim1" in err
+
+
+@pytest.mark.filterwarnings("ignore:Animation was deleted")
+def test_frame_limits(runs):
+    from wmr_control.output.animate import MAX_FPS, MEMORY_BUDGET, check_frames, frame_count
+
+    assert MAX_FPS[".gif"] == 50  # 2 cs: the shortest delay GIF viewers play
+    check_frames(frame_count(20.0, 50), 50, ".gif")  # 1001 frames of 1 MiB: within 1 GiB
+    with pytest.raises(ValueError, match="at most 50"):
+        check_frames(11, 51, ".gif")
+    check_frames(11, 60, ".mp4")
+    most = MEMORY_BUDGET // (4 * 512 * 512)
+    check_frames(most, 10, None)
+    with pytest.raises(ValueError, match=f"memory budget of 1 GiB \\({most} frames\\)"):
+        check_frames(most + 1, 10, None)
+    # animate() itself refuses before drawing: a bigger frame, fewer frames
+    with pytest.raises(ValueError, match="memory budget"):
+        animate(runs, fps=50, speed=0.01, dpi=80)
+    with pytest.raises(ValueError, match="at most 50"):
+        animate(runs, "x.gif", fps=60)
+
+
+def test_writing_shows_progress_over_frames(runs, tmp_path, capsys):
+    animate(runs["oasmc"], tmp_path / "p.gif", fps=5)
+    err = capsys.readouterr().err
+    assert "rendering 6 frames into" in err and "done in" in err
+    animate(runs["oasmc"], tmp_path / "q.gif", fps=5, progress=False)
+    assert "rendering" not in capsys.readouterr().err
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root can write anywhere")
@@ -105,7 +157,7 @@ def test_cli_unwritable_folder(tmp_path, capsys):
     folder.mkdir()
     folder.chmod(0o500)
     try:
-        assert main(["animate", "sim1", "--out", str(folder / "a.gif")]) == 2
+        assert main(["animate", "--scenario", "sim1", "--out", str(folder / "a.gif")]) == 2
         assert "not writable" in capsys.readouterr().err
     finally:
         folder.chmod(0o700)
@@ -114,7 +166,7 @@ def test_cli_unwritable_folder(tmp_path, capsys):
 def test_cli_writes_a_gif(tmp_path, capsys):
     out = tmp_path / "both.gif"
     status = main(
-        ["animate", "sim2", "--controller", "oasmc,asmc", "--out", str(out)]
+        ["animate", "--scenario", "sim2", "--controller", "oasmc,asmc", "--out", str(out)]
         + ["--t-final", "0.5", "--fps", "4"]
     )
     assert status == 0

@@ -2,8 +2,19 @@
 
 :func:`animate` returns a ``matplotlib.animation.FuncAnimation`` (in a
 notebook, ``anim.to_jshtml()`` shows it inline) and, given a path, writes it
-as a GIF (Pillow) or an MP4 (when ffmpeg is installed). It never changes the
-Matplotlib backend.
+as a GIF (Pillow) or an MP4 (when ffmpeg is installed), with a tqdm bar over
+the frames (on a terminal or in a notebook; a line before and after in a log).
+It never changes the Matplotlib backend.
+
+Limits, checked before anything is drawn (:func:`check_frames`):
+
+- a GIF stores each frame's delay in whole hundredths of a second, and
+  viewers play delays under 2 cs slowly, so a GIF is at most
+  :data:`MAX_FPS` ``[".gif"]`` = 50 frames per second (an MP4: 120);
+- every frame is kept in memory (Pillow holds the RGBA frames of a GIF until
+  it is written; ``to_jshtml`` holds every PNG), so the frames may take at
+  most :data:`MEMORY_BUDGET` = 1 GiB as RGBA images: 1024 frames at the
+  default size (512 x 512 pixels).
 """
 
 from __future__ import annotations
@@ -17,10 +28,91 @@ import numpy as np
 
 from wmr_control.output import plots
 
-__all__ = ["animate", "check_output_path", "WRITERS"]
+__all__ = [
+    "animate",
+    "check_output_path",
+    "check_frames",
+    "frame_count",
+    "WRITERS",
+    "MAX_FPS",
+    "MEMORY_BUDGET",
+]
 
 #: Writer of each file suffix.
 WRITERS = {".gif": "pillow", ".mp4": "ffmpeg"}
+#: Highest frame rate each format plays (GIF delays are whole centiseconds,
+#: and viewers slow down delays under 2 cs).
+MAX_FPS = {".gif": 50, ".mp4": 120}
+#: Bytes the frames may take in memory, as RGBA images (1 GiB).
+MEMORY_BUDGET = 1 << 30
+
+
+def frame_count(t_span: float, fps: int, speed: float = 1.0) -> int:
+    """Frames of an animation of ``t_span`` simulated seconds.
+
+    >>> frame_count(20.0, 10)
+    201
+    """
+    return max(2, int(round(t_span * fps / speed)) + 1)
+
+
+def check_frames(
+    n_frames: int,
+    fps: int,
+    suffix: str | None = None,
+    *,
+    figsize: tuple = (6.4, 6.4),
+    dpi: int = 80,
+) -> None:
+    """Refuse a frame rate the format cannot play, or frames beyond the
+    memory budget, before anything is simulated or drawn.
+
+    Parameters
+    ----------
+    n_frames : int
+    fps : int
+    suffix : str, optional
+        ``".gif"`` or ``".mp4"`` (the file's), or None (no file: only the
+        memory budget applies).
+    figsize, dpi
+        The frame size (inches, dots per inch).
+
+    Raises
+    ------
+    ValueError
+        Naming the value, the limit and how to stay within it.
+
+    Examples
+    --------
+    >>> check_frames(201, 10, ".gif")
+    >>> try:
+    ...     check_frames(201, 100, ".gif")
+    ... except ValueError as exc:
+    ...     print(str(exc).split(" (")[0])
+    fps = 100 is invalid for a .gif: at most 50
+    """
+    if not (isinstance(fps, int) and fps > 0):
+        raise ValueError(f"fps = {fps!r} is invalid: must be a positive int")
+    if suffix is not None and fps > MAX_FPS[suffix]:
+        why = (
+            "GIF frame delays are whole hundredths of a second"
+            if suffix == ".gif"
+            else "a higher rate is more than a screen shows"
+        )
+        other = "; use --fps 50 or less, or .mp4" if suffix == ".gif" else ""
+        raise ValueError(
+            f"fps = {fps} is invalid for a {suffix}: at most {MAX_FPS[suffix]} ({why}){other}"
+        )
+    width, height = round(figsize[0] * dpi), round(figsize[1] * dpi)
+    frame_bytes = 4 * width * height
+    most = MEMORY_BUDGET // frame_bytes
+    if n_frames > most:
+        raise ValueError(
+            f"{n_frames} frames of {width} x {height} pixels need "
+            f"{n_frames * frame_bytes / 2**30:.2f} GiB, above the memory budget of "
+            f"{MEMORY_BUDGET / 2**30:g} GiB ({most} frames): lower the frame rate, raise "
+            "the speed or shorten the time"
+        )
 
 
 def check_output_path(path: str | os.PathLike) -> Path:
@@ -81,6 +173,7 @@ def animate(
     figsize: tuple = (6.4, 6.4),
     dpi: int = 80,
     title: str | None = None,
+    progress: bool = True,
 ):
     """Animate one or more runs of the robot.
 
@@ -101,7 +194,8 @@ def animate(
         atomically (a temporary file in the same folder, then renamed).
     fps : int
         Frames per second of the file. GIF delays are whole hundredths of a
-        second, so 10 (the default), 20, 25 or 50 play at exactly ``speed``.
+        second, so 10 (the default), 20, 25 or 50 play at exactly ``speed``;
+        a GIF takes at most 50, an MP4 120 (:data:`MAX_FPS`).
     speed : float
         Simulated seconds per second of animation (2 = twice as fast).
     t_final : float, optional
@@ -112,11 +206,21 @@ def animate(
         Size of the frames (inches, dots per inch).
     title : str, optional
         Default: the scenario's name.
+    progress : bool, optional
+        While writing ``path``: a tqdm bar over the frames (terminal or
+        notebook), and a line before and after on stderr.
 
     Returns
     -------
     matplotlib.animation.FuncAnimation
         With ``frame_times``, the simulated time (s) of each frame.
+
+    Raises
+    ------
+    ValueError
+        A bad option, a frame rate the format cannot play, or more frames
+        than :data:`MEMORY_BUDGET` holds (:func:`check_frames`), before
+        anything is drawn.
 
     Examples
     --------
@@ -143,7 +247,10 @@ def animate(
         if not (np.isfinite(t_final) and t_start < t_final):
             raise ValueError(f"t_final = {t_final!r} is invalid: must be > {t_start:g}")
         t_end = min(t_end, float(t_final))
-    n_frames = max(2, int(round((t_end - t_start) * fps / speed)) + 1)
+    n_frames = frame_count(t_end - t_start, fps, speed)
+    check_frames(
+        n_frames, fps, None if path is None else path.suffix.lower(), figsize=figsize, dpi=dpi
+    )
     frame_times = np.linspace(t_start, t_end, n_frames)
 
     # Pyplot-free figure: nothing is shown twice in a notebook, no backend needed.
@@ -230,12 +337,16 @@ def animate(
     )
     anim.frame_times = frame_times
     if path is not None:
-        _save(anim, path, fps, dpi)
+        _save(anim, path, fps, dpi, n_frames, progress)
     return anim
 
 
-def _save(anim, path: Path, fps: int, dpi: int) -> None:
+def _save(anim, path: Path, fps: int, dpi: int, n_frames: int, progress: bool = True) -> None:
+    from contextlib import nullcontext
+
     from matplotlib import animation
+
+    from wmr_control.output.progress import ProgressBar, step
 
     suffix = path.suffix.lower()
     writer = (
@@ -243,8 +354,15 @@ def _save(anim, path: Path, fps: int, dpi: int) -> None:
     )
     fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=suffix, dir=path.parent)
     os.close(fd)
+    said = step(f"rendering {n_frames} frames into {path}") if progress else nullcontext()
     try:
-        anim.save(tmp, writer=writer, dpi=dpi)
+        with (
+            said,
+            ProgressBar(
+                n_frames, desc="animate", unit="frame", disable=not progress or None
+            ) as bar,
+        ):
+            anim.save(tmp, writer=writer, dpi=dpi, progress_callback=lambda i, n: bar.update())
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:

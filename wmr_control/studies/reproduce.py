@@ -26,6 +26,7 @@ __all__ = [
     "save_signals",
     "table3_text",
     "discrepancies",
+    "compiling",
     "select_runs",
     "RUNS",
     "PHYSICAL_LIMITS",
@@ -198,7 +199,7 @@ def reproduce(
         metrics: dict = {}
         settings: dict = {}
         for scenario, controller in runs:
-            with _compiling(scenario, controller, options["compiled"]):
+            with compiling(scenario, controller, options["compiled"]):
                 res = run_scenario(scenario, controller, params=params, t_final=t_final, **options)
             results.setdefault(scenario, {})[controller] = res
             metrics.setdefault(scenario, {})[controller] = res.metrics
@@ -258,9 +259,12 @@ def reproduce(
     return payload
 
 
-def _compiling(scenario: str, controller: str, compiled):
-    """Say so when a run compiles its loop (it is still running after 1.5 s;
-    a run whose machine code is on disk takes a fraction of that)."""
+def compiling(scenario: str, controller: str, compiled=True):
+    """A context manager that says, if the run inside is still going after
+    1.5 s, that it compiles the loop to machine code once per machine (a run
+    whose machine code is on disk takes a fraction of that);
+    :func:`wmr_control.output.progress.step`. Nothing for ``compiled`` other
+    than True."""
     from contextlib import nullcontext
 
     from wmr_control.output.progress import step
