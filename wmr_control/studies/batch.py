@@ -31,6 +31,7 @@ signal; the other runs finish.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -75,10 +76,16 @@ STATUS_TEXT = {
 }
 
 
+@functools.cache
+def _integrators_text() -> str:
+    return Path(integrators.__file__).read_text(encoding="utf-8")
+
+
+@functools.cache
 def _integrators_source() -> str:
     """The source of :mod:`wmr_control.engine.integrators`, appended to the
     generated module, with its digest (checked on load)."""
-    text = Path(integrators.__file__).read_text(encoding="utf-8")
+    text = _integrators_text()
     return f"\n\n{text}\nINTEGRATORS_SHA = {_digest(text)!r}\n"
 
 
@@ -110,7 +117,25 @@ def _generated(definition, choices: tuple, extra: str):
     return _fused.generated_module(definition, choices, flavour="numba", build=lambda _: extra)
 
 
-_MODULES: dict = {}
+def compiled_on_disk(loop, choices: tuple) -> bool:
+    """Whether numba's machine code of the batch module of ``loop`` (a fused
+    loop or its definition) and ``choices`` is in a trusted disk cache, so
+    that using it costs no compilation."""
+    from symbolic.program import source_digest
+    from wmr_control.engine.cache import numba_cache_folder, trusted_folder
+
+    definition = getattr(loop, "definition", loop)
+    key = getattr(definition, "key", None)
+    if key is None or not hasattr(definition, "module"):
+        return False
+    from wmr_control.engine.generated import code_version
+
+    parts = ("fused", key, tuple(choices), "numba", _integrators_source())
+    stem = f"wmr_gen_{source_digest(repr(parts), code_version())}"
+    folder = trusted_folder()
+    if folder is None or not (folder / f"{stem}.py").exists():
+        return False
+    return any(numba_cache_folder(folder).glob(f"{stem}.rhs-*.nbi"))
 
 
 def compiled_batch_module(loop, choices: tuple):
@@ -130,9 +155,7 @@ def compiled_batch_module(loop, choices: tuple):
             if attempt == 2:
                 raise
             continue
-        if getattr(module, "INTEGRATORS_SHA", None) == _digest(
-            Path(integrators.__file__).read_text(encoding="utf-8")
-        ):
+        if getattr(module, "INTEGRATORS_SHA", None) == _digest(_integrators_text()):
             break
         # An entry written with other integrators (an older version): regenerate.
         _drop(module)
@@ -204,10 +227,34 @@ def describe_status(status: int, module, labels) -> tuple[str, str | None]:
     return message, signal
 
 
-def _message(status: int, t: float, module, labels) -> str:
+def _blamed_state(status: int, t: float, y, p, module, labels, mask, atol, rtol) -> str | None:
+    """The state to name for an integrator's own status: the first non-finite
+    one, the largest monitored one (diverging), or the one with the largest
+    scaled rate at the stop (a step that collapsed)."""
+    y = np.asarray(y, dtype=float)
+    if status == NONFINITE_STATE:
+        bad = np.flatnonzero(~np.isfinite(y))
+        return labels[bad[0]] if bad.size else None
+    if status == DIVERGING:
+        return labels[int(np.argmax(np.where(mask, np.abs(y), -1.0)))]
+    if status in (STEP_TOO_SMALL, BUDGET_EXHAUSTED, INCOMPLETE):
+        f = np.zeros(y.size)
+        try:
+            module.rhs(float(t), y.copy(), np.asarray(p, dtype=float), f)
+        except Exception:  # only for the message
+            return None
+        with np.errstate(all="ignore"):
+            rate = np.abs(f) / (atol + np.abs(y) * rtol)
+        rate[~np.isfinite(rate)] = np.inf
+        return labels[int(np.argmax(rate))] if rate.size else None
+    return None
+
+
+def _message(status: int, t: float, module, labels, blamed: str | None = None) -> str:
     if status == 0:
         return "ok"
     message, signal = describe_status(status, module, labels)
+    signal = signal or blamed
     where = f"t = {t:.6g} s" + (f", signal {signal!r}" if signal else "")
     return f"{message} ({where})"
 
@@ -375,7 +422,12 @@ def run_batch(
                 code = INCOMPLETE  # never "ok" before the final time
             status[i], t_stop[i], calls[i] = code, t_end, cs[r]
             final[i] = y[r]
-            messages[i] = _message(code, t_end, module, loop.state_labels)
+            blamed = None
+            if code in STATUS_TEXT:
+                blamed = _blamed_state(
+                    code, t_end, y[r], p[r], module, loop.state_labels, mask, atol, rtol
+                )
+            messages[i] = _message(code, t_end, module, loop.state_labels, blamed)
             if r in errors:
                 messages[i] += f": {errors[r]}"
     idx = [loop.state_labels.index(f"metrics_{m}") for m in METRIC_NAMES]
