@@ -156,12 +156,11 @@ class DiscreteProgram:
     def param_sets(self) -> list[ParamSet]:
         """Every ParamSet of the blocks (once each, by prefix)."""
         out, seen = [], set()
-        for _, spec, _ in self.blocks:
-            if spec.params.prefix not in seen:
-                seen.add(spec.params.prefix)
-                out.append(spec.params)
-        if SAMPLE_PARAMS.prefix not in seen:
-            out.append(SAMPLE_PARAMS)
+        for pset in (*(spec.params for _, spec, _ in self.blocks), SAMPLE_PARAMS):
+            keys = pset.keys()
+            if keys not in seen:
+                seen.add(keys)
+                out.append(pset)
         return out
 
     def param(self, key: str) -> Param:
@@ -178,7 +177,8 @@ class DiscreteProgram:
         out: dict = {}
         for pset in self.param_sets():
             own = {k: v for k, v in overrides.items() if k in pset.keys()}
-            out.update(pset.defaults(own))
+            values = pset.defaults(own)
+            out.update({k: v for k, v in values.items() if k not in out or k in own})
         unknown = sorted(k for k in overrides if k not in out)
         if unknown:
             raise ValueError(

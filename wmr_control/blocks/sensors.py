@@ -1,0 +1,305 @@
+"""What a robot's controller measures at each sample: encoders, gyro, pose.
+
+The continuous loop hands the controller the exact robot state. On a board
+the controller reads, once per sample ``t_k = k Ts``:
+
+- **wheel encoders** with ``N`` counts per revolution: the count of each
+  wheel is ``floor(theta N / (2 pi))`` (``theta`` the wheel's angle, rad).
+  Velocities come from differencing counts over the last sample,
+
+      v      = r (dR + dL) / (2 Ts),   psidot = r (dR - dL) / (2 d Ts),
+      dR, dL = 2 pi (n[k] - n[k-1]) / N       (wheel angle increments, rad)
+
+  (eq (33) inverted, with the board's ``r`` and ``d``); ``N = None`` is an
+  ideal encoder: the exact angles, so the differences have no quantisation
+  but still average over the sample;
+- a **gyro**: ``psidot + bias + w[k]`` with ``w[k]`` white noise of density
+  ``gyro_noise`` (rad/s/sqrt(Hz)), i.e. a standard deviation of
+  ``gyro_noise / sqrt(Ts)`` per sample, drawn from a generator seeded by
+  ``(seed, k)`` (the same run gives the same noise, whatever calls
+  python-control makes);
+- the **pose** ``x, y, psi`` from ground truth (``pose="truth"``), from
+  odometry on the counts (``"odometry"``: heading from the count difference,
+  position along the mean heading of the sample), or odometry with the
+  heading integrated from the gyro (``"odometry_gyro"``, trapezoidal);
+- the **yaw rate** ``psidot`` from the encoders or from the gyro
+  (``yaw_rate``).
+
+``Sensors()`` (the default) is ideal: the controller gets the exact state at
+the sample times (the continuous loop's signals, sampled). Odometry starts at
+the true initial pose; the first sample's velocities are the true ones (as if
+the robot had moved at them before ``t = 0``).
+
+:func:`sensor_system` is the block, a python-control discrete system
+``ct.nlsys(..., dt=Ts)``: inputs the true ``x, y, psi, v, psidot`` and the
+wheel angles ``theta_R, theta_L``; outputs the measured ``x, y, psi, v,
+psidot`` (named ``meas_<signal>``). The one-sample computation delay is a
+property of the loop (:func:`wmr_control.loop.sampled.sampled_loop`,
+``delay=1``).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass, fields
+
+import control as ct
+import numpy as np
+
+__all__ = [
+    "POSE_SOURCES",
+    "YAW_RATE_SOURCES",
+    "TRUE_SIGNALS",
+    "MEASURED_SIGNALS",
+    "Sensors",
+    "sensor_system",
+    "sensor_initial_state",
+]
+
+POSE_SOURCES = ("truth", "odometry", "odometry_gyro")
+YAW_RATE_SOURCES = ("encoder", "gyro")
+#: Inputs of the sensor block: the robot's true state and wheel angles (rad).
+TRUE_SIGNALS = ("x", "y", "psi", "v", "psidot", "theta_R", "theta_L")
+#: What the controller gets (outputs ``meas_<name>``).
+MEASURED_SIGNALS = ("x", "y", "psi", "v", "psidot")
+#: States of the sensor block.
+SENSOR_STATES = (
+    "started",
+    "theta_R_prev",
+    "theta_L_prev",
+    "x_odo",
+    "y_odo",
+    "psi_odo",
+    "gyro_prev",
+)
+
+
+def _positive(name, value, *, integer=False, allow_none=False):
+    if value is None and allow_none:
+        return None
+    if integer:
+        ok = isinstance(value, numbers.Integral) and not isinstance(value, bool) and value > 0
+        if not ok:
+            raise ValueError(f"Sensors.{name} = {value!r} is invalid: must be a positive integer")
+        return int(value)
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+        raise ValueError(f"Sensors.{name} = {value!r} is invalid: must be a finite number")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class Sensors:
+    """The sensor models of a sampled loop (module doc); default ideal.
+
+    Attributes
+    ----------
+    encoder_counts : int or None
+        Counts per wheel revolution (``N``, > 0); ``None``: ideal encoders.
+        Used for the velocities, and for the pose when it is odometry.
+        With ``encoder_counts=None``, ``pose="truth"`` and ``yaw_rate="encoder"``
+        the velocities are the exact samples (no differencing).
+    gyro_noise : float
+        White-noise density of the gyro (rad/s/sqrt(Hz)), >= 0.
+    gyro_bias : float
+        Constant bias of the gyro (rad/s).
+    pose : {"truth", "odometry", "odometry_gyro"}
+    yaw_rate : {"encoder", "gyro"}
+    seed : int
+        Seed of the gyro's noise.
+    wheel_radius, half_track : float, optional
+        The board's ``r`` and ``d`` (m) for the odometry (default: the
+        controller's nominal values, Table 2).
+    """
+
+    encoder_counts: int | None = None
+    gyro_noise: float = 0.0
+    gyro_bias: float = 0.0
+    pose: str = "truth"
+    yaw_rate: str = "encoder"
+    seed: int = 0
+    wheel_radius: float | None = None
+    half_track: float | None = None
+
+    def __post_init__(self) -> None:
+        _positive("encoder_counts", self.encoder_counts, integer=True, allow_none=True)
+        if _positive("gyro_noise", self.gyro_noise) < 0:
+            raise ValueError(f"Sensors.gyro_noise = {self.gyro_noise!r} is invalid: must be >= 0")
+        _positive("gyro_bias", self.gyro_bias)
+        if self.pose not in POSE_SOURCES:
+            raise ValueError(
+                f"Sensors.pose = {self.pose!r} is invalid: allowed values are {POSE_SOURCES}"
+            )
+        if self.yaw_rate not in YAW_RATE_SOURCES:
+            raise ValueError(
+                f"Sensors.yaw_rate = {self.yaw_rate!r} is invalid: allowed values are "
+                f"{YAW_RATE_SOURCES}"
+            )
+        if not (isinstance(self.seed, numbers.Integral) and not isinstance(self.seed, bool)):
+            raise ValueError(f"Sensors.seed = {self.seed!r} is invalid: must be an integer")
+        for name in ("wheel_radius", "half_track"):
+            value = getattr(self, name)
+            if value is not None and not _positive(name, value) > 0:
+                raise ValueError(f"Sensors.{name} = {value!r} is invalid: must be > 0 (m)")
+
+    @property
+    def ideal(self) -> bool:
+        """True when the controller gets the exact samples of the state."""
+        return (
+            self.encoder_counts is None
+            and self.pose == "truth"
+            and self.yaw_rate == "encoder"
+            and self.gyro_noise == 0.0
+            and self.gyro_bias == 0.0
+        )
+
+    @property
+    def uses_gyro(self) -> bool:
+        return self.pose == "odometry_gyro" or self.yaw_rate == "gyro"
+
+    def describe(self) -> str:
+        """A short label (``"ideal"``, ``"1024 counts"``, ``"1024 counts, odometry_gyro"``)."""
+        if self.ideal:
+            return "ideal"
+        parts = [f"{self.encoder_counts} counts" if self.encoder_counts else "exact encoders"]
+        if self.pose != "truth":
+            parts.append(f"pose {self.pose}")
+        if self.uses_gyro:
+            parts.append(f"gyro {self.gyro_noise:g} rad/s/rtHz, bias {self.gyro_bias:g} rad/s")
+        return ", ".join(parts)
+
+    def as_dict(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+class _SensorModel:
+    """The sensor equations on plain floats (shared by the block's output
+    and update functions)."""
+
+    def __init__(self, sensors: Sensors, sample_time: float, r: float, d: float) -> None:
+        self.s, self.ts = sensors, float(sample_time)
+        self.r = float(sensors.wheel_radius or r)
+        self.d = float(sensors.half_track or d)
+        n = sensors.encoder_counts
+        self.step = None if n is None else 2.0 * math.pi / n
+
+    def angle(self, theta: float) -> float:
+        """The angle the encoder reports: a whole number of counts (rad)."""
+        if self.step is None:
+            return theta
+        return math.floor(theta / self.step) * self.step
+
+    def gyro(self, t: float, psidot: float) -> float:
+        s = self.s
+        value = psidot + s.gyro_bias
+        if s.gyro_noise > 0.0:
+            k = int(round(t / self.ts))
+            w = np.random.default_rng([int(s.seed) & 0xFFFFFFFF, k]).standard_normal()
+            value += s.gyro_noise / math.sqrt(self.ts) * float(w)
+        return value
+
+    def evaluate(self, t: float, state, true) -> tuple[list, list]:
+        """(measured x, y, psi, v, psidot; next state)."""
+        started, th_r_prev, th_l_prev, x_o, y_o, psi_o, g_prev = (float(v) for v in state)
+        x, y, psi, v, psidot, th_r, th_l = (float(u) for u in true)
+        s = self.s
+        a_r, a_l = self.angle(th_r), self.angle(th_l)
+        g = self.gyro(t, psidot) if s.uses_gyro else 0.0
+        if started:
+            d_r, d_l = a_r - th_r_prev, a_l - th_l_prev
+            ds = self.r * (d_r + d_l) / 2.0
+            dpsi_enc = self.r * (d_r - d_l) / (2.0 * self.d)
+            v_enc, psidot_enc = ds / self.ts, dpsi_enc / self.ts
+            dpsi = self.ts * (g_prev + g) / 2.0 if s.pose == "odometry_gyro" else dpsi_enc
+            heading = psi_o + dpsi / 2.0
+            x_n, y_n = x_o + ds * math.cos(heading), y_o + ds * math.sin(heading)
+            psi_n = psi_o + dpsi
+        else:  # the first sample: true velocities, odometry at the true pose
+            v_enc, psidot_enc = v, psidot
+            x_n, y_n, psi_n = x, y, psi
+        if s.encoder_counts is None and s.pose == "truth":
+            v_m, psidot_enc_m = v, psidot  # ideal: exact samples, no differencing
+        else:
+            v_m, psidot_enc_m = v_enc, psidot_enc
+        psidot_m = g if s.yaw_rate == "gyro" else psidot_enc_m
+        if s.pose == "truth":
+            pose = (x, y, psi)
+        else:
+            pose = (x_n, y_n, psi_n)
+        return [*pose, v_m, psidot_m], [1.0, a_r, a_l, x_n, y_n, psi_n, g]
+
+
+def sensor_initial_state(plant_state, wheel_angles=(0.0, 0.0)) -> np.ndarray:
+    """The sensor block's state before the first sample (nothing read yet)."""
+    x, y, psi = (float(v) for v in list(plant_state)[:3])
+    return np.array([0.0, float(wheel_angles[0]), float(wheel_angles[1]), x, y, psi, 0.0])
+
+
+def sensor_system(
+    sensors: Sensors | None,
+    sample_time: float,
+    *,
+    wheel_radius: float = 0.08,
+    half_track: float = 0.145,
+    name: str = "sensors",
+) -> ct.NonlinearIOSystem:
+    """The sensors as a python-control discrete block (module doc).
+
+    Parameters
+    ----------
+    sensors : Sensors or None
+        ``None``: ideal.
+    sample_time : float
+        ``Ts`` (s), > 0: the block's ``dt``.
+    wheel_radius, half_track : float
+        The board's ``r`` and ``d`` (m) unless ``sensors`` sets them.
+    name : str
+
+    Returns
+    -------
+    NonlinearIOSystem
+        Inputs :data:`TRUE_SIGNALS`; outputs ``meas_x, meas_y, meas_psi,
+        meas_v, meas_psidot``; states :data:`SENSOR_STATES` (start them with
+        :func:`sensor_initial_state`); ``sys.sensors`` the model.
+
+    Examples
+    --------
+    Both wheels of a 1024-count encoder turn 1 rad in 10 ms: 162 counts
+    (0.994 rad) are seen, and odometry moves the robot r * 0.994 rad:
+
+    >>> blk = sensor_system(Sensors(encoder_counts=1024, pose="odometry"), 0.01)
+    >>> x0 = sensor_initial_state([0.0, 0.0, 0.0])
+    >>> x1 = blk.dynamics(0.0, x0, [0, 0, 0, 8.0, 0, 0.0, 0.0])
+    >>> y = blk.output(0.01, x1, [0, 0, 0, 8.0, 0, 1.0, 1.0])
+    >>> [round(float(y[0]), 5), round(float(y[3]), 4)]  # x (m), v = 0.08 * 162 * 2 pi / 1024 / 0.01
+    [0.07952, 7.9522]
+    """
+    sensors = Sensors() if sensors is None else sensors
+    if not isinstance(sensors, Sensors):
+        raise TypeError(f"sensors must be a Sensors or None, got {type(sensors).__name__}")
+    if isinstance(sample_time, bool) or not (
+        isinstance(sample_time, numbers.Real) and math.isfinite(sample_time) and sample_time > 0
+    ):
+        raise ValueError(
+            f"sample_time = {sample_time!r} is invalid: must be a finite number > 0 (s)"
+        )
+    model = _SensorModel(sensors, sample_time, wheel_radius, half_track)
+
+    def output(t, x, u, params):
+        return model.evaluate(t, x, u)[0]
+
+    def update(t, x, u, params):
+        return model.evaluate(t, x, u)[1]
+
+    sys = ct.nlsys(
+        update,
+        output,
+        inputs=list(TRUE_SIGNALS),
+        outputs=[f"meas_{n}" for n in MEASURED_SIGNALS],
+        states=list(SENSOR_STATES),
+        dt=float(sample_time),
+        name=name,
+    )
+    sys.sensors = sensors
+    sys.model = model
+    return sys

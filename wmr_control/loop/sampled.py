@@ -1,0 +1,967 @@
+"""The sampled-data loop: a continuous robot and a discrete controller.
+
+::
+
+    t_k = k Ts:   sensors ──► discrete controller ──► (delay) ──► hold ──┐
+                   ▲  (encoders, gyro,   kinematic + OASMC/ASMC,           │ tau_R_cmd,
+                   │   odometry)         forward Euler, Ts                 │ tau_L_cmd
+                   │                                                       ▼
+    continuous:  reference ── posture error ── actuator ── robot ── metrics, wheel angles
+                 (integrated exactly between samples: the solver restarts at every
+                  sample and at the plant's switching times)
+
+The continuous part is made of the declared blocks (reference, posture
+error, actuator, plant, Table 3's integrators, and the wheel angles the
+encoders read), connected by :func:`wmr_control.engine.assemble.assemble`
+with the held torque commands as its inputs. The controller is the discrete
+block of :func:`discrete_controller` (python-control's ``ct.nlsys(...,
+dt=Ts)``) or, with ``implementation="c"``, the C library of
+:func:`export_c` compiled and called through ``ctypes`` (the same step).
+
+:func:`sampled_loop` builds the loop and :meth:`SampledLoop.simulate` (or
+:func:`simulate_sampled`) runs it, returning a
+:class:`~wmr_control.output.response.SimulationResponse` with the Table 3
+``metrics``. The continuous loop's :func:`wmr_control.loop.closed_loop.closed_loop`
+hands over to it when given ``sample_time``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import numbers
+import threading
+import time as _time
+from collections.abc import Mapping
+from functools import cache
+from pathlib import Path
+
+import control as ct
+import numpy as np
+import sympy as sm
+
+from symbolic.program import Program, python_function
+from symbolic.wmr_model import WMRVariant
+from wmr_control.blocks.sensors import Sensors, sensor_initial_state, sensor_system
+from wmr_control.core.errors import SimulationError
+from wmr_control.core.parameters import Param, ParamSet
+from wmr_control.engine.assemble import assemble
+from wmr_control.engine.cache import cache_dir
+from wmr_control.engine.declaration import BlockSpec, Declaration, signal_symbols
+from wmr_control.engine.discrete import (
+    SAMPLE_TIME_KEY,
+    DiscreteProgram,
+    difference_spec,
+    discrete_program,
+    discrete_system,
+)
+from wmr_control.engine.generated import slot_values
+from wmr_control.engine.status import status_error
+
+__all__ = [
+    "CONTROLLERS",
+    "IMPLEMENTATIONS",
+    "MEASUREMENTS",
+    "REFERENCE",
+    "SDOT_MODES",
+    "SampledLoop",
+    "c_controller",
+    "controller_initial_state",
+    "controller_program",
+    "discrete_controller",
+    "export_c",
+    "sampled_loop",
+    "simulate_sampled",
+]
+
+CONTROLLERS = ("oasmc", "asmc")
+IMPLEMENTATIONS = ("python", "c")
+#: How the OASMC gets s' on a board: the backward difference of the measured
+#: velocities (default) or its own first-order filter of s (sdot="filter").
+SDOT_MODES = ("difference", "filter")
+#: What the controller reads of the robot at each sample.
+MEASUREMENTS = ("x", "y", "psi", "v", "psidot")
+#: The reference at the sample time.
+REFERENCE = ("xr", "yr", "psir", "vr", "vr_dot", "psidot_r", "vr_ddot", "psidot_r_dot")
+TORQUES = ("tau_R_cmd", "tau_L_cmd")
+
+#: Meaning and unit of each controller state (C comments, docs/embedded.md).
+STATE_DOCS = {
+    "kinematic_K1": "m/s: adaptive gain K1 of (59), adapted by (21)",
+    "kinematic_K2": "rad/s: adaptive gain K2 of (60), adapted by (21)",
+    "oasmc_z_v": "m/s: integral of the nominal rate of v (9); s_v = v - z_v",
+    "oasmc_z_psidot": "rad/s: integral of the nominal rate of psidot (9); s_psidot = psidot - z",
+    "oasmc_u2_U1": "N m: robust part u2 of U1 = tau_R + tau_L, the state of (20)",
+    "oasmc_u2_U2": "N m: robust part u2 of U2 = tau_R - tau_L, the state of (20)",
+    "oasmc_mu": "-: adaptive gain mu of the reaching law (18), adapted by (21)",
+    "oasmc_w_v": "m/s: filtered s_v (sdot = filter)",
+    "oasmc_w_psidot": "rad/s: filtered s_psidot (sdot = filter)",
+    "asmc_K_v": "m/s^2: adaptive gain K_v of the ASMC, adapted by (21)",
+    "asmc_K_psidot": "rad/s^2: adaptive gain K_psidot of the ASMC, adapted by (21)",
+    "diff_v_prev": "m/s: v at the previous sample (v_dot = (v - v_prev)/Ts)",
+    "diff_psidot_prev": "rad/s: psidot at the previous sample (psidot_dot by difference)",
+}
+SIGNAL_DOCS = {
+    "x": "m: position of O (axle midpoint), world frame",
+    "y": "m: position of O, world frame",
+    "psi": "rad: heading (continuous, not wrapped)",
+    "v": "m/s: forward speed of O",
+    "psidot": "rad/s: yaw rate",
+    "xr": "m: reference x_r(t)",
+    "yr": "m: reference y_r(t)",
+    "psir": "rad: reference heading (continuous branch of atan2), eq (71)",
+    "vr": "m/s: reference speed, eq (71)",
+    "vr_dot": "m/s^2: its rate",
+    "psidot_r": "rad/s: reference yaw rate, eq (71)",
+    "vr_ddot": "m/s^3: second rate of vr",
+    "psidot_r_dot": "rad/s^2: rate of psidot_r",
+}
+
+
+def _check_choice(name, value, allowed) -> None:
+    if value not in allowed:
+        raise ValueError(f"{name} = {value!r} is invalid: allowed values are {allowed}")
+
+
+def _check_sample_time(sample_time) -> float:
+    if isinstance(sample_time, bool) or not (
+        isinstance(sample_time, numbers.Real) and math.isfinite(sample_time) and sample_time > 0
+    ):
+        raise ValueError(
+            f"sample_time = {sample_time!r} is invalid: must be a finite number > 0 (s)"
+        )
+    return float(sample_time)
+
+
+# -- the discrete controller -------------------------------------------------------------
+
+
+@cache
+def controller_program(
+    controller: str = "oasmc",
+    *,
+    variant=WMRVariant(),
+    tracking: str = "feedforward",
+    sdot: str = "difference",
+    switching: str = "sat",
+    kin_saturation: str = "smooth",
+    kin_derivative: str = "exact",
+) -> DiscreteProgram:
+    """The discrete controller of the robot: the kinematic law and the
+    dynamic one connected, their states advanced by forward Euler.
+
+    Parameters
+    ----------
+    controller : {"oasmc", "asmc"}
+    variant : WMRVariant or Robot
+        The robot the dynamic controller believes in.
+    tracking : {"feedforward", "sontag"}
+        OASMC option.
+    sdot : {"difference", "filter"}
+        How the OASMC gets ``s'``: ``"difference"`` feeds its measured-rate
+        form (``sdot="measured"`` of the block) with the backward
+        differences of the measured ``v, psidot`` (a board measures no
+        acceleration); ``"filter"`` uses the block's first-order filter of
+        ``s`` (time constant ``oasmc_T_f``; Euler needs ``Ts < 2 T_f``).
+    switching : {"sat", "sgn"}
+        ASMC option.
+    kin_saturation, kin_derivative : str
+        Options of the kinematic law.
+
+    Returns
+    -------
+    DiscreteProgram
+        Inputs :data:`REFERENCE` then :data:`MEASUREMENTS`.
+    """
+    from wmr_control.blocks.kinematic import kinematic_spec
+
+    _check_choice("controller", controller, CONTROLLERS)
+    _check_choice("sdot", sdot, SDOT_MODES)
+    kin = kinematic_spec()
+    blocks = [
+        (
+            "kinematic",
+            kin,
+            {"kin_saturation": kin_saturation, "kin_derivative": kin_derivative},
+        )
+    ]
+    if controller == "oasmc":
+        from wmr_control.blocks.composite import oasmc_spec
+
+        mode = "measured" if sdot == "difference" else "filter"
+        blocks.append(("oasmc", oasmc_spec(variant, tracking, mode), None))
+        if sdot == "difference":
+            blocks.append(("diff", difference_spec(("v", "psidot")), None))
+    else:
+        from wmr_control.blocks.asmc import asmc_spec
+
+        blocks.append(("asmc", asmc_spec(variant, switching), None))
+    return discrete_program(blocks, external=(*REFERENCE, *MEASUREMENTS), name=f"wmr_{controller}")
+
+
+def init_rules(dp: DiscreteProgram) -> dict:
+    """How each controller state starts: ``("param", key)``, ``("input",
+    measurement)`` or ``("value", x)`` (the C ``init`` and
+    :func:`controller_initial_state`): the adaptive gains at their floors
+    ``sigma``, the integrals ``z`` at the measured velocities (``s(0) = 0``),
+    the previous samples at the first one, everything else at 0."""
+    rules = {}
+    for label in dp.state_labels:
+        block, name = label.split("_", 1)
+        if label in dp.delays:
+            rules[label] = ("input", dp.delays[label])
+        elif block == "kinematic" and name in ("K1", "K2"):
+            rules[label] = ("param", "kin_sigma")
+        elif block == "oasmc" and name == "mu":
+            rules[label] = ("param", "oasmc_sigma")
+        elif block == "oasmc" and name in ("z_v", "z_psidot"):
+            rules[label] = ("input", name[2:])
+        elif block == "asmc" and name in ("K_v", "K_psidot"):
+            rules[label] = ("param", "asmc_sigma")
+        else:
+            rules[label] = ("value", 0.0)
+    return rules
+
+
+def controller_initial_state(
+    dp: DiscreteProgram, values: Mapping, measurements: Mapping, gain0: float | None = None
+) -> np.ndarray:
+    """The controller's state at the first sample (:func:`init_rules`).
+
+    ``values``: parameters by full key; ``measurements``: the first
+    sample's ``x, y, psi, v, psidot``; ``gain0``: every adaptive gain's
+    initial value instead of its floor."""
+    out = []
+    for kind, what in init_rules(dp).values():
+        if kind == "param":
+            out.append(float(gain0) if gain0 is not None else float(values[what]))
+        elif kind == "input":
+            out.append(float(measurements[what]))
+        else:
+            out.append(float(what))
+    return np.array(out)
+
+
+def discrete_controller(
+    controller: str = "oasmc",
+    *,
+    sample_time: float,
+    params: Mapping | None = None,
+    variant=WMRVariant(),
+    tracking: str = "feedforward",
+    sdot: str = "difference",
+    switching: str = "sat",
+    name: str | None = None,
+) -> ct.NonlinearIOSystem:
+    """The robot's discrete controller as ``ct.nlsys(..., dt=sample_time)``.
+
+    Parameters are those of :func:`controller_program`; ``params``
+    overrides any of its parameters by full key (``kin_*``, ``oasmc_*``,
+    ``asmc_*``, ``nominal_*``; options such as ``kin_saturation`` select the
+    program). Inputs :data:`REFERENCE` + :data:`MEASUREMENTS`; outputs every
+    output of the two laws (``tau_R_cmd, tau_L_cmd`` among them); states
+    ``kinematic_K1 …`` (start them with :func:`controller_initial_state`).
+
+    Examples
+    --------
+    On the reference with zero error the ASMC asks only the torque that
+    keeps the speeds:
+
+    >>> ctrl = discrete_controller("asmc", sample_time=0.01)
+    >>> ctrl.dt
+    0.01
+    >>> ref = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0]
+    >>> y = ctrl.output(0.0, [0.8, 0.8, 0.8, 0.8], ref + [0.0, 0.0, 0.0, 1.0, 0.0])
+    >>> [round(float(v), 6) for v in y[:2]]
+    [0.0, 0.0]
+    """
+    params = dict(params or {})
+    kin = {k: params.pop(k) for k in ("kin_saturation", "kin_derivative") if k in params}
+    dp = controller_program(
+        controller, variant=variant, tracking=tracking, sdot=sdot, switching=switching, **kin
+    )
+    params.update(kin)
+    _check_filter(dp, params, sample_time)
+    return discrete_system(dp, _check_sample_time(sample_time), params, name=name or "controller")
+
+
+def _check_filter(dp: DiscreteProgram, params: Mapping, sample_time: float) -> None:
+    if "oasmc_w_v" in dp.state_labels:
+        tf = float(params.get("oasmc_T_f", dp.param("oasmc_T_f").default))
+        if not sample_time < 2 * tf:
+            raise ValueError(
+                f"sample_time = {sample_time!r} is invalid with sdot='filter': forward Euler of "
+                f"the s' filter needs sample_time < 2 oasmc_T_f = {2 * tf:g} s"
+            )
+
+
+# -- the C library ------------------------------------------------------------------------
+
+
+def c_source(
+    controller: str = "oasmc",
+    *,
+    sample_time: float = 0.005,
+    params: Mapping | None = None,
+    **options,
+) -> tuple[str, str, DiscreteProgram, str]:
+    """``(header, source, program, prefix)`` of the C library of a controller."""
+    from wmr_control.engine.ccode import c_library
+
+    dp = controller_program(controller, **options)
+    ts = _check_sample_time(sample_time)
+    values = dp.defaults({**dict(params or {}), SAMPLE_TIME_KEY: ts})
+    _check_filter(dp, values, ts)
+    prefix = f"wmr_{controller}"
+    opts = {
+        **{k: v for k, v in options.items()},
+        **{
+            key: value
+            for _, spec, choices in dp.blocks
+            for key, value in zip(spec.option_keys, choices)
+        },
+    }
+    name = {"oasmc": "OASMC", "asmc": "ASMC"}[controller]
+    units = {**SIGNAL_DOCS, **STATE_DOCS}
+    notes = [
+        f"The kinematic adaptive sliding-mode controller (57)-(60) with (21) and the {name} "
+        "of Shafei & Bahrami (2021) as run by wmr-control, one sample per call of "
+        f"{prefix}_step. Generated for: "
+        + ", ".join(f"{k} = {v}" for k, v in sorted(opts.items()))
+        + ".",
+        "States advance by forward Euler, x[k+1] = x[k] + Ts x'(x[k], u[k]), Ts = "
+        "p->sample_time; the torques are meant to be held until the next sample (zero-order "
+        "hold). "
+        + (
+            "The OASMC's s' uses v_dot = (v - v_prev)/Ts and psidot_dot likewise (backward "
+            "differences of the measured velocities)."
+            if "diff_v_prev" in dp.state_labels
+            else ""
+        ),
+        "Call order: default_params once (then change any field), init at the first sample "
+        "with its measurements, then step at every sample (the first included).",
+    ]
+    header, source = c_library(
+        dp,
+        prefix=prefix,
+        measurements=MEASUREMENTS,
+        reference=REFERENCE,
+        torques=TORQUES,
+        defaults=values,
+        init=init_rules(dp),
+        units=units,
+        title=f"the {name} trajectory-tracking controller of a differential-drive robot",
+        notes=notes,
+    )
+    return header, source, dp, prefix
+
+
+def export_c(
+    controller: str = "oasmc",
+    out: str | Path = ".",
+    *,
+    sample_time: float = 0.005,
+    params: Mapping | None = None,
+    **options,
+) -> tuple[Path, Path]:
+    """Write ``wmr_<controller>.h`` and ``.c`` into ``out`` (atomically).
+
+    ``sample_time`` (s) is the default of ``p->sample_time``; ``params``
+    change other defaults (by full key); ``options`` are those of
+    :func:`controller_program`. Returns the two paths.
+    """
+    from wmr_control.engine.ccode import write_c_library
+
+    header, source, _, prefix = c_source(
+        controller, sample_time=sample_time, params=params, **options
+    )
+    return write_c_library(out, prefix, header, source)
+
+
+_C_LOCK = threading.Lock()
+
+
+def c_controller(controller: str = "oasmc", *, sample_time: float = 0.005, params=None, **options):
+    """The C library of a controller compiled (once per content, in the
+    cache folder) and loaded: a :class:`wmr_control.engine.ccode.CController`."""
+    from wmr_control.engine.ccode import CController, compile_library, write_c_library
+
+    header, source, dp, prefix = c_source(
+        controller, sample_time=sample_time, params=params, **options
+    )
+    digest = hashlib.sha256((header + source).encode()).hexdigest()[:20]
+    folder = cache_dir() / "c" / f"{prefix}_{digest}"
+    so = folder / f"lib{prefix}.so"
+    with _C_LOCK:
+        if not so.exists():
+            _, c_path = write_c_library(folder, prefix, header, source)
+            tmp = folder / f".lib{prefix}.{threading.get_ident()}.so"
+            compile_library(c_path, tmp)
+            tmp.replace(so)
+    return CController(so, dp, prefix, MEASUREMENTS, REFERENCE)
+
+
+# -- the continuous part -----------------------------------------------------------------
+
+WHEEL_PARAMS = ParamSet(
+    "plant",
+    [
+        Param("r", 0.08, "m", "wheel radius, Table 2"),
+        Param("d", 0.145, "m", "half the distance between the wheels, Table 2"),
+    ],
+)
+
+
+def _declare_wheels() -> Declaration:
+    s = signal_symbols(("v", "psidot", "theta_R", "theta_L"))
+    r, d = WHEEL_PARAMS.symbol("r"), WHEEL_PARAMS.symbol("d")
+    return Declaration(
+        "wheels",
+        inputs=("v", "psidot"),
+        states=("theta_R", "theta_L"),
+        outputs=("theta_R", "theta_L"),
+        output_exprs=(s["theta_R"], s["theta_L"]),
+        rate_exprs=((s["v"] + d * s["psidot"]) / r, (s["v"] - d * s["psidot"]) / r),
+        symbols=s,
+        params=WHEEL_PARAMS,
+        equations="(33)",
+    )
+
+
+@cache
+def wheels_spec() -> BlockSpec:
+    """The wheel angles (rad) by eq (33), for the encoders."""
+    return BlockSpec("wheels", WHEEL_PARAMS, _declare_wheels, key=("wheels",))
+
+
+class _Continuous:
+    """The continuous part of the sampled loop: one generated function
+    ``rates + outputs`` of ``states + (tau_R_cmd, tau_L_cmd)``."""
+
+    def __init__(self, path, plant_variant, params: Mapping) -> None:
+        from wmr_control.blocks.actuator import actuator_spec
+        from wmr_control.blocks.metrics import metrics_spec
+        from wmr_control.blocks.plant import plant_spec
+        from wmr_control.blocks.reference import PATHS, posture_error_spec, reference_spec
+
+        if isinstance(path, str):
+            if path not in PATHS:
+                raise ValueError(f"path = {path!r} is invalid: built-in paths are {tuple(PATHS)}")
+            xr, yr = PATHS[path]()
+        else:
+            xr, yr = path
+        self.specs = [
+            ("reference", reference_spec(xr, yr)),
+            ("posture_error", posture_error_spec()),
+            ("actuator", actuator_spec()),
+            ("wmr", plant_spec(plant_variant, False)),
+            ("metrics", metrics_spec()),
+            ("wheels", wheels_spec()),
+        ]
+        self.keys = set()
+        for _, spec in self.specs:
+            self.keys |= set(spec.params.keys())
+        self.values = self.defaults(params)
+        decls = []
+        self.switching_keys = []
+        for bname, spec in self.specs:
+            decl = spec.declaration(spec.choices(self.values))
+            if decl.validate is not None:
+                decl.validate(self.values)
+            decls.append((bname, decl))
+            self.switching_keys += list(decl.switching_times)
+        asm = assemble(decls, external=TORQUES)
+        self.asm = asm
+        self.state_labels = list(asm.state_labels)
+        self.output_labels = list(asm.output_labels)
+        self.n_states = len(self.state_labels)
+        program = Program(
+            "continuous",
+            sm.Symbol("t", real=True),
+            tuple(asm.states) + tuple(asm.inputs),
+            tuple(asm.parameters),
+            asm.stages,
+            tuple(asm.rates) + tuple(asm.outputs),
+        )
+        self.program = program
+        self.fn = python_function(program, cache_dir())
+        self.vector = slot_values(asm.slots, self.values)
+        self.labels = [*(f"{s}'" for s in self.state_labels), *self.output_labels]
+        self.arg_labels = [*self.state_labels, *TORQUES]
+        self._module = type(
+            "M",
+            (),
+            {
+                "GUARDS": [(g.message, g.signal) for g in program.guards],
+                "STAGES": [s.name for s in program.stages],
+            },
+        )
+        self._out = [0.0] * len(self.labels)
+
+    def defaults(self, params: Mapping) -> dict:
+        out: dict = {}
+        for _, spec in self.specs:
+            own = {k: v for k, v in params.items() if k in spec.params.keys()}
+            values = spec.params.defaults(own)
+            out.update({k: v for k, v in values.items() if k not in out or k in own})
+        return out
+
+    def switching_times(self, t_final: float) -> list[float]:
+        times = {float(self.values[k]) for k in self.switching_keys}
+        return sorted(t for t in times if 0.0 < t < t_final)
+
+    def evaluate(self, t: float, x, u) -> list:
+        out = self._out
+        xs = [*x, *u]
+        status = self.fn(t, xs, self.vector, out)
+        if status:
+            raise status_error(status, t, self._module, self.labels, self.arg_labels, xs)
+        return out
+
+    def rates(self, t, x, u) -> np.ndarray:
+        return np.array(self.evaluate(t, x.tolist(), u)[: self.n_states])
+
+    def outputs(self, t, x, u) -> list:
+        return list(self.evaluate(t, list(x), u)[self.n_states :])
+
+
+# -- the loop --------------------------------------------------------------------------------
+
+
+class SampledLoop:
+    """A sampled-data closed loop (module doc); made by :func:`sampled_loop`.
+
+    Attributes
+    ----------
+    controller : str
+    sample_time : float
+    delay : int
+    sensors : Sensors
+    implementation : {"python", "c"}
+    discrete : NonlinearIOSystem
+        The discrete controller (``dt = sample_time``); with
+        ``implementation="c"`` it is the reference the C step equals.
+    sensor_block : NonlinearIOSystem or None
+        The sensor models (``None`` for ideal sensors).
+    program : DiscreteProgram
+    params : dict
+        Every parameter of the loop by full key.
+    state_labels : list of str
+        The continuous states, then ``controller_<state>``.
+    """
+
+    def __init__(
+        self,
+        path,
+        *,
+        controller,
+        sample_time,
+        delay,
+        sensors,
+        params,
+        implementation,
+        plant_variant,
+        controller_variant,
+        tracking,
+        sdot,
+        switching,
+        scenario,
+    ) -> None:
+        self.path, self.scenario = path, scenario
+        self.controller = controller
+        self.sample_time = sample_time
+        self.delay = delay
+        self.sensors = Sensors() if sensors is None else sensors
+        self.implementation = implementation
+        params = dict(params or {})
+        kin_opts = {k: params[k] for k in ("kin_saturation", "kin_derivative") if k in params}
+        self.program = controller_program(
+            controller,
+            variant=controller_variant,
+            tracking=tracking,
+            sdot=sdot,
+            switching=switching,
+            **{k: v for k, v in kin_opts.items()},
+        )
+        ctrl_keys = set()
+        for pset in self.program.param_sets():
+            ctrl_keys |= set(pset.keys())
+        self.continuous = _Continuous(path, plant_variant, params)
+        other = _other_controller_keys(controller, controller_variant)
+        unknown = sorted(
+            k
+            for k in params
+            if k not in ctrl_keys and k not in self.continuous.keys and k not in other
+        )
+        if unknown:
+            raise ValueError(
+                f"params: unknown key(s) {unknown} for the sampled loop; known: "
+                f"{sorted(ctrl_keys | self.continuous.keys)}"
+            )
+        ctrl_params = {k: v for k, v in params.items() if k in ctrl_keys}
+        ctrl_params[SAMPLE_TIME_KEY] = sample_time
+        _check_filter(self.program, ctrl_params, sample_time)
+        self.discrete = discrete_system(self.program, sample_time, ctrl_params, name="controller")
+        self.ctrl_values = dict(self.discrete.params)
+        self.params = {**self.continuous.values, **self.ctrl_values}
+        self.options = {"tracking": tracking, "sdot": sdot, "switching": switching}
+        r = float(self.ctrl_values.get("nominal_r", 0.08))
+        d = float(self.ctrl_values.get("nominal_d", 0.145))
+        self.sensor_block = (
+            None
+            if self.sensors.ideal
+            else sensor_system(self.sensors, sample_time, wheel_radius=r, half_track=d)
+        )
+        self._c = None
+        if implementation == "c":
+            self._c = c_controller(
+                controller,
+                sample_time=sample_time,
+                params={k: v for k, v in ctrl_params.items()},
+                variant=controller_variant,
+                tracking=tracking,
+                sdot=sdot,
+                switching=switching,
+                **{k: v for k, v in kin_opts.items()},
+            )
+            self._c_params = self._c.params(self.ctrl_values)
+        self.state_labels = [
+            *self.continuous.state_labels,
+            *(f"controller_{s}" for s in self.program.state_labels),
+        ]
+
+    def __repr__(self) -> str:
+        return (
+            f"<SampledLoop {self.controller}, Ts = {self.sample_time:g} s, delay {self.delay}, "
+            f"sensors {self.sensors.describe()}, {self.implementation}>"
+        )
+
+    def initial_state(self, plant_state) -> np.ndarray:
+        """The continuous state at t = 0 from the robot's ``(x, y, psi, v, psidot)``."""
+        plant_state = np.asarray(plant_state, dtype=float).reshape(-1)
+        if plant_state.size != 5 or not np.all(np.isfinite(plant_state)):
+            raise ValueError(
+                "plant_state: need 5 finite values (x, y, psi, v, psidot), got "
+                f"{plant_state.tolist()}"
+            )
+        labels = self.continuous.state_labels
+        x0 = np.zeros(len(labels))
+        index = {lbl: i for i, lbl in enumerate(labels)}
+        for name, value in zip(MEASUREMENTS, plant_state):
+            x0[index[f"wmr_{name}"]] = value
+        x0[index["reference_psir_int"]] = self._initial_heading()
+        return x0
+
+    def _initial_heading(self) -> float:
+        """``psir(0)``: with ``psir_int = 0`` the reference picks the branch of
+        atan2 nearest 0, the heading the continuous loop starts from."""
+        cont = self.continuous
+        out = cont.evaluate(0.0, [0.0] * cont.n_states, [0.0, 0.0])
+        return float(out[cont.n_states + cont.output_labels.index("psir")])
+
+    def simulate(
+        self,
+        t_final: float | None = None,
+        plant_state=None,
+        *,
+        method: str = "rk4",
+        max_step: float = 1e-3,
+        rtol: float = 1e-8,
+        atol: float = 1e-10,
+        gain0: float | None = None,
+    ):
+        """Run the loop from ``plant_state`` (default: the scenario's) over
+        ``[0, t_final]`` (default: the scenario's, 20 s).
+
+        Parameters
+        ----------
+        t_final : float
+            A whole number of samples.
+        plant_state : sequence of 5 floats, optional
+        method : str
+            ``"rk4"``: classical Runge–Kutta with steps of at most
+            ``max_step`` inside each sample (the torques are constant there,
+            the right-hand side smooth); or a ``scipy.integrate.solve_ivp``
+            method (``"LSODA"``, ``"DOP853"`` …) with ``rtol``, ``atol``,
+            restarted at every sample.
+        gain0 : float, optional
+            Initial value of every adaptive gain (default: their floors).
+
+        Returns
+        -------
+        SimulationResponse
+            At the sample times: the continuous outputs (``q1 … int_tauL_sq``
+            true values), the held torque commands ``tau_R_cmd, tau_L_cmd``,
+            the measurements ``meas_*``, and the controller's outputs (those
+            whose name the continuous part also has prefixed ``ctrl_``).
+        """
+        return _run(self, t_final, plant_state, method, max_step, rtol, atol, gain0)
+
+
+def _other_controller_keys(controller, variant) -> set:
+    """The other built-in controller's keys (accepted, as in closed_loop, so
+    one params dict serves both)."""
+    keys: set = set()
+    try:
+        if controller == "oasmc":
+            from wmr_control.blocks.asmc import asmc_parameters
+
+            keys |= set(asmc_parameters(variant).keys())
+        else:
+            from wmr_control.blocks.composite import oasmc_spec
+
+            keys |= set(oasmc_spec(variant).params.keys())
+    except Exception:  # noqa: BLE001 - only a convenience
+        pass
+    return keys
+
+
+def _rk4(fun, t0, t1, x, max_step):
+    n = max(1, int(math.ceil((t1 - t0) / max_step - 1e-9)))
+    h = (t1 - t0) / n
+    t = t0
+    for i in range(n):
+        k1 = fun(t, x)
+        k2 = fun(t + h / 2, x + h / 2 * k1)
+        k3 = fun(t + h / 2, x + h / 2 * k2)
+        k4 = fun(t + h, x + h * k3)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        t = t0 + (i + 1) * h
+    return x
+
+
+def _run(loop: SampledLoop, t_final, plant_state, method, max_step, rtol, atol, gain0):
+    from scipy.integrate import solve_ivp
+
+    from wmr_control.loop.scenarios import get_scenario
+    from wmr_control.output.response import SimulationResponse
+
+    sc = get_scenario(loop.scenario) if loop.scenario else None
+    if t_final is None:
+        if sc is None:
+            raise ValueError("t_final: give it (the path is not a scenario)")
+        t_final = sc.t_final
+    if plant_state is None:
+        if sc is None:
+            raise ValueError("plant_state: give it (the path is not a scenario)")
+        plant_state = sc.plant_state
+    if isinstance(t_final, bool) or not (
+        isinstance(t_final, numbers.Real) and math.isfinite(t_final) and t_final > 0
+    ):
+        raise ValueError(f"t_final = {t_final!r} is invalid: must be a finite number > 0 (s)")
+    ts = loop.sample_time
+    n_samples = t_final / ts
+    if abs(n_samples - round(n_samples)) > 1e-6 * max(1.0, n_samples):
+        raise ValueError(
+            f"t_final = {t_final!r} is invalid: must be a whole number of samples of "
+            f"sample_time = {ts!r} s"
+        )
+    n_samples = int(round(n_samples))
+    if not (isinstance(max_step, numbers.Real) and max_step > 0):
+        raise ValueError(f"max_step = {max_step!r} is invalid: must be > 0 (s)")
+    cont = loop.continuous
+    xc = loop.initial_state(plant_state)
+    labels_c = cont.state_labels
+    ix = {lbl: i for i, lbl in enumerate(labels_c)}
+    plant_idx = [ix[f"wmr_{n}"] for n in MEASUREMENTS]
+    wheel_idx = [ix["wheels_theta_R"], ix["wheels_theta_L"]]
+    ref_out = [cont.output_labels.index(n) for n in REFERENCE]
+    switching = cont.switching_times(float(t_final))
+    dp = loop.program
+    n_out = dp.n_outputs
+    ctrl = loop.discrete
+    params = loop.ctrl_values
+    sensor = loop.sensor_block
+    xs = sensor_initial_state(plant_state) if sensor is not None else None
+
+    times = ts * np.arange(n_samples + 1)
+    rec_c = np.empty((len(cont.output_labels), n_samples + 1))
+    rec_x = np.empty((len(labels_c), n_samples + 1))
+    rec_k = np.empty((n_out, n_samples + 1))
+    rec_kx = np.empty((len(dp.state_labels), n_samples + 1))
+    rec_m = np.empty((len(MEASUREMENTS), n_samples + 1))
+    rec_u = np.empty((2, n_samples + 1))
+    pending = [0.0, 0.0]
+    xk = None
+    calls = [0]
+    start = _time.perf_counter()
+    tau_idx = [dp.output_labels.index(t) for t in TORQUES]
+    for k in range(n_samples + 1):
+        t = float(times[k])
+        y = cont.outputs(t, xc, [0.0, 0.0])
+        true = [float(xc[i]) for i in plant_idx]
+        if sensor is not None:
+            u_s = true + [float(xc[i]) for i in wheel_idx]
+            meas = [float(v) for v in sensor.output(t, xs, u_s)]
+            xs = np.asarray(sensor.dynamics(t, xs, u_s), dtype=float)
+        else:
+            meas = true
+        u = [y[i] for i in ref_out] + meas
+        if xk is None:
+            xk = controller_initial_state(dp, params, dict(zip(MEASUREMENTS, meas)), gain0)
+        if loop._c is not None:
+            status, out, nxt = loop._c.evaluate(loop._c_params, xk, u)
+            if status:
+                message, signal = _describe(dp, status)
+                raise SimulationError(message, time=t, signal=signal)
+        else:
+            out = np.asarray(ctrl.output(t, xk, u), dtype=float)
+            nxt = np.asarray(ctrl.dynamics(t, xk, u), dtype=float)
+        torque = [float(out[i]) for i in tau_idx]
+        if loop.delay == 0:
+            cmd = torque
+        else:
+            cmd, pending = pending, torque
+        y = cont.outputs(t, xc, cmd)
+        rec_c[:, k] = y
+        rec_x[:, k] = xc
+        rec_k[:, k] = out
+        rec_kx[:, k] = xk
+        rec_m[:, k] = meas
+        rec_u[:, k] = cmd
+        if k == n_samples:
+            break
+        xk = nxt
+        t_next = float(times[k + 1])
+        edges = [t] + [s for s in switching if t < s < t_next] + [t_next]
+
+        def fun(tt, x, cmd=cmd):
+            calls[0] += 1
+            return cont.rates(tt, x, cmd)
+
+        for ta, tb in zip(edges[:-1], edges[1:]):
+            if method == "rk4":
+                xc = _rk4(fun, ta, tb, np.asarray(xc, dtype=float), max_step)
+            else:
+                sol = solve_ivp(fun, (ta, tb), xc, method=method, rtol=rtol, atol=atol)
+                if sol.status != 0:
+                    raise SimulationError(
+                        f"solver {method} failed: {sol.message}", time=ta, signal=None
+                    )
+                xc = sol.y[:, -1]
+        if not np.all(np.isfinite(xc)):
+            bad = labels_c[int(np.argmax(~np.isfinite(xc)))]
+            raise SimulationError("non-finite state", time=t_next, signal=bad)
+    wall = _time.perf_counter() - start
+    signals = dict(zip(cont.output_labels, rec_c))
+    signals["tau_R_cmd"], signals["tau_L_cmd"] = rec_u
+    for name, row in zip(MEASUREMENTS, rec_m):
+        signals[f"meas_{name}"] = row
+    for name, row in zip(dp.output_labels, rec_k):
+        key = f"ctrl_{name}" if name in signals else name
+        signals[key] = row
+    states = dict(zip(labels_c, rec_x))
+    states.update((f"controller_{s}", row) for s, row in zip(dp.state_labels, rec_kx))
+    settings = {
+        "scenario": loop.scenario or "custom",
+        "controller": loop.controller,
+        "sample_time": ts,
+        "delay": loop.delay,
+        "sensors": loop.sensors.as_dict(),
+        "implementation": loop.implementation,
+        "method": method,
+        "max_step": max_step if method == "rk4" else None,
+        "rtol": rtol if method != "rk4" else None,
+        "atol": atol if method != "rk4" else None,
+        "t_final": float(t_final),
+        "plant_state": [float(v) for v in plant_state],
+        "params": {k: v for k, v in loop.params.items() if not isinstance(v, np.ndarray)},
+        **loop.options,
+        "discretisation": dp.method,
+    }
+    return SimulationResponse(times, signals, states, settings, calls[0], wall)
+
+
+def _describe(dp: DiscreteProgram, status: int) -> tuple[str, str | None]:
+    if 0 < status <= len(dp.guards):
+        g = dp.guards[status - 1]
+        return g.message.replace("{value:.3g}", "?"), g.signal
+    labels = [*dp.output_labels, *dp.state_labels]
+    i = -1 - status
+    return "non-finite result", labels[i] if 0 <= i < len(labels) else None
+
+
+def sampled_loop(
+    path="sim1",
+    *,
+    controller: str = "oasmc",
+    sample_time: float,
+    delay: int = 0,
+    sensors: Sensors | None = None,
+    params: Mapping | None = None,
+    implementation: str = "python",
+    plant_variant=WMRVariant(),
+    controller_variant=WMRVariant(),
+    tracking: str = "feedforward",
+    sdot: str = "difference",
+    switching: str = "sat",
+) -> SampledLoop:
+    """The sampled-data loop of a path (module doc).
+
+    Parameters
+    ----------
+    path : str or pair
+        ``"sim1"``, ``"sim2"`` (also switching on the scenario's events, as
+        :func:`wmr_control.loop.closed_loop.closed_loop`) or ``(xr(t), yr(t))``
+        as SymPy expressions in ``t``.
+    controller : {"oasmc", "asmc"}
+    sample_time : float
+        ``Ts`` (s), > 0.
+    delay : {0, 1}
+        Samples between a measurement and the torque it gives (1: the
+        torque computed at ``t_k`` acts from ``t_(k+1)``; zero torque over the
+        first sample).
+    sensors : Sensors, optional
+        Default ideal (:class:`wmr_control.blocks.sensors.Sensors`).
+    params : dict, optional
+        Overrides by full key for any block (``plant_*``, ``kin_*``,
+        ``oasmc_*``/``asmc_*``, ``nominal_*``, ``act_*``).
+    implementation : {"python", "c"}
+        The controller's step: the Python discrete block, or the generated C
+        library (compiled with the system's compiler, called by ctypes).
+    plant_variant, controller_variant : WMRVariant
+    tracking, sdot, switching : str
+        Controller options (:func:`controller_program`).
+
+    Returns
+    -------
+    SampledLoop
+        ``loop.simulate(t_final=None, plant_state=None)`` runs it.
+    """
+    from wmr_control.loop.scenarios import SCENARIOS
+
+    _check_choice("controller", controller, CONTROLLERS)
+    _check_choice("implementation", implementation, IMPLEMENTATIONS)
+    _check_choice("sdot", sdot, SDOT_MODES)
+    if delay not in (0, 1) or isinstance(delay, bool):
+        raise ValueError(f"delay = {delay!r} is invalid: allowed values are (0, 1) samples")
+    if sensors is not None and not isinstance(sensors, Sensors):
+        raise TypeError(f"sensors must be a Sensors or None, got {type(sensors).__name__}")
+    ts = _check_sample_time(sample_time)
+    params = dict(params or {})
+    scenario = None
+    if isinstance(path, str) and path in SCENARIOS:
+        scenario = path
+        params = {**SCENARIOS[path].params, **params}
+    return SampledLoop(
+        path,
+        controller=controller,
+        sample_time=ts,
+        delay=int(delay),
+        sensors=sensors,
+        params=params,
+        implementation=implementation,
+        plant_variant=plant_variant,
+        controller_variant=controller_variant,
+        tracking=tracking,
+        sdot=sdot,
+        switching=switching,
+        scenario=scenario,
+    )
+
+
+def simulate_sampled(loop: SampledLoop, t_final: float | None = None, plant_state=None, **kwargs):
+    """:meth:`SampledLoop.simulate` as a function."""
+    if not isinstance(loop, SampledLoop):
+        raise TypeError(f"loop must be a SampledLoop (sampled_loop), got {type(loop).__name__}")
+    return loop.simulate(t_final, plant_state, **kwargs)
