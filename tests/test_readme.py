@@ -22,6 +22,65 @@ def test_quick_start_runs_as_written(capsys):
 
 def test_ci_runs_the_readme_test_command():
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
-    assert 'python -m pip install ".[test]"' in README and "python -m pytest" in README
-    assert 'python -m pip install --quiet ".[test]"' in ci
+    assert 'python -m pip install ".[all,test]"' in README and "python -m pytest" in README
+    assert 'python -m pip install --quiet ".[all,test]"' in ci
     assert "python -m pytest" in ci
+
+
+def test_quick_start_plot_paths_as_documented(capsys):
+    """The README says: resp.plot() raises on the python-control path (the loop
+    has no inputs), plot_inputs=False works, and response(resp).plot() draws
+    the project's overview."""
+    import matplotlib
+    import pytest
+    from matplotlib.figure import Figure
+
+    matplotlib.use("Agg")
+    blocks = re.findall(r"```python\n(.*?)```", README, flags=re.S)
+    namespace: dict = {}
+    for code in blocks:
+        exec(compile(code, "README.md", "exec"), namespace)
+    capsys.readouterr()
+    resp, fig = namespace["resp"], namespace["fig"]
+    assert isinstance(fig, Figure) and len(fig.axes) >= 4
+    assert "resp.plot() raises ValueError" in README.replace("\n# ", " ")
+    with pytest.raises(ValueError, match="no inputs"):
+        resp.plot()
+    cplt = resp.plot(plot_inputs=False)
+    assert cplt.axes.size == resp.noutputs
+    wrapped = namespace["response"](resp)
+    q1_integral = resp.outputs[resp.output_labels.index("int_q1_sq")][-1]
+    assert wrapped.metrics["int_q1_sq"] == float(q1_integral) > 0
+    assert float(wrapped["q2"][-1]) == float(resp.outputs[resp.output_labels.index("q2")][-1])
+
+
+def _section(title: str) -> str:
+    start = README.index(f"## {title}")
+    end = README.find("\n## ", start + 3)
+    return README[start : end if end > 0 else None]
+
+
+def test_every_notebook_is_listed_in_the_readme():
+    listed = set(re.findall(r"^- `(\d\d_[\w]+\.ipynb)`", _section("Notebooks"), flags=re.M))
+    present = {p.name for p in (ROOT / "notebooks").glob("*.ipynb")}
+    assert present <= listed, f"README's notebook list misses {sorted(present - listed)}"
+    assert listed <= present, (
+        f"README lists notebooks that do not exist: {sorted(listed - present)}"
+    )
+
+
+def test_readme_extras_are_the_packages_extras():
+    import tomllib
+
+    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"][
+        "optional-dependencies"
+    ]
+    table = set(re.findall(r"^\| `(\w+)` \|", README, flags=re.M))
+    assert set(extras) <= table, sorted(set(extras) - table)
+    assert {"cluster", "optimal", "notebooks", "parquet", "all", "test"} <= set(extras)
+    assert extras["all"] == ["wmr-control[cluster,optimal,notebooks,parquet]"]
+    core = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
+    names = {re.split(r"[<>=\[ ]", d)[0].lower() for d in core}
+    # the optional ones are not in the core install
+    assert not names & {"dask", "casadi", "pyarrow", "ipywidgets", "distributed"}
+    assert "defusedxml" in names

@@ -7,8 +7,18 @@ column per signal. On top of that it keeps what a run of this project needs:
 the Table 3 integrals (:attr:`SimulationResponse.metrics`), the settings that
 produced it, the solver's work, and indexing by signal name (``res["q1"]``).
 
+:func:`response` is the one obvious way to get one from python-control:
+``ct.input_output_response(closed_loop(...), ...)`` returns a plain
+``control.TimeResponseData`` of a system with no inputs, and its ``plot()``
+raises ``ValueError: input plotting requested but no inputs in time response
+data`` (python-control plots the inputs by default). Either call
+``resp.plot(plot_inputs=False)`` (python-control's plot: one axis per output,
+39 for the closed loop) or wrap it: ``wmr_control.response(resp).plot()``
+draws the path, the posture errors, the velocities and the torques, and gives
+``res["q1"]``, ``res.metrics`` and ``res.to_pandas()`` too.
+
 :func:`save_signals` writes every signal of many runs to one Parquet or CSV
-file.
+file (Parquet needs pyarrow, the ``parquet`` extra; CSV needs nothing).
 """
 
 from __future__ import annotations
@@ -23,7 +33,7 @@ import numpy as np
 
 from wmr_control.blocks.metrics import METRIC_NAMES
 
-__all__ = ["SignalMap", "SimulationResponse", "save_signals", "signals_frame"]
+__all__ = ["SignalMap", "SimulationResponse", "response", "save_signals", "signals_frame"]
 
 
 class SignalMap(dict):
@@ -266,6 +276,54 @@ class SimulationResponse(ct.TimeResponseData):
         return plots.signals_figure(runs, signals, **kwargs)
 
 
+def response(resp: ct.TimeResponseData, settings: Mapping | None = None) -> SimulationResponse:
+    """A python-control response as a :class:`SimulationResponse`.
+
+    ``ct.input_output_response(loop, T, 0, x0)`` on a closed loop of this
+    project has no inputs, so its own ``plot()`` raises ``ValueError`` unless
+    given ``plot_inputs=False``. The response returned here plots the run as
+    the project does (path, posture errors, velocities, torques), and gives
+    the signals by name and the Table 3 integrals.
+
+    Parameters
+    ----------
+    resp : control.TimeResponseData
+        One trace (e.g. of ``control.input_output_response``). A
+        :class:`SimulationResponse` is returned as it is.
+    settings : dict, optional
+        As :meth:`SimulationResponse.from_response`: by default the
+        response's parameters, so that the figures find the events and the
+        torque limit given there.
+
+    Returns
+    -------
+    SimulationResponse
+
+    Raises
+    ------
+    TypeError
+        ``resp`` is not a python-control time response.
+    ValueError
+        It has more than one trace.
+
+    Examples
+    --------
+    >>> import control as ct
+    >>> import numpy as np
+    >>> sys = ct.nlsys(lambda t, x, u, p: -x, None, states=["x"], outputs=["x"], inputs=0)
+    >>> resp = ct.input_output_response(sys, np.linspace(0, 1, 11), 0, [1.0])
+    >>> res = response(resp)
+    >>> round(float(res["x"][-1]), 2), type(res).__name__
+    (0.37, 'SimulationResponse')
+    """
+    if not isinstance(resp, ct.TimeResponseData):
+        raise TypeError(
+            f"resp must be a control.TimeResponseData (e.g. of control.input_output_response), "
+            f"got {type(resp).__name__}"
+        )
+    return SimulationResponse.from_response(resp, settings)
+
+
 def _runs(results) -> list[tuple[dict, ct.TimeResponseData]]:
     """``[(keys, response)]`` for one response, a flat or a nested mapping."""
     if isinstance(results, ct.TimeResponseData):
@@ -324,9 +382,9 @@ def save_signals(results: Any, path: str | os.PathLike) -> Path:
         As :func:`signals_frame`: one response, ``{name: response}`` or
         ``{scenario: {controller: response}}``.
     path : path
-        Ends in ``.parquet`` (or ``.pq``) or ``.csv``. The file is written
-        to a temporary file in the same folder and renamed, so a reader never
-        sees half a file.
+        Ends in ``.parquet`` (or ``.pq``; needs pyarrow, the ``parquet``
+        extra) or ``.csv``. The file is written to a temporary file in the
+        same folder and renamed, so a reader never sees half a file.
 
     Returns
     -------
@@ -339,6 +397,9 @@ def save_signals(results: Any, path: str | os.PathLike) -> Path:
         On another suffix, or no run.
     FileNotFoundError
         When the folder does not exist.
+    wmr_control.core.extras.MissingExtra
+        A Parquet name without pyarrow: one line naming the extra (or use
+        ``.csv``), before anything is written.
     """
     from wmr_control.output.atomic import TABLE_SUFFIXES, write_table
 
@@ -348,4 +409,8 @@ def save_signals(results: Any, path: str | os.PathLike) -> Path:
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise FileNotFoundError(f"{path}: folder {folder} does not exist")
+    if path.suffix.lower() != ".csv":
+        from wmr_control.core.extras import require
+
+        require("pyarrow", "parquet", f"writing {path.name} (or give a .csv name)")
     return write_table(signals_frame(results), path)
