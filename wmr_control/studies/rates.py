@@ -1,0 +1,379 @@
+"""What sample rate the controllers need: Table 3 against rate and encoder.
+
+:func:`rate_study` runs the sampled-data loop
+(:func:`wmr_control.loop.sampled.sampled_loop`) of a scenario for every
+controller, sample rate and encoder resolution (``None``: ideal sensors),
+and the continuous loop once per controller as the reference. Each row of
+its table holds the Table 3 integrals, their deviation from the continuous
+values, the largest torque, and the run's status (a guard or a divergence
+is a row too, not an exception).
+
+:func:`minimum_rates` reads the table: the lowest tested rate from which
+on (that rate and every faster one) a controller keeps every Table 3 entry
+within a tolerance (10 %) of its continuous value. :func:`figures` draws
+each metric against the rate, one line per controller and encoder, and the
+torques at the slowest rate that still tracks.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from wmr_control.core.signals import METRIC_NAMES
+
+__all__ = [
+    "DEFAULT_RATES",
+    "DEFAULT_ENCODERS",
+    "TOLERANCE",
+    "rate_study",
+    "minimum_rates",
+    "tracking_rates",
+    "figures",
+    "encoder_label",
+]
+
+DEFAULT_RATES = (50, 100, 200, 500, 1000, 2000)
+DEFAULT_ENCODERS = (1024, 4096, None)
+#: Relative deviation from the continuous loop accepted for every entry.
+TOLERANCE = 0.10
+#: A run "still tracks" when it completes and every posture-error integral
+#: stays within this factor of the continuous one.
+TRACKING_FACTOR = 2.0
+
+
+def encoder_label(counts) -> str:
+    """``"ideal"`` or ``"1024"``."""
+    return "ideal" if counts is None else str(int(counts))
+
+
+def _run_one(job: dict) -> dict:
+    from wmr_control.blocks.sensors import Sensors
+    from wmr_control.core.errors import SimulationError
+    from wmr_control.loop.sampled import sampled_loop
+
+    row = {
+        "scenario": job["scenario"],
+        "controller": job["controller"],
+        "rate_hz": float(job["rate"]),
+        "sample_time": 1.0 / job["rate"],
+        "encoder": encoder_label(job["encoder"]),
+        "delay": job["delay"],
+    }
+    sensors = None
+    if job["encoder"] is not None:
+        sensors = Sensors(encoder_counts=int(job["encoder"]))
+    try:
+        loop = sampled_loop(
+            job["scenario"],
+            controller=job["controller"],
+            sample_time=1.0 / job["rate"],
+            delay=job["delay"],
+            sensors=sensors,
+            implementation=job["implementation"],
+        )
+        res = loop.simulate(job["t_final"])
+    except SimulationError as exc:
+        row.update({m: math.nan for m in METRIC_NAMES})
+        row.update(status=f"failed: {exc}", tau_max=math.nan)
+        return row
+    row.update(res.metrics)
+    row["tau_max"] = float(max(np.abs(res["tau_R"]).max(), np.abs(res["tau_L"]).max()))
+    row["status"] = "ok"
+    if job.get("keep"):
+        row["_signals"] = {
+            "time": res.time,
+            "tau_R": np.asarray(res["tau_R"]),
+            "tau_L": np.asarray(res["tau_L"]),
+        }
+    return row
+
+
+def _continuous(scenario: str, controller: str, t_final: float) -> dict:
+    from wmr_control.loop.simulate import run_scenario
+
+    res = run_scenario(scenario, controller, t_final=t_final)
+    row = {
+        "scenario": scenario,
+        "controller": controller,
+        "rate_hz": math.inf,
+        "sample_time": 0.0,
+        "encoder": "continuous",
+        "delay": 0,
+        **res.metrics,
+        "tau_max": float(max(np.abs(res["tau_R"]).max(), np.abs(res["tau_L"]).max())),
+        "status": "ok",
+        "_signals": {
+            "time": res.time,
+            "tau_R": np.asarray(res["tau_R"]),
+            "tau_L": np.asarray(res["tau_L"]),
+        },
+    }
+    return row
+
+
+def rate_study(
+    scenario: str = "sim1",
+    controllers: Sequence[str] = ("oasmc", "asmc"),
+    rates: Sequence[float] = DEFAULT_RATES,
+    encoders: Sequence[int | None] = DEFAULT_ENCODERS,
+    *,
+    t_final: float | None = None,
+    delay: int = 0,
+    implementation: str = "python",
+    jobs: int | None = None,
+    keep_signals: bool = True,
+    progress=None,
+):
+    """Table 3 against sample rate and encoder (module doc).
+
+    Parameters
+    ----------
+    scenario : {"sim1", "sim2"}
+    controllers : sequence of {"oasmc", "asmc"}
+    rates : sequence of float
+        Sample rates (Hz); ``t_final`` must be a whole number of samples.
+    encoders : sequence of int or None
+        Counts per revolution; ``None``: ideal sensors.
+    t_final : float, optional
+        Default the scenario's (20 s).
+    delay : {0, 1}
+    implementation : {"python", "c"}
+    jobs : int, optional
+        Worker processes (default: the CPUs; 1 runs here).
+    keep_signals : bool
+        Keep the torques of every run (column ``_signals``) for :func:`figures`.
+    progress : callable, optional
+        ``progress(done, total)`` after each run.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per run and one ``encoder="continuous"`` row per controller:
+        ``scenario, controller, rate_hz, sample_time, encoder, delay``, the
+        five integrals, ``tau_max``, ``status``, and ``dev_<metric>`` (the
+        relative deviation from the continuous value) and ``within`` (all
+        five within :data:`TOLERANCE`).
+    """
+    import pandas as pd
+
+    from wmr_control.loop.scenarios import get_scenario
+
+    sc = get_scenario(scenario)
+    t_final = sc.t_final if t_final is None else float(t_final)
+    for rate in rates:
+        n = t_final * rate
+        if not (rate > 0 and abs(n - round(n)) < 1e-6 * max(1.0, n)):
+            raise ValueError(
+                f"rates: {rate!r} Hz is invalid: t_final = {t_final:g} s must be a whole number "
+                "of samples"
+            )
+    job_list = [
+        {
+            "scenario": sc.name,
+            "controller": c,
+            "rate": float(r),
+            "encoder": e,
+            "delay": int(delay),
+            "implementation": implementation,
+            "t_final": t_final,
+            "keep": keep_signals,
+        }
+        for c in controllers
+        for e in encoders
+        for r in rates
+    ]
+    rows = [_continuous(sc.name, c, t_final) for c in controllers]
+    total = len(job_list)
+    jobs = (os.cpu_count() or 1) if jobs is None else int(jobs)
+    if jobs <= 1 or total <= 1:
+        for k, job in enumerate(job_list):
+            rows.append(_run_one(job))
+            if progress:
+                progress(k + 1, total)
+    else:
+        # Longest runs first (the fastest rates), so the pool ends together.
+        order = sorted(range(total), key=lambda i: -job_list[i]["rate"])
+        with ProcessPoolExecutor(max_workers=min(jobs, total)) as pool:
+            done = 0
+            results: dict = {}
+            for i, row in zip(order, pool.map(_run_one, [job_list[i] for i in order])):
+                results[i] = row
+                done += 1
+                if progress:
+                    progress(done, total)
+        rows += [results[i] for i in range(total)]
+    table = pd.DataFrame(rows)
+    if not keep_signals and "_signals" in table:
+        table = table.drop(columns="_signals")
+    return add_deviations(table)
+
+
+def add_deviations(table, tolerance: float = TOLERANCE):
+    """``dev_<metric>`` (relative to the continuous row of the same
+    controller) and ``within`` (every entry within ``tolerance``)."""
+    table = table.copy()
+    cont = table[table["encoder"] == "continuous"].set_index("controller")
+    for m in METRIC_NAMES:
+        base = table["controller"].map(cont[m])
+        table[f"dev_{m}"] = (table[m] - base) / base
+    devs = table[[f"dev_{m}" for m in METRIC_NAMES]].abs()
+    table["within"] = (devs <= tolerance).all(axis=1) & (table["status"] == "ok")
+    return table
+
+
+def minimum_rates(table, tolerance: float = TOLERANCE):
+    """The lowest tested rate from which on (it and every faster tested
+    rate) all five Table 3 entries stay within ``tolerance`` of the
+    continuous loop's, per controller and encoder; NaN when no rate does.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``controller, encoder, min_rate_hz, worst_dev_at_min`` (the largest
+        |deviation| at that rate).
+    """
+    import pandas as pd
+
+    table = add_deviations(table, tolerance)
+    rows = []
+    runs = table[table["encoder"] != "continuous"]
+    for (controller, encoder), group in runs.groupby(["controller", "encoder"], sort=False):
+        group = group.sort_values("rate_hz")
+        ok = group["within"].to_numpy()
+        rate = math.nan
+        worst = math.nan
+        for i in range(len(group)):
+            if ok[i:].all():
+                rate = float(group["rate_hz"].iloc[i])
+                devs = group[[f"dev_{m}" for m in METRIC_NAMES]].iloc[i].abs()
+                worst = float(devs.max())
+                break
+        rows.append(
+            {
+                "controller": controller,
+                "encoder": encoder,
+                "min_rate_hz": rate,
+                "worst_dev_at_min": worst,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def tracking_rates(table, factor: float = TRACKING_FACTOR) -> dict:
+    """The slowest tested rate at which each controller (ideal sensors
+    first, else any encoder) completes and keeps every posture-error integral
+    within ``factor`` of the continuous one: ``{controller: (rate, encoder)}``."""
+    out = {}
+    cont = table[table["encoder"] == "continuous"].set_index("controller")
+    runs = table[(table["encoder"] != "continuous") & (table["status"] == "ok")]
+    for controller, group in runs.groupby("controller", sort=False):
+        best = None
+        for _, row in group.iterrows():
+            if all(
+                row[m] <= factor * cont.loc[controller, m]
+                for m in ("int_q1_sq", "int_q2_sq", "int_q3_sq")
+            ):
+                key = (row["rate_hz"], 0 if row["encoder"] == "ideal" else 1)
+                if best is None or key < best[0]:
+                    best = (key, row)
+        if best is not None:
+            out[controller] = (float(best[1]["rate_hz"]), str(best[1]["encoder"]))
+    return out
+
+
+def figures(table, scenario: str = "sim1") -> dict:
+    """``{"metrics": Figure, "torques": Figure}`` (module doc)."""
+    import matplotlib.pyplot as plt
+
+    from wmr_control.core.signals import metric_label
+
+    runs = table[table["encoder"] != "continuous"]
+    cont = table[table["encoder"] == "continuous"].set_index("controller")
+    controllers = list(dict.fromkeys(table["controller"]))
+    encoders = list(dict.fromkeys(runs["encoder"]))
+    colors = {c: f"C{i}" for i, c in enumerate(controllers)}
+    styles = ["-", "--", ":", "-."]
+    markers = ["o", "s", "^", "D"]
+    fig, axes = plt.subplots(2, 3, figsize=(14, 8), constrained_layout=True)
+    axes = axes.ravel()
+    from wmr_control.core.signals import METRICS
+
+    for ax, m in zip(axes, METRIC_NAMES):
+        for c in controllers:
+            for j, e in enumerate(encoders):
+                g = runs[(runs["controller"] == c) & (runs["encoder"] == e)].sort_values("rate_hz")
+                ax.plot(
+                    g["rate_hz"],
+                    g[m],
+                    linestyle=styles[j % 4],
+                    marker=markers[j % 4],
+                    color=colors[c],
+                    label=f"{c.upper()}, encoder {e}",
+                )
+            if c in cont.index:
+                base = cont.loc[c, m]
+                ax.axhline(base, color=colors[c], linewidth=0.8, alpha=0.6)
+                ax.axhspan(base * 0.9, base * 1.1, color=colors[c], alpha=0.08)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("sample rate (Hz)")
+        ax.set_ylabel(f"{metric_label(m, 'math')} ({METRICS[m][4]})")
+        ax.set_title(metric_label(m, "math"))
+        ax.grid(True, which="both", alpha=0.3)
+    axes[-1].axis("off")
+    handles, labels = axes[0].get_legend_handles_labels()
+    axes[-1].legend(handles, labels, loc="center", title="lines: sampled loop")
+    axes[-1].text(
+        0.5,
+        0.02,
+        "thin line and band: continuous loop ±10 %",
+        ha="center",
+        transform=axes[-1].transAxes,
+    )
+    fig.suptitle(f"{scenario}: Table 3 against the controller's sample rate")
+
+    chosen = tracking_rates(table)
+    fig2, axes2 = plt.subplots(
+        len(controllers),
+        2,
+        figsize=(13, 3.6 * len(controllers)),
+        squeeze=False,
+        constrained_layout=True,
+    )
+    for i, c in enumerate(controllers):
+        if c not in chosen:
+            for ax in axes2[i]:
+                ax.text(0.5, 0.5, f"{c.upper()}: no tested rate tracks", ha="center")
+            continue
+        rate, enc = chosen[c]
+        row = runs[(runs["controller"] == c) & (runs["rate_hz"] == rate) & (runs["encoder"] == enc)]
+        sig = row["_signals"].iloc[0] if "_signals" in row else None
+        base = cont.loc[c, "_signals"] if "_signals" in cont else None
+        for j, side in enumerate(("tau_R", "tau_L")):
+            ax = axes2[i, j]
+            if base is not None and isinstance(base, dict):
+                ax.plot(base["time"], base[side], color="0.6", linewidth=1.0, label="continuous")
+            if isinstance(sig, dict):
+                ax.step(
+                    sig["time"],
+                    sig[side],
+                    where="post",
+                    color=colors[c],
+                    linewidth=0.8,
+                    label=f"{rate:g} Hz, encoder {enc} (held)",
+                )
+            ax.set_title(f"{c.upper()}: {side} at {rate:g} Hz, the slowest rate that tracks")
+            ax.set_xlabel("t (s)")
+            ax.set_ylabel(f"{side} (N m)")
+            ax.grid(True, alpha=0.3)
+            ax.legend(loc="upper right", fontsize=8)
+    fig2.suptitle(
+        f"{scenario}: torques at the slowest tested rate that still tracks "
+        f"(completes, posture-error integrals within {TRACKING_FACTOR:g}x the continuous ones)"
+    )
+    return {"metrics": fig, "torques": fig2}
