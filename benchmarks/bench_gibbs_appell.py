@@ -234,7 +234,8 @@ def lean_steer_matrix(method_name: str) -> tuple[sm.Matrix, dict]:
     A : Matrix (4 x 4)
         The lean/steer block of the state matrix, a function of ``v``.
     times : dict
-        ``form`` and ``linearize`` wall times in seconds.
+        ``form`` and ``linearize`` wall times and ``form_cpu``,
+        ``linearize_cpu`` process (CPU) times, in seconds.
     """
     from symbolic.gibbs_appell import GibbsAppellMethod
 
@@ -251,7 +252,7 @@ def lean_steer_matrix(method_name: str) -> tuple[sm.Matrix, dict]:
         "velocity_constraints",
         "kd_eqs",
     )
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     method = classes[method_name](
         model["frame"], **{k: model[k] for k in keys}, constraint_solver="CRAMER"
     )
@@ -259,11 +260,12 @@ def lean_steer_matrix(method_name: str) -> tuple[sm.Matrix, dict]:
         method.kanes_equations(model["bodies"], model["loads"])
     else:
         method.form_equations(model["bodies"], model["loads"])
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     A, _B, _r = method.linearize(A_and_B=True, op_point=model["op_point"], linear_solver="CRAMER")
-    t2 = time.perf_counter()
+    t2, c2 = time.perf_counter(), time.process_time()
     A = A.xreplace(model["values"]).evalf().extract([1, 2, 3, 5], [1, 2, 3, 5])
-    return A, {"form": t1 - t0, "linearize": t2 - t1}
+    times = {"form": t1 - t0, "linearize": t2 - t1, "form_cpu": c1 - c0, "linearize_cpu": c2 - c1}
+    return A, times
 
 
 def max_error(A: sm.Matrix, speeds=range(6)) -> float:
@@ -297,13 +299,18 @@ def main(argv: list[str] | None = None) -> None:
         results[name] = json.loads(out.stdout.strip().splitlines()[-1])
         r = results[name]
         print(
-            f"{name:6s} form {r['form']:8.1f} s  linearize {r['linearize']:8.1f} s  "
-            f"total {r['form'] + r['linearize']:8.1f} s  max RSS {r['max_rss_mb']:7.0f} MB  "
+            f"{name:6s} form {r['form']:6.1f} s  linearize {r['linearize']:7.1f} s  "
+            f"total {r['form'] + r['linearize']:7.1f} s (CPU "
+            f"{r['form_cpu'] + r['linearize_cpu']:7.1f} s)  max RSS {r['max_rss_mb']:5.0f} MB  "
             f"max |A - benchmark| {r['max_error']:.1e}"
         )
     if len(results) == 2:
-        total = {k: r["form"] + r["linearize"] for k, r in results.items()}
-        print(f"ratio gibbs / kane (total time): {total['gibbs'] / total['kane']:.2f}")
+        wall = {k: r["form"] + r["linearize"] for k, r in results.items()}
+        cpu = {k: r["form_cpu"] + r["linearize_cpu"] for k, r in results.items()}
+        print(
+            f"ratio gibbs / kane: {wall['gibbs'] / wall['kane']:.2f} (wall), "
+            f"{cpu['gibbs'] / cpu['kane']:.2f} (CPU)"
+        )
 
 
 if __name__ == "__main__":

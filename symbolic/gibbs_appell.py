@@ -488,8 +488,11 @@ class GibbsAppellMethod(_Methods):
         self._k_d = self._project(hessian[:o, :o])  # p x o
         self._inertia_rest = self._project(rest[:o, :])  # dS/du' at u' = 0
         self._generalized_forces = self._project(forces[:o, :])
-        self._f_d = self._generalized_forces - self._inertia_rest
-        self._appell = self._k_d * udot - self._f_d
+        # The same sums projected as vectors (A_rs^T once per row, not once per
+        # entry of the mass matrix): the forms handed to the linearizer.
+        self._inertia_udot = self._project(hessian[:o, :o] * udot)  # k_d u'
+        self._f_d = self._project(forces[:o, :] - rest[:o, :])
+        self._appell = self._inertia_udot - self._f_d
         if len(self._uaux):
             # Kane's sign: Q_aux - dS/du'_aux = 0, at zero auxiliary speeds
             self._aux_fr = forces[o:, :]
@@ -523,7 +526,7 @@ class GibbsAppellMethod(_Methods):
         """
         self.form_equations(bodies, loads)
         fr = self._generalized_forces
-        frstar = -(self._k_d * sm.Matrix(self._udot) + self._inertia_rest)
+        frstar = -(self._inertia_udot + self._inertia_rest)
         if len(self._uaux):
             fr = fr.col_join(self._aux_fr)
             frstar = frstar.col_join(self._aux_eq - self._aux_fr)
@@ -704,7 +707,7 @@ class GibbsAppellMethod(_Methods):
         udot, qdot = sm.Matrix(self._udot), sm.Matrix(self._qdot)
         f_0 = qdot
         f_1 = self._k_ku * u + self._f_k
-        f_2 = -self._k_d * udot
+        f_2 = -self._inertia_udot
         f_3 = self._f_d
         f_4 = sm.zeros(len(f_2), 1)
         f_c = self._f_h
