@@ -41,7 +41,3 @@ def is_zero_matrix(m) -> bool:
     """``simplify`` every entry; True if all are 0."""
     return all(sm.simplify(e) == 0 for e in sm.Matrix(m))
 
-
-# A plugin for a subprocess (tests/test_interconnect_suite.py): importing it
-# here would replace control.interconnect for the whole suite.
-collect_ignore = ["python_control_plugin.py"]

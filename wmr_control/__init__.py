@@ -45,7 +45,7 @@ _PUBLIC = {
     # loops and simulation
     "closed_loop": "wmr_control.loop.closed_loop",
     "initial_state": "wmr_control.loop.closed_loop",
-    "fused_loop": "wmr_control.loop.fused",
+    "fused_loop": "wmr_control.loop.closed_loop",
     "fuse": "wmr_control.loop.fused",
     "simulate": "wmr_control.loop.simulate",
     "SimulationResult": "wmr_control.loop.simulate",

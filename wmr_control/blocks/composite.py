@@ -197,7 +197,18 @@ def _validator(h, x, prefix: str, nominal_prefix: str, model_syms):
 
 
 def _declare_composite(
-    f, h, x, x_names, u_names, out_mat, out_names, lyapunov, tracking, sdot, pset, prefix,
+    f,
+    h,
+    x,
+    x_names,
+    u_names,
+    out_mat,
+    out_names,
+    lyapunov,
+    tracking,
+    sdot,
+    pset,
+    prefix,
     nominal_prefix,
 ) -> Declaration:
     n, m = h.shape
@@ -367,7 +378,18 @@ def composite_spec(
         name or prefix,
         pset,
         lambda: _declare_composite(
-            f, h, x, x_names, u_names, mat, out_names, lyapunov, tracking, sdot, pset, prefix,
+            f,
+            h,
+            x,
+            x_names,
+            u_names,
+            mat,
+            out_names,
+            lyapunov,
+            tracking,
+            sdot,
+            pset,
+            prefix,
             nominal_prefix,
         ),
         key=key,

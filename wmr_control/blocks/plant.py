@@ -155,8 +155,7 @@ def _declare(description, accelerations: bool, friction_mode: str) -> Declaratio
     scaled = set(getattr(model, "mass_properties", ()) or MASS_PROPERTIES)
     off = sm.Piecewise((P("uncertainty_scale"), t >= P("uncertainty_time")), (1, True))
     bind = {
-        sym: P(name) * off if name in scaled else P(name)
-        for name, sym in model.parameters.items()
+        sym: P(name) * off if name in scaled else P(name) for name, sym in model.parameters.items()
     }
     d1, fsym = friction_law()
     d1 = d1.xreplace(

@@ -35,6 +35,7 @@ from wmr_control.engine.declaration import BlockSpec, Declaration, Guard, signal
 __all__ = [
     "PATHS",
     "continuous_heading",
+    "is_symbolic_path",
     "posture_error_spec",
     "reference_spec",
     "REFERENCE_SIGNALS",
@@ -260,6 +261,15 @@ def continuous_heading(wrapped, psir_int):
         return wrapped + two_pi * sm.floor((psir_int - wrapped) / two_pi + sm.S.Half)
     turn = 2.0 * math.pi
     return wrapped + turn * math.floor((psir_int - wrapped) / turn + 0.5)
+
+
+def is_symbolic_path(path) -> bool:
+    """Whether a path is given symbolically (a built-in name or a pair of
+    expressions of t), so its reference block is declared and can be fused."""
+    try:
+        return _symbolic_pair(path) is not None
+    except (TypeError, ValueError):
+        return False
 
 
 def _symbolic_pair(path):

@@ -38,6 +38,7 @@ __all__ = [
     "by_params",
     "check_scalar",
     "nearest_key",
+    "unknown_keys_error",
 ]
 
 _RANGES = {
@@ -251,6 +252,18 @@ def nearest_key(key: str, known: Iterable[str]) -> str | None:
         return tail[0]
     close = difflib.get_close_matches(key, known, n=1, cutoff=0.5)
     return close[0] if close else None
+
+
+def unknown_keys_error(keys, known, where: str = "for this closed loop") -> ValueError:
+    """The one error for parameter keys nobody knows: each named, with the
+    nearest known key (``unknown parameter 'kin_fi' (did you mean 'kin_phi'?)``)."""
+    known = list(known)
+    hints = []
+    for key in keys:
+        guess = nearest_key(key, known)
+        hints.append(f"{key!r}" + (f" (did you mean {guess!r}?)" if guess else ""))
+    noun = "parameter" if len(hints) == 1 else "parameters"
+    return ValueError(f"unknown {noun} {', '.join(hints)} {where}")
 
 
 class Resolver:

@@ -212,17 +212,30 @@ def assemble(
             where = first_stage_of_block.get(b, 0)
         stage_guards.setdefault(where, []).append(guard)
     stages = []
+    # What a block's earlier stages computed is read, not computed again: a
+    # later part of a law (the OASMC's s', I after the plant) reuses the
+    # signals of its earlier parts (s, u1) wherever their expressions recur.
+    computed: dict[int, dict] = {}
     for g, (lvl, b, members) in enumerate(groups):
         bname, decl = blocks[b]
         title = f"{bname} {decl.equations}".strip() if decl.equations else bname
+        known = computed.setdefault(b, {})
+        exprs = tuple(replace_symbols(nodes[i][2], known) for i in members)
+        guards_here = tuple(
+            Guard(replace_symbols(gd.value, known), gd.message, gd.signal, gd.quantity)
+            for gd in stage_guards.get(g, ())
+        )
         stages.append(
             Stage(
                 f"{title} (part {lvl + 1})" if _block_levels(groups, b) > 1 else title,
                 tuple(nodes[i][1] for i in members),
-                tuple(nodes[i][2] for i in members),
-                tuple(stage_guards.get(g, ())),
+                exprs,
+                guards_here,
             )
         )
+        for i in members:
+            if nodes[i][2].args:  # a compound expression, worth reusing
+                known[nodes[i][2]] = nodes[i][1]
     outputs = [out for _, decl in blocks for out in decl.outputs]
     return Assembly(
         state_labels=state_labels,

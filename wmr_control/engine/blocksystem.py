@@ -53,6 +53,12 @@ def block_functions(spec: BlockSpec, choices: tuple):
     return module
 
 
+def _floats(values) -> list:
+    if hasattr(values, "tolist"):
+        return [float(v) for v in values.tolist()] if values.dtype != float else values.tolist()
+    return [float(v) for v in values]
+
+
 class _Evaluator:
     """Outputs and rates of a declared block, evaluated together."""
 
@@ -78,7 +84,20 @@ class _Evaluator:
         return module.block, slot_values(module.PARAM_SLOTS, values), module
 
     def evaluate(self, t, x, u, params) -> list:
-        fn, vector, module = self._prepared(params)
+        return self.run(self._prepared(params), t, x, u)
+
+    def bind(self, params: Mapping):
+        """``run(t, x, u) -> outputs + rates`` with ``params`` validated once
+        (for evaluators that pass the same parameters to every call)."""
+        prepared = self._prepared(params)
+
+        def run(t, x, u):
+            return self.run(prepared, t, x, u)
+
+        return run
+
+    def run(self, prepared, t, x, u) -> list:
+        fn, vector, module = prepared
         if len(x) != self.n_states:
             raise ValueError(
                 f"x: the state of {self.name!r} has {self.n_states} entries "
@@ -89,12 +108,7 @@ class _Evaluator:
                 f"u: the input of {self.name!r} has {self.n_inputs} entries "
                 f"{self.arg_labels[self.n_states :]}, got shape {np.shape(u)}"
             )
-        xs = [float(v) for v in x] + [float(v) for v in u]
-        if not all(map(math.isfinite, xs)):
-            bad = [n for n, v in zip(self.arg_labels, xs) if not math.isfinite(v)]
-            raise ValueError(
-                f"x, u: the state and input of {self.name!r} must be finite; NaN or inf in {bad}"
-            )
+        xs = _floats(x) + _floats(u)
         t = float(t)
         last = getattr(self._local, "last", None)
         if last is not None and last[2] is vector and last[0] == t and last[1] == xs:
@@ -102,6 +116,12 @@ class _Evaluator:
         out = [0.0] * len(self.labels)
         status = fn(t, xs, vector, out)
         if status:
+            bad = [n for n, v in zip(self.arg_labels, xs) if not math.isfinite(v)]
+            if bad:
+                raise ValueError(
+                    f"x, u: the state and input of {self.name!r} must be finite; "
+                    f"NaN or inf in {bad}"
+                )
             raise status_error(status, t, module, self.labels, self.arg_labels, xs, out)
         self._local.last = (t, xs, vector, out)
         return out

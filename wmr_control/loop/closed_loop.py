@@ -1,4 +1,4 @@
-"""The paper's two-loop architecture (Fig. 5), joined by ``control.interconnect``.
+"""The paper's two-loop architecture (Fig. 5), joined by signal names.
 
 ::
 
@@ -14,7 +14,11 @@
 
 Blocks are connected by signal name, so any dynamic controller with inputs
 among ``v, psidot, v_d, psidot_d, v_d_dot, psidot_d_dot, v_dot, psidot_dot``
-and outputs ``tau_R_cmd, tau_L_cmd`` can take the OASMC's place.
+and outputs ``tau_R_cmd, tau_L_cmd`` can take the OASMC's place. The same
+blocks make the block loop (``control.interconnect``) and, when every block
+is declared (:mod:`wmr_control.engine.declaration`), the fused loop
+(:func:`wmr_control.loop.fused.fuse`): one set of declarations, two ways to
+run it.
 """
 
 from __future__ import annotations
@@ -26,35 +30,47 @@ import numpy as np
 
 from symbolic.wmr_model import WMRVariant
 from wmr_control.blocks.actuator import actuator_saturation
-from wmr_control.blocks.asmc import wmr_asmc
-from wmr_control.blocks.composite import wmr_oasmc
+from wmr_control.blocks.asmc import asmc_spec, wmr_asmc
+from wmr_control.blocks.composite import oasmc_spec, wmr_oasmc
 from wmr_control.blocks.kinematic import kinematic_controller
 from wmr_control.blocks.metrics import cost_integrals
 from wmr_control.blocks.plant import wmr_plant
-from wmr_control.blocks.reference import reference_generator
-from wmr_control.core.parameters import bind_known_keys
-from wmr_control.loop.interconnect import sorted_interconnect
+from wmr_control.blocks.reference import is_symbolic_path, reference_generator
+from wmr_control.core.parameters import unknown_keys_error
+from wmr_control.loop.evaluate import check_algebraic_loops
+from wmr_control.loop.fused import fuse
 from wmr_control.loop.scenarios import SCENARIOS
 
-__all__ = ["CONTROLLERS", "closed_loop", "initial_state"]
+__all__ = ["CONTROLLERS", "closed_loop", "fused_loop", "initial_state"]
 
 CONTROLLERS = ("oasmc", "asmc")
 
 
-def _dynamic_block(controller, *, by_prefix, variant, tracking, sdot, switching):
+def _description(variant, robot):
+    return variant if robot is None else robot
+
+
+def _dynamic_block(controller, *, params, description, tracking, sdot, switching):
     if isinstance(controller, ct.NonlinearIOSystem):
         return controller
-    nominal = by_prefix.get("nominal", {})
     if controller == "oasmc":
-        params = {**by_prefix.get("oasmc", {}), **nominal}
-        return wmr_oasmc(params, variant=variant, tracking=tracking, sdot=sdot)
+        return wmr_oasmc(params, robot=description, tracking=tracking, sdot=sdot)
     if controller == "asmc":
-        params = {**by_prefix.get("asmc", {}), **nominal}
-        return wmr_asmc(params, variant=variant, switching=switching)
+        return wmr_asmc(params, robot=description, switching=switching)
     raise ValueError(
         f"controller = {controller!r} is invalid: use one of {CONTROLLERS} or a "
         "NonlinearIOSystem with outputs tau_R_cmd, tau_L_cmd"
     )
+
+
+def _other_controller(controller, description, tracking, sdot, switching) -> tuple:
+    """The other built-in controller's parameters: a params dict shared by
+    OASMC and ASMC runs may hold them (checked, not used)."""
+    if controller == "oasmc":
+        return (asmc_spec(description, switching).params,)
+    if controller == "asmc":
+        return (oasmc_spec(description, tracking, sdot).params,)
+    return ()
 
 
 def closed_loop(
@@ -64,6 +80,8 @@ def closed_loop(
     params: Mapping | None = None,
     plant_variant: WMRVariant = WMRVariant(),
     controller_variant: WMRVariant = WMRVariant(),
+    robot=None,
+    nominal_robot=None,
     tracking: str = "feedforward",
     sdot: str = "measured",
     switching: str = "sat",
@@ -82,12 +100,19 @@ def closed_loop(
         scenario's events (its ``Scenario.params``: the paper's mass
         uncertainty and friction); ``params`` override them.
     controller : {"oasmc", "asmc"} or NonlinearIOSystem
-        The dynamic controller.
+        The dynamic controller: a built-in one, or a block of your own with
+        outputs ``tau_R_cmd, tau_L_cmd`` (a declared block keeps the loop
+        fusable).
     params : dict, optional
         Parameter overrides for every block, by prefixed key (``plant_*``,
-        ``kin_*``, ``oasmc_*``, ``asmc_*``, ``nominal_*``, ``act_*``).
+        ``kin_*``, ``oasmc_*``, ``asmc_*``, ``nominal_*``, ``act_*``, or your
+        block's).
     plant_variant, controller_variant : WMRVariant, optional
         The true robot and the one the dynamic controller believes in.
+    robot, nominal_robot : symbolic.robot.Robot, optional
+        Robot descriptions (Python or URDF) replacing the variants: the true
+        robot, and the one the controller believes in (default: ``robot``),
+        for model-error studies.
     tracking, sdot : str
         OASMC options (see :mod:`symbolic.composite_law`).
     switching : {"sat", "sgn"}
@@ -97,103 +122,119 @@ def closed_loop(
     name : str
     fused : bool or None
         ``False`` (default): the blocks joined by ``control.interconnect``,
-        for composing and inspecting diagrams. ``True``: the same loop as one
-        generated function (:func:`wmr_control.loop.fused.fused_loop`: same
-        states, outputs and ``params``, many times faster, picklable).
-        ``None``: fused whenever possible (controller ``"oasmc"``/``"asmc"``
-        and a symbolic path), else the blocks.
+        for composing and inspecting diagrams. ``True``: the same blocks'
+        declarations as one generated function (:func:`wmr_control.loop.fused.fuse`:
+        same states, outputs and ``params``, many times faster, picklable).
+        ``None``: fused whenever every block is declared.
     compiled : {"auto", True, False}
         For a fused loop: evaluate with numba's machine code (see
-        :func:`wmr_control.loop.fused.fused_loop`).
+        :func:`wmr_control.loop.fused.fuse`).
 
     Returns
     -------
     NonlinearIOSystem
         No external inputs; every block output is a system output, by name.
-        An ``InterconnectedSystem`` for the block loop.
+        An ``InterconnectedSystem`` for the block loop (its blocks by name in
+        ``sys.blocks``).
+
+    Raises
+    ------
+    ValueError
+        An unknown parameter key (the nearest named), a controller without
+        ``tau_R_cmd, tau_L_cmd``, or an algebraic loop (its signals named).
     """
     params = dict(params or {})
     if isinstance(path, str) and path in SCENARIOS:
         params = {**SCENARIOS[path].params, **params}
-    if fused is None:
-        from wmr_control.loop.fused import is_symbolic_path
-
-        fused = isinstance(controller, str) and controller in CONTROLLERS and is_symbolic_path(path)
-    if fused:
-        from wmr_control.loop.fused import fused_loop
-
-        return fused_loop(
-            path,
-            controller=controller,
-            params=params,
-            plant_variant=plant_variant,
-            controller_variant=controller_variant,
-            tracking=tracking,
-            sdot=sdot,
-            switching=switching,
-            horizon=horizon,
-            name=name,
-            compiled=compiled,
+    plant_description = _description(plant_variant, robot)
+    if nominal_robot is None and robot is not None and controller_variant == WMRVariant():
+        nominal_robot = robot
+    nominal_description = _description(controller_variant, nominal_robot)
+    if fused and not is_symbolic_path(path):
+        raise ValueError(
+            f"path = {path!r}: a fused loop needs 'sim1', 'sim2' or a pair of SymPy expressions "
+            "of t (paths given as callables need the block loop: closed_loop(..., fused=False))"
         )
-    by_prefix = {}
-    for key, value in params.items():
-        by_prefix.setdefault(key.split("_", 1)[0], {})[key] = value
-    known = {"plant", "kin", "oasmc", "asmc", "nominal", "act"}
-    stray = sorted(k for p, group in by_prefix.items() if p not in known for k in group)
-    if stray and not isinstance(controller, ct.NonlinearIOSystem):
-        raise ValueError(f"params: unknown key(s) {stray}; keys start with one of {sorted(known)}")
+    user_block = isinstance(controller, ct.NonlinearIOSystem)
     dynamic = _dynamic_block(
         controller,
-        by_prefix=by_prefix,
-        variant=controller_variant,
+        params=None,
+        description=nominal_description,
         tracking=tracking,
         sdot=sdot,
         switching=switching,
     )
-    needs_accel = any(lbl in dynamic.input_labels for lbl in ("v_dot", "psidot_dot"))
-    blocks = [
-        reference_generator(path, horizon=horizon),
-        kinematic_controller(by_prefix.get("kin")),
-        dynamic,
-        actuator_saturation(by_prefix.get("act")),
-        wmr_plant(by_prefix.get("plant"), variant=plant_variant, accelerations=needs_accel),
-        cost_integrals(),
-    ]
     missing = [s for s in ("tau_R_cmd", "tau_L_cmd") if s not in dynamic.output_labels]
     if missing:
         raise ValueError(f"controller: the dynamic controller must output {missing}")
-    outputs = []
-    for blk in blocks:
-        outputs += [o for o in blk.output_labels if o not in outputs]
-    sys = sorted_interconnect(blocks, inplist=[], outlist=outputs, outputs=outputs, name=name)
+    needs_accel = any(lbl in dynamic.input_labels for lbl in ("v_dot", "psidot_dot"))
+    blocks = [
+        reference_generator(path, horizon=horizon),
+        kinematic_controller(),
+        dynamic,
+        actuator_saturation(),
+        wmr_plant(robot=plant_description, accelerations=needs_accel),
+        cost_integrals(),
+    ]
+    ignored = (
+        ()
+        if user_block
+        else _other_controller(controller, nominal_description, tracking, sdot, switching)
+    )
+    if fused is None:
+        fused = all(getattr(blk, "spec", None) is not None for blk in blocks)
+    if fused:
+        recipe = None
+        if not user_block:
+            recipe = (
+                fused_loop,
+                dict(
+                    path=path if isinstance(path, str) else tuple(path),
+                    controller=controller,
+                    plant_variant=plant_variant,
+                    controller_variant=controller_variant,
+                    robot=robot,
+                    nominal_robot=nominal_robot,
+                    tracking=tracking,
+                    sdot=sdot,
+                    switching=switching,
+                    horizon=horizon,
+                ),
+            )
+        return fuse(
+            blocks, params=params, name=name, compiled=compiled, ignored=ignored, recipe=recipe
+        )
+    check_algebraic_loops(blocks)
+    outputs = [o for blk in blocks for o in blk.output_labels]
+    sys = ct.interconnect(blocks, inplist=[], outlist=outputs, outputs=outputs, name=name)
     sys.blocks = {blk.name: blk for blk in blocks}  # the blocks by name, for users
-    # Apply every given value, also to a controller block built by the user
-    # (its params were fixed at its construction), and refuse unknown keys.
-    from wmr_control.loop.fused import _other_controller_params
-
-    name_of = dynamic.name if isinstance(controller, ct.NonlinearIOSystem) else controller
-    other = _other_controller_params(name_of) if name_of in CONTROLLERS else {}
+    other = {k: ps.param(k) for ps in ignored for k in ps.keys()}
     for key in [k for k in params if k not in sys.params and k in other]:
         other[key].check(key, params.pop(key))  # the other controller's: checked, not used
-    unknown = sorted(k for k in params if k not in sys.params)
+    unknown = [k for k in params if k not in sys.params]
     if unknown:
-        import difflib
-
-        hints = [
-            f"{k!r}"
-            + (
-                f" (did you mean {c[0]!r}?)"
-                if (c := difflib.get_close_matches(k, list(sys.params), n=1))
-                else ""
-            )
-            for k in unknown
-        ]
-        raise ValueError(f"params: unknown key(s) {', '.join(hints)} for this closed loop")
+        raise unknown_keys_error(unknown, sys.params)
+    for blk in blocks:  # every given value is checked by its block now
+        own = {k: v for k, v in params.items() if k in blk.params}
+        if own and getattr(blk, "spec", None) is not None:
+            blk.spec.params.defaults(own)
     sys.params.update(params)
-    # Every block now refuses, while simulating, a key that no block of this
-    # loop has (the other built-in controller's keys pass: shared dicts).
-    bind_known_keys(list(sys.syslist), extra=tuple(other))
+    sys.ignored_params = tuple(other)
     return sys
+
+
+def fused_loop(path="sim1", **kwargs) -> ct.NonlinearIOSystem:
+    """The closed loop of Fig. 5 as one generated ``NonlinearIOSystem``:
+    :func:`closed_loop` with ``fused=True`` (same arguments).
+
+    Examples
+    --------
+    >>> loop = fused_loop("sim1", controller="asmc")
+    >>> loop.state_labels[:3]
+    ['reference_psir_int', 'kinematic_K1', 'kinematic_K2']
+    """
+    kwargs.pop("fused", None)
+    return closed_loop(path, fused=True, **kwargs)
 
 
 def initial_state(

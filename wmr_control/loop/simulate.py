@@ -34,7 +34,9 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from wmr_control.core.errors import SimulationError
+from wmr_control.core.parameters import unknown_keys_error
 from wmr_control.loop.closed_loop import closed_loop, initial_state
+from wmr_control.loop.evaluate import BlockLoop
 from wmr_control.loop.scenarios import get_scenario
 
 __all__ = ["SimulationResult", "simulate", "run_scenario", "DEFAULT_SOLVER"]
@@ -57,7 +59,6 @@ MIN_RHS_BUDGET = 200_000
 #: Solvers: those of ``scipy.integrate.solve_ivp`` and the fixed-step RK4.
 METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA", "rk4")
 #: Parameters holding the times at which the plant's right-hand side jumps.
-SWITCHING_TIME_KEYS = ("plant_uncertainty_time", "plant_friction_time")
 
 
 #: The result of a run: a ``control.TimeResponseData`` with the Table 3
@@ -115,10 +116,24 @@ def _check_errors(system, times, outputs, limit: float) -> None:
             )
 
 
+def switching_time_keys(system) -> tuple:
+    """The parameter keys holding the switching times of a loop's blocks
+    (their declarations' ``switching_times``)."""
+    keys = getattr(system, "switching_time_keys", None)
+    if keys is not None:
+        return tuple(keys)
+    found: dict = {}
+    for blk in getattr(system, "syslist", ()) or (system,):
+        spec = getattr(blk, "spec", None)
+        if spec is not None:
+            found.update(dict.fromkeys(spec.default.switching_times))
+    return tuple(found)
+
+
 def _breaks(system, t_final: float, params: Mapping, extra=()) -> list:
     values = dict(system.params)
     values.update(params)
-    candidates = [float(values.get(key, math.inf)) for key in SWITCHING_TIME_KEYS]
+    candidates = [float(values.get(key, math.inf)) for key in switching_time_keys(system)]
     candidates += [float(tb) for tb in extra]
     points = [0.0] + [tb for tb in candidates if 0.0 < tb < t_final]
     return sorted(set(points)) + [t_final]
@@ -164,16 +179,31 @@ def _validate_numbers(**values) -> None:
             raise ValueError(f"{key} = {value!r} is invalid: must be a finite number > 0")
 
 
-def _system_functions(system, params: Mapping):
-    """``(rhs(t, x), out(t, x), merged params)`` through the system's public
-    ``updfcn``/``outfcn``.
+def _check_block_loop_keys(system, params: Mapping) -> None:
+    """Refuse a key no block of a block loop has, naming the nearest one."""
+    known = set(system.params) | set(getattr(system, "ignored_params", ()))
+    for blk in system.syslist:
+        known |= set(blk.params)
+    unknown = [k for k in params if k not in known]
+    if unknown:
+        raise unknown_keys_error(unknown, known, "(no block of this loop has it)")
 
-    A fused loop keeps no state between calls, so one loop can be simulated
-    from several threads at once. (python-control's ``InterconnectedSystem``
-    stores the parameters of its last call on the instance: simulate a block
-    loop from one thread at a time, or give each thread its own loop.)
+
+def _system_functions(system, params: Mapping):
+    """``(rhs(t, x), out(t, x), merged params)`` through public API only.
+
+    Neither a fused loop nor a block loop keeps state between calls here
+    (a block loop is evaluated by :class:`wmr_control.loop.evaluate.BlockLoop`,
+    its parameters passed to every call), so one loop can be simulated from
+    several threads at once. (python-control's own ``input_output_response``
+    stores the parameters of its last call on the blocks: give each thread
+    its own loop there.)
     """
     merged = {**system.params, **dict(params)}
+    if isinstance(system, ct.InterconnectedSystem):
+        _check_block_loop_keys(system, params)
+        rhs, out = BlockLoop(system).functions(params)
+        return rhs, out, merged
     empty = np.zeros(0)
     updfcn, outfcn = system.updfcn, system.outfcn
     if hasattr(updfcn, "prepare"):
@@ -273,8 +303,8 @@ def simulate(
         Largest magnitude of a monitored state or posture error.
     breaks : sequence of float, optional
         More times (s) at which the right-hand side jumps, for plants of your
-        own; the values of :data:`SWITCHING_TIME_KEYS` in the parameters are
-        always used.
+        own; the blocks' declared switching times
+        (:func:`switching_time_keys`) are always used.
     settings : dict, optional
         Stored in the result (for repeating it).
 
