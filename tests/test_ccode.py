@@ -19,7 +19,7 @@ pytestmark = pytest.mark.skipif(
 @pytest.fixture(scope="module")
 def cache(tmp_path_factory):
     mp = pytest.MonkeyPatch()
-    folder = tmp_path_factory.mktemp("wmr_cache")
+    folder = tmp_path_factory.getbasetemp() / "wmr_sampled_cache"
     mp.setenv("WMR_CONTROL_CACHE", str(folder))
     yield folder
     mp.undo()
