@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import sys
-from pathlib import Path
 
 sys.path.insert(0, os.path.abspath(".."))
 
@@ -20,13 +19,15 @@ extensions = [
     "sphinx.ext.autosummary",
     "sphinx.ext.mathjax",
     "numpydoc",
+    "myst_parser",
 ]
 
-# Only the .rst pages are Sphinx sources; the design notes are Markdown (no
-# Markdown parser is a dependency) and are copied next to the HTML as they are.
-source_suffix = {".rst": "restructuredtext"}
-exclude_patterns = ["_build", "*.md"]
-html_extra_path = sorted(p.name for p in Path(__file__).resolve().parent.glob("*.md"))
+# The design notes are Markdown, rendered by MyST (myst-parser, in the test
+# extra) like the .rst pages; every page is in the index's toctree.
+source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
+exclude_patterns = ["_build"]
+myst_heading_anchors = 4  # [text](design.md#section-title) links resolve
+myst_enable_extensions = ["dollarmath"]
 
 autosummary_generate = False
 autodoc_default_options = {"members": True, "member-order": "bysource"}

@@ -24,6 +24,7 @@ __all__ = [
     "FIGURE_NUMBERS",
     "SIGNAL_UNITS",
     "controller_style",
+    "effort_tracking_figure",
     "draw_robot",
     "event_times",
     "overview_figure",
@@ -47,6 +48,8 @@ SCENARIO_TITLES = {"sim1": "Simulation I", "sim2": "Simulation II"}
 CONTROLLER_STYLE = {
     "oasmc": {"color": "tab:blue", "label": "OASMC"},
     "asmc": {"color": "tab:red", "label": "ASMC"},
+    "pi": {"color": "tab:green", "label": "PI (wheel speeds)"},
+    "pd": {"color": "tab:purple", "label": "PD (wheel speeds)"},
 }
 _PALETTE = (
     "tab:green",
@@ -673,3 +676,62 @@ def scenario_figures(results: Mapping, scenario: str, out_dir: str | Path) -> li
         plt.close(fig)
         written.append(path)
     return written
+
+
+def effort_tracking_figure(rows: Sequence[Mapping], *, figsize=(11, 4.6), title=None):
+    """Control effort against tracking, one panel per scenario.
+
+    Parameters
+    ----------
+    rows : sequence of dict
+        As :func:`wmr_control.studies.sensitivity.controller_comparison`:
+        ``scenario``, ``controller``, ``setting``, ``effort``
+        (``int_tauR_sq + int_tauL_sq``) and ``errors``
+        (``int_q1_sq + int_q2_sq + int_q3_sq``). Each controller's rows, in
+        order, are joined by a line (a sweep of its gains); the first is
+        drawn larger (the setting of the comparison table).
+    figsize : tuple
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Down is better tracking, left is less effort; the error axis is
+        logarithmic.
+    """
+    scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
+    if not scenarios:
+        raise ValueError("rows is empty: nothing to plot")
+    fig = _figure(figsize, title)
+    axes = fig.subplots(1, len(scenarios), squeeze=False)[0]
+    names = {"sim1": "Simulation I", "sim2": "Simulation II"}
+    for ax, scenario in zip(axes, scenarios):
+        mine = [r for r in rows if r["scenario"] == scenario]
+        for controller in dict.fromkeys(r["controller"] for r in mine):
+            pts = [r for r in mine if r["controller"] == controller]
+            st = controller_style(controller)
+            x = [r["effort"] for r in pts]
+            y = [r["errors"] for r in pts]
+            ax.plot(x, y, "-o", color=st["color"], ms=4, lw=1.2, label=st["label"])
+            ax.plot(x[:1], y[:1], "o", color=st["color"], ms=9, mfc="white", mew=2)
+            first, last = pts[0]["setting"], pts[-1]["setting"]
+            for point, setting in ((pts[0], first), (pts[-1], last)):
+                text = ", ".join(f"{k} {v:g}" for k, v in setting.items())
+                ax.annotate(
+                    text,
+                    (point["effort"], point["errors"]),
+                    xytext=(5, 4),
+                    textcoords="offset points",
+                    fontsize=7,
+                    color=st["color"],
+                )
+        ax.set_yscale("log")
+        ax.set_xlabel("effort: int tau_R^2 + int tau_L^2 dt (N^2 m^2 s)")
+        ax.set_ylabel("tracking: int q1^2 + q2^2 + q3^2 dt")
+        ax.set_title(f"{names.get(scenario, scenario)}, 20 s", fontsize=10)
+        ax.grid(True, which="both", lw=0.4, alpha=0.5)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(
+        handles, labels, loc="outside lower center", ncols=len(labels), frameon=False, fontsize=9
+    )
+    return fig

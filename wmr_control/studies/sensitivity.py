@@ -18,6 +18,11 @@ from wmr_control.loop.simulate import run_scenario
 from wmr_control.studies.reproduce import RUNS
 
 __all__ = [
+    "pi_wheel_speeds",
+    "pd_wheel_speeds",
+    "baseline_run",
+    "controller_comparison",
+    "BASELINE_GAINS",
     "Variant",
     "VARIANTS",
     "SONTAG_STEP",
@@ -379,4 +384,203 @@ def gain0_sweep(
             )
             if progress is not None:
                 progress(f"gain0={g}: {scenario} {controller}")
+    return rows
+
+
+# -- Is the OASMC a good controller? Plain baselines on the wheel speeds ------------------------
+
+#: Inputs and outputs of a dynamic controller of the closed loop (Fig. 5).
+BASELINE_INPUTS = ("v", "psidot", "v_d", "psidot_d")
+BASELINE_OUTPUTS = ("tau_R_cmd", "tau_L_cmd")
+
+
+def _wheel_speeds(v, psidot, d: float, r: float):
+    """Right and left wheel speeds (rad/s) of the body velocities."""
+    return (v + d * psidot) / r, (v - d * psidot) / r
+
+
+def pi_wheel_speeds(kp: float = 0.25, ki: float = 1.25, *, d=0.145, r=0.08, name="pi"):
+    """A PI controller on each wheel's speed, as a plain ``control.nlsys``.
+
+    ``tau = kp e + ki * integral(e)``, with ``e`` the wheel's desired speed
+    (of ``v_d, psidot_d``) minus its speed (of ``v, psidot``), in rad/s; the
+    states are the two integrals. No model, no adaptation, no switching: a
+    baseline for the OASMC and the ASMC (``closed_loop("sim1", controller=...)``).
+
+    Parameters
+    ----------
+    kp : float
+        Proportional gain (N m s/rad), > 0.
+    ki : float
+        Integral gain (N m/rad), >= 0.
+    d, r : float
+        Half track and wheel radius (m) of the nominal robot (Table 2).
+    name : str
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        Inputs ``v, psidot, v_d, psidot_d``; outputs ``tau_R_cmd, tau_L_cmd``.
+    """
+    import control as ct
+
+    for key, value, low in (("kp", kp, 0.0), ("ki", ki, None)):
+        if not (np.isfinite(value) and (value > 0 if low is not None else value >= 0)):
+            allowed = "> 0" if low is not None else ">= 0"
+            raise ValueError(f"{key} = {value!r} is invalid: must be finite and {allowed}")
+
+    def errors(u):
+        wR, wL = _wheel_speeds(u[0], u[1], d, r)
+        wR_d, wL_d = _wheel_speeds(u[2], u[3], d, r)
+        return np.array([wR_d - wR, wL_d - wL])
+
+    return ct.nlsys(
+        lambda t, x, u, p: errors(u),
+        lambda t, x, u, p: kp * errors(u) + ki * np.asarray(x),
+        inputs=list(BASELINE_INPUTS),
+        outputs=list(BASELINE_OUTPUTS),
+        states=["int_eR", "int_eL"],
+        name=name,
+    )
+
+
+def pd_wheel_speeds(
+    kp: float = 0.5, kd: float = 0.025, tf: float = 0.02, *, d=0.145, r=0.08, name="pd"
+):
+    """A PD controller on each wheel's speed, as a plain ``control.nlsys``.
+
+    ``tau = kp e - kd * dw/dt`` with the derivative of the measured wheel
+    speed ``w`` (not of the error: no kick when the desired speed jumps)
+    through a first-order filter of time constant ``tf``; the states are the
+    filtered wheel speeds (start them at the initial wheel speeds:
+    :func:`baseline_run` does).
+
+    Parameters
+    ----------
+    kp : float
+        Proportional gain (N m s/rad), > 0.
+    kd : float
+        Derivative gain (N m s^2/rad), >= 0.
+    tf : float
+        Filter time constant (s), > 0.
+    d, r, name
+        As :func:`pi_wheel_speeds`.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+    """
+    import control as ct
+
+    for key, value, strict in (("kp", kp, True), ("kd", kd, False), ("tf", tf, True)):
+        if not (np.isfinite(value) and (value > 0 if strict else value >= 0)):
+            raise ValueError(
+                f"{key} = {value!r} is invalid: must be finite and {'> 0' if strict else '>= 0'}"
+            )
+
+    def speeds(u):
+        return np.array(_wheel_speeds(u[0], u[1], d, r))
+
+    def out(t, x, u, p):
+        w = speeds(u)
+        e = np.array(_wheel_speeds(u[2], u[3], d, r)) - w
+        return kp * e - kd * (w - np.asarray(x)) / tf
+
+    return ct.nlsys(
+        lambda t, x, u, p: (speeds(u) - np.asarray(x)) / tf,
+        out,
+        inputs=list(BASELINE_INPUTS),
+        outputs=list(BASELINE_OUTPUTS),
+        states=["w_R_f", "w_L_f"],
+        name=name,
+    )
+
+
+def baseline_run(scenario: str, block, t_final: float | None = None):
+    """Run ``scenario`` with a dynamic controller block (the PI or PD above, or
+    any ``nlsys`` with those inputs and outputs): ``closed_loop(scenario,
+    controller=block)``, then :func:`wmr_control.loop.simulate.simulate` with
+    the scenario's events. A PD's filter states start at the initial wheel
+    speeds."""
+    from wmr_control.loop.closed_loop import closed_loop, initial_state
+    from wmr_control.loop.scenarios import SCENARIOS
+    from wmr_control.loop.simulate import simulate
+
+    sc = SCENARIOS[scenario]
+    loop = closed_loop(scenario, controller=block)
+    x0 = np.array(initial_state(loop, sc.plant_state), dtype=float)
+    v0, w0 = sc.plant_state[3], sc.plant_state[4]
+    start = dict(zip(("w_R_f", "w_L_f"), _wheel_speeds(v0, w0, 0.145, 0.08)))
+    for key, value in start.items():
+        label = f"{block.name}_{key}"
+        if label in loop.state_labels:
+            x0[loop.state_labels.index(label)] = value
+    t_final = sc.t_final if t_final is None else t_final
+    return simulate(
+        loop,
+        x0,
+        t_final,
+        params=sc.params,
+        settings={"scenario": scenario, "controller": block.name},
+    )
+
+
+#: The baselines' gains in the comparison of docs/design.md ("Is the OASMC a
+#: good controller?"): the PI's peak torque is about the OASMC's.
+BASELINE_GAINS = {"pi": {"kp": 0.25, "ki": 1.25}, "pd": {"kp": 0.5, "kd": 0.025}}
+#: Gain sweeps of the effort-against-tracking figure (the first is the table's).
+BASELINE_SWEEPS = {
+    "pi": [{"kp": k, "ki": 5.0 * k} for k in (0.25, 0.5, 1.0, 2.0)],
+    "pd": [{"kp": k, "kd": 0.05 * k} for k in (0.5, 1.0, 2.0, 4.0)],
+}
+#: Initial adaptive gains swept for the OASMC and the ASMC in that figure.
+GAIN0_SWEEP = (0.8, 1.0, 2.0, 3.0, 5.0)
+
+
+def controller_comparison(
+    scenarios: Sequence[str] = ("sim1", "sim2"),
+    sweeps: Mapping | None = None,
+    gain0s: Sequence[float] = GAIN0_SWEEP,
+    progress: Callable[[str], None] | None = None,
+) -> list[dict]:
+    """The OASMC and the ASMC (over their initial gains) beside the PI and PD
+    baselines (over their gains): rows ``{scenario, controller, setting,
+    metrics, effort, errors, peak_torque}``.
+
+    ``effort`` is ``int_tauR_sq + int_tauL_sq``, ``errors`` is
+    ``int_q1_sq + int_q2_sq + int_q3_sq`` and ``peak_torque`` the largest
+    ``|tau|`` (N m). The first setting of each controller is the table's
+    (``gain0`` = sigma = 0.8 for the OASMC and ASMC, :data:`BASELINE_GAINS`).
+    """
+    sweeps = BASELINE_SWEEPS if sweeps is None else sweeps
+    rows = []
+
+    def add(scenario, controller, setting, res):
+        m = res.metrics
+        peak = float(max(np.abs(res["tau_R"]).max(), np.abs(res["tau_L"]).max()))
+        rows.append(
+            {
+                "scenario": scenario,
+                "controller": controller,
+                "setting": setting,
+                "metrics": m,
+                "effort": m["int_tauR_sq"] + m["int_tauL_sq"],
+                "errors": m["int_q1_sq"] + m["int_q2_sq"] + m["int_q3_sq"],
+                "peak_torque": peak,
+            }
+        )
+        if progress is not None:
+            progress(f"{scenario} {controller} {setting}")
+
+    for scenario in scenarios:
+        for controller in ("oasmc", "asmc"):
+            for g in gain0s:
+                res = run_scenario(scenario, controller, gain0=g, compiled=True)
+                add(scenario, controller, {"gain0": g}, res)
+        for kind, make in (("pi", pi_wheel_speeds), ("pd", pd_wheel_speeds)):
+            settings = [BASELINE_GAINS[kind]] + [
+                s for s in sweeps.get(kind, ()) if s != BASELINE_GAINS[kind]
+            ]
+            for setting in settings:
+                add(scenario, kind, dict(setting), baseline_run(scenario, make(**setting)))
     return rows
