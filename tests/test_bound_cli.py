@@ -102,3 +102,117 @@ def test_limit_figure_panels():
     assert fig.axes[-1].get_xlabel() == "t (s)"
     assert fig.axes[-1].get_xlim() == (0.0, 0.2)
     assert "bound" in fig.legends[0].get_texts()[0].get_text()
+
+
+# --------------------------------------------------------------------------
+# A command-line tool (issue 16, item 5)
+# --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["--figure", "{tmp}/fig.xyz"], ["--figure", "unknown format 'xyz'"]),
+        (["--json", "{tmp}/same.png", "--figure", "{tmp}/same.png"], ["same file"]),
+        (["--n", "x"], ["--n", "invalid int"]),
+    ],
+)
+def test_more_usage_errors_before_any_work(argv, words, tmp_path, capsys, no_work):
+    argv = [a.format(tmp=tmp_path) for a in argv]
+    with pytest.raises(SystemExit) as err:
+        raise SystemExit(main(["bound", *argv]))
+    assert err.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and all(w in lines[0] for w in words), lines
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def _fast_ours(monkeypatch):
+    """Our controllers' integrals without the two 20 s runs."""
+    import wmr_control.cli.bound as bound
+
+    fake = {c: {"t_final": dict.fromkeys(bound.OBJECTIVES, 1.0),
+                "horizon": dict.fromkeys(bound.OBJECTIVES, 1.0), "t_final_s": 20.0}
+            for c in bound.CONTROLLERS}  # fmt: skip
+    monkeypatch.setattr(bound, "_ours", lambda scenario, horizon: (fake, {}))
+
+
+def test_an_unconverged_solve_is_no_bound(tmp_path, capsys, monkeypatch):
+    import wmr_control.cli.bound as bound
+
+    _fast_ours(monkeypatch)
+    real = optimal.physical_limit
+    monkeypatch.setattr(
+        optimal,
+        "physical_limit",
+        lambda *a, **k: real(*a, **{**k, "max_iter": 2, "guesses": ("zero",), "refine": False}),
+    )
+    path = tmp_path / "b.json"
+    argv = ["bound", "--objective", "int_q3_sq", "--horizon", "0.2", "--n", "6", "--max-n", "6"]
+    assert main([*argv, "--json", str(path)]) == 1
+    data = json.loads(path.read_text())
+    assert data["converged"] is False and data["bound"] is None
+    assert "did not converge" in data["not_a_bound"]["why"]
+    captured = capsys.readouterr()
+    assert "NOT A BOUND" in captured.out and "no bound" in captured.err
+    assert bound  # the module the patch applies to
+
+
+def test_an_infeasible_constraint_is_no_bound(tmp_path, capsys, monkeypatch):
+    _fast_ours(monkeypatch)
+    path = tmp_path / "b.json"
+    argv = ["bound", "--objective", "int_q3_sq", "--horizon", "0.2", "--n", "6", "--max-n", "6"]
+    argv += ["--constraint", "int_q1_sq<=0", "--json", str(path)]
+    assert main(argv) == 1
+    data = json.loads(path.read_text())
+    assert data["converged"] is False and data["bound"] is None
+    assert "no bound" in capsys.readouterr().err
+
+
+INTERRUPTED = """
+import sys, time
+import wmr_control.cli.bound as bound
+import wmr_control.studies.optimal as optimal
+from wmr_control.cli.main import main
+fake = {c: {"t_final": dict.fromkeys(bound.OBJECTIVES, 1.0),
+            "horizon": dict.fromkeys(bound.OBJECTIVES, 1.0), "t_final_s": 20.0}
+        for c in bound.CONTROLLERS}
+bound._ours = lambda scenario, horizon: (fake, {})
+real = optimal.solve_ocp
+def solve(*a, **k):
+    print("SOLVING", flush=True)
+    return real(*a, **{**k, "max_iter": 100000})
+optimal.solve_ocp = solve
+sys.exit(main(["bound", "--n", "320", "--max-n", "640", "--json", sys.argv[1]]))
+"""
+
+
+@pytest.mark.slow  # imports, then one IPOPT solve interrupted: 10-20 s
+def test_the_first_ctrl_c_stops_within_a_second_with_130_and_nothing_written(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "bound.json"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", INTERRUPTED, str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    line = ""
+    deadline = time.monotonic() + 120
+    while "SOLVING" not in line:
+        assert time.monotonic() < deadline and proc.poll() is None, proc.stderr.read()
+        line = proc.stdout.readline()
+    time.sleep(1.0)  # inside IPOPT
+    sent = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    status = proc.wait(timeout=30)
+    elapsed = time.monotonic() - sent
+    rest = proc.stdout.read()
+    assert status == 130, proc.stderr.read()
+    assert elapsed < 1.5, elapsed
+    assert "SOLVING" not in rest  # no other start was tried after the Ctrl-C
+    assert not out.exists() and list(tmp_path.iterdir()) == []

@@ -22,6 +22,8 @@ __all__ = ["add_parser", "run", "check_output_path", "write_json_atomic"]
 OBJECTIVES = ("int_q1_sq", "int_q2_sq", "int_q3_sq", "int_tauR_sq", "int_tauL_sq")
 ERRORS = OBJECTIVES[:3]
 CONTROLLERS = ("oasmc", "asmc")
+#: What ``--figure`` can write (matplotlib's formats without a LaTeX install).
+FIGURE_FORMATS = ("png", "pdf", "svg", "eps", "ps", "jpg", "jpeg", "tif", "tiff", "webp")
 
 
 class UsageError(Exception):
@@ -101,6 +103,15 @@ def _validate(args: argparse.Namespace) -> dict:
     constraints = dict(_parse_constraint(c) for c in args.constraint or ())
     check_output_path("--json", args.json)
     check_output_path("--figure", args.figure)
+    if args.figure:
+        suffix = Path(args.figure).suffix.lower().lstrip(".")
+        if suffix not in FIGURE_FORMATS:
+            raise UsageError(
+                f"--figure {args.figure}: unknown format {suffix!r}; use one of "
+                f"{', '.join(FIGURE_FORMATS)}"
+            )
+    if args.json and args.figure and Path(args.json).resolve() == Path(args.figure).resolve():
+        raise UsageError(f"--json and --figure are the same file {args.json}")
     return constraints
 
 
@@ -147,10 +158,11 @@ def _report(scenario: str, objective: str, res, ours: dict) -> str:
             f"re-simulation {res.resimulation_agrees})"
         )
     )
+    label = "bound       " if res.converged else "NOT A BOUND "
     lines = [
         f"{scenario} {objective}: physical limit over [0, {res.horizon:g}] s with "
         f"|tau| <= {res.tau_max:g} N m",
-        f"  bound        {res.bound:.5g}   (n = {res.n} intervals, {flag}; "
+        f"  {label} {res.bound:.5g}   (n = {res.n} intervals, {flag}; "
         f"re-simulated {res.resimulated:.5g})",
     ]
     if res.constraints:
@@ -220,8 +232,29 @@ def _table(args, constraints, done: dict | None = None) -> tuple[str, list]:
     return "\n".join(lines), rows
 
 
+def _not_converged(res) -> str:
+    """Why a result is no bound (empty when it is one)."""
+    if res.converged:
+        return ""
+    why = []
+    if not res.solver_converged:
+        statuses = sorted({s["status"] for s in res.starts if not s["success"]})
+        why.append(
+            "the solver did not converge" + (f" ({', '.join(statuses)})" if statuses else "")
+        )
+        if any("nfeasib" in s for s in statuses):
+            why.append("a constraint may be infeasible")
+    if not res.grid_converged:
+        why.append("the grid refinement did not converge (--max-n)")
+    if not res.resimulation_agrees:
+        why.append("the re-simulation does not agree")
+    return "; ".join(why)
+
+
 def run(args: argparse.Namespace) -> int:
-    """Run ``wmr-control bound``; the exit status (2: usage or file error)."""
+    """Run ``wmr-control bound``; the exit status (0: a converged bound; 1: a
+    failed or unconverged computation, reported as no bound; 2: usage or file
+    error, before any work; 130: interrupted, nothing written)."""
     try:
         constraints = _validate(args)
     except UsageError as exc:
@@ -233,11 +266,13 @@ def run(args: argparse.Namespace) -> int:
     try:
         ours, runs = _ours(args.scenario, args.horizon)
         res = _limit(args, args.scenario, args.objective, constraints)
+        problem = _not_converged(res)
         print(_report(args.scenario, args.objective, res, ours))
         data = {
             "objective": args.objective,
             "scenario": args.scenario,
-            "bound": res.bound,
+            "converged": bool(res.converged),
+            "bound": res.bound if res.converged else None,
             "paper": {c: PAPER_TABLE3[args.scenario][c][args.objective] for c in CONTROLLERS},
             "ours": {
                 c: {
@@ -251,11 +286,15 @@ def run(args: argparse.Namespace) -> int:
             "constraints": res.constraints,
             "details": res.summary(),
         }
+        if problem:
+            data["not_a_bound"] = {"value": res.bound, "why": problem}
         if args.table:
             text, rows = _table(args, constraints, {(args.scenario, args.objective): res})
             print()
             print(text)
             data["table"] = rows
+            if any(not r["converged"] for r in rows):
+                problem = problem or "a bound of the table did not converge"
     except (SimulationError, RuntimeError) as exc:
         print(f"wmr-control bound: the computation failed: {exc}", file=sys.stderr)
         return 1
@@ -264,12 +303,29 @@ def run(args: argparse.Namespace) -> int:
 
         t_max = res.horizon if args.t_max is None else min(args.t_max, res.horizon)
         fig = limit_figure(res, {"OASMC": runs["oasmc"], "ASMC": runs["asmc"]}, t_max=t_max)
-        fig.savefig(args.figure, dpi=120)
+        _save_figure_atomic(fig, Path(args.figure))
         print(f"figure written to {args.figure}")
     if args.json:
         write_json_atomic(Path(args.json), data)
         print(f"results written to {args.json}")
+    if problem:
+        print(f"wmr-control bound: no bound: {problem}", file=sys.stderr)
+        return 1
     return 0
+
+
+def _save_figure_atomic(fig, path: Path) -> None:
+    """``fig.savefig`` through a temporary file in the same folder."""
+    folder = path.parent if str(path.parent) else Path(".")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=folder)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=120, format=path.suffix.lower().lstrip("."))
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import io
-import json
 import sys
 
 __all__ = ["add_parser", "run"]
@@ -56,80 +55,179 @@ def add_parser(subparsers) -> None:
         metavar="ADDRESS",
         help="a Dask scheduler (tcp://host:8786): chunks go to its workers",
     )
+    p.add_argument(
+        "--cluster-timeout",
+        type=float,
+        default=120.0,
+        metavar="S",
+        help="with --scheduler: stop when no worker is connected, or no chunk finishes, for S "
+        "seconds (finished chunks are kept; the same command resumes); default 120",
+    )
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    from wmr_control.output.atomic import UsageError, check_output_path
+#: Every file this command writes into ``--out`` (one table format at a time).
+RESULT_FILES = (
+    "montecarlo.parquet",
+    "montecarlo.csv",
+    "summary.csv",
+    "montecarlo_distributions.png",
+    "montecarlo_effort_vs_tracking.png",
+)
+
+
+def _check(args: argparse.Namespace) -> tuple[list, object]:
+    """Every usage error, before any work: UsageError (one line, exit 2)."""
+    import math
+
+    from wmr_control.output.atomic import UsageError, check_folder_free, check_output_path
 
     controllers = [c.strip() for c in args.controller.split(",") if c.strip()]
     bad = [c for c in controllers if c not in ("oasmc", "asmc")]
     if bad or not controllers:
         raise UsageError(f"--controller {args.controller}: allowed names are oasmc, asmc")
+    twice = sorted({c for c in controllers if controllers.count(c) > 1})
+    if twice:
+        raise UsageError(
+            f"--controller {args.controller}: {', '.join(twice)} given twice (each controller "
+            "runs once on the same robots)"
+        )
     if args.samples <= 0:
         raise UsageError(f"--samples {args.samples}: must be a positive integer")
+    if args.seed < 0:
+        raise UsageError(f"--seed {args.seed}: must be an integer >= 0")
     if args.chunk_size <= 0:
         raise UsageError(f"--chunk-size {args.chunk_size}: must be a positive integer")
-    if not 0 <= args.spread < 1:
-        raise UsageError(f"--spread {args.spread}: must be in [0, 1)")
-    if args.t_final is not None and not args.t_final > 0:
-        raise UsageError(f"--t-final {args.t_final}: must be > 0")
+    if not (math.isfinite(args.spread) and 0 <= args.spread < 1):
+        raise UsageError(f"--spread {args.spread:g}: must be in [0, 1)")
+    if args.t_final is not None and not (math.isfinite(args.t_final) and args.t_final > 0):
+        raise UsageError(f"--t-final {args.t_final:g}: must be a finite number > 0 (s)")
+    if not (math.isfinite(args.cluster_timeout) and args.cluster_timeout > 0):
+        raise UsageError(
+            f"--cluster-timeout {args.cluster_timeout:g}: must be a finite number > 0 (s)"
+        )
+    if args.scheduler is not None and not _address_ok(args.scheduler):
+        raise UsageError(f"--scheduler {args.scheduler}: not a scheduler address (tcp://HOST:PORT)")
     out = check_output_path(args.out, kind="folder", option="--out")
-    client = None
-    if args.scheduler:
+    if out.exists():
+        check_folder_free(out)
+    if args.format == "parquet":
+        from wmr_control.core.extras import MissingExtra, require
+
         try:
-            from distributed import Client
+            require("pyarrow", "parquet", "--format parquet")
+        except MissingExtra as exc:
+            raise UsageError(f"--format parquet: {exc} (or --format csv)") from None
+    if args.scheduler is not None:
+        from wmr_control.core.extras import MissingExtra, require
 
-            client = Client(args.scheduler, timeout="10s")
-        except OSError as exc:
-            raise UsageError(f"--scheduler {args.scheduler}: cannot connect ({exc})") from None
+        try:
+            require("dask.distributed", "cluster", "--scheduler")
+        except MissingExtra as exc:
+            raise UsageError(f"--scheduler: {exc}") from None
+    return controllers, out
 
+
+def _address_ok(address: str) -> bool:
+    import re
+
+    return bool(re.fullmatch(r"(tcp|tls|inproc|ucx|ws|wss)://[^\s/:]+(:\d{1,5})?/?", address))
+
+
+def _connect(address: str, timeout: float):
+    from wmr_control.output.atomic import UsageError
+
+    distributed = __import__("distributed")
+    try:
+        return distributed.Client(address, timeout=f"{min(timeout, 10.0):g}s")
+    except (OSError, TimeoutError, ValueError, TypeError) as exc:
+        text = " ".join(str(exc).split())[:200]
+        raise UsageError(f"--scheduler {address}: cannot connect ({text})") from None
+
+
+def run(args: argparse.Namespace) -> int:
+    from wmr_control.output.atomic import ResultFolder, UsageError
+
+    controllers, out = _check(args)
+    from wmr_control.studies.montecarlo import ClusterError, prepare_study, run_study
+
+    spread = {key: args.spread for key in ("plant_M", "plant_I", "plant_I_w")}
+    client = None
+    try:
+        with ResultFolder(out) as folder:  # the lock: one writer into --out
+            studies = []
+            for controller in controllers:  # every setting, sample, checkpoint: before any run
+                try:
+                    studies.append(
+                        prepare_study(
+                            args.scenario,
+                            controller,
+                            args.samples,
+                            spread=spread,
+                            seed=args.seed,
+                            t_final=args.t_final,
+                            chunk_size=args.chunk_size,
+                            checkpoint=out / "chunks" / controller,
+                        )
+                    )
+                except ValueError as exc:
+                    raise UsageError(str(exc)) from None
+            if args.scheduler:
+                client = _connect(args.scheduler, args.cluster_timeout)
+            tables = []
+            for study in studies:
+                try:
+                    tables.append(
+                        run_study(
+                            study,
+                            client=client,
+                            progress=True,
+                            cluster_timeout=args.cluster_timeout,
+                        )
+                    )
+                except ClusterError as exc:
+                    print(f"wmr-control montecarlo: {exc}", file=sys.stderr)
+                    return 1
+            _write(args, out, folder, tables)
+    finally:
+        if client is not None:
+            client.close()
+    return 0
+
+
+def _write(args, out, folder, tables) -> None:
     import pandas as pd
 
+    from wmr_control import __version__ as version
     from wmr_control.blocks.metrics import METRIC_NAMES
-    from wmr_control.output.atomic import atomic_write_bytes, atomic_write_text, write_table
-    from wmr_control.studies.montecarlo import figures, monte_carlo, summary
+    from wmr_control.engine.cache import code_key
+    from wmr_control.output.atomic import write_table
+    from wmr_control.studies.montecarlo import figures, summary
 
-    out.mkdir(parents=True, exist_ok=True)
-    spread = {key: args.spread for key in ("plant_M", "plant_I", "plant_I_w")}
-    tables = []
-    for controller in controllers:
-        tables.append(
-            monte_carlo(
-                args.scenario,
-                controller,
-                args.samples,
-                spread=spread,
-                seed=args.seed,
-                t_final=args.t_final,
-                chunk_size=args.chunk_size,
-                client=client,
-                checkpoint=out / "chunks" / controller,
-                progress=True,
-            )
-        )
     table = pd.concat(tables, ignore_index=True)
     stats = summary(table)
     name = f"montecarlo.{args.format}"
-    write_table(table, out / name)
-    atomic_write_text(out / "summary.csv", stats.to_csv(index=False))
+    write_table(table, folder.stage_path(name))
+    folder.write_text("summary.csv", stats.to_csv(index=False))
     written = [name, "summary.csv"]
     for key, fig in figures(table).items():
         png = io.BytesIO()
         fig.savefig(png, format="png", dpi=120)
-        atomic_write_bytes(out / f"montecarlo_{key}.png", png.getvalue())
+        folder.write_bytes(f"montecarlo_{key}.png", png.getvalue())
         written.append(f"montecarlo_{key}.png")
-    manifest = {
-        "files": written,
-        "settings": {k: v for k, v in vars(args).items() if k != "func"},
-        "runs": int(len(table)),
-        "failed": int((table["status"] != "ok").sum()),
-    }
-    atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=2))
+    # Files of a previous run that this one did not write: removed.
+    for old in RESULT_FILES:
+        if old not in written and (out / old).exists():
+            (out / old).unlink()
+    settings = {k: v for k, v in vars(args).items() if k != "func"}
+    failed = int((table["status"] != "ok").sum())
+    folder.commit(
+        settings={**settings, "runs": int(len(table)), "failed": failed},
+        versions={"wmr-control": version, "code": code_key()},
+    )
     with pd.option_context("display.width", 120, "display.float_format", "{:.4g}".format):
         print(f"Monte Carlo, {args.scenario}, {args.samples} samples, seed {args.seed}:")
         print(stats.to_string(index=False))
-    failed = manifest["failed"]
     if failed:
         first = table[table["status"] != "ok"].iloc[0]
         print(
@@ -137,6 +235,3 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     print(f"written to {out}/: {', '.join(written)} (metrics: {', '.join(METRIC_NAMES)})")
-    if client is not None:
-        client.close()
-    return 0

@@ -16,18 +16,24 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from wmr_control.blocks.metrics import METRIC_NAMES
+from wmr_control.core.extras import require
 from wmr_control.loop.scenarios import get_scenario
 
 __all__ = [
     "DEFAULT_SPREAD",
     "INITIAL_KEYS",
+    "ClusterError",
     "monte_carlo",
+    "named",
+    "prepare_study",
+    "run_study",
     "summary",
     "figures",
 ]
@@ -39,30 +45,111 @@ INITIAL_KEYS = ("initial_x", "initial_y", "initial_psi", "initial_v", "initial_p
 STATUS_OK = "ok"
 
 
-def _sampler(spec, default: float, key: str) -> Callable:
-    """``rng, n -> values`` for one key."""
-    if callable(spec):
-        return spec
-    if isinstance(spec, (int, float, np.number)) and not isinstance(spec, bool):
-        width = float(spec)
-        if not (math.isfinite(width) and 0 <= width < 1):
-            raise ValueError(
-                f"spread[{key!r}] = {spec!r} is invalid: a relative half-width in [0, 1)"
-            )
-        return lambda rng, n: default * rng.uniform(1 - width, 1 + width, n)
-    if isinstance(spec, tuple) and len(spec) == 3 and spec[0] in ("uniform", "normal"):
-        kind, a, b = spec
-        if kind == "uniform":
-            if not (a < b):
-                raise ValueError(f"distributions[{key!r}] = {spec!r}: needs low < high")
-            return lambda rng, n: rng.uniform(a, b, n)
-        if not b > 0:
-            raise ValueError(f"distributions[{key!r}] = {spec!r}: needs a standard deviation > 0")
-        return lambda rng, n: rng.normal(a, b, n)
-    raise ValueError(
-        f"distributions[{key!r}] = {spec!r} is invalid: give ('uniform', low, high), "
-        "('normal', mean, std) or a callable (rng, n) -> values"
+def _real(value) -> bool:
+    """A real number, never a bool or a string."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, (bool, np.bool_)
     )
+
+
+def _check_real(name: str, value, *, low=None, high=None, low_open=False) -> float:
+    """``value`` as a finite float, or ValueError naming ``name``, the value
+    and the allowed range."""
+    rng = ""
+    if low is not None:
+        rng = f" {'>' if low_open else '>='} {low:g}"
+    if high is not None:
+        rng += f"{' and' if rng else ''} <= {high:g}"
+    if not _real(value) or not math.isfinite(float(value)):
+        raise ValueError(f"{name} = {value!r} is invalid: must be a finite real number{rng}")
+    v = float(value)
+    if low is not None and (v <= low if low_open else v < low):
+        raise ValueError(f"{name} = {value!r} is invalid: must be{rng}")
+    if high is not None and v > high:
+        raise ValueError(f"{name} = {value!r} is invalid: must be{rng}")
+    return v
+
+
+def _check_int(name: str, value, low: int) -> int:
+    if not (isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))):
+        raise ValueError(f"{name} = {value!r} is invalid: must be an integer >= {low}")
+    if value < low:
+        raise ValueError(f"{name} = {value!r} is invalid: must be an integer >= {low}")
+    return int(value)
+
+
+def named(name: str, sampler: Callable) -> tuple:
+    """A callable distribution with a stable name, so that a study using it
+    can resume: ``distributions={"plant_M": named("my-mass-v1", f)}``
+    (``f(rng, n) -> n values``). Give a new name when ``f`` changes; the
+    loaded chunks are also checked against the values drawn again."""
+    if not (isinstance(name, str) and name.strip()):
+        raise ValueError(f"named: name = {name!r} is invalid: must be a non-empty string")
+    if not callable(sampler):
+        raise ValueError(f"named({name!r}): {sampler!r} is not callable")
+    return ("callable", name, sampler)
+
+
+def _callable_identity(fn) -> str | None:
+    """A name that means the same function in another process: a
+    module-level function's ``module.qualname``; None for a lambda or a
+    closure."""
+    qual = getattr(fn, "__qualname__", None)
+    module = getattr(fn, "__module__", None)
+    if not qual or not module or "<" in qual:
+        return None
+    return f"{module}.{qual}"
+
+
+def _sampler(spec, default: float, key: str, kind: str) -> tuple[Callable, object]:
+    """``(rng, n -> values, identity)`` for one key (``kind``: "spread" or
+    "distributions", for messages)."""
+    where = f"{kind}[{key!r}]"
+    if kind == "spread":
+        width = _check_real(where, spec, low=0.0)
+        if not width < 1:
+            raise ValueError(f"{where} = {spec!r} is invalid: a relative half-width in [0, 1)")
+        if default == 0 and width > 0:
+            raise ValueError(
+                f"{where} = {spec!r} is invalid: the default of {key!r} is 0, so a relative "
+                f"spread is no spread; give distributions={{{key!r}: ('uniform', low, high)}}"
+            )
+        return (lambda rng, n: default * rng.uniform(1 - width, 1 + width, n)), width
+    if callable(spec):
+        ident = _callable_identity(spec)
+        return spec, ("callable", ident)
+    if isinstance(spec, tuple) and len(spec) == 3 and spec[0] == "callable" and callable(spec[2]):
+        return spec[2], ("callable", f"named:{spec[1]}")
+    if isinstance(spec, tuple) and len(spec) == 3 and spec[0] in ("uniform", "normal"):
+        kind_, a, b = spec
+        a = _check_real(f"{where}[1]", a)
+        b = _check_real(f"{where}[2]", b)
+        if kind_ == "uniform":
+            if not (a < b):
+                raise ValueError(f"{where} = {spec!r}: needs low < high")
+            return (lambda rng, n: rng.uniform(a, b, n)), ("uniform", a, b)
+        if not b > 0:
+            raise ValueError(f"{where} = {spec!r}: needs a standard deviation > 0")
+        return (lambda rng, n: rng.normal(a, b, n)), ("normal", a, b)
+    raise ValueError(
+        f"{where} = {spec!r} is invalid: give ('uniform', low, high), "
+        "('normal', mean, std), a callable (rng, n) -> values, or named(name, callable)"
+    )
+
+
+def _specs(spread, distributions) -> dict:
+    if spread is not None and not isinstance(spread, Mapping):
+        raise ValueError(f"spread = {spread!r} is invalid: a dict of relative half-widths by key")
+    if distributions is not None and not isinstance(distributions, Mapping):
+        raise ValueError(f"distributions = {distributions!r} is invalid: a dict by key")
+    specs: dict = {}
+    for key, spec in dict(DEFAULT_SPREAD if spread is None else spread).items():
+        specs[key] = ("spread", spec)
+    for key, spec in dict(distributions or {}).items():
+        if key in specs and spread is not None:
+            raise ValueError(f"{key!r} is in both spread and distributions: give it once")
+        specs[key] = ("distributions", spec)
+    return specs
 
 
 def draw_samples(
@@ -73,40 +160,58 @@ def draw_samples(
     spread: Mapping | None,
     distributions: Mapping | None,
     seed: int,
+    identities: dict | None = None,
 ) -> pd.DataFrame:
-    """Every sample, drawn in one fixed order from one generator."""
-    if not (isinstance(samples, (int, np.integer)) and samples > 0):
-        raise ValueError(f"samples = {samples!r} is invalid: must be a positive integer")
-    specs: dict = {}
-    for key, spec in dict(DEFAULT_SPREAD if spread is None else spread).items():
-        specs[key] = ("spread", spec)
-    for key, spec in dict(distributions or {}).items():
-        specs[key] = ("dist", spec)
+    """Every sample, drawn in one fixed order from one generator
+    (``identities``, if given, receives what identifies each key's
+    distribution)."""
+    samples = _check_int("samples", samples, 1)
+    seed = _check_int("seed", seed, 0)
+    specs = _specs(spread, distributions)
     rng = np.random.default_rng(seed)
     columns = {"sample": np.arange(samples)}
     for key in sorted(specs):
+        if not isinstance(key, str):
+            raise ValueError(f"{key!r}: sampled keys are parameter names (strings)")
         if key in INITIAL_KEYS:
             default = float(plant_state[INITIAL_KEYS.index(key)])
         elif key in loop.params:
             default = loop.params[key]
-            if not isinstance(default, (int, float)):
-                raise ValueError(f"{key!r}: only scalar parameters can be sampled")
+            if not _real(default):
+                raise ValueError(
+                    f"{key!r}: only real scalar parameters can be sampled (its default is "
+                    f"{default!r})"
+                )
         else:
             raise ValueError(
                 f"{key!r} is not a parameter of this loop nor one of {INITIAL_KEYS}; "
                 f"parameters: {sorted(loop.params)}"
             )
-        values = np.asarray(_sampler(specs[key][1], float(default), key)(rng, samples), float)
-        if values.shape != (samples,) or not np.all(np.isfinite(values)):
-            raise ValueError(f"{key!r}: the sampler must give {samples} finite values")
+        kind, spec = specs[key]
+        fn, ident = _sampler(spec, float(default), key, kind)
+        if identities is not None:
+            identities[key] = (kind, ident)
+        raw = fn(rng, samples)
+        values = np.asarray(raw)
+        if values.dtype.kind not in "iuf" or values.shape != (samples,):
+            raise ValueError(
+                f"{kind}[{key!r}]: the sampler must give {samples} real numbers, got "
+                f"{values.dtype} of shape {values.shape}"
+            )
+        values = values.astype(float)
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            raise ValueError(
+                f"{kind}[{key!r}]: sample {int(bad[0])} is {values[bad[0]]!r}: the sampler must "
+                "give finite values"
+            )
         columns[key] = values
     return pd.DataFrame(columns)
 
 
-def _run_chunk(loop, plant_state, frame: pd.DataFrame, options: dict) -> pd.DataFrame:
-    """Run the samples of ``frame`` (one chunk) on the batch engine."""
+def _inputs(loop, plant_state, frame: pd.DataFrame, gain0):
+    """Initial states and parameter overrides of the samples of ``frame``."""
     from wmr_control.loop.closed_loop import initial_state
-    from wmr_control.studies.batch import run_batch
 
     keys = [c for c in frame.columns if c != "sample"]
     x0s, overrides = [], []
@@ -119,8 +224,34 @@ def _run_chunk(loop, plant_state, frame: pd.DataFrame, options: dict) -> pd.Data
                 state[INITIAL_KEYS.index(key)] = float(values[key])
             else:
                 params[key] = float(values[key])
-        x0s.append(initial_state(loop, state, params, gain0=options.get("gain0")))
+        x0s.append(initial_state(loop, state, params, gain0=gain0))
         overrides.append(params)
+    return x0s, overrides
+
+
+def validate_samples(loop, plant_state, table: pd.DataFrame, gain0=None) -> None:
+    """Check every sample before the first run; ValueError naming the first
+    invalid sample, its values and what is wrong."""
+    from wmr_control.studies.batch import _validate
+
+    keys = [c for c in table.columns if c != "sample"]
+    for k in range(len(table)):
+        frame = table.iloc[k : k + 1]
+        try:
+            _, overrides = _inputs(loop, plant_state, frame, gain0)
+            _validate(loop.definition, {**loop.params, **overrides[0]})
+        except (ValueError, TypeError) as exc:
+            values = ", ".join(f"{key} = {float(frame[key].iloc[0]):.6g}" for key in keys)
+            raise ValueError(
+                f"sample {int(frame['sample'].iloc[0])} ({values}) is invalid: {exc}"
+            ) from None
+
+
+def _run_chunk(loop, plant_state, frame: pd.DataFrame, options: dict) -> pd.DataFrame:
+    """Run the samples of ``frame`` (one chunk) on the batch engine."""
+    from wmr_control.studies.batch import run_batch
+
+    x0s, overrides = _inputs(loop, plant_state, frame, options.get("gain0"))
     res = run_batch(
         loop,
         np.array(x0s),
@@ -141,7 +272,226 @@ def _run_chunk(loop, plant_state, frame: pd.DataFrame, options: dict) -> pd.Data
 
 
 def _settings_text(settings: Mapping) -> str:
-    return json.dumps(settings, sort_keys=True, default=repr)
+    return json.dumps(settings, sort_keys=True, default=repr, indent=1)
+
+
+class ClusterError(RuntimeError):
+    """A Dask cluster stopped making progress (no worker, or no chunk finished
+    within the timeout) or was lost; the finished chunks are saved."""
+
+
+@dataclass
+class Study:
+    """A Monte Carlo study checked and drawn, not yet run (:func:`prepare_study`)."""
+
+    scenario: object
+    controller: str
+    loop: object
+    table: pd.DataFrame
+    chunks: list
+    options: dict
+    settings: dict
+    folder: Path | None
+    done: dict = field(default_factory=dict)
+
+
+def prepare_study(
+    scenario="sim1",
+    controller: str = "oasmc",
+    samples: int = 1000,
+    *,
+    spread: Mapping | None = None,
+    distributions: Mapping | None = None,
+    seed: int = 0,
+    t_final: float | None = None,
+    params: Mapping | None = None,
+    method: str = "RK45",
+    rtol: float = 1e-5,
+    atol: float = 1e-7,
+    fixed_step: float = 1e-3,
+    gain0: float | None = None,
+    chunk_size: int = 250,
+    checkpoint: str | Path | None = None,
+) -> Study:
+    """Everything :func:`monte_carlo` checks before its first run: the
+    settings, every sample (drawn and validated), and the checkpoint folder
+    (its identity compared, its chunks checked against the samples).
+    Raises ValueError naming what is wrong; runs nothing."""
+    from wmr_control.engine.cache import code_key
+    from wmr_control.loop.closed_loop import closed_loop
+
+    sc = get_scenario(scenario)
+    t_final = _check_real("t_final", sc.t_final if t_final is None else t_final, low=0.0,
+                          low_open=True)  # fmt: skip
+    chunk_size = _check_int("chunk_size", chunk_size, 1)
+    samples = _check_int("samples", samples, 1)
+    seed = _check_int("seed", seed, 0)
+    if method not in ("RK45", "rk4"):
+        raise ValueError(f"method = {method!r} is invalid: allowed values are ('RK45', 'rk4')")
+    for key, value in (("rtol", rtol), ("atol", atol), ("fixed_step", fixed_step)):
+        _check_real(key, value, low=0.0, low_open=True)
+    if gain0 is not None:
+        _check_real("gain0", gain0, low=0.0, low_open=True)
+    fixed = {**sc.params, **dict(params or {})}
+    loop = closed_loop(sc.path, controller=controller, params=fixed, fused=True)
+    identities: dict = {}
+    table = draw_samples(
+        loop,
+        sc.plant_state,
+        samples,
+        spread=spread,
+        distributions=distributions,
+        seed=seed,
+        identities=identities,
+    )
+    validate_samples(loop, sc.plant_state, table, gain0)
+    options = {
+        "t_final": t_final,
+        "method": method,
+        "rtol": float(rtol),
+        "atol": float(atol),
+        "fixed_step": float(fixed_step),
+        "gain0": gain0,
+    }
+    chunks = [table.iloc[i : i + chunk_size] for i in range(0, len(table), chunk_size)]
+    folder = Path(checkpoint) if checkpoint is not None else None
+    settings = {
+        "format": "wmr-control montecarlo study 2",
+        "scenario": sc.name,
+        "controller": controller,
+        "samples": samples,
+        "seed": seed,
+        "chunk_size": chunk_size,
+        "sampled": {k: list(v) if isinstance(v, tuple) else v for k, v in identities.items()},
+        "params": fixed,
+        **options,
+        "code": code_key(),
+    }
+    if folder is not None:
+        unnamed = [k for k, (_, ident) in identities.items() if ident == ("callable", None)]
+        if unnamed:
+            raise ValueError(
+                f"distributions[{unnamed[0]!r}] is a lambda or a local function: a checkpointed "
+                "study needs a stable name to resume; use "
+                f"distributions={{{unnamed[0]!r}: named('my-name', f)}}"
+            )
+    study = Study(sc, controller, loop, table, chunks, options, settings, folder)
+    if folder is not None:
+        study.done = _load_checkpoint(folder, settings, chunks)
+    return study
+
+
+def run_study(
+    study: Study,
+    *,
+    client=None,
+    progress: bool = False,
+    cluster_timeout: float = 120.0,
+    on_chunk: Callable | None = None,
+) -> pd.DataFrame:
+    """Run the chunks of a prepared study not yet done (see :func:`monte_carlo`)."""
+    sc, chunks, done = study.scenario, study.chunks, study.done
+    cluster_timeout = _check_real("cluster_timeout", cluster_timeout, low=0.0, low_open=True)
+    todo = [k for k in range(len(chunks)) if k not in done]
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(
+            total=len(chunks),
+            initial=len(done),
+            unit="chunk",
+            desc=f"{sc.name} {study.controller}",
+        )
+
+    def finished(k: int, frame: pd.DataFrame) -> None:
+        done[k] = frame
+        if study.folder is not None:
+            _save_chunk(study.folder, k, frame)
+        if bar is not None:
+            bar.update(1)
+        if on_chunk is not None:
+            on_chunk(k, frame)
+
+    try:
+        if client is None:
+            for k in todo:
+                finished(k, _run_chunk(study.loop, sc.plant_state, chunks[k], study.options))
+        else:
+            _run_on_cluster(study, client, todo, finished, cluster_timeout)
+    finally:
+        if bar is not None:
+            bar.close()
+    out = pd.concat([done[k] for k in range(len(chunks))], ignore_index=True)
+    out.insert(1, "controller", study.controller)
+    return out
+
+
+def _run_on_cluster(study: Study, client, todo: list, finished, timeout: float) -> None:
+    """Send the chunks to the cluster, a few per worker at a time; stop with
+    :class:`ClusterError` when no worker is there, or no chunk finishes, for
+    ``timeout`` seconds, or when the scheduler is lost."""
+    import time
+
+    distributed = require("dask.distributed", "cluster", "Monte Carlo on a cluster")
+
+    def n_workers() -> int:
+        return len(client.nthreads())
+
+    def lost(exc) -> ClusterError:
+        return ClusterError(
+            f"the Dask scheduler {getattr(client, 'scheduler', None) and client.scheduler.address}"
+            f" was lost ({type(exc).__name__}: {exc}); {len(study.done)} of "
+            f"{len(study.chunks)} chunks are saved: run the same command to resume"
+        )
+
+    sc, loop, options = study.scenario, study.loop, study.options
+    queue = list(todo)
+    running: dict = {}
+    last = time.monotonic()
+    while queue or running:
+        if client.status not in ("running", "connecting", "newly-created"):
+            raise lost(RuntimeError(f"client status {client.status!r}"))
+        try:
+            workers = n_workers()
+        except Exception as exc:  # the scheduler does not answer
+            raise lost(exc) from None
+        room = 2 * max(1, workers) - len(running)
+        while queue and room > 0:
+            k = queue.pop(0)
+            future = client.submit(_run_chunk, loop, sc.plant_state, study.chunks[k], options,
+                                   pure=False)  # fmt: skip
+            running[future] = k
+            room -= 1
+        try:
+            ready = distributed.wait(list(running), timeout=1.0, return_when="FIRST_COMPLETED")
+            now_done = [f for f in ready.done if f in running]
+        except TimeoutError:
+            now_done = []
+        for future in now_done:
+            k = running.pop(future)
+            if future.status == "error":
+                exc = future.exception()
+                if type(exc).__name__ == "KilledWorker":
+                    raise ClusterError(
+                        f"cluster: chunk {k} was on every worker that died ({exc}); "
+                        f"{len(study.done)} of {len(study.chunks)} chunks are saved: run the "
+                        "same command to resume"
+                    ) from None
+            finished(k, future.result())
+            last = time.monotonic()
+        if now_done:
+            continue
+        if time.monotonic() - last >= timeout:
+            for future in running:
+                future.cancel()
+            why = "no worker is connected" if workers == 0 else (
+                f"no chunk finished on {workers} worker(s)"
+            )  # fmt: skip
+            raise ClusterError(
+                f"cluster: {why} for {timeout:g} s (--cluster-timeout); {len(study.done)} of "
+                f"{len(study.chunks)} chunks are saved: run the same command to resume"
+            )
 
 
 def monte_carlo(
@@ -163,6 +513,8 @@ def monte_carlo(
     client=None,
     checkpoint: str | Path | None = None,
     progress: bool = False,
+    cluster_timeout: float = 120.0,
+    on_chunk: Callable | None = None,
 ) -> pd.DataFrame:
     """Monte Carlo runs of one scenario and controller.
 
@@ -175,16 +527,20 @@ def monte_carlo(
     spread : dict, optional
         Relative half-widths of uniform distributions around the defaults,
         by parameter key; default :data:`DEFAULT_SPREAD` (±25 % on the
-        plant's mass properties). ``{}`` for none.
+        plant's mass properties). ``{}`` for none. A key whose default is 0
+        is refused (give it a distribution).
     distributions : dict, optional
         Other distributions by key: ``("uniform", low, high)``,
-        ``("normal", mean, std)`` or a callable ``(rng, n) -> values``.
-        Keys are the loop's parameters or :data:`INITIAL_KEYS` (the robot's
-        initial pose and speeds, absolute values).
+        ``("normal", mean, std)``, a callable ``(rng, n) -> values``, or
+        :func:`named` ``(name, callable)`` (a checkpointed study with a
+        callable needs a stable name: a module-level function's, or
+        :func:`named`). Keys are the loop's parameters or
+        :data:`INITIAL_KEYS` (the robot's initial pose and speeds, absolute
+        values).
     seed : int
-        Seed of the one generator that draws every sample (in sorted key
-        order): the same seed gives the same table for any ``chunk_size``,
-        worker count or resumption.
+        Seed (>= 0) of the one generator that draws every sample (in sorted
+        key order): the same seed gives the same table for any
+        ``chunk_size``, worker count or resumption.
     t_final : float, optional
         Default: the scenario's.
     params : dict, optional
@@ -196,13 +552,25 @@ def monte_carlo(
     chunk_size : int
         Runs per chunk (one batch call, or one Dask task).
     client : distributed.Client, optional
-        Send the chunks to this cluster's workers; without it, all local
-        cores run each chunk.
+        Send the chunks to this cluster's workers (two per worker at a
+        time); without it, all local cores run each chunk.
     checkpoint : path, optional
         A folder: every finished chunk is saved there and reused when the
-        same study (same settings) is run again.
+        same study (same settings and code version, ``study.json``) is run
+        again; a saved chunk whose samples differ from those drawn again is
+        recomputed. Another study's folder is refused; one of another code
+        version is emptied (with a warning).
     progress : bool
         Show a tqdm progress bar (chunks, with ETA).
+    cluster_timeout : float
+        With ``client``: stop with :class:`ClusterError` when no worker is
+        connected, or no chunk finishes, for this many seconds (the
+        finished chunks stay saved; the same call resumes).
+    on_chunk : callable, optional
+        Called as ``on_chunk(k, frame)`` after chunk ``k`` is saved.
+
+    Every setting and every sample is checked before the first run
+    (:func:`prepare_study`): ValueError names the setting or the sample.
 
     Returns
     -------
@@ -217,102 +585,133 @@ def monte_carlo(
     >>> list(table["status"].unique())
     ['ok']
     """
-    from wmr_control.loop.closed_loop import closed_loop
-
-    sc = get_scenario(scenario)
-    t_final = float(sc.t_final if t_final is None else t_final)
-    if not (isinstance(chunk_size, (int, np.integer)) and chunk_size > 0):
-        raise ValueError(f"chunk_size = {chunk_size!r} is invalid: must be a positive integer")
-    fixed = {**sc.params, **dict(params or {})}
-    loop = closed_loop(sc.path, controller=controller, params=fixed, fused=True)
-    table = draw_samples(
-        loop, sc.plant_state, samples, spread=spread, distributions=distributions, seed=seed
+    study = prepare_study(
+        scenario,
+        controller,
+        samples,
+        spread=spread,
+        distributions=distributions,
+        seed=seed,
+        t_final=t_final,
+        params=params,
+        method=method,
+        rtol=rtol,
+        atol=atol,
+        fixed_step=fixed_step,
+        gain0=gain0,
+        chunk_size=chunk_size,
+        checkpoint=checkpoint,
     )
-    options = {
-        "t_final": t_final,
-        "method": method,
-        "rtol": rtol,
-        "atol": atol,
-        "fixed_step": fixed_step,
-        "gain0": gain0,
-    }
-    chunks = [table.iloc[i : i + chunk_size] for i in range(0, len(table), chunk_size)]
-    folder = Path(checkpoint) if checkpoint is not None else None
-    done: dict[int, pd.DataFrame] = {}
-    settings = {
-        "scenario": sc.name,
-        "controller": controller,
-        "samples": int(samples),
-        "seed": int(seed),
-        "chunk_size": int(chunk_size),
-        "spread": dict(DEFAULT_SPREAD if spread is None else spread),
-        "distributions": {k: repr(v) for k, v in dict(distributions or {}).items()},
-        "params": fixed,
-        **options,
-    }
-    if folder is not None:
-        done = _load_checkpoint(folder, settings, len(chunks))
-    todo = [k for k in range(len(chunks)) if k not in done]
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
+    return run_study(
+        study, client=client, progress=progress, cluster_timeout=cluster_timeout,
+        on_chunk=on_chunk,
+    )  # fmt: skip
 
-        bar = tqdm(
-            total=len(chunks), initial=len(done), unit="chunk", desc=f"{sc.name} {controller}"
-        )
 
-    def finished(k: int, frame: pd.DataFrame) -> None:
-        done[k] = frame
-        if folder is not None:
-            _save_chunk(folder, k, frame)
-        if bar is not None:
-            bar.update(1)
-
-    if client is None:
-        for k in todo:
-            finished(k, _run_chunk(loop, sc.plant_state, chunks[k], options))
-    else:
-        from distributed import as_completed
-
-        futures = {
-            client.submit(_run_chunk, loop, sc.plant_state, chunks[k], options, pure=False): k
-            for k in todo
-        }
-        for future in as_completed(futures):
-            finished(futures[future], future.result())
-    if bar is not None:
-        bar.close()
-    out = pd.concat([done[k] for k in range(len(chunks))], ignore_index=True)
-    out.insert(1, "controller", controller)
-    return out
+def _chunk_format() -> str:
+    try:
+        import pyarrow  # noqa: F401
+    except ImportError:
+        return "csv"
+    return "parquet"
 
 
 def _save_chunk(folder: Path, k: int, frame: pd.DataFrame) -> None:
     from wmr_control.output.atomic import write_table
 
-    write_table(frame, folder / f"chunk_{k:05d}.parquet")
+    write_table(frame, folder / f"chunk_{k:05d}.{_chunk_format()}")
 
 
-def _load_checkpoint(folder: Path, settings: Mapping, n_chunks: int) -> dict:
-    """Chunks already saved for the same study; a folder of another study is refused."""
+def _read_chunk(folder: Path, k: int) -> pd.DataFrame | None:
+    for suffix in ("parquet", "csv"):
+        path = folder / f"chunk_{k:05d}.{suffix}"
+        if path.exists():
+            if suffix == "parquet":
+                require("pyarrow", "parquet", "reading Parquet chunks")
+                return pd.read_parquet(path)
+            return pd.read_csv(path)
+    return None
+
+
+def _chunk_matches(frame: pd.DataFrame, drawn: pd.DataFrame) -> bool:
+    """A saved chunk holds exactly the drawn samples and every result column."""
+    need = [*drawn.columns, *METRIC_NAMES, "status", "t_stop", "rhs_calls"]
+    if list(frame.columns) != need or len(frame) != len(drawn):
+        return False
+    for column in drawn.columns:
+        if not np.array_equal(frame[column].to_numpy(), drawn[column].to_numpy()):
+            return False
+    return True
+
+
+def _differences(old: Mapping, new: Mapping) -> list[str]:
+    keys = sorted(set(old) | set(new))
+    return [
+        f"{k}: {json.dumps(old.get(k), default=repr)} there, "
+        f"{json.dumps(new.get(k), default=repr)} here"
+        for k in keys
+        if json.dumps(old.get(k), sort_keys=True, default=repr)
+        != json.dumps(new.get(k), sort_keys=True, default=repr)
+    ]
+
+
+def _load_checkpoint(folder: Path, settings: Mapping, chunks: list) -> dict:
+    """Chunks already saved for the same study, each checked against the
+    drawn samples; another study's folder is refused, one of another code
+    version emptied (module doc of :func:`monte_carlo`)."""
+    import warnings
+
     from wmr_control.output.atomic import atomic_write_text
 
     folder.mkdir(parents=True, exist_ok=True)
     stamp = folder / "study.json"
     text = _settings_text(settings)
     if stamp.exists():
-        if stamp.read_text() != text:
+        try:
+            old = json.loads(stamp.read_text())
+        except ValueError:
+            old = {}
+        same = {k: v for k, v in old.items() if k != "code"}
+        here = {k: v for k, v in json.loads(text).items() if k != "code"}
+        diff = _differences(same, here)
+        if diff:
             raise ValueError(
-                f"checkpoint = {str(folder)!r} holds chunks of another study (other "
-                "settings); use another folder or delete it"
+                f"checkpoint = {str(folder)!r} holds chunks of another study ("
+                + "; ".join(diff[:3])
+                + "); use another folder or delete it"
             )
+        if old.get("code") != settings["code"]:
+            stale = sorted(folder.glob("chunk_*"))
+            warnings.warn(
+                f"checkpoint {folder}: {len(stale)} chunk(s) of another code version "
+                f"({old.get('code')}, now {settings['code']}) are removed and computed again",
+                stacklevel=3,
+            )
+            for path in stale:
+                path.unlink()
+            atomic_write_text(stamp, text)
     else:
+        for path in folder.glob("chunk_*"):
+            path.unlink()  # chunks without a study stamp: of no known study
         atomic_write_text(stamp, text)
     done = {}
-    for k in range(n_chunks):
-        path = folder / f"chunk_{k:05d}.parquet"
-        if path.exists():
-            done[k] = pd.read_parquet(path)
+    for k, drawn in enumerate(chunks):
+        try:
+            frame = _read_chunk(folder, k)
+        except Exception as exc:  # a damaged file: computed again
+            warnings.warn(
+                f"checkpoint {folder}: chunk {k} unreadable ({exc}); recomputed", stacklevel=3
+            )
+            frame = None
+        if frame is None:
+            continue
+        if _chunk_matches(frame, drawn.reset_index(drop=True)):
+            done[k] = frame
+        else:
+            warnings.warn(
+                f"checkpoint {folder}: chunk {k} does not hold the samples drawn now; recomputed",
+                stacklevel=3,
+            )
     return done
 
 
@@ -360,18 +759,23 @@ def figures(table: pd.DataFrame) -> dict:
         ("effort", r"control effort $\int\tau_R^2+\int\tau_L^2$ [N$^2$ m$^2$ s]"),
         ("tracking", r"position error $\int q_1^2+\int q_2^2$ [m$^2$ s]"),
     )
-    for col, controller in enumerate(names):
-        group = ok[ok["controller"] == controller]
-        for row, (column, label) in enumerate(quantities):
+    for row, (column, label) in enumerate(quantities):
+        by_controller = {c: ok[ok["controller"] == c][column].to_numpy() for c in names}
+        bins, log = _shared_bins(by_controller)
+        for col, controller in enumerate(names):
             ax = axes[row, col]
-            values = group[column].to_numpy()
-            ax.hist(values, bins=30, color=colours.get(controller, "tab:gray"), alpha=0.8)
-            median = float(np.median(values))
-            ax.axvline(median, color="0.2", lw=1, ls="--")
+            values = by_controller[controller]
+            ax.hist(values, bins=bins, color=colours.get(controller, "tab:gray"), alpha=0.8)
+            if log:
+                ax.set_xscale("log")
+            ax.set_xlim(bins[0], bins[-1])
+            median = float(np.median(values)) if values.size else math.nan
+            if values.size:
+                ax.axvline(median, color="0.2", lw=1, ls="--")
             ax.set_title(
                 f"{controller.upper()}: median {median:.4g} (n = {len(values)})", fontsize=10
             )
-            ax.set_xlabel(label)
+            ax.set_xlabel(label + (" (log scale)" if log else ""))
             ax.set_ylabel("runs")
     dist.suptitle("Monte Carlo: distribution over the sampled robots")
     scatter = Figure(figsize=(6, 4.5), layout="constrained")
@@ -390,6 +794,35 @@ def figures(table: pd.DataFrame) -> dict:
     ax.set_title("Effort against tracking, one point per run")
     ax.legend(loc="best", frameon=False)
     return {"distributions": dist, "effort_vs_tracking": scatter}
+
+
+def _shared_bins(by_controller: Mapping, n: int = 30) -> tuple[np.ndarray, bool]:
+    """Bin edges shared by every controller's histogram of one metric, and
+    whether they are logarithmic: when every value is positive and the
+    controllers' ranges (their largest values, or their spreads) differ by a
+    factor of 10 or more, so that each distribution keeps its shape on one axis."""
+    arrays = [np.asarray(v, float) for v in by_controller.values() if np.size(v)]
+    if not arrays:
+        return np.linspace(0.0, 1.0, n + 1), False
+    every = np.concatenate(arrays)
+    lo, hi = float(every.min()), float(every.max())
+    log = False
+    if lo > 0 and len(arrays) > 1:
+        tops = [float(a.max()) for a in arrays]
+        spans = [float(a.max() - a.min()) for a in arrays]
+        positive = [x for x in spans if x > 0]
+        log = max(tops) >= 10 * min(tops) or (
+            len(positive) > 1 and max(positive) >= 10 * min(positive)
+        )
+    if hi <= lo:
+        pad = abs(lo) * 0.05 or 0.5
+        lo, hi = lo - pad, hi + pad
+        if log and lo <= 0:
+            log = False
+    if log:
+        return np.geomspace(lo / 1.05, hi * 1.05, n + 1), True
+    pad = 0.02 * (hi - lo)
+    return np.linspace(lo - pad, hi + pad, n + 1), False
 
 
 def _controller_colours() -> dict:

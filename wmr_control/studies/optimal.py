@@ -59,13 +59,13 @@ Examples
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time as _time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cache
 
-import casadi as ca
 import numpy as np
 import sympy as sm
 
@@ -73,7 +73,10 @@ from symbolic.kinematic_smc import posture_error
 from symbolic.reference import reference_expressions, sim1_path, sim2_path, t
 from symbolic.wmr_model import WMRVariant, wmr_model
 from wmr_control.blocks.metrics import METRIC_NAMES
+from wmr_control.core.extras import require
 from wmr_control.loop.scenarios import PAPER_TABLE3, SCENARIOS, Scenario
+
+ca = require("casadi", "optimal", "physical limits (wmr-control bound)")
 
 __all__ = [
     "OBJECTIVES",
@@ -647,8 +650,13 @@ def solve_ocp(
     lbw = np.concatenate([np.full(5 * (n + 1), -inf), np.full(2 * n, -problem.tau_max)])
     ubw = np.concatenate([np.full(5 * (n + 1), inf), np.full(2 * n, problem.tau_max)])
     w0 = np.concatenate([x_guess.ravel(order="F"), u_guess.ravel(order="F")])
-    sol = solver(x0=w0, lbx=lbw, ubx=ubw, lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
+    with interruptible() as interrupted:
+        sol = solver(x0=w0, lbx=lbw, ubx=ubw, lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
     stats = solver.stats()
+    if interrupted:
+        # CasADi turns Ctrl-C into a failed solve ("NonIpopt_Exception_Thrown")
+        # and returns: stop here, never use or restart it.
+        raise KeyboardInterrupt
     wopt = np.asarray(sol["x"]).ravel()
     states = wopt[: 5 * (n + 1)].reshape((5, n + 1), order="F")
     torques = wopt[5 * (n + 1) :].reshape((2, n), order="F")
@@ -672,6 +680,36 @@ def solve_ocp(
         metrics=metrics,
         wall_time=_time.perf_counter() - start,
     )
+
+
+@contextlib.contextmanager
+def interruptible():
+    """Ctrl-C during an IPOPT solve: the yielded list becomes non-empty.
+
+    CasADi checks for signals between IPOPT's iterations; the handler raises
+    ``KeyboardInterrupt`` there, which CasADi turns into a failed solve and
+    returns from at once (measured: 1 ms). The caller then raises
+    ``KeyboardInterrupt`` itself, so the first Ctrl-C stops the computation
+    instead of being taken for one failed start. Outside the main thread
+    (no signal handler can be set) the list stays empty.
+    """
+    import signal
+    import threading
+
+    flag: list = []
+    if threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
+
+    def handler(signum, frame):
+        flag.append(signum)
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _refined_guess(sol: Solve, times: np.ndarray) -> tuple:
