@@ -1,6 +1,9 @@
-"""The ``wmr-control derive`` command."""
+"""The ``wmr-control`` command line: ``derive``, and the usage errors of
+``derive``, ``reproduce`` and ``sensitivity`` (one line, exit 2, before any work)."""
 
 from __future__ import annotations
+
+import sys
 
 import pytest
 import sympy as sm
@@ -60,12 +63,114 @@ def test_bad_variant_exits_with_an_error(bad, capsys):
     assert captured.out == ""  # nothing derived
 
 
-def test_missing_or_unknown_command_exits(capsys):
-    for argv in ([], ["simulate-everything"]):
+def test_missing_or_unknown_command_exits_with_one_line(capsys):
+    for argv in ([], ["simulate-everything"], ["reproduce", "--bogus"], ["derive", "extra"]):
         with pytest.raises(SystemExit) as err:
             main(argv)
         assert err.value.code == 2
-    assert "usage" in capsys.readouterr().err
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert len(lines) == 1 and "error:" in lines[0] and "--help" in lines[0], (argv, lines)
+
+
+def test_derive_wraps_wide_matrices_to_the_terminal(capsys, monkeypatch):
+    monkeypatch.setenv("COLUMNS", "80")
+    assert main(["derive", "--variant", "payload,caster,unequal_wheel_radii"]) == 0
+    out = capsys.readouterr().out
+    assert max(map(len, out.splitlines())) <= 80
+    assert ">" not in "".join(line[-1:] for line in out.splitlines())  # no cut strips
+    # each entry of the wide matrices, labelled, and every symbol still there
+    for label in ("I_Theta[1,1] =", "I_Theta[2,2] =", "T[1] =", "T[2] ="):
+        assert label in out
+    for name in ("m_p", "m_c", "r_R", "r_L", "tau_R", "tau_L"):
+        assert name in out
+
+
+@pytest.fixture
+def no_work(monkeypatch):
+    """Any simulation or reproduction fails the test: usage errors come first."""
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("work started before the usage error")
+
+    import wmr_control.studies.reproduce as rp
+    import wmr_control.studies.sensitivity as sens
+
+    monkeypatch.setattr(rp, "reproduce", forbidden)
+    monkeypatch.setattr(sens, "sensitivity", forbidden)
+    monkeypatch.setattr(sys.modules["wmr_control.loop.simulate"], "run_scenario", forbidden)
+
+
+def _one_line_error(argv, capsys, *needles):
+    assert main(argv) == 2, argv
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1, (argv, captured.err)
+    for needle in needles:
+        assert needle in lines[0], (argv, lines[0])
+    assert captured.out == ""
+
+
+@pytest.mark.parametrize(
+    "argv, needles",
+    [
+        (["--scenario", "sim3"], ["--scenario", "sim3", "sim1, sim2"]),
+        (["--scenario", "sim1,sim1"], ["--scenario", "twice"]),
+        (["--controller", "pid"], ["--controller", "pid", "oasmc, asmc"]),
+        (["--controller", ""], ["--controller", "oasmc, asmc"]),
+        (["--t-final", "0"], ["--t-final", "> 0"]),
+        (["--t-final", "inf"], ["--t-final"]),
+        (["--max-rhs-calls", "0"], ["--max-rhs-calls", "positive"]),
+        (["--signals", "s.txt"], ["--signals", ".parquet, .pq, .csv"]),
+    ],
+)
+def test_reproduce_usage_errors(argv, needles, tmp_path, capsys, no_work):
+    _one_line_error(["reproduce", "--out", str(tmp_path / "r"), *argv], capsys, *needles)
+    assert not (tmp_path / "r").exists()
+
+
+def test_reproduce_parquet_without_pyarrow_names_the_extra(tmp_path, capsys, no_work, monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "pyarrow" else real(name, *a)
+    )
+    argv = ["reproduce", "--out", str(tmp_path / "r"), "--signals", str(tmp_path / "s.parquet")]
+    _one_line_error(argv, capsys, "pyarrow", 'pip install "wmr-control[parquet]"', ".csv")
+
+
+@pytest.mark.parametrize(
+    "argv, needles",
+    [
+        (["--only", "nonsense"], ["--only", "nonsense"]),
+        (["--scenario", "sim9"], ["--scenario", "sim1, sim2"]),
+        (["--controller", "oasmc,pd"], ["--controller", "oasmc, asmc"]),
+    ],
+)
+def test_sensitivity_usage_errors(argv, needles, tmp_path, capsys, no_work):
+    _one_line_error(["sensitivity", *argv], capsys, *needles)
+
+
+def test_sensitivity_json_path_checked_first(tmp_path, capsys, no_work):
+    argv = ["sensitivity", "--json", str(tmp_path / "missing" / "rows.json")]
+    _one_line_error(argv, capsys, "--json", "does not exist")
+
+
+def test_a_missing_extra_is_one_line_with_exit_2(capsys, monkeypatch):
+    from wmr_control.cli import main as cli
+    from wmr_control.core.extras import require
+
+    def needs_casadi(args):
+        require("casadi_not_installed_here", "optimal", "physical limits")
+
+    def imports_casadi(args):
+        raise ModuleNotFoundError("No module named 'casadi'", name="casadi")
+
+    for func in (needs_casadi, imports_casadi):
+        monkeypatch.setattr(cli, "_derive", func)
+        assert cli.main(["derive"]) == 2
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert len(lines) == 1 and 'pip install "wmr-control[optimal]"' in lines[0], lines
 
 
 def test_version(capsys):

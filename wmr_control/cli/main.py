@@ -129,7 +129,7 @@ def _derive(args: argparse.Namespace) -> int:
     print("  I_Theta * [vdot_O, psiddot]^T = T")
     print("\nI_Theta (mass matrix, eq (44)):")
     print(_matrix_text(mass, "I_Theta", width))
-    print("\nT (forcing, eq (46); F_f: friction force at O, tau_f: friction torque per wheel):")
+    print("\nT (forcing, eq (46); F_f friction force at O, tau_f friction torque per wheel):")
     print(_matrix_text(forcing, "T", width))
     print("\nPose kinematics: x' = v_O cos(psi), y' = v_O sin(psi), psi' = psidot")
     if args.latex:
