@@ -736,7 +736,12 @@ def default_symbols(robot: Robot) -> tuple:
         out += [
             Symbolic(f"wheel_{side}.radius", f"r_{side}", "positive", "m", f"{label} wheel radius"),
             Symbolic(
-                f"wheel_{side}.mass", f"m_wheel_{side}", "nonnegative", "kg", f"{label} wheel mass"
+                f"wheel_{side}.mass",
+                f"m_wheel_{side}",
+                "nonnegative",
+                "kg",
+                f"{label} wheel mass",
+                True,
             ),
             Symbolic(
                 f"wheel_{side}.spin",

@@ -20,6 +20,7 @@ reading of the file; only the wheel radii are taken from the description.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -159,20 +160,39 @@ def test_the_paper_urdf_is_the_papers_model(rng):
     assert worst < TOLERANCE
 
 
-def test_a_wrong_model_is_caught(robots, rng):
-    """The comparison can fail: the mast robot with its wheels' spin inertia
-    doubled is far from Pinocchio."""
+def _projected(wheel):
+    """The wheel with its axle projected onto y, its moments and hub offset kept."""
+    s, dm = wheel.spin, wheel.diametral
+    x, y, z = wheel.centre
+    com = (x, y + wheel.axial_offset, z)
+    return replace(wheel, axle=(0.0, 1.0, 0.0), inertia=(dm, s, dm, 0, 0, 0), com=com)
+
+
+def test_projecting_the_tilted_axles_would_cost(robots, rng):
+    """The tilt decision, measured: the unequal-wheel robot (axles tilted by
+    4.8e-6 and 8.0e-4 rad as written) with its axles projected onto y is off
+    Pinocchio by about the tilt, 1e5 times the tolerance; kept exactly
+    (test above) it agrees to rounding."""
+    robot = robots["unequal_wheels"]
+    flat = replace(
+        robot, right_wheel=_projected(robot.right_wheel), left_wheel=_projected(robot.left_wheel)
+    )
+    pinocchio = PinocchioRobot(
+        FIXTURES / "unequal_wheels.urdf", (0.1, 0.095), ("wheel_R_joint", "wheel_L_joint")
+    )
+    worst = _compare(pinocchio, model_function(wmr_model(flat)), 10.0, rng, samples=50)
+    print(f"unequal_wheels with projected axles: max relative error {worst:.3g}")
+    assert 1e-6 < worst < 1e-2
+
+
+def test_casters_are_lumped_not_dropped(robots, rng):
+    """The comparison can fail: the mast robot without its lumped casters is
+    far from Pinocchio (which has them, at rest at zero)."""
     robot = robots["mast_casters"]
-    model = wmr_model(robot)
-    function = model_function(model)
+    assert [c.name for c in robot.casters] == ["front_caster_swivel", "rear_caster_swivel"]
     pinocchio = PinocchioRobot(
         FIXTURES / "mast_casters.urdf", (0.1, 0.1), ("right_wheel_joint", "left_wheel_joint")
     )
-    # the caster lumped at zero, not dropped: without it the model differs
-    dropped = pinocchio.model.inertias[pinocchio.model.getJointId("front_caster_swivel_joint")]
-    assert dropped.mass > 0
-
-    def wrong(*args):
-        return [1.01 * a for a in function(*args)]
-
-    assert _compare(pinocchio, wrong, 20.0, rng, samples=5) > 1e-3
+    without = replace(robot, casters=())
+    worst = _compare(pinocchio, model_function(wmr_model(without)), 20.0, rng, samples=20)
+    assert worst > 1e-3
