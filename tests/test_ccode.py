@@ -247,3 +247,42 @@ def test_no_compiler_is_a_clear_error(monkeypatch, tmp_path):
     assert c_compiler() is None
     with pytest.raises(CompilerNotFound, match="no C compiler"):
         compile_library(tmp_path / "x.c")
+
+
+def test_export_c_command(capsys, tmp_path, cache):
+    from wmr_control.cli.main import main
+
+    out = tmp_path / "lib"
+    assert main(["export-c", "--controller", "asmc", "--out", str(out), "--check"]) == 0
+    text = capsys.readouterr().out
+    assert (out / "wmr_asmc.h").exists() and (out / "wmr_asmc.c").exists()
+    assert "compiled with -std=c99 -O2 -Wall -Wextra -Werror -pedantic" in text
+    assert "p->sample_time = 0.005;" in (out / "wmr_asmc.c").read_text()
+    assert (
+        main(["export-c", "--controller", "asmc", "--out", str(out), "--sample-time", "0.01"]) == 0
+    )
+    assert "p->sample_time = 0.01;" in (out / "wmr_asmc.c").read_text()
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--controller", "pid"], "--controller pid: allowed names are oasmc, asmc"),
+        (["--controller", "oasmc", "--sample-time", "0"], "--sample-time 0: must be a finite"),
+        (["--controller", "oasmc", "--sample-time", "x"], "--sample-time x: not a number"),
+        (["--controller", "oasmc", "--sdot", "exact"], "--sdot exact: allowed values"),
+        (["--controller", "asmc", "--sdot", "filter"], "only the OASMC has an s' filter"),
+        (
+            ["--controller", "oasmc", "--sdot", "filter", "--sample-time", "0.05"],
+            "needs sample_time < 2 oasmc_T_f",
+        ),
+    ],
+)
+def test_export_c_usage_errors(args, message, capsys, tmp_path):
+    from wmr_control.cli.main import main
+
+    out = tmp_path / "lib"
+    assert main(["export-c", *args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err
+    assert not out.exists()

@@ -131,3 +131,76 @@ def test_a_parameter_reaches_the_discrete_controller_and_the_plant():
     )
     assert slow.params["asmc_k"] == 4.0 and slow.params["plant_M"] == 7.0
     assert slow.simulate(0.5).metrics["int_tauR_sq"] != base["int_tauR_sq"]
+
+
+# -- the command line ----------------------------------------------------------------------
+
+
+def _cli(argv, capsys):
+    from wmr_control.cli.main import main
+
+    status = main(argv)
+    out = capsys.readouterr()
+    return status, out.out, out.err
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--controller", "foo"], "--controller foo: allowed names are oasmc, asmc"),
+        (["--controller", "oasmc,oasmc"], "each once"),
+        (["--rates", "0,100"], "--rates 0: must be > 0 (Hz)"),
+        (["--rates", "fast"], "--rates fast: not a number"),
+        (["--rates", "0.33"], "not a whole number of samples at 0.33 Hz"),
+        (["--rates", "50,50"], "a rate is repeated"),
+        (["--encoder", "0"], "--encoder 0: must be a positive integer"),
+        (["--encoder", "many"], "--encoder many: must be a positive integer"),
+        (["--delay", "2"], "--delay 2: allowed values are 0, 1"),
+        (["--implementation", "java"], "--implementation java: allowed values are python, c"),
+        (["--t-final", "-1"], "--t-final -1: must be > 0"),
+        (["--jobs", "0"], "--jobs 0: must be a positive integer"),
+        (["--scenario", "sim9"], "--scenario sim9: allowed names are sim1, sim2"),
+    ],
+)
+def test_sampled_usage_errors_are_one_line_exit_2_before_any_work(args, message, capsys, tmp_path):
+    out = tmp_path / "study"
+    status, stdout, stderr = _cli(["sampled", *args, "--out", str(out)], capsys)
+    assert status == 2
+    assert stderr.strip().count("\n") == 0 and message in stderr
+    assert not out.exists() and stdout == ""
+
+
+def test_sampled_refuses_an_unwritable_out(capsys, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    status, _, stderr = _cli(["sampled", "--out", str(blocker / "sub")], capsys)
+    assert status == 2 and stderr.count("\n") == 1 and "--out" in stderr
+
+
+def test_sampled_command_writes_the_study(capsys, tmp_path):
+    import pandas as pd
+
+    from wmr_control.output.atomic import read_results
+
+    out = tmp_path / "study"
+    argv = ["sampled", "--controller", "asmc", "--rates", "50,100", "--encoder", "ideal,4096"]
+    argv += ["--t-final", "1", "--jobs", "1", "--out", str(out)]
+    status, stdout, _ = _cli(argv, capsys)
+    assert status == 0, stdout
+    manifest = read_results(out)
+    assert set(manifest["files"]) == {
+        "rates.csv",
+        "minimum_rates.csv",
+        "rates_metrics.png",
+        "rates_torques.png",
+    }
+    table = pd.read_csv(out / "rates.csv")
+    assert len(table) == 1 + 2 * 2
+    assert set(table["encoder"].astype(str)) == {"continuous", "ideal", "4096"}
+    assert (table["status"] == "ok").all()
+    ideal = table[table["encoder"] == "ideal"].sort_values("rate_hz")
+    # Faster sampling with ideal sensors is closer to the continuous loop.
+    assert ideal["dev_int_tauR_sq"].abs().iloc[1] < ideal["dev_int_tauR_sq"].abs().iloc[0]
+    minimum = pd.read_csv(out / "minimum_rates.csv")
+    assert set(minimum.columns) >= {"controller", "encoder", "min_rate_hz", "rates_within"}
+    assert "Lowest rate" in stdout

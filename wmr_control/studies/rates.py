@@ -227,38 +227,47 @@ def add_deviations(table, tolerance: float = TOLERANCE):
 
 
 def minimum_rates(table, tolerance: float = TOLERANCE):
-    """The lowest tested rate from which on (it and every faster tested
-    rate) all five Table 3 entries stay within ``tolerance`` of the
-    continuous loop's, per controller and encoder; NaN when no rate does.
+    """Per controller and encoder, where all five Table 3 entries stay within
+    ``tolerance`` of the continuous loop's.
 
     Returns
     -------
     pandas.DataFrame
-        ``controller, encoder, min_rate_hz, worst_dev_at_min`` (the largest
-        |deviation| at that rate).
+        ``controller, encoder``; ``min_rate_hz``: the lowest tested rate at
+        which every entry is within tolerance (NaN: none); ``min_rate_from_hz``:
+        the lowest tested rate from which on (it and every faster tested
+        rate) they are (NaN: none; with quantised encoders faster sampling can
+        be worse, so the two differ); ``rates_within``: every such rate
+        (``"50;100"``); ``worst_dev_at_min``: the largest |deviation| at
+        ``min_rate_hz``; ``best_rate_hz``, ``best_worst_dev``: the rate with
+        the smallest largest deviation, and that deviation.
     """
     import pandas as pd
 
     table = add_deviations(table, tolerance)
+    dev_cols = [f"dev_{m}" for m in METRIC_NAMES]
     rows = []
     runs = table[table["encoder"] != "continuous"]
     for (controller, encoder), group in runs.groupby(["controller", "encoder"], sort=False):
         group = group.sort_values("rate_hz")
         ok = group["within"].to_numpy()
-        rate = math.nan
-        worst = math.nan
-        for i in range(len(group)):
-            if ok[i:].all():
-                rate = float(group["rate_hz"].iloc[i])
-                devs = group[[f"dev_{m}" for m in METRIC_NAMES]].iloc[i].abs()
-                worst = float(devs.max())
-                break
+        rates = group["rate_hz"].to_numpy()
+        worst = group[dev_cols].abs().max(axis=1).to_numpy()
+        worst = np.where(group["status"].to_numpy() == "ok", worst, np.inf)
+        within = [float(r) for r, good in zip(rates, ok) if good]
+        first = next((i for i in range(len(ok)) if ok[i]), None)
+        first_from = next((i for i in range(len(ok)) if ok[i:].all()), None)
+        best = int(np.argmin(worst))
         rows.append(
             {
                 "controller": controller,
                 "encoder": encoder,
-                "min_rate_hz": rate,
-                "worst_dev_at_min": worst,
+                "min_rate_hz": math.nan if first is None else float(rates[first]),
+                "min_rate_from_hz": math.nan if first_from is None else float(rates[first_from]),
+                "rates_within": ";".join(f"{r:g}" for r in within),
+                "worst_dev_at_min": math.nan if first is None else float(worst[first]),
+                "best_rate_hz": float(rates[best]),
+                "best_worst_dev": float(worst[best]),
             }
         )
     return pd.DataFrame(rows)
@@ -340,8 +349,8 @@ def figures(table, scenario: str = "sim1") -> dict:
     chosen = tracking_rates(table)
     fig2, axes2 = plt.subplots(
         len(controllers),
-        2,
-        figsize=(13, 3.6 * len(controllers)),
+        3,
+        figsize=(15, 3.8 * len(controllers)),
         squeeze=False,
         constrained_layout=True,
     )
@@ -350,30 +359,44 @@ def figures(table, scenario: str = "sim1") -> dict:
             for ax in axes2[i]:
                 ax.text(0.5, 0.5, f"{c.upper()}: no tested rate tracks", ha="center")
             continue
-        rate, enc = chosen[c]
-        row = runs[(runs["controller"] == c) & (runs["rate_hz"] == rate) & (runs["encoder"] == enc)]
-        sig = row["_signals"].iloc[0] if "_signals" in row else None
+        rate, _ = chosen[c]
         base = cont.loc[c, "_signals"] if "_signals" in cont else None
-        for j, side in enumerate(("tau_R", "tau_L")):
-            ax = axes2[i, j]
-            if base is not None and isinstance(base, dict):
-                ax.plot(base["time"], base[side], color="0.6", linewidth=1.0, label="continuous")
-            if isinstance(sig, dict):
+        same_rate = runs[(runs["controller"] == c) & (runs["rate_hz"] == rate)]
+        for col, (side, window) in enumerate(
+            (("tau_R", None), ("tau_L", None), ("tau_R", (7.5, 10.0)))
+        ):
+            ax = axes2[i, col]
+            for j, (_, row) in enumerate(same_rate.iterrows()):
+                sig = row.get("_signals")
+                if not isinstance(sig, dict):
+                    continue
                 ax.step(
                     sig["time"],
                     sig[side],
                     where="post",
-                    color=colors[c],
-                    linewidth=0.8,
-                    label=f"{rate:g} Hz, encoder {enc} (held)",
+                    linewidth=0.9,
+                    color=f"C{j + 2}" if row["encoder"] != "ideal" else colors[c],
+                    alpha=1.0 if row["encoder"] == "ideal" else 0.55,
+                    label=f"{rate:g} Hz, encoder {row['encoder']} (held)",
                 )
-            ax.set_title(f"{c.upper()}: {side} at {rate:g} Hz, the slowest rate that tracks")
+            if isinstance(base, dict):
+                ax.plot(
+                    base["time"], base[side], "k--", linewidth=0.9, label="continuous", zorder=5
+                )
+            if window is not None:
+                ax.set_xlim(*window)
+                ax.set_title(
+                    f"{c.upper()}: {side}, {window[0]:g}-{window[1]:g} s (friction at 8 s)"
+                )
+            else:
+                ax.set_title(f"{c.upper()}: {side} at {rate:g} Hz")
             ax.set_xlabel("t (s)")
             ax.set_ylabel(f"{side} (N m)")
             ax.grid(True, alpha=0.3)
-            ax.legend(loc="upper right", fontsize=8)
+            ax.legend(loc="lower right", fontsize=7)
     fig2.suptitle(
-        f"{scenario}: torques at the slowest tested rate that still tracks "
-        f"(completes, posture-error integrals within {TRACKING_FACTOR:g}x the continuous ones)"
+        f"{scenario}: torques at the slowest tested rate that still tracks (completes, "
+        f"posture-error integrals within {TRACKING_FACTOR:g}x the continuous ones, ideal "
+        "sensors first)"
     )
     return {"metrics": fig, "torques": fig2}
