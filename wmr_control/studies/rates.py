@@ -213,9 +213,13 @@ def rate_study(
     return add_deviations(table)
 
 
-def add_deviations(table, tolerance: float = TOLERANCE):
+def add_deviations(table, tolerance: float = TOLERANCE, factor: float = TRACKING_FACTOR):
     """``dev_<metric>`` (relative to the continuous row of the same
-    controller) and ``within`` (every entry within ``tolerance``)."""
+    controller), ``within`` (every entry within ``tolerance``) and ``tracks``
+    (completed, every posture-error integral within ``factor`` times the
+    continuous one)."""
+    import pandas as pd
+
     table = table.copy()
     cont = table[table["encoder"] == "continuous"].set_index("controller")
     for m in METRIC_NAMES:
@@ -223,6 +227,9 @@ def add_deviations(table, tolerance: float = TOLERANCE):
         table[f"dev_{m}"] = (table[m] - base) / base
     devs = table[[f"dev_{m}" for m in METRIC_NAMES]].abs()
     table["within"] = (devs <= tolerance).all(axis=1) & (table["status"] == "ok")
+    errors = [m for m in METRIC_NAMES if m.startswith("int_q")]
+    ratio = pd.concat([table[m] / table["controller"].map(cont[m]) for m in errors], axis=1)
+    table["tracks"] = (ratio <= factor).all(axis=1) & (table["status"] == "ok")
     return table
 
 
@@ -278,20 +285,14 @@ def tracking_rates(table, factor: float = TRACKING_FACTOR) -> dict:
     first, else any encoder) completes and keeps every posture-error integral
     within ``factor`` of the continuous one: ``{controller: (rate, encoder)}``."""
     out = {}
-    cont = table[table["encoder"] == "continuous"].set_index("controller")
-    runs = table[(table["encoder"] != "continuous") & (table["status"] == "ok")]
+    table = add_deviations(table, factor=factor)
+    runs = table[(table["encoder"] != "continuous") & table["tracks"]]
     for controller, group in runs.groupby("controller", sort=False):
-        best = None
-        for _, row in group.iterrows():
-            if all(
-                row[m] <= factor * cont.loc[controller, m]
-                for m in ("int_q1_sq", "int_q2_sq", "int_q3_sq")
-            ):
-                key = (row["rate_hz"], 0 if row["encoder"] == "ideal" else 1)
-                if best is None or key < best[0]:
-                    best = (key, row)
-        if best is not None:
-            out[controller] = (float(best[1]["rate_hz"]), str(best[1]["encoder"]))
+        keys = [
+            (r, 0 if e == "ideal" else 1, e) for r, e in zip(group["rate_hz"], group["encoder"])
+        ]
+        rate, _, encoder = min(keys)
+        out[controller] = (float(rate), str(encoder))
     return out
 
 
