@@ -265,7 +265,7 @@ class Wheel:
     @property
     def tilt(self) -> float:
         """Angle (rad) between the axle and the robot's y axis."""
-        return float(math.acos(min(1.0, self.axle[1])))
+        return float(math.atan2(math.hypot(self.axle[0], self.axle[2]), self.axle[1]))
 
     def averaged_inertia(self) -> np.ndarray:
         """The inertia averaged over a turn: ``spin a a' + diametral (1 - a a')``."""
