@@ -88,6 +88,18 @@ def test_switching_times_inside_a_sample_split_it():
     assert res.time[-1] == pytest.approx(5.4) and np.isfinite(res.metrics["int_q1_sq"])
 
 
+def test_a_whole_initial_state_is_accepted():
+    from wmr_control.loop.scenarios import SCENARIOS
+
+    loop = sampled_loop("sim1", controller="asmc", sample_time=0.01)
+    plant = SCENARIOS["sim1"].plant_state
+    x0 = loop.initial_state(plant)
+    assert len(x0) == len(loop.continuous.state_labels)
+    a, b = loop.simulate(0.5, plant), loop.simulate(0.5, x0)
+    np.testing.assert_array_equal(a["x"], b["x"])
+    assert a.metrics == b.metrics
+
+
 def test_encoders_in_the_loop():
     from wmr_control.blocks.sensors import Sensors
 

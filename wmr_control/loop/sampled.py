@@ -677,7 +677,10 @@ class SampledLoop:
         ----------
         t_final : float
             A whole number of samples.
-        plant_state : sequence of 5 floats, optional
+        plant_state : sequence of floats, optional
+            The robot's ``(x, y, psi, v, psidot)``, or a whole continuous
+            state (``loop.initial_state(...)``, ordered as
+            ``loop.continuous.state_labels``).
         method : str
             ``"rk4"``: classical Runge–Kutta with steps of at most
             ``max_step`` inside each sample (the torques are constant there,
@@ -760,9 +763,16 @@ def _run(loop: SampledLoop, t_final, plant_state, method, max_step, rtol, atol, 
     if not (isinstance(max_step, numbers.Real) and max_step > 0):
         raise ValueError(f"max_step = {max_step!r} is invalid: must be > 0 (s)")
     cont = loop.continuous
-    xc = loop.initial_state(plant_state)
     labels_c = cont.state_labels
     ix = {lbl: i for i, lbl in enumerate(labels_c)}
+    given = np.asarray(plant_state, dtype=float).reshape(-1)
+    if given.size == len(labels_c):  # a whole continuous state (initial_state's)
+        if not np.all(np.isfinite(given)):
+            raise ValueError(f"x0: non-finite values {given.tolist()}")
+        xc = given.copy()
+        plant_state = [float(xc[ix[f"wmr_{n}"]]) for n in MEASUREMENTS]
+    else:
+        xc = loop.initial_state(plant_state)
     plant_idx = [ix[f"wmr_{n}"] for n in MEASUREMENTS]
     wheel_idx = [ix["wheels_theta_R"], ix["wheels_theta_L"]]
     ref_out = [cont.output_labels.index(n) for n in REFERENCE]
@@ -772,7 +782,10 @@ def _run(loop: SampledLoop, t_final, plant_state, method, max_step, rtol, atol, 
     ctrl = loop.discrete
     params = loop.ctrl_values
     sensor = loop.sensor_block
-    xs = sensor_initial_state(plant_state) if sensor is not None else None
+    xs = None
+    if sensor is not None:
+        wheels = (float(xc[ix["wheels_theta_R"]]), float(xc[ix["wheels_theta_L"]]))
+        xs = sensor_initial_state(plant_state, wheels)
 
     times = ts * np.arange(n_samples + 1)
     rec_c = np.empty((len(cont.output_labels), n_samples + 1))
