@@ -28,8 +28,13 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 
 # -- a user's controller, declared in about ten lines ------------------------
 
-PD = ParamSet("pd", [Param("kv", 30.0, "N s", "gain on the speed error"),
-                     Param("kw", 2.0, "N m s", "gain on the yaw-rate error")])
+PD = ParamSet(
+    "pd",
+    [
+        Param("kv", 30.0, "N s", "gain on the speed error"),
+        Param("kw", 2.0, "N m s", "gain on the yaw-rate error"),
+    ],
+)
 
 
 def _pd(**_):
@@ -134,6 +139,7 @@ def test_one_block_loop_from_two_threads_equals_separate_runs():
         {"plant_uncertainty_time": 0.5, "plant_uncertainty_scale": 0.75},
         {"plant_uncertainty_time": 0.5, "plant_uncertainty_scale": 1.6},
     ]
+
     def states(params):
         res = simulate(loop, x0, 1.0, params=params, method="rk4")
         return np.array([res.states[lbl] for lbl in loop.state_labels])
@@ -226,8 +232,9 @@ def test_unconnected_input_is_named():
 def test_declaration_refuses_a_stranger_symbol():
     s = signal_symbols(["a"])
     with pytest.raises(ValueError, match=r"output 'y' uses \['k'\]"):
-        Declaration("one", inputs=("a",), outputs=("y",), output_exprs=(s["a"] * sm.Symbol("k"),),
-                    symbols=s)
+        Declaration(
+            "one", inputs=("a",), outputs=("y",), output_exprs=(s["a"] * sm.Symbol("k"),), symbols=s
+        )
 
 
 def test_guard_protects_what_follows_it():
@@ -239,7 +246,11 @@ def test_guard_protects_what_follows_it():
         "g",
         ParamSet("g", []),
         lambda: Declaration(
-            "g", inputs=("a",), outputs=("y",), output_exprs=(1 / d,), symbols=s,
+            "g",
+            inputs=("a",),
+            outputs=("y",),
+            output_exprs=(1 / d,),
+            symbols=s,
             internals=((d, s["a"] - 1),),
             guards=(Guard(sm.Abs(d) - 1e-3, "d = {value:.3g} too small", "y", d),),
         ),
@@ -290,9 +301,7 @@ def _import_graph():
     mods = {}
     for top in ("wmr_control", "symbolic"):
         for path in (ROOT / top).rglob("*.py"):
-            name = ".".join(path.relative_to(ROOT).with_suffix("").parts).removesuffix(
-                ".__init__"
-            )
+            name = ".".join(path.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__")
             deps = set()
             for node in ast.walk(ast.parse(path.read_text())):
                 if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:

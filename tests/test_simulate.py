@@ -293,3 +293,21 @@ def test_extra_breaks_split_the_integration():
     x0 = initial_state(system, [-0.3, -0.1, 0.5, 1.0, 0.0])
     res = simulate(system, x0, 3.0, breaks=[2.5, 1.5, 7.0])
     assert res.settings["breaks"] == [0.0, 1.5, 2.5, 3.0]
+
+
+def test_ignore_errors_returns_what_was_simulated_with_status_time_and_signal():
+    """python-control's convention: the same failure as the raised error, as a
+    result with success False, the message, the time and the signal."""
+    loop = closed_loop("sim1", fused=True, compiled=False)
+    x0 = initial_state(loop, SCENARIOS["sim1"].plant_state)
+    params = {"plant_uncertainty_time": 0.5, "plant_uncertainty_scale": 1e-9}
+    with pytest.raises(SimulationError) as err:
+        simulate(loop, x0, 3.0, params=params, method="rk4")
+    res = simulate(loop, x0, 3.0, params=params, method="rk4", ignore_errors=True)
+    assert res.success is False
+    assert res.message == str(err.value)
+    assert res.t_stop == err.value.time and res.signal == err.value.signal
+    assert 0.0 < res.time[-1] <= err.value.time
+    assert np.all(np.isfinite(res.outputs))
+    ok = simulate(loop, x0, 0.2, ignore_errors=True)
+    assert ok.success is True and ok.message == "ok" and ok.t_stop == pytest.approx(0.2)

@@ -269,6 +269,7 @@ def simulate(
     divergence_limit: float = DIVERGENCE_LIMIT,
     breaks=(),
     settings: Mapping | None = None,
+    ignore_errors: bool = False,
 ) -> SimulationResult:
     """Simulate a closed loop without inputs from ``x0`` over ``[0, t_final]``.
 
@@ -307,6 +308,12 @@ def simulate(
         (:func:`switching_time_keys`) are always used.
     settings : dict, optional
         Stored in the result (for repeating it).
+    ignore_errors : bool, optional
+        As python-control's ``input_output_response``: instead of raising
+        :class:`SimulationError`, return what was simulated up to the failure
+        with ``success = False``, ``message`` (what failed, with the time and
+        the signal), ``t_stop`` and ``signal`` (the batch engine reports a
+        failed run the same way: ``status``, ``t_stop``, ``messages``).
 
     Returns
     -------
@@ -375,59 +382,82 @@ def simulate(
                 time=float(t),
                 signal=None,
             )
-        return rhs(t, x)
+        # Inside a segment the dynamics are those *before* its closing switch:
+        # a stage evaluated at the break itself takes the left limit, so an
+        # event at tb acts from tb on, never inside the step that ends there.
+        return rhs(min(t, segment_end[0]), x)
 
+    segment_end = [t_final]
     times, states = [], []
     start = _time.perf_counter()
     x_seg = x0
     machine = _compiled_rk4(system, merged) if method == "rk4" else None
-    for k, (ta, tb) in enumerate(zip(breaks[:-1], breaks[1:])):
-        inner = grid[(grid > ta + 1e-12) & (grid < tb - 1e-12)]
-        t_seg = np.concatenate([[ta], inner, [tb]])
-        if machine is not None:
-            seg_states = machine(t_seg, x_seg, fixed_step, divergence_limit, max_rhs_calls, calls)
-        elif method == "rk4":
-            seg_states, t_stop, x_bad = _rk4(counted, ta, tb, x_seg, fixed_step, t_seg)
-            if x_bad is not None:
-                _check_state(system, [t_stop], x_bad[:, None], divergence_limit)
-        else:
-            try:
-                sol = solve_ivp(
-                    counted,
-                    (ta, tb),
-                    x_seg,
-                    method=method,
-                    t_eval=t_seg,
-                    rtol=rtol,
-                    atol=atol,
+    failure = None
+    try:
+        for k, (ta, tb) in enumerate(zip(breaks[:-1], breaks[1:])):
+            segment_end[0] = tb if tb >= t_final else float(np.nextafter(tb, -np.inf))
+            inner = grid[(grid > ta + 1e-12) & (grid < tb - 1e-12)]
+            t_seg = np.concatenate([[ta], inner, [tb]])
+            if machine is not None:
+                seg_states = machine(
+                    t_seg, x_seg, fixed_step, divergence_limit, max_rhs_calls, calls
                 )
-            except ValueError as exc:  # e.g. BDF's check of a NaN right-hand side
-                if "infs or NaNs" not in str(exc):
-                    raise
-                raise SimulationError(
-                    f"solver {method} failed: non-finite right-hand side ({exc})",
-                    time=ta,
-                    signal=None,
-                ) from None
-            if sol.status != 0:
-                raise SimulationError(
-                    f"solver {method} failed: {sol.message}",
-                    time=float(sol.t[-1]) if len(sol.t) else ta,
-                    signal=None,
-                )
-            seg_states = sol.y
-        _check_state(system, t_seg, seg_states, divergence_limit)
-        keep = slice(0, None) if k == 0 else slice(1, None)
-        times.append(t_seg[keep])
-        states.append(seg_states[:, keep])
-        x_seg = seg_states[:, -1]
+            elif method == "rk4":
+                seg_states, t_stop, x_bad = _rk4(counted, ta, tb, x_seg, fixed_step, t_seg)
+                if x_bad is not None:
+                    _check_state(system, [t_stop], x_bad[:, None], divergence_limit)
+            else:
+                try:
+                    sol = solve_ivp(
+                        counted,
+                        (ta, tb),
+                        x_seg,
+                        method=method,
+                        t_eval=t_seg,
+                        rtol=rtol,
+                        atol=atol,
+                    )
+                except ValueError as exc:  # e.g. BDF's check of a NaN right-hand side
+                    if "infs or NaNs" not in str(exc):
+                        raise
+                    raise SimulationError(
+                        f"solver {method} failed: non-finite right-hand side ({exc})",
+                        time=ta,
+                        signal=None,
+                    ) from None
+                if sol.status != 0:
+                    raise SimulationError(
+                        f"solver {method} failed: {sol.message}",
+                        time=float(sol.t[-1]) if len(sol.t) else ta,
+                        signal=None,
+                    )
+                seg_states = sol.y
+            _check_state(system, t_seg, seg_states, divergence_limit)
+            keep = slice(0, None) if k == 0 else slice(1, None)
+            times.append(t_seg[keep])
+            states.append(seg_states[:, keep])
+            x_seg = seg_states[:, -1]
+    except SimulationError as err:
+        if not ignore_errors:
+            raise
+        failure = err
     wall = _time.perf_counter() - start
+    if not times:  # failed in the first segment: the initial state only
+        times, states = [np.array([0.0])], [x0[:, None]]
     time_all = np.concatenate(times)
     state_all = np.concatenate(states, axis=1)
     outputs = np.empty((system.noutputs, time_all.size))
-    for i, (t, x) in enumerate(zip(time_all, state_all.T)):
-        outputs[:, i] = out(t, x)
-    _check_errors(system, time_all, outputs, divergence_limit)
+    try:
+        for i, (t, x) in enumerate(zip(time_all, state_all.T)):
+            outputs[:, i] = out(t, x)
+        _check_errors(system, time_all, outputs, divergence_limit)
+    except SimulationError as err:
+        if not ignore_errors:
+            raise
+        failure = failure or err
+        keep = time_all <= (err.time if err.time is not None else time_all[-1])
+        keep[0] = True
+        time_all, state_all, outputs = time_all[keep], state_all[:, keep], outputs[:, keep]
     signals = dict(zip(system.output_labels, outputs))
     state_map = dict(zip(system.state_labels, state_all))
     info = {
@@ -443,7 +473,14 @@ def simulate(
         "fused": bool(getattr(system, "definition", None) is not None),
     }
     info.update(settings or {})
-    return SimulationResult(time_all, signals, state_map, info, calls[0], wall)
+    result = SimulationResult(time_all, signals, state_map, info, calls[0], wall)
+    # python-control's convention (input_output_response(..., ignore_errors=True)),
+    # and the batch engine's: a status, the time and the signal where it stopped.
+    result.success = failure is None
+    result.message = "ok" if failure is None else str(failure)
+    result.t_stop = float(time_all[-1]) if failure is None else failure.time
+    result.signal = None if failure is None else failure.signal
+    return result
 
 
 def run_scenario(
