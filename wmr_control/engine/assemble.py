@@ -157,7 +157,7 @@ def assemble(
                 slots.append((key, entry))
                 param_syms.append(sym)
         seen_keys.update(decl.params.keys())
-        for k, (sym, expr) in enumerate(decl.internals):
+        for sym, expr in decl.internals:
             nodes.append((f"{bname}.{sym.name}", rename[sym], replace_symbols(expr, rename), b, 0))
         for out, expr in zip(decl.outputs, decl.output_exprs):
             nodes.append((out, out_sym[out], replace_symbols(expr, rename), b, 1))

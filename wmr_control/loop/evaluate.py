@@ -67,7 +67,7 @@ def _graph(blocks: Sequence):
         for k, _out in enumerate(blk.output_labels):
             index[(b, k)] = len(nodes)
             nodes.append((b, k))
-    for b, blk in enumerate(blocks):
+    for blk in blocks:
         reads = output_reads(blk)
         for out in blk.output_labels:
             deps.append([index[source[i]] for i in reads.get(out, ()) if i in source])
