@@ -43,34 +43,38 @@ def main() -> None:
         f"{'sim blocks s':>14}{'sim fused s':>13}   (µs per RHS; 20 s LSODA)"
     )
     for controller in ("oasmc", "asmc"):
-        blocks = closed_loop("sim1", controller=controller)
-        fused = closed_loop("sim1", controller=controller, fused=True, compiled=False)
-        x0 = initial_state(blocks, sc.plant_state)
-        empty = np.zeros(0)
-        stock = per_call(lambda b=blocks: b.dynamics(1.0, x0, empty), 500)
-        rhs, _ = BlockLoop(blocks).functions({})
-        ours = per_call(lambda: rhs(1.0, x0))
-        params = dict(fused.params)
-        fpy = per_call(lambda: fused.updfcn(1.0, x0, empty, params))
-        try:
-            machine = closed_loop("sim1", controller=controller, fused=True, compiled=True)
-            mp = dict(machine.params)
-            fnb = per_call(lambda: machine.updfcn(1.0, x0, empty, mp), 5000)
-        except Exception as exc:  # noqa: BLE001 - numba missing or failing: say so
-            print(f"  (machine code unavailable: {exc})")
-            fnb = float("nan")
-        t0 = time.perf_counter()
-        simulate(blocks, x0, 20.0)
-        t1 = time.perf_counter()
-        simulate(fused, x0, 20.0)
-        t2 = time.perf_counter()
-        print(
-            f"{controller:<7}{stock:>15.1f}{ours:>11.1f}{fpy:>10.1f}{fnb:>10.2f}"
-            f"{t1 - t0:>14.2f}{t2 - t1:>13.2f}"
-        )
-        print(f"{'':<7}ratio python-control / BlockLoop = {stock / ours:.2f}")
+        measure(controller, sc)
     if "--commands" in sys.argv:
         commands()
+
+
+def measure(controller: str, sc) -> None:
+    blocks = closed_loop("sim1", controller=controller)
+    fused = closed_loop("sim1", controller=controller, fused=True, compiled=False)
+    x0 = initial_state(blocks, sc.plant_state)
+    empty = np.zeros(0)
+    stock = per_call(lambda b=blocks: b.dynamics(1.0, x0, empty), 500)
+    rhs, _ = BlockLoop(blocks).functions({})
+    ours = per_call(lambda: rhs(1.0, x0))
+    params = dict(fused.params)
+    fpy = per_call(lambda: fused.updfcn(1.0, x0, empty, params))
+    try:
+        machine = closed_loop("sim1", controller=controller, fused=True, compiled=True)
+        mp = dict(machine.params)
+        fnb = per_call(lambda: machine.updfcn(1.0, x0, empty, mp), 5000)
+    except Exception as exc:  # noqa: BLE001 - numba missing or failing: say so
+        print(f"  (machine code unavailable: {exc})")
+        fnb = float("nan")
+    t0 = time.perf_counter()
+    simulate(blocks, x0, 20.0)
+    t1 = time.perf_counter()
+    simulate(fused, x0, 20.0)
+    t2 = time.perf_counter()
+    print(
+        f"{controller:<7}{stock:>15.1f}{ours:>11.1f}{fpy:>10.1f}{fnb:>10.2f}"
+        f"{t1 - t0:>14.2f}{t2 - t1:>13.2f}"
+    )
+    print(f"{'':<7}ratio python-control / BlockLoop = {stock / ours:.2f}")
 
 
 def _median_time(cmd: list[str], runs: int = 3) -> float:
