@@ -35,6 +35,7 @@ __all__ = [
     "tracking_rates",
     "figures",
     "encoder_label",
+    "sampled_monte_carlo",
 ]
 
 DEFAULT_RATES = (50, 100, 200, 500, 1000, 2000)
@@ -401,3 +402,137 @@ def figures(table, scenario: str = "sim1") -> dict:
         "sensors first)"
     )
     return {"metrics": fig, "torques": fig2}
+
+
+def _run_sampled_sample(job: dict) -> dict:
+    from wmr_control.blocks.sensors import Sensors
+    from wmr_control.core.errors import SimulationError
+    from wmr_control.loop.sampled import sampled_loop
+
+    row = {"sample": job["sample"], **job["values"]}
+    sensors = None if job["encoder"] is None else Sensors(encoder_counts=int(job["encoder"]))
+    params = {k: v for k, v in job["values"].items() if k != "sample_time"}
+    try:
+        loop = sampled_loop(
+            job["scenario"],
+            controller=job["controller"],
+            sample_time=job["values"]["sample_time"],
+            delay=job["delay"],
+            sensors=sensors,
+            params=params,
+            implementation=job["implementation"],
+        )
+        res = loop.simulate(job["t_final"])
+    except SimulationError as exc:
+        row.update({m: math.nan for m in METRIC_NAMES})
+        row["status"] = f"failed: {exc}"
+        return row
+    row.update(res.metrics)
+    row["status"] = "ok"
+    return row
+
+
+def sampled_monte_carlo(
+    scenario: str = "sim1",
+    controller: str = "oasmc",
+    samples: int = 100,
+    *,
+    spread: dict | None = None,
+    sample_time=(0.002, 0.02),
+    encoder: int | None = None,
+    seed: int = 0,
+    t_final: float | None = None,
+    delay: int = 0,
+    implementation: str = "python",
+    jobs: int | None = None,
+):
+    """Monte Carlo runs of the sampled-data loop, the sample time among the
+    sampled parameters.
+
+    Parameters
+    ----------
+    scenario, controller : str
+    samples : int
+        Number of runs (> 0).
+    spread : dict, optional
+        ``{parameter key: relative half-width}``: each parameter uniform on
+        ``default (1 ± spread)`` (default ±25 % on ``plant_M``, ``plant_I``,
+        ``plant_I_w``, as ``wmr-control montecarlo``).
+    sample_time : sequence of float
+        Two values ``(low, high)``: ``Ts`` log-uniform on ``[low, high]`` s,
+        rounded so that ``t_final`` is a whole number of samples; one or
+        three and more values: drawn from them with equal probability.
+    encoder : int, optional
+        Counts per revolution (default ideal sensors).
+    seed : int
+        The draws are a function of ``seed`` alone (common random numbers
+        across controllers).
+    t_final, delay, implementation, jobs
+        As :func:`rate_study`.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per run: ``sample``, the drawn values (``sample_time`` and
+        every key of ``spread``), the five integrals and ``status``.
+    """
+    import pandas as pd
+
+    from wmr_control.blocks.plant import plant_parameters
+    from wmr_control.loop.scenarios import get_scenario
+
+    if isinstance(samples, bool) or not (isinstance(samples, int) and samples > 0):
+        raise ValueError(f"samples = {samples!r} is invalid: must be a positive integer")
+    sc = get_scenario(scenario)
+    t_final = sc.t_final if t_final is None else float(t_final)
+    spread = {"plant_M": 0.25, "plant_I": 0.25, "plant_I_w": 0.25} if spread is None else spread
+    plant = plant_parameters()
+    defaults = {k: float(plant.param(k).default) for k in spread if k in plant.keys()}
+    unknown = sorted(set(spread) - set(defaults))
+    if unknown:
+        raise ValueError(f"spread: {unknown} are not plant parameters; known: {list(plant.keys())}")
+    for k, w in spread.items():
+        if not 0 <= w < 1:
+            raise ValueError(f"spread[{k!r}] = {w!r} is invalid: must be in [0, 1)")
+    rng = np.random.default_rng(seed)
+    values = []
+    times = list(sample_time)
+    for _ in range(samples):
+        draw = {key: defaults[key] * (1 + w * rng.uniform(-1, 1)) for key, w in spread.items()}
+        if len(times) == 2:
+            lo, hi = sorted(float(v) for v in times)
+            if not lo > 0:
+                raise ValueError(f"sample_time = {sample_time!r} is invalid: must be > 0 (s)")
+            ts = math.exp(rng.uniform(math.log(lo), math.log(hi)))
+            ts = t_final / max(1, round(t_final / ts))
+        else:
+            ts = float(times[int(rng.integers(len(times)))])
+            n = t_final / ts
+            if not (ts > 0 and abs(n - round(n)) < 1e-6 * max(1.0, n)):
+                raise ValueError(
+                    f"sample_time: {ts!r} s is invalid: t_final = {t_final:g} s must be a whole "
+                    "number of samples"
+                )
+        values.append({"sample_time": ts, **draw})
+    job_list = [
+        {
+            "sample": k,
+            "values": v,
+            "scenario": sc.name,
+            "controller": controller,
+            "encoder": encoder,
+            "delay": int(delay),
+            "implementation": implementation,
+            "t_final": t_final,
+        }
+        for k, v in enumerate(values)
+    ]
+    jobs = (os.cpu_count() or 1) if jobs is None else int(jobs)
+    if jobs <= 1 or samples == 1:
+        rows = [_run_sampled_sample(j) for j in job_list]
+    else:
+        with ProcessPoolExecutor(max_workers=min(jobs, samples)) as pool:
+            rows = list(pool.map(_run_sampled_sample, job_list))
+    table = pd.DataFrame(rows)
+    table.insert(1, "controller", controller)
+    return table
