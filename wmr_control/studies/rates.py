@@ -314,18 +314,39 @@ def figures(table, scenario: str = "sim1") -> dict:
     axes = axes.ravel()
     from wmr_control.core.signals import METRICS
 
+    runs = add_deviations(table)
+    runs = runs[runs["encoder"] != "continuous"]
     for ax, m in zip(axes, METRIC_NAMES):
+        # The axis spans the runs that track; runs off it (lost tracking)
+        # are drawn as crosses on its upper edge.
+        shown = runs.loc[runs["tracks"], m].dropna()
+        values = np.concatenate([shown.to_numpy(), cont[m].to_numpy()])
+        top = float(values.max()) * 2.0 if values.size else None
+        bottom = float(values.min()) / 1.5 if values.size else None
         for c in controllers:
             for j, e in enumerate(encoders):
                 g = runs[(runs["controller"] == c) & (runs["encoder"] == e)].sort_values("rate_hz")
+                y = g[m].to_numpy(dtype=float)
+                off = ~np.isfinite(y) | ((y > top) if top is not None else False)
                 ax.plot(
                     g["rate_hz"],
-                    g[m],
+                    np.where(off, top if top is not None else np.nan, y),
                     linestyle=styles[j % 4],
                     marker=markers[j % 4],
                     color=colors[c],
                     label=f"{c.upper()}, encoder {e}",
                 )
+                if off.any():
+                    ax.plot(
+                        g["rate_hz"].to_numpy()[off],
+                        np.full(int(off.sum()), top),
+                        "x",
+                        color=colors[c],
+                        markersize=10,
+                        clip_on=False,
+                    )
+        if top is not None:
+            ax.set_ylim(bottom, top)
             if c in cont.index:
                 base = cont.loc[c, m]
                 ax.axhline(base, color=colors[c], linewidth=0.8, alpha=0.6)
@@ -342,7 +363,7 @@ def figures(table, scenario: str = "sim1") -> dict:
     axes[-1].text(
         0.5,
         0.02,
-        "thin line and band: continuous loop ±10 %",
+        "thin line and band: continuous loop ±10 %\nx on the upper edge: off scale (tracking lost)",
         ha="center",
         transform=axes[-1].transAxes,
     )
@@ -395,7 +416,8 @@ def figures(table, scenario: str = "sim1") -> dict:
             ax.set_xlabel("t (s)")
             ax.set_ylabel(f"{side} (N m)")
             ax.grid(True, alpha=0.3)
-            ax.legend(loc="lower right", fontsize=7)
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend(loc="lower right", fontsize=7)
     fig2.suptitle(
         f"{scenario}: torques at the slowest tested rate that still tracks (completes, "
         f"posture-error integrals within {TRACKING_FACTOR:g}x the continuous ones, ideal "
