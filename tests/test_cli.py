@@ -179,3 +179,100 @@ def test_version(capsys):
     assert err.value.code == 0
     out = capsys.readouterr().out
     assert out.startswith("wmr-control ") and out.strip().split()[-1][0].isdigit()
+
+
+def _paper_like_metrics(scale_errors=1.0, asmc_effort=None):
+    """Metrics like reproduce's: the paper's, errors scaled, the ASMC effort set."""
+    import copy
+
+    from wmr_control.loop.scenarios import PAPER_TABLE3
+
+    metrics = copy.deepcopy({s: dict(PAPER_TABLE3[s]) for s in ("sim1", "sim2")})
+    for s in metrics:
+        for c in ("oasmc", "asmc"):
+            metrics[s][c] = dict(metrics[s][c])
+            for k in ("int_q1_sq", "int_q2_sq", "int_q3_sq"):
+                metrics[s][c][k] *= scale_errors
+            if asmc_effort is not None and c == "asmc":
+                for k in ("int_tauR_sq", "int_tauL_sq"):
+                    metrics[s][c][k] = asmc_effort * metrics[s]["oasmc"][k]
+    return metrics
+
+
+def test_discrepancies_name_their_design_sections():
+    from wmr_control.studies.reproduce import DESIGN_SECTIONS, discrepancies, table3_text
+
+    # the paper's own values: only the one below the physical limit is marked
+    same = discrepancies(_paper_like_metrics())
+    assert len(same) == 1 and same[0].startswith("* ") and DESIGN_SECTIONS["limit"] in same[0]
+    assert "sim1 OASMC int q1^2" in same[0] and "0.00477" in same[0]
+    # errors 50x the paper's and equal effort: all three kinds, each with its section
+    lines = discrepancies(_paper_like_metrics(50.0, asmc_effort=0.9))
+    assert len(lines) == 3
+    for line, kind in zip(lines, ("limit", "effort", "gains")):
+        assert DESIGN_SECTIONS[kind] in line, (kind, line)
+    assert "sim1 0.9 against 15.8" in lines[1]
+    assert "11 error integral(s)" in lines[2] and "50x" in lines[2]  # the 12th is "*"
+    table = table3_text(_paper_like_metrics(50.0, asmc_effort=0.9))
+    assert table.count("!") == 11 + 2 and table.count("*") == 1  # the marks the lines explain
+
+
+def test_reproduce_prints_the_explanations_and_says_it_compiles(tmp_path, capsys, monkeypatch):
+    """The lines under Table 3, and on a log (stderr not a terminal) a line per
+    run and the compile message when a run takes long."""
+    import time
+
+    import wmr_control.studies.reproduce as rp
+
+    metrics = _paper_like_metrics(50.0, asmc_effort=0.9)
+
+    class FakeRun:
+        wall_time, rhs_calls, settings = 0.1, 10, {}
+
+        def __init__(self, s, c):
+            self.metrics = metrics[s][c]
+
+    def slow_run(scenario, controller, **kwargs):
+        if (scenario, controller) == ("sim1", "oasmc"):
+            time.sleep(1.8)  # as a first run compiling its loop
+        return FakeRun(scenario, controller)
+
+    monkeypatch.setattr(rp, "run_scenario", slow_run)
+    monkeypatch.setattr(rp, "_render_figures", lambda results, folder: [])
+    assert main(["reproduce", "--out", str(tmp_path / "r")]) == 0
+    captured = capsys.readouterr()
+    out, err = captured.out, captured.err
+    assert "Marked entries, and where docs/design.md explains them:" in out
+    assert out.count('docs/design.md, "') == 3
+    assert "compiling the Simulation I loop with the OASMC to machine code (once per machine" in err
+    assert "done in" in err
+    for k, run in enumerate(("sim1 oasmc", "sim1 asmc", "sim2 oasmc", "sim2 asmc"), 1):
+        assert f"reproduce: {k}/4 {run}" in err
+    assert err.count("compiling") == 2  # said once, and done: only the slow run
+
+
+def test_reproduce_runs_the_chosen_scenario_and_controller(tmp_path, capsys, monkeypatch):
+    import wmr_control.studies.reproduce as rp
+
+    metrics = _paper_like_metrics()
+    calls = []
+
+    class FakeRun:
+        wall_time, rhs_calls, settings = 0.1, 10, {}
+
+        def __init__(self, s, c):
+            self.metrics = metrics[s][c]
+
+    def run(scenario, controller, **kwargs):
+        calls.append((scenario, controller))
+        return FakeRun(scenario, controller)
+
+    monkeypatch.setattr(rp, "run_scenario", run)
+    monkeypatch.setattr(rp, "_render_figures", lambda results, folder: [])
+    argv = ["reproduce", "--out", str(tmp_path / "r"), "--scenario", "sim2"]
+    assert main([*argv, "--controller", "asmc"]) == 0
+    assert calls == [("sim2", "asmc")]
+    out = capsys.readouterr().out
+    assert "sim2 asmc" in out and "sim1" not in out.split("Marked")[0]
+    assert "control effort" not in out  # needs both controllers
+    assert "1 simulations" in out

@@ -236,3 +236,25 @@ def test_a_figure_is_shown_once_per_notebook_cell(runs, monkeypatch):
         fn()
     fig._ipython_display_()
     assert len(shown) == 2
+
+
+def test_effort_tracking_figure():
+    rows = [
+        {"scenario": s, "controller": c, "setting": {"g": g}, "effort": e, "errors": err}
+        for s in ("sim1", "sim2")
+        for c, pts in (("oasmc", [(0.8, 115, 0.41), (5, 124, 0.07)]), ("pi", [(0.25, 121, 0.11)]))
+        for g, e, err in pts
+    ]
+    fig = plots.effort_tracking_figure(rows)
+    assert len(fig.axes) == 2
+    ax = fig.axes[0]
+    assert ax.get_yscale() == "log" and "effort" in ax.get_xlabel() and "q1" in ax.get_ylabel()
+    assert ax.get_title().startswith("Simulation I")
+    lines = [line for line in ax.get_lines() if line.get_label() == "OASMC"]
+    assert len(lines) == 1 and list(lines[0].get_xdata()) == [115, 124]
+    assert lines[0].get_color() == plots.controller_style("oasmc")["color"]
+    assert any(t.get_text() == "g 0.8" for t in ax.texts)  # the table's setting is named
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == ["OASMC", "PI (wheel speeds)"]
+    with pytest.raises(ValueError, match="empty"):
+        plots.effort_tracking_figure([])
+    plt.close("all")

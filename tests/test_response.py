@@ -211,3 +211,42 @@ def test_from_a_plain_python_control_response():
     assert any(abs(line.get_ydata()[0]) == 12.0 for line in fig.axes[0].get_lines()
                if len(line.get_ydata()) == 2)  # fmt: skip
     matplotlib.pyplot.close("all")
+
+
+def test_response_wraps_input_output_response_so_plot_works():
+    from matplotlib.figure import Figure
+
+    import wmr_control
+    from wmr_control.loop.closed_loop import initial_state
+
+    loop = closed_loop("sim1", controller="asmc")
+    x0 = initial_state(loop, [-0.3, -0.1, np.radians(30), 1.0, 0.0])
+    resp = ct.input_output_response(loop, np.linspace(0, 0.5, 51), 0, x0)
+    with pytest.raises(ValueError, match="no inputs"):  # python-control's default
+        resp.plot()
+    res = wmr_control.response(resp)
+    assert isinstance(res, SimulationResponse) and res is wmr_control.response(res)
+    fig = res.plot()
+    assert isinstance(fig, Figure) and len(fig.axes) >= 4
+    np.testing.assert_array_equal(res["q1"], resp.outputs[resp.output_labels.index("q1")])
+    assert res.metrics["int_q1_sq"] == float(
+        resp.outputs[resp.output_labels.index("int_q1_sq")][-1]
+    )
+    with pytest.raises(TypeError, match="TimeResponseData"):
+        wmr_control.response({"q1": [0.0]})
+
+
+def test_parquet_without_pyarrow_names_the_extra(tmp_path, monkeypatch):
+    import sys
+
+    from wmr_control.core.extras import MissingExtra
+
+    t = np.linspace(0, 1, 3)
+    res = SimulationResponse(t, {"q1": t}, {})
+    monkeypatch.setitem(sys.modules, "pyarrow", None)  # as if not installed
+    with pytest.raises(MissingExtra, match=r'pip install "wmr-control\[parquet\]"') as err:
+        save_signals(res, tmp_path / "s.parquet")
+    assert ".csv" in str(err.value) and "\n" not in str(err.value)
+    assert list(tmp_path.iterdir()) == []
+    save_signals(res, tmp_path / "s.csv")  # CSV needs nothing
+    assert pd.read_csv(tmp_path / "s.csv")["q1"].tolist() == [0.0, 0.5, 1.0]
