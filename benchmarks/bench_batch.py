@@ -43,6 +43,33 @@ def per_rhs(system, x0, number=3000) -> float:
     return timeit.timeit(lambda: fn(1.0, next(it), empty, params), number=number) / number * 1e6
 
 
+def cache_verification(module) -> None:
+    """What verifying one cache entry costs when a process loads it: the
+    owner and mode of the folder chain, the module's SHA-256 against its
+    sidecar, and the owner and mode of numba's files of the entry."""
+    from pathlib import Path
+
+    from wmr_control.engine import cache
+
+    file = Path(module.__file__)
+    if not file.exists():
+        print("code cache: not used (compiled in memory)")
+        return
+    folder, stem = file.parent, module.__name__
+    n = 200
+    start = time.perf_counter()
+    for _ in range(n):
+        cache.check_private_folder(folder)
+        cache._read_verified(folder, stem)
+        cache.numba_cache_allowed(folder, stem)
+    per = (time.perf_counter() - start) / n * 1e3
+    files = len(list(cache.numba_cache_folder(folder).glob(f"{stem}.*")))
+    print(
+        f"code cache: verifying one entry on load ({file.stat().st_size / 1e3:.0f} kB module, "
+        f"{files} numba files): {per:.2f} ms"
+    )
+
+
 def main() -> None:
     quick = "--quick" in sys.argv
     state = SCENARIOS["sim1"].plant_state
@@ -58,6 +85,8 @@ def main() -> None:
     print(
         f"compile (or load from the disk cache) the batch engine: {time.perf_counter() - t0:.2f} s"
     )
+
+    cache_verification(compiled_batch_module(fused, fused.choices()))
 
     block_us = per_rhs(blocks, x0, 1000)
     fused_us = per_rhs(fused, x0)

@@ -170,19 +170,23 @@ def test_an_infeasible_constraint_is_no_bound(tmp_path, capsys, monkeypatch):
 
 
 INTERRUPTED = """
-import sys, time
+import sys
 import wmr_control.cli.bound as bound
-import wmr_control.studies.optimal as optimal
 from wmr_control.cli.main import main
 fake = {c: {"t_final": dict.fromkeys(bound.OBJECTIVES, 1.0),
             "horizon": dict.fromkeys(bound.OBJECTIVES, 1.0), "t_final_s": 20.0}
         for c in bound.CONTROLLERS}
 bound._ours = lambda scenario, horizon: (fake, {})
-real = optimal.solve_ocp
-def solve(*a, **k):
-    print("SOLVING", flush=True)
-    return real(*a, **{**k, "max_iter": 100000})
-optimal.solve_ocp = solve
+real_limit = bound._limit
+def limit(*args, **kwargs):  # in the child: the parent stays as light as the command
+    import wmr_control.studies.optimal as optimal
+    real = optimal.solve_ocp
+    def solve(*a, **k):
+        print("SOLVING", flush=True)
+        return real(*a, **{**k, "max_iter": 100000})
+    optimal.solve_ocp = solve
+    return real_limit(*args, **kwargs)
+bound._limit = limit
 sys.exit(main(["bound", "--n", "320", "--max-n", "640", "--json", sys.argv[1]]))
 """
 
@@ -206,13 +210,14 @@ def test_the_first_ctrl_c_stops_within_a_second_with_130_and_nothing_written(tmp
     while "SOLVING" not in line:
         assert time.monotonic() < deadline and proc.poll() is None, proc.stderr.read()
         line = proc.stdout.readline()
-    time.sleep(1.0)  # inside IPOPT
+    time.sleep(1.0)  # inside CasADi / IPOPT
     sent = time.monotonic()
     proc.send_signal(signal.SIGINT)
     status = proc.wait(timeout=30)
     elapsed = time.monotonic() - sent
-    rest = proc.stdout.read()
-    assert status == 130, proc.stderr.read()
-    assert elapsed < 1.5, elapsed
+    rest, err = proc.stdout.read(), proc.stderr.read()
+    assert status == 130, err
+    assert elapsed < 1.5, elapsed  # the process has exited, not only said so
+    assert "interrupted" in err.strip().splitlines()[-1]
     assert "SOLVING" not in rest  # no other start was tried after the Ctrl-C
     assert not out.exists() and list(tmp_path.iterdir()) == []

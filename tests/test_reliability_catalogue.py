@@ -4,7 +4,8 @@
 
     python -m pytest tests/test_reliability.py tests/test_reliability_files.py \\
         tests/test_reliability_spec.py tests/test_safe_expr.py tests/test_properties.py \\
-        tests/test_cli.py -q -p no:warnings -rA | grep -E "^(PASSED|FAILED|ERROR) " > run.txt
+        tests/test_cli.py tests/test_cache.py tests/test_batch.py tests/test_montecarlo.py \\
+        tests/test_cluster.py tests/test_bound_cli.py -q -p no:warnings -rA | grep -E "^(PASSED|FAILED|ERROR) " > run.txt
     python tests/test_reliability_catalogue.py run.txt > docs/reliability.md
 
 The tests below check that every row names an existing test case and that the
@@ -839,6 +840,309 @@ for k, e in (
     )
 
 
+# -- issue 16: trust at scale ------------------------------------------------
+K, F, H, I, U = (
+    "not run: regenerated or compiled in memory, with a warning",
+    "that run's status, time and signal; the others exact",
+    "one line within the timeout; finished chunks kept, resumes",
+    "interrupted: exit 130 within a second, nothing written",
+    "no bound: converged false, bound null, exit 1",
+)
+TK, TB, TM, TL, TO = (
+    "test_cache.py",
+    "test_batch.py",
+    "test_montecarlo.py",
+    "test_cluster.py",
+    "test_bound_cli.py",
+)
+G7 = "Trust at scale: code cache, batch engine, Monte Carlo, clusters, bound"
+for inp, what, out, test in (
+    (
+        "the fused loop's source generated under PYTHONHASHSEED 0, 1, 12345 (OASMC, ASMC)",
+        "one source (same SHA-256)",
+        A,
+        f"{TK}::test_generated_source_is_the_same_under_every_hash_seed",
+    ),
+    (
+        "`source_digest` in two processes with other hash seeds",
+        "the same digest",
+        A,
+        f"{TK}::test_source_digest_is_stable_across_processes",
+    ),
+    (
+        "an upgrade of the integrators, batch engine, plant, fused loop or symbolic code; another Python, numba, llvmlite, LLVM, NumPy, SymPy",
+        "all in the cache key (`code_key`)",
+        A,
+        f"{TK}::test_code_key_covers_integrators_plant_and_versions",
+    ),
+    (
+        "`NUMBA_OPT=0` (a numba option)",
+        "another cache key",
+        A,
+        f"{TK}::test_code_key_changes_with_a_numba_option",
+    ),
+    (
+        "a keyed module loaded twice",
+        "written once with its SHA-256 sidecar, not generated again; no `.pyc` written or read",
+        A,
+        f"{TK}::test_keyed_module_is_written_once_with_its_sidecar",
+    ),
+    (
+        "a cached module edited after it was written",
+        "CacheWarning 'does not match its recorded SHA-256'; regenerated",
+        K,
+        f"{TK}::test_an_edited_keyed_module_is_regenerated_with_a_warning",
+    ),
+    (
+        "a cached module of another code version",
+        "regenerated (was: the old code kept running)",
+        K,
+        f"{TK}::test_a_module_of_another_code_version_is_regenerated",
+    ),
+    (
+        "a module planted under a predictable cache name (no sidecar)",
+        "not run; regenerated with a warning",
+        K,
+        f"{TK}::test_a_planted_module_without_sidecar_is_not_run",
+    ),
+    (
+        "a content-addressed module whose file differs from its source",
+        "rewritten with a warning; the verified source runs",
+        K,
+        f"{TK}::test_content_addressed_file_that_differs_is_rewritten",
+    ),
+    (
+        "a corrupted (non-UTF-8) cache file",
+        "regenerated once with a warning, then healthy (was: failed on every run)",
+        K,
+        f"{TK}::test_a_corrupted_file_does_not_fail_forever",
+    ),
+    (
+        "a generated module that raises on import",
+        "its file removed (never left to fail again)",
+        K,
+        f"{TK}::test_a_module_that_does_not_import_is_removed",
+    ),
+    (
+        "a shared cache folder of mode 1777 with a planted module",
+        "never imported from: warning naming the folder and mode 0o1777; compiled in memory, numba's cache off",
+        K,
+        f"{TK}::test_a_folder_others_can_write_is_never_imported_from",
+    ),
+    (
+        "a cache folder owned by another user",
+        "warning 'owned by uid 65534'; not used",
+        K,
+        f"{TK}::test_a_folder_of_another_user_is_refused",
+    ),
+    (
+        "a cache file of mode 0666",
+        "warning 'lets other users change it'; rewritten privately",
+        K,
+        f"{TK}::test_a_file_of_another_user_or_writable_by_others_is_not_used",
+    ),
+    (
+        "a folder above the cache of mode 0777 (not sticky)",
+        "UnsafeCacheError naming that folder and its mode",
+        R,
+        f"{TK}::test_a_parent_folder_others_can_write_is_refused",
+    ),
+    (
+        "numba `.nbi` (a pickle) writable by others; numba's cache folder of mode 0777",
+        "the file removed; the folder not used (compiled in memory)",
+        K,
+        f"{TK}::test_numba_cache_files_of_others_are_removed",
+    ),
+    (
+        "a read-only or broken cache folder",
+        "one warning, compiled in memory",
+        K,
+        f"{TK}::test_a_read_only_or_broken_cache_compiles_in_memory",
+    ),
+    (
+        "`run_scenario` with a broken cache folder",
+        "runs (was: failed)",
+        A,
+        f"{TK}::test_run_scenario_works_with_a_broken_cache",
+    ),
+    (
+        "three processes compiling one entry at once",
+        "one lock per entry: every process runs the one file written",
+        A,
+        f"{TK}::test_concurrent_compilers_agree_on_one_entry",
+    ),
+    (
+        "a cache file written",
+        "temporary name, fsync, rename; folder mode 0o700; no temporary file left",
+        A,
+        f"{TK}::test_write_atomically_leaves_no_temporary_file",
+    ),
+    (
+        "`wmr-control cache info`, `prune`, `clear`",
+        "entries, stale entries (edited or of another version) and sizes; prune removes the stale ones",
+        A,
+        f"{TK}::test_cache_info_clear_prune",
+    ),
+    (
+        "`wmr-control cache info|prune|clear` on the command line",
+        "the folder, its entries; files removed",
+        A,
+        f"{TK}::test_cache_command",
+    ),
+    (
+        "`cache prune --older-than -1`, `nan`; `cache explode`",
+        "one line, exit 2",
+        C,
+        f"{TK}::test_cache_command_usage_errors",
+    ),
+    (
+        "a run whose right-hand side is finite but enormous at t = 0 (`kin_sigma = 1e150`), at every position of a batch, 1 and 2 threads",
+        "that run: 'step size' at t = 0 s with the signal; every other run equal to its single run, bit for bit (was: SystemError, or zeros marked ok)",
+        F,
+        f"{TB}::test_an_extreme_run_at_any_position_leaves_the_others_exact",
+    ),
+    (
+        "a run that ends before t_final with status 0",
+        "reported 'stopped before its final time' (never ok)",
+        F,
+        f"{TB}::test_no_run_is_ok_before_its_final_time",
+    ),
+    (
+        "an exception inside the compiled parallel loop",
+        "each run repeated on its own; only the one that raises gets 'exception inside the compiled loop'",
+        F,
+        f"{TB}::test_an_exception_inside_the_compiled_loop_is_that_run_s_status",
+    ),
+    (
+        "the integrators in plain Python (RK45 and RK4, with a switching time)",
+        "exponential decay to 1e-7",
+        A,
+        f"{TB}::test_python_integrators_solve_exponential_decay",
+    ),
+    (
+        "an underflowing first RK45 step (plain Python)",
+        "STEP_TOO_SMALL at t = 0 (no division by zero)",
+        F,
+        f"{TB}::test_python_integrators_refuse_an_underflowing_first_step",
+    ),
+    (
+        "a NaN rate, a guard, an exhausted budget (plain Python)",
+        "their own status and time",
+        F,
+        f"{TB}::test_python_integrators_report_nonfinite_budget_and_rhs_status",
+    ),
+    (
+        "a run with no segment",
+        "STEP_TOO_SMALL, not ok",
+        F,
+        f"{TB}::test_python_integrators_refuse_a_run_without_segments",
+    ),
+    (
+        "`samples=True`, `seed=-1`, `seed='1'`, `t_final=inf`, spreads and distributions given bools or strings, a relative spread of a key whose default is 0, a key in both",
+        "ValueError naming the setting and value, before any run",
+        R,
+        f"{TM}::test_bad_settings_are_refused_before_any_run",
+    ),
+    (
+        "an invalid sample in the last chunk",
+        "ValueError naming the sample, its values and the range, before the first run (was: after the other chunks)",
+        R,
+        f"{TM}::test_every_sample_is_validated_before_the_first_run_and_named",
+    ),
+    (
+        "a checkpointed study with a callable distribution",
+        "a lambda refused (needs a stable name); a module-level function or `named(...)` resumes",
+        A,
+        f"{TM}::test_callables_resume_with_a_stable_name",
+    ),
+    (
+        "resuming after a code change; a saved chunk whose samples differ",
+        "the study records the code key: chunks of another version recomputed, a mismatched chunk recomputed, never mixed; another seed refused naming it",
+        A,
+        f"{TM}::test_resume_checks_code_version_and_chunks",
+    ),
+    (
+        "`montecarlo --controller oasmc,oasmc`, `--seed -1`, `--t-final inf`, a bad `--scheduler`, …",
+        "one line, exit 2, no chunk run",
+        C,
+        f"{TM}::test_command_usage_errors_are_one_line_exit_2_before_any_run",
+    ),
+    (
+        "`montecarlo` into the folder of another study",
+        "one line 'another study' naming the setting, exit 2",
+        C,
+        f"{TM}::test_command_another_study_in_the_folder_is_one_line",
+    ),
+    (
+        "two writers into one `--out`",
+        "the second refused at once, one line, exit 2",
+        C,
+        f"{TM}::test_command_refuses_a_second_writer_into_out",
+    ),
+    (
+        "a second run with another `--format`",
+        "the previous run's table removed; manifest with hashes, settings and code version",
+        W,
+        f"{TM}::test_command_removes_files_of_a_previous_run",
+    ),
+    (
+        "Monte Carlo histograms of two controllers",
+        "one x-axis per metric; log scale when the ranges differ x10",
+        A,
+        f"{TM}::test_histograms_share_an_axis_per_metric_with_log_when_ranges_differ",
+    ),
+    (
+        "a Dask worker process killed mid-study (no nanny)",
+        "the same table",
+        A,
+        f"{TL}::test_a_worker_killed_mid_study_gives_the_same_table",
+    ),
+    (
+        "every Dask worker killed mid-study",
+        "ClusterError 'no worker is connected for 3 s' (was: waited forever); resume gives the same table",
+        H,
+        f"{TL}::test_all_workers_killed_stops_within_the_timeout_then_resumes",
+    ),
+    (
+        "a scheduler with no worker",
+        "ClusterError within the timeout",
+        H,
+        f"{TL}::test_no_worker_at_all_stops_within_the_timeout",
+    ),
+    (
+        "the scheduler killed mid-study",
+        "one line, exit 1, no result committed",
+        H,
+        f"{TL}::test_a_lost_scheduler_is_one_line",
+    ),
+    (
+        "`bound --figure fig.xyz`, `--json` = `--figure`, `--n x`",
+        "one line, exit 2, before any work",
+        C,
+        f"{TO}::test_more_usage_errors_before_any_work",
+    ),
+    (
+        "a solve that did not converge",
+        "'NOT A BOUND'; JSON converged false, bound null; exit 1",
+        U,
+        f"{TO}::test_an_unconverged_solve_is_no_bound",
+    ),
+    (
+        "an infeasible constraint (`int_q1_sq<=0`)",
+        "no bound; exit 1",
+        U,
+        f"{TO}::test_an_infeasible_constraint_is_no_bound",
+    ),
+    (
+        "Ctrl-C during an IPOPT solve",
+        "stops within a second, exit 130, no other start, nothing written (was: swallowed by CasADi)",
+        I,
+        f"{TO}::test_the_first_ctrl_c_stops_within_a_second_with_130_and_nothing_written",
+    ),
+):
+    row(G7, inp, what, out, test)
+
+
 # status from a pytest run
 def render(run_file):
     status = {}
@@ -871,7 +1175,9 @@ def render(run_file):
         "",
         "```bash",
         "python -m pytest tests/test_reliability.py tests/test_reliability_files.py \\",
-        "    tests/test_reliability_spec.py tests/test_safe_expr.py tests/test_properties.py tests/test_cli.py",
+        "    tests/test_reliability_spec.py tests/test_safe_expr.py tests/test_properties.py tests/test_cli.py \\",
+        "    tests/test_cache.py tests/test_batch.py tests/test_montecarlo.py tests/test_cluster.py \\",
+        "    tests/test_bound_cli.py",
         "```",
         "",
         "Outcomes: **refused** — an exception naming the argument, the value and the",
@@ -917,6 +1223,32 @@ def render(run_file):
         "  did not stay in the folder but are not in the manifest).",
         "- *Paths*: a user's `Symbol('t')` is matched by name; non-smooth functions",
         "  are refused by name; NaN and overflow are reported as such.",
+        "- *Code cache* (issue 16, `wmr_control.engine.cache`): code is imported, and",
+        "  numba's cache used, only from a folder of this user that no one else can",
+        "  write (the folder chain and every file checked: owner and mode); every",
+        "  keyed module has a SHA-256 sidecar with the code key (generating modules,",
+        "  package, Python, numba, llvmlite, LLVM, NumPy, SymPy, `NUMBA_*` options) and",
+        "  is verified on load; imports run the verified bytes held in memory (no",
+        "  `.pyc`); writes are temporary file + rename under a per-entry `fcntl` lock;",
+        "  an unsafe, read-only or broken cache gives one warning and compiles in",
+        "  memory; a broken entry is removed. `wmr-control cache info|clear|prune`.",
+        "- *Batch engine*: the integrators are a module (`engine/integrators.py`,",
+        "  tested in plain Python) compiled with `error_model='numpy'`, so nothing",
+        "  raises inside the parallel loop; the first RK45 step and every step are",
+        "  checked (positive, finite, above the spacing of floats); a run's status",
+        "  starts as 'not finished'; if the compiled loop raises, each run is repeated",
+        "  on its own; a run ending before `t_final` is never 'ok'.",
+        "- *Monte Carlo*: `prepare_study` checks every setting, draws and validates",
+        "  every sample and compares the checkpoint's identity (settings and code",
+        "  key) before the first run; saved chunks are checked against the samples;",
+        "  the command locks `--out` (`ResultFolder`) and commits a manifest.",
+        "- *Clusters*: at most two chunks per worker in flight; no worker or no",
+        "  finished chunk for `--cluster-timeout` s (default 120) stops with one line;",
+        "  a lost scheduler is one line; the saved chunks resume.",
+        "- *bound*: the computation runs in a forked child (Ctrl-C kills it at once:",
+        "  exit 130, nothing written); CasADi's swallowed Ctrl-C is re-raised in",
+        "  process; an unconverged or infeasible solve is no bound (`converged:",
+        "  false`, `bound: null`, exit 1).",
         "",
     ]
     groups = OrderedDict()
@@ -963,7 +1295,7 @@ def _parts(test):
 
 def test_catalogue_size_and_groups():
     assert len(rows) >= 60
-    assert [g for g in OrderedDict((r[0], 0) for r in rows)] == [G1, G2, G3, G4, G5, G6]
+    assert [g for g in OrderedDict((r[0], 0) for r in rows)] == [G1, G2, G3, G4, G5, G6, G7]
 
 
 def test_every_row_names_an_existing_test_case():

@@ -251,76 +251,179 @@ def _not_converged(res) -> str:
     return "; ".join(why)
 
 
+def _compute(args: argparse.Namespace, constraints: dict) -> dict:
+    """The whole computation, writing no file: ``{"data", "figure", "problem"}``
+    (the JSON payload, the figure's bytes, why it is no bound)."""
+    import io
+
+    from wmr_control.loop.scenarios import PAPER_TABLE3
+
+    ours, runs = _ours(args.scenario, args.horizon)
+    res = _limit(args, args.scenario, args.objective, constraints)
+    problem = _not_converged(res)
+    print(_report(args.scenario, args.objective, res, ours))
+    data = {
+        "objective": args.objective,
+        "scenario": args.scenario,
+        "converged": bool(res.converged),
+        "bound": res.bound if res.converged else None,
+        "paper": {c: PAPER_TABLE3[args.scenario][c][args.objective] for c in CONTROLLERS},
+        "ours": {
+            c: {
+                "t_final": ours[c]["t_final"][args.objective],
+                "horizon": ours[c]["horizon"][args.objective],
+            }
+            for c in CONTROLLERS
+        },
+        "horizon": res.horizon,
+        "tau_max": res.tau_max,
+        "constraints": res.constraints,
+        "details": res.summary(),
+    }
+    if problem:
+        data["not_a_bound"] = {"value": res.bound, "why": problem}
+    if args.table:
+        text, rows = _table(args, constraints, {(args.scenario, args.objective): res})
+        print()
+        print(text)
+        data["table"] = rows
+        if any(not r["converged"] for r in rows):
+            problem = problem or "a bound of the table did not converge"
+    figure = None
+    if args.figure:
+        from wmr_control.studies.optimal import limit_figure
+
+        t_max = res.horizon if args.t_max is None else min(args.t_max, res.horizon)
+        fig = limit_figure(res, {"OASMC": runs["oasmc"], "ASMC": runs["asmc"]}, t_max=t_max)
+        buffer = io.BytesIO()
+        fig.savefig(buffer, dpi=120, format=Path(args.figure).suffix.lower().lstrip("."))
+        figure = buffer.getvalue()
+    return {"data": json.loads(json.dumps(data, default=float)), "figure": figure,
+            "problem": problem}  # fmt: skip
+
+
+class _Forward:
+    """A child's ``sys.stdout``/``sys.stderr``: every write goes to the parent."""
+
+    def __init__(self, conn, name: str) -> None:
+        self.conn, self.name = conn, name
+
+    def write(self, text: str) -> int:
+        if text:
+            self.conn.send((self.name, text))
+        return len(text)
+
+    def flush(self) -> None:
+        pass
+
+    def isatty(self) -> bool:
+        return False
+
+
+def _child(conn, args, constraints) -> None:  # pragma: no cover - runs in the child
+    sys.stdout, sys.stderr = _Forward(conn, "out"), _Forward(conn, "err")
+    try:
+        result = _compute(args, constraints)
+        conn.send(("done", result))
+    except BaseException as exc:
+        try:
+            conn.send(("error", exc))
+        except Exception:
+            conn.send(("error", RuntimeError(f"{type(exc).__name__}: {exc}")))
+    finally:
+        conn.close()
+        os._exit(0)
+
+
+def _compute_in_child(args, constraints) -> dict:
+    """:func:`_compute` in a forked child, its output forwarded here as it
+    comes. CasADi and IPOPT do not stop for Ctrl-C while they build or solve
+    (CasADi takes it for one failed start and goes on): here the first
+    Ctrl-C kills the child at once and raises ``KeyboardInterrupt``."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("fork")
+    mine, theirs = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_child, args=(theirs, args, constraints), daemon=True)
+    proc.start()
+    theirs.close()
+    try:
+        while True:
+            if mine.poll(0.05):
+                try:
+                    kind, payload = mine.recv()
+                except EOFError:
+                    raise RuntimeError(
+                        f"the computation's process ended without a result (exit {proc.exitcode})"
+                    ) from None
+                if kind == "out":
+                    sys.stdout.write(payload)
+                    sys.stdout.flush()
+                elif kind == "err":
+                    sys.stderr.write(payload)
+                    sys.stderr.flush()
+                elif kind == "done":
+                    return payload
+                else:
+                    raise payload
+            elif not proc.is_alive() and not mine.poll(0.05):
+                raise RuntimeError(
+                    f"the computation's process died (exit {proc.exitcode}) without a result"
+                )
+    finally:
+        if proc.is_alive():
+            proc.kill()
+        proc.join(timeout=5)
+        mine.close()
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``wmr-control bound``; the exit status (0: a converged bound; 1: a
     failed or unconverged computation, reported as no bound; 2: usage or file
-    error, before any work; 130: interrupted, nothing written)."""
+    error, before any work; 130: interrupted within a second, nothing written).
+
+    The computation runs in a child process (where ``fork`` exists and this
+    is the main thread), so that Ctrl-C stops it at once."""
+    import threading
+
     try:
         constraints = _validate(args)
     except UsageError as exc:
         print(f"wmr-control bound: {exc}", file=sys.stderr)
         return 2
     from wmr_control.core.errors import SimulationError
-    from wmr_control.loop.scenarios import PAPER_TABLE3
 
+    child = (
+        hasattr(os, "fork")
+        and threading.current_thread() is threading.main_thread()
+        and os.environ.get("WMR_CONTROL_BOUND_IN_PROCESS") != "1"
+    )
     try:
-        ours, runs = _ours(args.scenario, args.horizon)
-        res = _limit(args, args.scenario, args.objective, constraints)
-        problem = _not_converged(res)
-        print(_report(args.scenario, args.objective, res, ours))
-        data = {
-            "objective": args.objective,
-            "scenario": args.scenario,
-            "converged": bool(res.converged),
-            "bound": res.bound if res.converged else None,
-            "paper": {c: PAPER_TABLE3[args.scenario][c][args.objective] for c in CONTROLLERS},
-            "ours": {
-                c: {
-                    "t_final": ours[c]["t_final"][args.objective],
-                    "horizon": ours[c]["horizon"][args.objective],
-                }
-                for c in CONTROLLERS
-            },
-            "horizon": res.horizon,
-            "tau_max": res.tau_max,
-            "constraints": res.constraints,
-            "details": res.summary(),
-        }
-        if problem:
-            data["not_a_bound"] = {"value": res.bound, "why": problem}
-        if args.table:
-            text, rows = _table(args, constraints, {(args.scenario, args.objective): res})
-            print()
-            print(text)
-            data["table"] = rows
-            if any(not r["converged"] for r in rows):
-                problem = problem or "a bound of the table did not converge"
+        result = (_compute_in_child if child else _compute)(args, constraints)
     except (SimulationError, RuntimeError) as exc:
         print(f"wmr-control bound: the computation failed: {exc}", file=sys.stderr)
         return 1
     if args.figure:
-        from wmr_control.studies.optimal import limit_figure
-
-        t_max = res.horizon if args.t_max is None else min(args.t_max, res.horizon)
-        fig = limit_figure(res, {"OASMC": runs["oasmc"], "ASMC": runs["asmc"]}, t_max=t_max)
-        _save_figure_atomic(fig, Path(args.figure))
+        _write_atomic(Path(args.figure), result["figure"])
         print(f"figure written to {args.figure}")
     if args.json:
-        write_json_atomic(Path(args.json), data)
+        write_json_atomic(Path(args.json), result["data"])
         print(f"results written to {args.json}")
-    if problem:
-        print(f"wmr-control bound: no bound: {problem}", file=sys.stderr)
+    if result["problem"]:
+        print(f"wmr-control bound: no bound: {result['problem']}", file=sys.stderr)
         return 1
     return 0
 
 
-def _save_figure_atomic(fig, path: Path) -> None:
-    """``fig.savefig`` through a temporary file in the same folder."""
+def _write_atomic(path: Path, data: bytes) -> None:
+    """``data`` to ``path`` through a temporary file in the same folder."""
     folder = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=folder)
-    os.close(fd)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
     try:
-        fig.savefig(tmp, dpi=120, format=path.suffix.lower().lstrip("."))
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

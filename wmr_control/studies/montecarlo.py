@@ -759,16 +759,24 @@ def figures(table: pd.DataFrame) -> dict:
         ("effort", r"control effort $\int\tau_R^2+\int\tau_L^2$ [N$^2$ m$^2$ s]"),
         ("tracking", r"position error $\int q_1^2+\int q_2^2$ [m$^2$ s]"),
     )
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
     for row, (column, label) in enumerate(quantities):
         by_controller = {c: ok[ok["controller"] == c][column].to_numpy() for c in names}
-        bins, log = _shared_bins(by_controller)
+        edges, log = _shared_bins(by_controller)
         for col, controller in enumerate(names):
             ax = axes[row, col]
             values = by_controller[controller]
-            ax.hist(values, bins=bins, color=colours.get(controller, "tab:gray"), alpha=0.8)
+            # Each controller's own bins (its shape stays visible), on the
+            # metric's one axis (the controllers compare by eye).
+            own, _ = _shared_bins({controller: values}, log=log, n=20)
+            ax.hist(values, bins=own, color=colours.get(controller, "tab:gray"), alpha=0.8)
             if log:
                 ax.set_xscale("log")
-            ax.set_xlim(bins[0], bins[-1])
+                ax.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+                ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+                ax.xaxis.set_minor_formatter(NullFormatter())
+            ax.set_xlim(edges[0], edges[-1])
             median = float(np.median(values)) if values.size else math.nan
             if values.size:
                 ax.axvline(median, color="0.2", lw=1, ls="--")
@@ -796,24 +804,25 @@ def figures(table: pd.DataFrame) -> dict:
     return {"distributions": dist, "effort_vs_tracking": scatter}
 
 
-def _shared_bins(by_controller: Mapping, n: int = 30) -> tuple[np.ndarray, bool]:
+def _shared_bins(
+    by_controller: Mapping, n: int = 30, log: bool | None = None
+) -> tuple[np.ndarray, bool]:
     """Bin edges shared by every controller's histogram of one metric, and
     whether they are logarithmic: when every value is positive and the
-    controllers' ranges (their largest values, or their spreads) differ by a
-    factor of 10 or more, so that each distribution keeps its shape on one axis."""
+    controllers' ranges (their largest values) differ by a factor of 10 or
+    more, so that each distribution keeps its shape on one axis."""
     arrays = [np.asarray(v, float) for v in by_controller.values() if np.size(v)]
     if not arrays:
         return np.linspace(0.0, 1.0, n + 1), False
     every = np.concatenate(arrays)
     lo, hi = float(every.min()), float(every.max())
-    log = False
-    if lo > 0 and len(arrays) > 1:
+    if log is not None:
+        log = bool(log) and lo > 0
+    elif lo > 0 and len(arrays) > 1:
         tops = [float(a.max()) for a in arrays]
-        spans = [float(a.max() - a.min()) for a in arrays]
-        positive = [x for x in spans if x > 0]
-        log = max(tops) >= 10 * min(tops) or (
-            len(positive) > 1 and max(positive) >= 10 * min(positive)
-        )
+        log = max(tops) >= 10 * min(tops)
+    else:
+        log = False
     if hi <= lo:
         pad = abs(lo) * 0.05 or 0.5
         lo, hi = lo - pad, hi + pad
