@@ -196,20 +196,23 @@ def test_design_comparison_section_has_its_figure():
 @pytest.mark.slow
 def test_sontag_rows_are_the_commands(capsys):
     """The ``tracking=sontag`` rows of design.md against ``wmr-control
-    sensitivity --only tracking=sontag`` (fixed RK4 at SONTAG_STEP: minutes)."""
+    sensitivity --only tracking=sontag`` (fixed RK4 at SONTAG_STEP: minutes),
+    within the 0.5 % design.md states for this switching law."""
     from wmr_control.cli.main import main
 
     assert main(["sensitivity", "--only", "tracking=sontag", "--controller", "oasmc"]) == 0
     printed = _sensitivity_rows(capsys.readouterr().out)["tracking=sontag"]
     quoted = _sensitivity_rows(section(DESIGN, "### Fixed RK4 step of the switching rows"))
+    assert set(quoted["tracking=sontag"]) == {"sim1 oasmc", "sim2 oasmc"}
     for run, values in quoted["tracking=sontag"].items():
-        assert [f"{v:.4g}" for v in values] == [f"{v:.4g}" for v in printed[run]], run
+        assert values == pytest.approx(printed[run], rel=5e-3), run
     converged = re.search(
-        r"Its converged\s+values: Simulation I ([^;]+); Simulation\s+II ([^—]+)", DESIGN
+        r"prints them\s+today: Simulation I ([^;]+); Simulation\s+II ([^—]+)—", DESIGN
     )
-    for scenario, text in zip(("sim1 oasmc", "sim2 oasmc"), converged.groups()):
-        for quoted_value, value in zip(NUMBER.findall(text), printed[scenario]):
-            assert rounds_to(value, quoted_value), (scenario, quoted_value, value)
+    assert converged, "design.md no longer quotes the converged values"
+    for run, text in zip(("sim1 oasmc", "sim2 oasmc"), converged.groups()):
+        numbers = [float(v) for v in NUMBER.findall(text)]
+        assert len(numbers) == 5 and numbers == pytest.approx(printed[run], rel=5e-3), run
 
 
 @pytest.mark.slow
