@@ -282,3 +282,27 @@ def test_a_variant_robot_matches_its_plant_block_and_re_simulates():
     assert sol.success
     res = resimulate(problem, sol.times, sol.torques)
     assert res.metrics["int_q3_sq"] == pytest.approx(sol.value, rel=5e-3)
+
+
+@pytest.mark.parametrize("variant", [WMRVariant(), WMRVariant(payload=True, caster=True)])
+def test_casadi_model_is_the_declared_blocks(variant, rng):
+    """The optimal-control dynamics come from the same declarations as the
+    blocks: the plant block's rates and the posture error's squares, at random
+    states, torques and times, to rounding."""
+    from symbolic.wmr_model import wmr_model
+    from wmr_control.blocks.plant import plant_parameters, wmr_plant
+    from wmr_control.blocks.reference import posture_error_block, reference_generator
+    from wmr_control.studies.optimal import _model_functions
+
+    rhs, errors = _model_functions(variant, "sim2")
+    plant = wmr_plant(variant=variant)
+    reference, posture = reference_generator("sim2"), posture_error_block()
+    pars = [plant_parameters(variant).param(n).default for n in wmr_model(variant).parameters]
+    for _ in range(50):
+        x, tau, t = rng.normal(size=5), rng.normal(size=2) * 5, rng.uniform(0, 5)
+        got = np.array(rhs(*x, *tau, t, *pars)).ravel()
+        ref = reference.output(t, [reference.initial_heading], [])
+        q = posture.output(t, [], [*ref[:3], *x[:3]])
+        want = [*plant.dynamics(t, x, tau), *(np.square(q)), *np.square(tau)]
+        assert np.allclose(got, want, rtol=1e-12, atol=1e-12)
+        assert np.allclose(np.array(errors(*x, t)).ravel(), q, rtol=1e-12, atol=1e-12)

@@ -69,7 +69,6 @@ from functools import cache
 import numpy as np
 import sympy as sm
 
-from symbolic.kinematic_smc import posture_error
 from symbolic.reference import reference_expressions, sim1_path, sim2_path, t
 from symbolic.wmr_model import WMRVariant, wmr_model
 from wmr_control.blocks.metrics import METRIC_NAMES
@@ -353,32 +352,53 @@ def _is_number(value) -> bool:
 
 @cache
 def _model_functions(variant: WMRVariant, path) -> tuple[ca.Function, ca.Function]:
-    """``rhs(state, torques, t, params) -> [state', integrands]`` and ``errors(state, t)``."""
-    model = wmr_model(variant)
-    rates = model.to_plain(model.pose_rates.col_join(model.accelerations))
-    state = model.state_symbols()
-    tau = [model.inputs["tau_R"], model.inputs["tau_L"]]
-    # On [0, T], T before the first event: no friction force or torque.
-    rates = rates.xreplace({model.inputs["F_f"]: 0, model.inputs["tau_f"]: 0})
-    pars = [model.parameters[n] for n in model.parameters]
+    """``rhs(state, torques, t, params) -> [state', integrands]`` and ``errors(state, t)``,
+    built from the declarations of the reference, the posture error, the
+    plant and the Table 3 integrals (the blocks' own expressions), before
+    the first event (no friction, no mass change)."""
+    from wmr_control.blocks.metrics import metrics_spec
+    from wmr_control.blocks.plant import plant_spec
+    from wmr_control.blocks.reference import posture_error_spec, reference_spec
+    from wmr_control.engine.assemble import assemble
+    from wmr_control.engine.casadi import casadi_program
+
     xr, yr = _PATHS[path]() if isinstance(path, str) else path
-    ref = reference_expressions(xr, yr)
-    q, (s_xr, s_yr, s_psir, s_x, s_y, s_psi) = posture_error()
-    plain = dict(zip(("x", "y", "psi"), state[:3]))
-    q = q.xreplace(
-        {
-            s_xr: ref["xr"],
-            s_yr: ref["yr"],
-            s_psir: ref["psir"],  # atan2 branch: q3 is wrapped, so any branch gives it
-            s_x: plain["x"],
-            s_y: plain["y"],
-            s_psi: plain["psi"],
-        }
+    plant = plant_spec(variant)
+    asm = assemble(
+        [
+            ("reference", reference_spec(xr, yr).default),
+            ("posture", posture_error_spec().default),
+            ("wmr", plant.declaration({"plant_friction_mode": "none"})),
+            ("metrics", metrics_spec().default),
+        ],
+        external=("tau_R", "tau_L"),
     )
-    integrands = [q[0] ** 2, q[1] ** 2, q[2] ** 2, tau[0] ** 2, tau[1] ** 2]
-    args = (*state, *tau, t, *pars)
-    rhs = _to_casadi("wmr_ocp_rhs", [*rates, *integrands], args)
-    errors = _to_casadi("wmr_ocp_errors", list(q), (*state, t))
+    labels = asm.state_labels
+    wanted = [asm.rates[labels.index(f"wmr_{s}")] for s in ("x", "y", "psi", "v", "psidot")]
+    wanted += [asm.rates[labels.index(f"metrics_{m}")] for m in METRIC_NAMES]
+    program = asm.program("ocp", wanted + [asm.signals[q] for q in ("q1", "q2", "q3")])
+    model = wmr_model(variant)
+    state = [ca.SX.sym(s) for s in ("x", "y", "psi", "v", "psidot")]
+    tau = [ca.SX.sym("tau_R"), ca.SX.sym("tau_L")]
+    time = ca.SX.sym("t")
+    pars = [ca.SX.sym(n) for n in model.parameters]
+    values = {program.time: time}
+    for label, sym in zip(labels, program.state[: len(labels)]):
+        block, _, name = label.partition("_")
+        values[sym] = state[("x", "y", "psi", "v", "psidot").index(name)] if block == "wmr" else 0.0
+    values.update(zip(program.state[len(labels) :], tau))
+    by_key = dict(zip((k for k, _ in asm.slots), program.parameters))
+    for key, sym in by_key.items():
+        name = key[len("plant_") :]
+        if name in model.parameters:
+            values[sym] = pars[list(model.parameters).index(name)]
+        elif key in ("plant_uncertainty_time", "plant_friction_time"):
+            values[sym] = math.inf  # on [0, T], T before the first event
+        else:
+            values[sym] = float(plant.params.param(key).default)
+    out = casadi_program(program, values)
+    rhs = ca.Function("wmr_ocp_rhs", [*state, *tau, time, *pars], [ca.vertcat(*out[:10])])
+    errors = ca.Function("wmr_ocp_errors", [*state, time], [ca.vertcat(*out[10:])])
     return rhs, errors
 
 
