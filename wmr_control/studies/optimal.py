@@ -107,37 +107,6 @@ BANG_PATTERNS = ((1, 1), (-1, -1), (1, -1), (-1, 1), (1, 0), (0, 1), (-1, 0), (0
 
 _PATHS = {"sim1": sim1_path, "sim2": sim2_path}
 
-#: CasADi counterparts of the functions SymPy prints.
-_CASADI_NAMESPACE = {
-    "sin": ca.sin,
-    "cos": ca.cos,
-    "tan": ca.tan,
-    "atan": ca.atan,
-    "atan2": ca.atan2,
-    "asin": ca.asin,
-    "acos": ca.acos,
-    "sqrt": ca.sqrt,
-    "exp": ca.exp,
-    "log": ca.log,
-    "Abs": ca.fabs,
-    "sign": ca.sign,
-    "tanh": ca.tanh,
-    "sinh": ca.sinh,
-    "cosh": ca.cosh,
-    "Min": ca.fmin,
-    "Max": ca.fmax,
-    "pi": math.pi,
-}
-
-
-def _to_casadi(name: str, exprs, args) -> ca.Function:
-    """A CasADi function of the SymPy expressions ``exprs`` of ``args``."""
-    fn = sm.lambdify(list(args), list(exprs), modules=[_CASADI_NAMESPACE], cse=True)
-    syms = [ca.SX.sym(str(a)) for a in args]
-    out = fn(*syms)
-    return ca.Function(name, syms, [ca.vertcat(*[ca.SX(o) for o in out])])
-
-
 # --------------------------------------------------------------------------
 # The problem
 # --------------------------------------------------------------------------
