@@ -401,18 +401,9 @@ def composite_controller(
     h,
     x: Sequence[sm.Symbol],
     *,
-    x_names: Sequence[str],
-    u_names: Sequence[str],
-    nominal: Mapping[sm.Symbol, float] | None = None,
-    output_matrix=None,
-    output_names: Sequence[str] | None = None,
-    lyapunov: Callable | None = None,
-    tracking: str = "feedforward",
-    sdot: str = "measured",
     params: dict | None = None,
-    prefix: str = "oasmc",
-    nominal_prefix: str = "nominal",
     name: str = "oasmc",
+    **options,
 ) -> ct.NonlinearIOSystem:
     """Composite CLF (Sontag) + NTSMC controller for ``x' = f(x) + h(x) u``.
 
@@ -423,6 +414,12 @@ def composite_controller(
         and the nominal parameters.
     x : sequence of Symbol
         The state symbols.
+    params : dict, optional
+        Overrides of the design parameters (:func:`composite_parameters`)
+        and of the nominal ones.
+    name : str
+    **options
+        The arguments of :func:`composite_spec`:
     x_names, u_names : sequence of str
         Signal names of the state (read from the plant) and of ``u``.
     nominal : dict, optional
@@ -437,10 +434,7 @@ def composite_controller(
     tracking : {"feedforward", "sontag"}
     sdot : {"measured", "filter"}
         See :mod:`symbolic.composite_law`.
-    params : dict, optional
-        Overrides of the design parameters (:func:`composite_parameters`)
-        and of the nominal ones.
-    prefix, nominal_prefix, name : str
+    prefix, nominal_prefix : str
 
     Returns
     -------
@@ -463,26 +457,10 @@ def composite_controller(
     >>> ctrl.input_labels
     ['x1', 'x1_d', 'x1_d_dot', 'x1_dot']
     """
-    spec = composite_spec(
-        f,
-        h,
-        x,
-        x_names=x_names,
-        u_names=u_names,
-        nominal=nominal,
-        output_matrix=output_matrix,
-        output_names=output_names,
-        lyapunov=lyapunov,
-        tracking=tracking,
-        sdot=sdot,
-        prefix=prefix,
-        nominal_prefix=nominal_prefix,
-        name=name,
-    )
+    spec = composite_spec(f, h, x, name=name, **options)
     sys = declared_block(spec, params, name=name)
-    sys.law = _LazyLaw(
-        lambda: composite_law(f, h, x, lyapunov=lyapunov, tracking=tracking, sdot=sdot)
-    )
+    law_options = {k: options[k] for k in ("lyapunov", "tracking", "sdot") if k in options}
+    sys.law = _LazyLaw(lambda: composite_law(f, h, x, **law_options))
     return sys
 
 
