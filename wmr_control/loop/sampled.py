@@ -264,16 +264,17 @@ def discrete_controller(
 
     Examples
     --------
-    On the reference with zero error the ASMC asks only the torque that
-    keeps the speeds:
+    On the reference with zero error, going straight at the reference speed,
+    the laws ask the reference speed and no torque:
 
     >>> ctrl = discrete_controller("asmc", sample_time=0.01)
     >>> ctrl.dt
     0.01
     >>> ref = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0]
     >>> y = ctrl.output(0.0, [0.8, 0.8, 0.8, 0.8], ref + [0.0, 0.0, 0.0, 1.0, 0.0])
-    >>> [round(float(v), 6) for v in y[:2]]
-    [0.0, 0.0]
+    >>> out = dict(zip(ctrl.output_labels, y))
+    >>> [round(float(out[k]), 6) + 0.0 for k in ("v_d", "psidot_d", "tau_R_cmd", "tau_L_cmd")]
+    [1.0, 0.0, 0.0, 0.0]
     """
     params = dict(params or {})
     kin = {k: params.pop(k) for k in ("kin_saturation", "kin_derivative") if k in params}
