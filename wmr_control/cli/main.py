@@ -51,12 +51,12 @@ CONTROLLERS = ("oasmc", "asmc")
 #: Optional modules and the pip extra that installs each (for a module that
 #: imports one directly instead of through ``core.extras.require``).
 OPTIONAL_MODULES = {
-    "casadi": "optimal",
-    "dask": "cluster",
-    "distributed": "cluster",
-    "pyarrow": "parquet",
-    "ipywidgets": "notebooks",
-    "ipykernel": "notebooks",
+    "casadi": ("optimal", "physical limits (wmr-control bound)"),
+    "dask": ("cluster", "a Dask cluster"),
+    "distributed": ("cluster", "a Dask cluster"),
+    "pyarrow": ("parquet", "Parquet tables (or write .csv)"),
+    "ipywidgets": ("notebooks", "the notebooks"),
+    "ipykernel": ("notebooks", "the notebooks"),
 }
 
 
@@ -458,9 +458,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         top = (exc.name or "").split(".")[0]
         if top not in OPTIONAL_MODULES:
             raise
+        extra, purpose = OPTIONAL_MODULES[top]
         print(
-            f"{prog}: error: {top} is not installed: "
-            f'pip install "wmr-control[{OPTIONAL_MODULES[top]}]"',
+            f"{prog}: error: {top} is not installed for {purpose}: "
+            f'pip install "wmr-control[{extra}]"',
             file=sys.stderr,
         )
         return 2
