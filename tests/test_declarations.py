@@ -351,3 +351,17 @@ def test_layers_import_only_downwards():
             dparts = dep.split(".")
             if dparts[0] == "wmr_control" and len(dparts) > 1 and dparts[1] in LAYERS:
                 assert LAYERS.index(dparts[1]) <= mine, f"{mod} imports {dep} (a higher layer)"
+
+
+def test_architecture_doc_example_runs_as_written():
+    import re
+
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert blocks, "docs/architecture.md has no python example"
+    namespace: dict = {}
+    for code in blocks:
+        exec(compile(code, "architecture.md", "exec"), namespace)  # noqa: S102 - our own docs
+    loop = namespace["loop"]
+    assert loop.__class__.__name__ == "FusedLoop"
+    assert "pd_kv" in loop.params and "tau_R_cmd" in loop.output_labels
