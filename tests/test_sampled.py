@@ -238,3 +238,26 @@ def test_monte_carlo_samples_the_sample_time():
         sampled_monte_carlo("sim1", "asmc", 2, spread={"plant_X": 0.1})
     with pytest.raises(ValueError, match="samples = 0 is invalid"):
         sampled_monte_carlo("sim1", "asmc", 0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("controller", ["oasmc", "asmc"])
+def test_compiled_sampled_loop_equals_python(controller):
+    loop = sampled_loop("sim1", controller=controller, sample_time=0.01, delay=1)
+    a, b = loop.simulate(2.0), loop.simulate(2.0, compiled=True)
+    assert b.settings["implementation"] == "compiled"
+    for key in a.metrics:
+        assert b.metrics[key] == pytest.approx(a.metrics[key], rel=1e-9)
+    for name in ("x", "y", "tau_R_cmd", "ctrl_tau_R_cmd", "controller_kinematic_K1"):
+        np.testing.assert_allclose(b[name], a[name], rtol=1e-9, atol=1e-12)
+
+
+def test_compiled_loop_refuses_what_it_cannot_run():
+    from wmr_control.blocks.sensors import Sensors
+
+    loop = sampled_loop("sim1", sample_time=0.01, sensors=Sensors(pose="odometry"))
+    with pytest.raises(ValueError, match="invalid with compiled=True: only ideal sensors"):
+        loop.simulate(0.1, compiled=True)
+    loop = sampled_loop("sim1", sample_time=0.01)
+    with pytest.raises(ValueError, match="method = 'LSODA' is invalid with compiled=True"):
+        loop.simulate(0.1, method="LSODA", compiled=True)

@@ -49,6 +49,11 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument("--t-final", default=None, metavar="S", help="final time (s), default 20")
     p.add_argument("--jobs", default=None, metavar="N", help="worker processes (default: CPUs)")
+    p.add_argument(
+        "--compiled",
+        action="store_true",
+        help="run each loop as numba machine code (ideal sensors or encoders; faster)",
+    )
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.set_defaults(func=run)
 
@@ -142,6 +147,8 @@ def run(args: argparse.Namespace) -> int:
             jobs = 0
         if jobs <= 0:
             raise _usage(f"--jobs {args.jobs}: must be a positive integer")
+    if args.compiled and args.implementation == "c":
+        raise _usage("--compiled: the compiled loop runs its own step; drop --implementation c")
     if args.implementation == "c":
         from wmr_control.engine.ccode import c_compiler
 
@@ -174,6 +181,7 @@ def run(args: argparse.Namespace) -> int:
         implementation=args.implementation,
         jobs=jobs,
         progress=progress,
+        compiled=args.compiled,
     )
     minimum = minimum_rates(table)
     figs = figures(table, args.scenario)

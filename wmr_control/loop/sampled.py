@@ -670,6 +670,7 @@ class SampledLoop:
         rtol: float = 1e-8,
         atol: float = 1e-10,
         gain0: float | None = None,
+        compiled: bool = False,
     ):
         """Run the loop from ``plant_state`` (default: the scenario's) over
         ``[0, t_final]`` (default: the scenario's, 20 s).
@@ -690,6 +691,11 @@ class SampledLoop:
             restarted at every sample.
         gain0 : float, optional
             Initial value of every adaptive gain (default: their floors).
+        compiled : bool
+            Run the whole loop as numba machine code (:func:`compiled_module`:
+            the same programs, samples and RK4; tens of times faster, the
+            first call compiles for a while). Needs ``method="rk4"`` and
+            ideal sensors or encoders alone (no gyro, pose ``"truth"``).
 
         Returns
         -------
@@ -699,7 +705,7 @@ class SampledLoop:
             the measurements ``meas_*``, and the controller's outputs (those
             whose name the continuous part also has prefixed ``ctrl_``).
         """
-        return _run(self, t_final, plant_state, method, max_step, rtol, atol, gain0)
+        return _run(self, t_final, plant_state, method, max_step, rtol, atol, gain0, compiled)
 
 
 def _other_controller_keys(controller, variant) -> set:
@@ -734,11 +740,12 @@ def _rk4(fun, t0, t1, x, max_step):
     return x
 
 
-def _run(loop: SampledLoop, t_final, plant_state, method, max_step, rtol, atol, gain0):
+def _run(
+    loop: SampledLoop, t_final, plant_state, method, max_step, rtol, atol, gain0, compiled=False
+):
     from scipy.integrate import solve_ivp
 
     from wmr_control.loop.scenarios import get_scenario
-    from wmr_control.output.response import SimulationResponse
 
     sc = get_scenario(loop.scenario) if loop.scenario else None
     if t_final is None:
@@ -789,6 +796,10 @@ def _run(loop: SampledLoop, t_final, plant_state, method, max_step, rtol, atol, 
         xs = sensor_initial_state(plant_state, wheels)
 
     times = ts * np.arange(n_samples + 1)
+    if compiled:
+        return _run_compiled(
+            loop, xc, plant_state, times, n_samples, switching, max_step, gain0, t_final, method
+        )
     rec_c = np.empty((len(cont.output_labels), n_samples + 1))
     rec_x = np.empty((len(labels_c), n_samples + 1))
     rec_k = np.empty((n_out, n_samples + 1))
@@ -857,6 +868,337 @@ def _run(loop: SampledLoop, t_final, plant_state, method, max_step, rtol, atol, 
             bad = labels_c[int(np.argmax(~np.isfinite(xc)))]
             raise SimulationError("non-finite state", time=t_next, signal=bad)
     wall = _time.perf_counter() - start
+    return _response(
+        loop,
+        times,
+        rec_c,
+        rec_x,
+        rec_k,
+        rec_kx,
+        rec_m,
+        rec_u,
+        calls[0],
+        wall,
+        method,
+        max_step,
+        rtol,
+        atol,
+        t_final,
+        plant_state,
+    )
+
+
+DRIVER_SOURCE = """
+
+def _cont_rates(t, xc, u0, u1, pc, arg, buf, n):
+    for i in range(n):
+        arg[i] = xc[i]
+    arg[n] = u0
+    arg[n + 1] = u1
+    return continuous(t, arg, pc, buf)
+
+
+def _rk4(t0, t1, xc, u0, u1, pc, arg, buf, n, max_step, k1, k2, k3, k4, tmp):
+    m = int(math.ceil((t1 - t0) / max_step - 1e-9))
+    if m < 1:
+        m = 1
+    h = (t1 - t0) / m
+    t = t0
+    for j in range(m):
+        st = _cont_rates(t, xc, u0, u1, pc, arg, buf, n)
+        if st != 0:
+            return st
+        for i in range(n):
+            k1[i] = buf[i]
+            tmp[i] = xc[i] + h / 2 * k1[i]
+        st = _cont_rates(t + h / 2, tmp, u0, u1, pc, arg, buf, n)
+        if st != 0:
+            return st
+        for i in range(n):
+            k2[i] = buf[i]
+            tmp[i] = xc[i] + h / 2 * k2[i]
+        st = _cont_rates(t + h / 2, tmp, u0, u1, pc, arg, buf, n)
+        if st != 0:
+            return st
+        for i in range(n):
+            k3[i] = buf[i]
+            tmp[i] = xc[i] + h * k3[i]
+        st = _cont_rates(t + h, tmp, u0, u1, pc, arg, buf, n)
+        if st != 0:
+            return st
+        for i in range(n):
+            k4[i] = buf[i]
+            xc[i] = xc[i] + h / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
+        t = t0 + (j + 1) * h
+    return 0
+
+
+def run_sampled(xc, xk, pc, pk, ts, n_samples, max_step, sw, delay, enc_step, r_b, d_b,
+                i_plant, i_wheels, i_ref, i_tau, n_in_ref,
+                rec_c, rec_x, rec_k, rec_kx, rec_m, rec_u, fail):
+    n = xc.size
+    nk = xk.size
+    n_out_c = rec_c.shape[0]
+    n_out_k = rec_k.shape[0]
+    arg = np.empty(n + 2)
+    buf = np.empty(n + n_out_c)
+    karg = np.empty(nk + n_in_ref + 5)
+    kbuf = np.empty(n_out_k + nk)
+    k1 = np.empty(n)
+    k2 = np.empty(n)
+    k3 = np.empty(n)
+    k4 = np.empty(n)
+    tmp = np.empty(n)
+    meas = np.empty(5)
+    pend0 = 0.0
+    pend1 = 0.0
+    prev_r = 0.0
+    prev_l = 0.0
+    for k in range(n_samples + 1):
+        t = ts * k
+        st = _cont_rates(t, xc, 0.0, 0.0, pc, arg, buf, n)
+        if st != 0:
+            fail[0] = st
+            fail[1] = k
+            return 1
+        for i in range(5):
+            meas[i] = xc[i_plant[i]]
+        if enc_step > 0.0:
+            a_r = math.floor(xc[i_wheels[0]] / enc_step) * enc_step
+            a_l = math.floor(xc[i_wheels[1]] / enc_step) * enc_step
+            if k > 0:
+                d_r = a_r - prev_r
+                d_l = a_l - prev_l
+                meas[3] = (r_b * (d_r + d_l) / 2.0) / ts
+                meas[4] = (r_b * (d_r - d_l) / (2.0 * d_b)) / ts
+            prev_r = a_r
+            prev_l = a_l
+        for i in range(nk):
+            karg[i] = xk[i]
+        for i in range(n_in_ref):
+            karg[nk + i] = buf[n + i_ref[i]]
+        for i in range(5):
+            karg[nk + n_in_ref + i] = meas[i]
+        st = ctrl(t, karg, pk, kbuf)
+        if st != 0:
+            fail[0] = st
+            fail[1] = k
+            fail[2] = 1
+            return 2
+        tr = kbuf[i_tau[0]]
+        tl = kbuf[i_tau[1]]
+        if delay == 0:
+            c0 = tr
+            c1 = tl
+        else:
+            c0 = pend0
+            c1 = pend1
+            pend0 = tr
+            pend1 = tl
+        st = _cont_rates(t, xc, c0, c1, pc, arg, buf, n)
+        for i in range(n_out_c):
+            rec_c[i, k] = buf[n + i]
+        for i in range(n):
+            rec_x[i, k] = xc[i]
+        for i in range(n_out_k):
+            rec_k[i, k] = kbuf[i]
+        for i in range(nk):
+            rec_kx[i, k] = xk[i]
+        for i in range(5):
+            rec_m[i, k] = meas[i]
+        rec_u[0, k] = c0
+        rec_u[1, k] = c1
+        if k == n_samples:
+            break
+        for i in range(nk):
+            xk[i] = kbuf[n_out_k + i]
+        t_next = ts * (k + 1)
+        ta = t
+        for s in sw:
+            if t < s < t_next:
+                st = _rk4(ta, s, xc, c0, c1, pc, arg, buf, n, max_step, k1, k2, k3, k4, tmp)
+                if st != 0:
+                    fail[0] = st
+                    fail[1] = k
+                    return 1
+                ta = s
+        st = _rk4(ta, t_next, xc, c0, c1, pc, arg, buf, n, max_step, k1, k2, k3, k4, tmp)
+        if st != 0:
+            fail[0] = st
+            fail[1] = k
+            return 1
+        for i in range(n):
+            if not math.isfinite(xc[i]):
+                fail[0] = -1
+                fail[1] = k + 1
+                return 3
+    return 0
+
+
+JITTED = ("continuous", "ctrl", "_cont_rates", "_rk4", "run_sampled")
+
+
+def jit(cache=True):
+    g = globals()
+    if g.get("JIT_DONE"):
+        return
+    import numba
+
+    for name in JITTED:
+        g[name] = numba.njit(cache=cache, error_model="numpy")(g[name])
+    g["JIT_DONE"] = True
+"""
+
+
+_COMPILED: dict = {}
+_COMPILED_LOCK = threading.Lock()
+
+
+def compiled_module(loop: SampledLoop):
+    """The sampled loop as numba machine code: the continuous program, the
+    discrete program (both printed by :func:`symbolic.program.program_source`
+    for numba) and :data:`DRIVER_SOURCE` (samples, hold, delay, encoders,
+    RK4 between samples) in one generated module, compiled once per content
+    (numba's disk cache keeps it)."""
+    from symbolic.program import import_source, program_source, source_digest
+
+    cont_src = program_source(loop.continuous.program)
+    ctrl_src = program_source(loop.program.program).split("import math\n", 1)[1]
+    ctrl_src = ctrl_src.replace(f"def {loop.program.name}(", "def ctrl(", 1)
+    source = (
+        '"""Generated by wmr_control.loop.sampled (compiled sampled loop); do not edit."""\n'
+        "import numpy as np\n" + cont_src.split('"""\n', 2)[-1] + "\n" + ctrl_src + DRIVER_SOURCE
+    )
+    stem = f"wmr_sampled_{source_digest(source)}"
+    with _COMPILED_LOCK:
+        module = _COMPILED.get(stem)
+        if module is None:
+            module = import_source(source, stem, cache_dir())
+            module.jit()
+            _COMPILED[stem] = module
+    return module
+
+
+def _run_compiled(
+    loop, xc, plant_state, times, n_samples, switching, max_step, gain0, t_final, method
+):
+
+    sensors = loop.sensors
+    if method != "rk4":
+        raise ValueError(f"method = {method!r} is invalid with compiled=True: only 'rk4'")
+    if not (
+        sensors.ideal
+        or (
+            sensors.pose == "truth"
+            and sensors.yaw_rate == "encoder"
+            and not sensors.uses_gyro
+            and sensors.gyro_noise == 0.0
+            and sensors.gyro_bias == 0.0
+        )
+    ):
+        raise ValueError(
+            f"sensors = {sensors!r} is invalid with compiled=True: only ideal sensors or "
+            "encoders alone (pose='truth', no gyro)"
+        )
+    module = compiled_module(loop)
+    cont, dp = loop.continuous, loop.program
+    labels_c = cont.state_labels
+    ix = {lbl: i for i, lbl in enumerate(labels_c)}
+    meas0 = dict(zip(MEASUREMENTS, (float(xc[ix[f"wmr_{n}"]]) for n in MEASUREMENTS)))
+    xk = controller_initial_state(dp, loop.ctrl_values, meas0, gain0)
+    n_out_c, n_out_k = len(cont.output_labels), dp.n_outputs
+    rec_c = np.empty((n_out_c, n_samples + 1))
+    rec_x = np.empty((len(labels_c), n_samples + 1))
+    rec_k = np.empty((n_out_k, n_samples + 1))
+    rec_kx = np.empty((len(dp.state_labels), n_samples + 1))
+    rec_m = np.empty((len(MEASUREMENTS), n_samples + 1))
+    rec_u = np.empty((2, n_samples + 1))
+    fail = np.zeros(3, dtype=np.int64)
+    enc = sensors.encoder_counts
+    model = loop.sensor_block.model if loop.sensor_block is not None else None
+    start = _time.perf_counter()
+    status = module.run_sampled(
+        np.array(xc, dtype=float),
+        np.array(xk, dtype=float),
+        np.array(cont.vector, dtype=float),
+        np.array(dp.vector(loop.ctrl_values), dtype=float),
+        float(loop.sample_time),
+        int(n_samples),
+        float(max_step),
+        np.array(switching, dtype=float),
+        int(loop.delay),
+        0.0 if enc is None else 2.0 * math.pi / enc,
+        float(model.r if model else 0.08),
+        float(model.d if model else 0.145),
+        np.array([ix[f"wmr_{n}"] for n in MEASUREMENTS], dtype=np.int64),
+        np.array([ix["wheels_theta_R"], ix["wheels_theta_L"]], dtype=np.int64),
+        np.array([cont.output_labels.index(n) for n in REFERENCE], dtype=np.int64),
+        np.array([dp.output_labels.index(t) for t in TORQUES], dtype=np.int64),
+        len(REFERENCE),
+        rec_c,
+        rec_x,
+        rec_k,
+        rec_kx,
+        rec_m,
+        rec_u,
+        fail,
+    )
+    wall = _time.perf_counter() - start
+    if status:
+        t = float(times[min(int(fail[1]), n_samples)])
+        if status == 2:
+            message, signal = _describe(dp, int(fail[0]))
+        elif status == 3:
+            message, signal = "non-finite state", None
+        else:
+            from wmr_control.engine.status import describe_status
+
+            message, signal = describe_status(int(fail[0]), cont._module, cont.labels)
+        raise SimulationError(message, time=t, signal=signal)
+    return _response(
+        loop,
+        times,
+        rec_c,
+        rec_x,
+        rec_k,
+        rec_kx,
+        rec_m,
+        rec_u,
+        0,
+        wall,
+        "rk4",
+        max_step,
+        None,
+        None,
+        t_final,
+        plant_state,
+        compiled=True,
+    )
+
+
+def _response(
+    loop,
+    times,
+    rec_c,
+    rec_x,
+    rec_k,
+    rec_kx,
+    rec_m,
+    rec_u,
+    calls,
+    wall,
+    method,
+    max_step,
+    rtol,
+    atol,
+    t_final,
+    plant_state,
+    compiled=False,
+):
+    from wmr_control.output.response import SimulationResponse
+
+    cont, dp, ts = loop.continuous, loop.program, loop.sample_time
+    labels_c = cont.state_labels
     signals = dict(zip(cont.output_labels, rec_c))
     signals["tau_R_cmd"], signals["tau_L_cmd"] = rec_u
     for name, row in zip(MEASUREMENTS, rec_m):
@@ -872,7 +1214,7 @@ def _run(loop: SampledLoop, t_final, plant_state, method, max_step, rtol, atol, 
         "sample_time": ts,
         "delay": loop.delay,
         "sensors": loop.sensors.as_dict(),
-        "implementation": loop.implementation,
+        "implementation": "compiled" if compiled else loop.implementation,
         "method": method,
         "max_step": max_step if method == "rk4" else None,
         "rtol": rtol if method != "rk4" else None,
@@ -883,7 +1225,7 @@ def _run(loop: SampledLoop, t_final, plant_state, method, max_step, rtol, atol, 
         **loop.options,
         "discretisation": dp.method,
     }
-    return SimulationResponse(times, signals, states, settings, calls[0], wall)
+    return SimulationResponse(times, signals, states, settings, calls, wall)
 
 
 def _describe(dp: DiscreteProgram, status: int) -> tuple[str, str | None]:

@@ -77,7 +77,7 @@ def _run_one(job: dict) -> dict:
             sensors=sensors,
             implementation=job["implementation"],
         )
-        res = loop.simulate(job["t_final"])
+        res = loop.simulate(job["t_final"], compiled=job.get("compiled", False))
     except SimulationError as exc:
         row.update({m: math.nan for m in METRIC_NAMES})
         row.update(status=f"failed: {exc}", tau_max=math.nan)
@@ -129,6 +129,7 @@ def rate_study(
     jobs: int | None = None,
     keep_signals: bool = True,
     progress=None,
+    compiled: bool = False,
 ):
     """Table 3 against sample rate and encoder (module doc).
 
@@ -150,6 +151,9 @@ def rate_study(
         Keep the torques of every run (column ``_signals``) for :func:`figures`.
     progress : callable, optional
         ``progress(done, total)`` after each run.
+    compiled : bool
+        Run each loop as numba machine code (``SampledLoop.simulate(compiled=True)``;
+        the same results to rounding, about ten times faster once compiled).
 
     Returns
     -------
@@ -183,6 +187,7 @@ def rate_study(
             "implementation": implementation,
             "t_final": t_final,
             "keep": keep_signals,
+            "compiled": bool(compiled),
         }
         for c in controllers
         for e in encoders
