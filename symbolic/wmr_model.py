@@ -293,15 +293,16 @@ def _derive(robot: Robot) -> WMRModel:
         ("L", th_l, robot.left_wheel, d),
     ):
         # The axle frame A (fixed in B, A.y along the axle as described) and
-        # the wheel frame W turning about A.y: the wheel's inertia is constant
-        # in W, exactly, however the axle tilts.
+        # the wheel frame W turning about A.y, however the axle tilts.
         axle_frame = _axle_frame(B, wheel.axle, side)
         a = axle_frame.y
         frame = axle_frame.orientnew(f"W{side}", "Axis", [angle, a])
         centre = O.locatenew(f"C{side}", _number(wheel.centre[0]) * B.x + offset * B.y)
         centre.v2pt_theory(O, N, B)
         spin, diam = q(f"wheel_{side}.spin"), q(f"wheel_{side}.diametral")
-        inertia = me.inertia(frame, diam, spin, diam)
+        # averaged over a turn, the inertia is symmetric about the axle: the
+        # same dyadic in A and in W, and written in A no wheel angle appears
+        inertia = me.inertia(axle_frame, diam, spin, diam)
         mass = q(f"wheel_{side}.mass")
         hub = centre
         if wheel.axial_offset != 0:  # a centre of mass off the wheel's plane, on its axle
@@ -329,8 +330,12 @@ def _derive(robot: Robot) -> WMRModel:
     method = GibbsAppellMethod(N, [x, y, psi, th_r, th_l], [v, w], kd_eqs=kd_eqs)
     method.form_equations(bodies, loads)
     # Immutable: the model is cached and shared by every block built from it.
-    mass = sm.ImmutableMatrix(sm.simplify(method.mass_matrix))
-    forcing = sm.ImmutableMatrix(sm.simplify(method.forcing))
+    # The shipped descriptions are simplified (the paper's forms, eqs (44),
+    # (46)); a general one (per-body parameters, floats from a file) is only
+    # expanded: simplify takes tens of seconds there and shortens nothing.
+    tidy = sm.simplify if robot.symbols else sm.expand
+    mass = sm.ImmutableMatrix(method.mass_matrix.applyfunc(tidy))
+    forcing = sm.ImmutableMatrix(method.forcing.applyfunc(tidy))
 
     plain = sm.symbols("x y psi v psidot", real=True)
     plain_map = dict(zip((x, y, psi, v, w), plain))
@@ -538,7 +543,9 @@ def velocity_dynamics(model: WMRModel) -> tuple[sm.Matrix, sm.Matrix, tuple]:
     ``U2 = tau_R - tau_L``, the model's accelerations (friction set to zero:
     the controller's nominal model) are written ``x' = f(x) + h(x) U``. The
     description's own wheel friction and force at O stay in ``f``.
-    Cached per description (immutable matrices).
+    Cached per description (immutable matrices). For a description with
+    per-body parameters (no :attr:`~symbolic.robot.Robot.symbols`) ``f`` and
+    ``h`` are left as ``adj(M) (...) / det(M)``, unsimplified.
 
     Returns
     -------
@@ -556,8 +563,23 @@ def velocity_dynamics(model: WMRModel) -> tuple[sm.Matrix, sm.Matrix, tuple]:
 def _velocity_dynamics(robot: Robot) -> tuple[sm.Matrix, sm.Matrix, tuple]:
     model = _derive(robot)
     allocation, (u1, u2) = torque_allocation()
-    tau_r, tau_l = allocation * sm.Matrix([u1, u2])
     tau = model.inputs
+    plain_x = tuple(model.state_symbols()[3:])
+    if not robot.symbols:
+        # A general description (per-body parameters, numbers from a file):
+        # cancel on its rational functions takes minutes, so f and h are
+        # written from the mass matrix's adjugate and determinant as they
+        # stand (M^-1 = adj M / det M); cse in code generation shares det M.
+        mass = model.to_plain(model.mass_matrix)
+        forcing = model.to_plain(model.forcing).xreplace({tau["F_f"]: 0, tau["tau_f"]: 0})
+        torques = [tau["tau_R"], tau["tau_L"]]
+        b_tau = forcing.jacobian(torques)
+        free = forcing.xreplace(dict.fromkeys(torques, 0))
+        adj, det = mass.adjugate(), sm.factor_terms(mass.det())
+        f = (adj * free) / det
+        h = (adj * b_tau * allocation) / det
+        return sm.ImmutableMatrix(f), sm.ImmutableMatrix(h), plain_x
+    tau_r, tau_l = allocation * sm.Matrix([u1, u2])
     accel = model.to_plain(model.accelerations).xreplace(
         {tau["tau_R"]: tau_r, tau["tau_L"]: tau_l, tau["F_f"]: 0, tau["tau_f"]: 0}
     )
@@ -572,5 +594,5 @@ def _velocity_dynamics(robot: Robot) -> tuple[sm.Matrix, sm.Matrix, tuple]:
     return (
         sm.ImmutableMatrix(f),
         sm.ImmutableMatrix(h),
-        tuple(model.state_symbols()[3:]),
+        plain_x,
     )
