@@ -76,8 +76,10 @@ class LoopDefinition:
         self.key = None if any(k is None for k in keys) else tuple(zip(self.names, keys))
         self._modules: dict = {}
         self._lock = threading.Lock()
-        # Check the connections now (an unconnected input, an algebraic loop).
-        self.programs(self.default_choices())
+        # Check the connections now (an unconnected input, an algebraic loop):
+        # generating the default program does, and a keyed loop whose code is
+        # already on disk passed the same check when it was generated.
+        self.module(self.default_choices())
 
     @property
     def names(self) -> tuple:
