@@ -449,7 +449,7 @@ def _run_sampled_sample(job: dict) -> dict:
             params=params,
             implementation=job["implementation"],
         )
-        res = loop.simulate(job["t_final"])
+        res = loop.simulate(job["t_final"], compiled=job["compiled"])
     except SimulationError as exc:
         row.update({m: math.nan for m in METRIC_NAMES})
         row["status"] = f"failed: {exc}"
@@ -472,6 +472,7 @@ def sampled_monte_carlo(
     delay: int = 0,
     implementation: str = "python",
     jobs: int | None = None,
+    compiled: bool = False,
 ):
     """Monte Carlo runs of the sampled-data loop, the sample time among the
     sampled parameters.
@@ -494,7 +495,7 @@ def sampled_monte_carlo(
     seed : int
         The draws are a function of ``seed`` alone (common random numbers
         across controllers).
-    t_final, delay, implementation, jobs
+    t_final, delay, implementation, jobs, compiled
         As :func:`rate_study`.
 
     Returns
@@ -551,6 +552,7 @@ def sampled_monte_carlo(
             "delay": int(delay),
             "implementation": implementation,
             "t_final": t_final,
+            "compiled": bool(compiled),
         }
         for k, v in enumerate(values)
     ]
