@@ -277,3 +277,56 @@ def test_sphinx_renders_the_markdown_pages(tmp_path):
     assert "```" not in design  # rendered, not copied
     for page in (ROOT / "docs").glob("*.md"):
         assert (out / f"{page.stem}.html").is_file(), page.name
+
+
+def _percent_changes(variant: str) -> list[float]:
+    """Every change in % of a variant's rows in design.md's sensitivity table
+    (the command's output, pasted)."""
+    block = re.findall(r"```\nvariant.*?```", DESIGN, flags=re.S)[0]
+    lines = [line for line in block.splitlines() if line.startswith(variant + " ")]
+    assert lines, variant
+    return [float(v) for line in lines for v in re.findall(r"\(([-+]\d+)%\)", line)]
+
+
+def test_prose_numbers_are_the_tables_and_the_commands(reproduced):
+    """Numbers quoted in the prose: against ``reproduce`` or the sensitivity
+    table (itself the command's output; the opt-in test below reruns it)."""
+    text = " ".join(DESIGN.split())
+    m = re.search(
+        r"\(Simulation I: (\S+)/(\S+) against \S+; Simulation II: (\S+)/(\S+) against", text
+    )
+    assert m, "the friction section no longer quotes the OASMC's torque integrals"
+    values = [reproduced[s]["oasmc"][k] for s in ("sim1", "sim2") for k in METRIC_NAMES[3:]]
+    for quoted, value in zip(m.groups(), values):
+        assert rounds_to(value, quoted), (quoted, value)
+    for variant, pattern in (
+        ("a=h^-1", r"changes Table 3 by at most (\d+) % \(row `a=h\^-1`"),
+        ("kinematic sat linear", r"row `kinematic sat linear`: Table 3 moves by at most (\d+) %"),
+    ):
+        quoted = re.search(pattern, text)
+        assert quoted, pattern
+        assert int(quoted.group(1)) == max(abs(c) for c in _percent_changes(variant)), variant
+    m = re.search(r"with `gain0 = 5` the OASMC's ∫q1² falls by (\d+) % in Simulation I", text)
+    gain5 = re.search(r"gain0=5 .*?sim1 oasmc\s+\S+ \(([-+]\d+)%\)", DESIGN)
+    assert m and gain5 and -int(m.group(1)) == int(gain5.group(1))
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    os.environ.get("WMR_CHECK_SENSITIVITY") != "1",
+    reason="the whole sensitivity command, 6 min: WMR_CHECK_SENSITIVITY=1 runs it",
+)
+def test_sensitivity_table_is_the_commands(capsys):
+    from wmr_control.cli.main import main
+
+    assert main(["sensitivity"]) == 0
+    printed = _sensitivity_rows(capsys.readouterr().out)
+    block = re.findall(r"```\nvariant.*?```", DESIGN, flags=re.S)[0]
+    wrong = []
+    for variant, runs in _sensitivity_rows(block).items():
+        for run, values in runs.items():
+            slack = 5e-3 if variant == "tracking=sontag" else SOLVER_REL
+            for key, q, v in zip(METRIC_NAMES, values, printed[variant][run]):
+                if not rounds_to(v, f"{q:.4g}", slack):
+                    wrong.append((variant, run, key, q, v))
+    assert not wrong, wrong

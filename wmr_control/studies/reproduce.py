@@ -38,7 +38,7 @@ SCENARIO_NAMES = {"sim1": "Simulation I", "sim2": "Simulation II"}
 CONTROLLER_NAMES = {"oasmc": "OASMC", "asmc": "ASMC"}
 
 #: The physical limit of each Table 3 error integral: the smallest value any
-#: controller can reach over [0, 5 s] with |tau| <= 15 N m from the paper's
+#: controller can reach over [0, 5 s] with ``|tau| <= 15`` N m from the paper's
 #: initial conditions (``wmr-control bound --table``; docs/design.md,
 #: "The bounds against Table 3"). A 20 s integral is at least its [0, 5 s] part.
 PHYSICAL_LIMITS = {
@@ -280,7 +280,7 @@ def compiling(scenario: str, controller: str, compiled=True):
     return step(
         f"compiling the {SCENARIO_NAMES.get(scenario, scenario)} loop with the "
         f"{CONTROLLER_NAMES.get(controller, controller)} to machine code "
-        f"(once per machine, 5-25 s{where})",
+        f"(once per machine, 10-60 s{where})",
         after=1.5,
     )
 
