@@ -4,7 +4,6 @@ general one gives the textbook planar equations, and the general route
 
 from __future__ import annotations
 
-import math
 from dataclasses import fields, replace
 from pathlib import Path
 
@@ -426,4 +425,21 @@ def test_explicit_dynamics_names_a_missing_state():
     method, (x, s, v, w), F, _ = _spring_payload(GibbsAppellMethod)
     with pytest.raises(ValueError, match=r"s\(t\).*not among the states"):
         explicit_dynamics(method, states=[x, v, w], inputs=[F])
-    assert math.isfinite(1.0)
+
+
+def test_docs_examples_run(tmp_path, monkeypatch):
+    """The code blocks of docs/robots.md run as written (the URDF one on a fixture)."""
+    import re
+    import shutil
+
+    text = (Path(__file__).parents[1] / "docs" / "robots.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, re.S)
+    assert len(blocks) == 2
+    shutil.copy(FIXTURES / "mast_casters.urdf", tmp_path / "my_robot.urdf")
+    monkeypatch.chdir(tmp_path)
+    scope: dict = {}
+    exec(blocks[0], scope)  # noqa: S102 - the project's own documentation
+    assert "m_payload" in scope["model"].parameters
+    scope = {}
+    exec(blocks[1], scope)  # noqa: S102
+    assert scope["sysd"].names()["parameters"] == ["c", "k", "m1", "m2"]
