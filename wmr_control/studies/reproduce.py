@@ -261,7 +261,7 @@ def reproduce(
 
 def compiling(scenario: str, controller: str, compiled=True):
     """A context manager that says, if the run inside is still going after
-    1.5 s, that it compiles the loop to machine code once per machine (a run
+    1 s, that it compiles the loop to machine code once per machine (a run
     whose machine code is on disk takes a fraction of that);
     :func:`wmr_control.output.progress.step`. Nothing for ``compiled`` other
     than True."""
@@ -281,7 +281,7 @@ def compiling(scenario: str, controller: str, compiled=True):
         f"compiling the {SCENARIO_NAMES.get(scenario, scenario)} loop with the "
         f"{CONTROLLER_NAMES.get(controller, controller)} to machine code "
         f"(once per machine, 10-60 s{where})",
-        after=1.5,
+        after=1.0,
     )
 
 
