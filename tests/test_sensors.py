@@ -63,6 +63,29 @@ def test_encoder_velocities_are_differenced_counts_within_one_count():
     np.testing.assert_array_equal(meas[:, :3], truth[:, :3])
 
 
+def test_a_velocity_window_divides_the_quantum():
+    from wmr_control.blocks.sensors import sensor_states
+
+    ts, counts, window = 0.002, 1024, 5
+    s = Sensors(encoder_counts=counts, velocity_window=window)
+    blk = sensor_system(s, ts, wheel_radius=R, half_track=D)
+    assert len(blk.state_labels) == len(sensor_states(s)) == 7 + 1 + 2 * window
+    xs = np.zeros(len(blk.state_labels))
+    truth, meas = [], []
+    for k in range(300):
+        t = k * ts
+        u = [0.0, 0.0, 0.0, 0.9, 0.7, (0.9 + D * 0.7) * t / R, (0.9 - D * 0.7) * t / R]
+        meas.append(blk.output(t, xs, u)[3:5])
+        xs = np.asarray(blk.dynamics(t, xs, u), dtype=float)
+        truth.append(u[3:5])
+    err = np.abs(np.array(meas) - np.array(truth))[window:]
+    quantum = 2 * math.pi / counts
+    assert err[:, 0].max() <= R * quantum / (window * ts) + 1e-12
+    assert err[:, 1].max() <= R * quantum / (D * window * ts) + 1e-12
+    with pytest.raises(ValueError, match="velocity_window = 0 is invalid"):
+        Sensors(velocity_window=0)
+
+
 def test_odometry_on_exact_counts_follows_the_robot():
     ts = 0.005
     blk = sensor_system(Sensors(pose="odometry"), ts, wheel_radius=R, half_track=D)

@@ -55,6 +55,7 @@ __all__ = [
     "Sensors",
     "sensor_system",
     "sensor_initial_state",
+    "sensor_states",
 ]
 
 POSE_SOURCES = ("truth", "odometry", "odometry_gyro")
@@ -110,6 +111,10 @@ class Sensors:
     wheel_radius, half_track : float, optional
         The board's ``r`` and ``d`` (m) for the odometry (default: the
         controller's nominal values, Table 2).
+    velocity_window : int
+        Velocities from the count differences over the last ``M`` samples
+        divided by ``M Ts`` (default 1: the last sample): ``M`` times finer
+        resolution, ``(M - 1) Ts / 2`` more lag.
     """
 
     encoder_counts: int | None = None
@@ -120,6 +125,7 @@ class Sensors:
     seed: int = 0
     wheel_radius: float | None = None
     half_track: float | None = None
+    velocity_window: int = 1
 
     def __post_init__(self) -> None:
         _positive("encoder_counts", self.encoder_counts, integer=True, allow_none=True)
@@ -137,6 +143,7 @@ class Sensors:
             )
         if not (isinstance(self.seed, numbers.Integral) and not isinstance(self.seed, bool)):
             raise ValueError(f"Sensors.seed = {self.seed!r} is invalid: must be an integer")
+        _positive("velocity_window", self.velocity_window, integer=True)
         for name in ("wheel_radius", "half_track"):
             value = getattr(self, name)
             if value is not None and not _positive(name, value) > 0:
@@ -162,6 +169,8 @@ class Sensors:
         if self.ideal:
             return "ideal"
         parts = [f"{self.encoder_counts} counts" if self.encoder_counts else "exact encoders"]
+        if self.velocity_window > 1:
+            parts.append(f"velocities over {self.velocity_window} samples")
         if self.pose != "truth":
             parts.append(f"pose {self.pose}")
         if self.uses_gyro:
@@ -200,7 +209,11 @@ class _SensorModel:
 
     def evaluate(self, t: float, state, true) -> tuple[list, list]:
         """(measured x, y, psi, v, psidot; next state)."""
-        started, th_r_prev, th_l_prev, x_o, y_o, psi_o, g_prev = (float(v) for v in state)
+        state = [float(v) for v in state]
+        started, th_r_prev, th_l_prev, x_o, y_o, psi_o, g_prev = state[:7]
+        window = self.s.velocity_window
+        seen = int(state[7]) if len(state) > 7 else 0
+        hist_r, hist_l = state[8 : 8 + window], state[8 + window : 8 + 2 * window]
         x, y, psi, v, psidot, th_r, th_l = (float(u) for u in true)
         s = self.s
         a_r, a_l = self.angle(th_r), self.angle(th_l)
@@ -210,6 +223,11 @@ class _SensorModel:
             ds = self.r * (d_r + d_l) / 2.0
             dpsi_enc = self.r * (d_r - d_l) / (2.0 * self.d)
             v_enc, psidot_enc = ds / self.ts, dpsi_enc / self.ts
+            if window > 1:  # differences over the last j <= window samples
+                j = min(seen, window)
+                w_r, w_l = a_r - hist_r[j - 1], a_l - hist_l[j - 1]
+                v_enc = self.r * (w_r + w_l) / 2.0 / (j * self.ts)
+                psidot_enc = self.r * (w_r - w_l) / (2.0 * self.d) / (j * self.ts)
             dpsi = self.ts * (g_prev + g) / 2.0 if s.pose == "odometry_gyro" else dpsi_enc
             heading = psi_o + dpsi / 2.0
             x_n, y_n = x_o + ds * math.cos(heading), y_o + ds * math.sin(heading)
@@ -226,13 +244,34 @@ class _SensorModel:
             pose = (x, y, psi)
         else:
             pose = (x_n, y_n, psi_n)
-        return [*pose, v_m, psidot_m], [1.0, a_r, a_l, x_n, y_n, psi_n, g]
+        nxt = [1.0, a_r, a_l, x_n, y_n, psi_n, g]
+        if window > 1:
+            nxt += [float(min(seen + 1, window)), a_r, *hist_r[:-1], a_l, *hist_l[:-1]]
+        return [*pose, v_m, psidot_m], nxt
 
 
-def sensor_initial_state(plant_state, wheel_angles=(0.0, 0.0)) -> np.ndarray:
+def sensor_states(sensors: Sensors | None = None) -> list[str]:
+    """The state labels of the sensor block (a history of the wheel angles
+    when ``velocity_window > 1``)."""
+    window = 1 if sensors is None else sensors.velocity_window
+    if window == 1:
+        return list(SENSOR_STATES)
+    return [
+        *SENSOR_STATES,
+        "seen",
+        *(f"theta_R_{j}" for j in range(1, window + 1)),
+        *(f"theta_L_{j}" for j in range(1, window + 1)),
+    ]
+
+
+def sensor_initial_state(plant_state, wheel_angles=(0.0, 0.0), sensors=None) -> np.ndarray:
     """The sensor block's state before the first sample (nothing read yet)."""
     x, y, psi = (float(v) for v in list(plant_state)[:3])
-    return np.array([0.0, float(wheel_angles[0]), float(wheel_angles[1]), x, y, psi, 0.0])
+    base = [0.0, float(wheel_angles[0]), float(wheel_angles[1]), x, y, psi, 0.0]
+    window = 1 if sensors is None else sensors.velocity_window
+    if window > 1:
+        base += [0.0] + [float(wheel_angles[0])] * window + [float(wheel_angles[1])] * window
+    return np.array(base)
 
 
 def sensor_system(
@@ -259,7 +298,7 @@ def sensor_system(
     -------
     NonlinearIOSystem
         Inputs :data:`TRUE_SIGNALS`; outputs ``meas_x, meas_y, meas_psi,
-        meas_v, meas_psidot``; states :data:`SENSOR_STATES` (start them with
+        meas_v, meas_psidot``; states :func:`sensor_states` (start them with
         :func:`sensor_initial_state`); ``sys.sensors`` the model.
 
     Examples
@@ -296,7 +335,7 @@ def sensor_system(
         output,
         inputs=list(TRUE_SIGNALS),
         outputs=[f"meas_{n}" for n in MEASURED_SIGNALS],
-        states=list(SENSOR_STATES),
+        states=sensor_states(sensors),
         dt=float(sample_time),
         name=name,
     )

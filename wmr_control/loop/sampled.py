@@ -793,7 +793,7 @@ def _run(
     xs = None
     if sensor is not None:
         wheels = (float(xc[ix["wheels_theta_R"]]), float(xc[ix["wheels_theta_L"]]))
-        xs = sensor_initial_state(plant_state, wheels)
+        xs = sensor_initial_state(plant_state, wheels, loop.sensors)
 
     times = ts * np.arange(n_samples + 1)
     if compiled:
@@ -1090,6 +1090,7 @@ def _run_compiled(
         sensors.ideal
         or (
             sensors.pose == "truth"
+            and sensors.velocity_window == 1
             and sensors.yaw_rate == "encoder"
             and not sensors.uses_gyro
             and sensors.gyro_noise == 0.0
