@@ -4,7 +4,8 @@ Systems from SymPy's own documentation and tests: the rolling disc with
 auxiliary speeds for the contact forces (SymPy's "rolling disc" example), the
 Chaplygin sleigh (a nonholonomic constraint, a dependent speed), a double
 pendulum and a four-bar linkage built with joints on a ``System`` (the
-four-bar has holonomic constraints and dependent coordinates), a damped
+four-bar has holonomic constraints and dependent coordinates), SymPy's
+nonminimal-coordinates pendulum (given acceleration constraints), a damped
 oscillator, and, marked slow, the Whipple bicycle of SymPy's test_kane3.py
 against the Meijaard et al. (2007) benchmark values.
 """
@@ -340,6 +341,39 @@ def test_four_bar_linkage_equals_kanes(rng):
         _assert_close_at_random_points(
             me.msubs(m_ga, sub), me.msubs(m_km, sub), args, rng, n=10, low=0.3, high=2.0
         )
+
+
+# -- 4b. the nonminimal-coordinates pendulum (SymPy's linearisation example) -------------
+def test_nonminimal_pendulum_linearisation_equals_kanes():
+    """Cartesian coordinates, a holonomic and a velocity constraint, given
+    acceleration constraints; linearised about hanging at rest."""
+    q1, q2, u1, u2 = me.dynamicsymbols("q1:3 u1:3")
+    L, m, g = sm.symbols("L m g", positive=True)
+    N = me.ReferenceFrame("N")
+    pN = me.Point("N*")
+    pN.set_vel(N, 0)
+    A = N.orientnew("A", "axis", [sm.atan(q2 / q1), N.z])
+    P = pN.locatenew("P1", q1 * N.x + q2 * N.y)
+    kde = [q1.diff(t) - u1, q2.diff(t) - u2]
+    P.set_vel(N, P.pos_from(pN).dt(N).xreplace({q1.diff(t): u1, q2.diff(t): u2}))
+    f_c = [P.pos_from(pN).magnitude() - L]
+    f_v = [sm.simplify(P.vel(N).express(A).dot(A.x))]
+    f_a = [sm.simplify(f_v[0].diff(t))]
+    kwargs = dict(q_ind=[q2], u_ind=[u2], q_dependent=[q1], u_dependent=[u1],
+                  configuration_constraints=f_c, velocity_constraints=f_v,
+                  acceleration_constraints=f_a, kd_eqs=kde)  # fmt: skip
+    bodies, loads = [me.Particle("pP", P, m)], [(P, m * g * N.x)]
+    km = me.KanesMethod(N, **kwargs)
+    km.kanes_equations(bodies, loads)
+    ga = GibbsAppellMethod(N, **kwargs)
+    ga.kanes_equations(bodies, loads)
+    op = [{q1: L, q2: 0}, {u1: 0, u2: 0}, {u1.diff(t): 0, u2.diff(t): 0}]
+    A_km, B_km, _ = km.linearize(op_point=op, A_and_B=True, simplify=True)
+    A_ga, B_ga, r_ga = ga.linearize(op_point=op, A_and_B=True, simplify=True)
+    assert A_ga == A_km == sm.Matrix([[0, 1], [-g / L, 0]])
+    assert len(r_ga) == 0 and B_ga.shape == B_km.shape
+    assert is_zero_matrix(ga.mass_matrix_full - km.mass_matrix_full)
+    assert is_zero_matrix(ga.forcing_full - km.forcing_full)
 
 
 # -- 5. a velocity-dependent load: Q_r = F . dv/du_r, not dP/du_r ------------------------
