@@ -70,17 +70,18 @@ def test_unwritable_folder(tmp_path, capsys, no_work):
         folder.chmod(0o700)
 
 
-@pytest.mark.slow  # two 20 s closed-loop runs and a small optimisation: 15-40 s
+@pytest.mark.slow  # two 20 s closed-loop runs and a small optimisation to n = 48: 20-60 s
 def test_bound_json_and_figure(tmp_path, capsys):
     path = tmp_path / "bound.json"
     fig = tmp_path / "bound.png"
     argv = ["bound", "--scenario", "sim2", "--objective", "int_q2_sq", "--horizon", "0.3"]
-    argv += ["--n", "6", "--max-n", "12", "--json", str(path), "--figure", str(fig)]
+    argv += ["--n", "6", "--max-n", "48", "--json", str(path), "--figure", str(fig)]
     argv += ["--t-max", "0.2"]
     assert main(argv) == 0
     out = capsys.readouterr().out
     data = json.loads(path.read_text(encoding="utf-8"))
     assert {"objective", "bound", "paper", "ours", "horizon", "tau_max"} <= set(data)
+    assert data["converged"] is True  # n = 6 -> 48: the grid converges (to 0.5 %)
     assert data["objective"] == "int_q2_sq" and data["horizon"] == 0.3 and data["tau_max"] == 15.0
     assert data["paper"] == {c: PAPER_TABLE3["sim2"][c]["int_q2_sq"] for c in ("oasmc", "asmc")}
     for c in ("oasmc", "asmc"):

@@ -61,7 +61,8 @@ def add_parser(subparsers) -> None:
         default=120.0,
         metavar="S",
         help="with --scheduler: stop when no worker is connected, or no chunk finishes, for S "
-        "seconds (finished chunks are kept; the same command resumes); default 120",
+        "seconds (finished chunks are kept; the same command resumes); default 120 (the first "
+        "chunk, while cold workers compile, gets up to 600 s)",
     )
     p.set_defaults(func=run)
 

@@ -275,6 +275,12 @@ def _settings_text(settings: Mapping) -> str:
     return json.dumps(settings, sort_keys=True, default=repr, indent=1)
 
 
+#: With workers connected, how long the first chunk of a study may take
+#: before it counts as no progress (cold workers import and compile, 5-60 s;
+#: far more on a loaded machine).
+COLD_START = 600.0
+
+
 class ClusterError(RuntimeError):
     """A Dask cluster stopped making progress (no worker, or no chunk finished
     within the timeout) or was lost; the finished chunks are saved."""
@@ -449,6 +455,7 @@ def _run_on_cluster(study: Study, client, todo: list, finished, timeout: float) 
     queue = list(todo)
     running: dict = {}
     last = time.monotonic()
+    finished_any = False
     while queue or running:
         if client.status not in ("running", "connecting", "newly-created"):
             raise lost(RuntimeError(f"client status {client.status!r}"))
@@ -480,16 +487,20 @@ def _run_on_cluster(study: Study, client, todo: list, finished, timeout: float) 
                     ) from None
             finished(k, future.result())
             last = time.monotonic()
+            finished_any = True
         if now_done:
             continue
-        if time.monotonic() - last >= timeout:
+        # Until this study's first chunk finishes, cold workers may still be
+        # importing and compiling: no progress is judged over COLD_START.
+        limit = timeout if finished_any or workers == 0 else max(timeout, COLD_START)
+        if time.monotonic() - last >= limit:
             for future in running:
                 future.cancel()
             why = "no worker is connected" if workers == 0 else (
                 f"no chunk finished on {workers} worker(s)"
             )  # fmt: skip
             raise ClusterError(
-                f"cluster: {why} for {timeout:g} s (--cluster-timeout); {len(study.done)} of "
+                f"cluster: {why} for {limit:g} s (--cluster-timeout); {len(study.done)} of "
                 f"{len(study.chunks)} chunks are saved: run the same command to resume"
             )
 
@@ -565,7 +576,10 @@ def monte_carlo(
     cluster_timeout : float
         With ``client``: stop with :class:`ClusterError` when no worker is
         connected, or no chunk finishes, for this many seconds (the
-        finished chunks stay saved; the same call resumes).
+        finished chunks stay saved; the same call resumes). Until the first
+        chunk finishes on connected workers, which may be importing and
+        compiling, no progress is judged over :data:`COLD_START` (600 s)
+        when that is longer.
     on_chunk : callable, optional
         Called as ``on_chunk(k, frame)`` after chunk ``k`` is saved.
 
