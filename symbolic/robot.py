@@ -69,6 +69,11 @@ __all__ = [
 #: the track) for the wheels to count as coaxial.
 AXLE_TOLERANCE = 0.02
 
+#: Names of the model's states, inputs and time: no parameter may take them.
+RESERVED_NAMES = frozenset(
+    "x y psi v psidot t v_O omega theta_R theta_L tau_R tau_L F_f tau_f U1 U2".split()
+)
+
 #: Table 2 of the paper (SI units).
 PAPER_TABLE_2 = {
     "l": 0.065,
@@ -391,6 +396,11 @@ class Symbolic:
             )
         if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", self.name):
             raise ValueError(f"symbol name {self.name!r} is invalid: must be an identifier")
+        if self.name in RESERVED_NAMES:
+            raise ValueError(
+                f"symbol name {self.name!r} is invalid: taken by a state, input or time "
+                f"({', '.join(sorted(RESERVED_NAMES))})"
+            )
 
 
 @dataclass(frozen=True)
@@ -444,6 +454,15 @@ class Robot:
         names = [self.platform.name, *(b.name for b in self.bodies + self.casters)]
         if len(set(names)) != len(names):
             raise ValueError(f"body names must be unique, got {names}")
+        for body in self.bodies + self.casters:
+            if body.name in ("platform", "half_track", "loads") or body.name.startswith(
+                ("wheel_R", "wheel_L")
+            ):
+                raise ValueError(
+                    f"body name {body.name!r} is invalid: 'platform', 'half_track', 'loads' "
+                    "and 'wheel_R'/'wheel_L' name the platform's, the wheels' and the loads' "
+                    "quantities"
+                )
         limit = float(self.torque_limit)
         if not limit > 0:
             raise ValueError(f"torque_limit = {limit!r} is invalid: must be > 0 (N m) or inf")

@@ -498,7 +498,8 @@ def load_urdf(
     Examples
     --------
     >>> from pathlib import Path
-    >>> robot = load_urdf(Path("tests/fixtures/urdf/paper.urdf"))
+    >>> fixtures = Path(__file__).parents[1] / "tests" / "fixtures" / "urdf"
+    >>> robot = load_urdf(fixtures / "paper.urdf")
     >>> round(robot.total_mass(), 6), round(robot.half_track, 6)
     (6.64, 0.145)
     """

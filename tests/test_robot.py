@@ -331,6 +331,10 @@ def test_descriptions_refuse_what_is_not_a_differential_drive():
         replace(good, symbols=(Symbolic("nose.mass", "m_nose"),))
     with pytest.raises(ValueError, match="symbol m stands for quantities of different values"):
         replace(good, symbols=(Symbolic("platform.mass", "m"), Symbolic("battery.mass", "m")))
+    with pytest.raises(ValueError, match="symbol name 'v' is invalid: taken by a state"):
+        Symbolic("platform.mass", "v")
+    with pytest.raises(ValueError, match="body name 'platform' is invalid"):
+        replace(good, bodies=(Body("platform", 1.0),))
     with pytest.raises(ValueError, match="torque_limit = -1.0"):
         replace(good, torque_limit=-1)
 

@@ -247,3 +247,16 @@ def test_kanes_method_on_the_models_own_bodies(name):
     km.kanes_equations(model.bodies, model.loads)
     assert is_zero_matrix(model.mass_matrix - km.mass_matrix)
     assert is_zero_matrix(model.forcing - km.forcing)
+
+
+@pytest.mark.parametrize("name", ["paper", "all"])
+def test_description_route_matches_independent_kanes_method(name):
+    """wmr_model(Robot.from_variant(v)) against the from-scratch KanesMethod."""
+    from symbolic.robot import Robot
+
+    model = wmr_model(Robot.from_variant(VARIANTS[name]))
+    assert model.variant is None and model.description == Robot.from_variant(VARIANTS[name])
+    km = kane_wmr(VARIANTS[name])
+    targets = km.mass_matrix.free_symbols | km.forcing.free_symbols
+    assert is_zero_matrix(rename_symbols(model.mass_matrix, targets) - km.mass_matrix)
+    assert is_zero_matrix(rename_symbols(model.forcing, targets) - km.forcing)
