@@ -15,6 +15,9 @@ is evaluated. Conventions (those of ROS REP 103 and the URDF specification):
   base (the root and what is fixed to it) whose axes lie along ±y, or the
   ones named (by joint or child link name); each wheel is its child link and
   everything fixed below it;
+- the platform is the first link with mass reached from the root through
+  fixed joints; every other link with mass on the base is a fixed body of
+  the description, under its link name;
 - every other movable joint is frozen at zero and its subtree lumped into one
   body of the description's ``casters`` (a passive caster's swivel and wheel,
   a pan-tilt head …): their own motion is neglected;
