@@ -409,6 +409,26 @@ def _entries(folder: Path) -> dict:
     return entries
 
 
+def _entry_current(folder: Path, stem: str, paths) -> bool:
+    """Whether a current run would use this entry: a content-addressed module
+    (its name ends with the digest of its content) that matches its sidecar;
+    a keyed module whose sidecar has its SHA-256 and this code key; a data
+    file (``.json``). Machine code or a sidecar without its module is not."""
+    from symbolic.program import source_digest
+
+    module = folder / f"{stem}.py"
+    if not module.exists():
+        return all(p.suffix == ".json" and p.parent == folder for p in paths)
+    try:
+        text = module.read_text()
+    except (OSError, UnicodeError):
+        return False
+    recorded = read_sidecar(folder, stem)
+    if stem.endswith(source_digest(text)):
+        return recorded is None or recorded[0] == sha256_text(text)
+    return recorded is not None and recorded == (sha256_text(text), code_key())
+
+
 def cache_info(folder: Path | None = None) -> dict:
     """What the cache holds: folder, whether it is trusted (and why not),
     entries, files, bytes, and the entries that a current run would not use
@@ -421,19 +441,7 @@ def cache_info(folder: Path | None = None) -> dict:
         except (OSError, UnsafeCacheError) as exc:
             info["trusted"], info["problem"] = False, str(exc)
     entries = _entries(folder)
-    stale = []
-    for stem in entries:
-        module = folder / f"{stem}.py"
-        recorded = read_sidecar(folder, stem)
-        if module.exists() and recorded is not None:
-            try:
-                ok = recorded[0] == sha256_text(module.read_text()) and recorded[1] == code_key()
-            except (OSError, UnicodeError):
-                ok = False
-            if not ok:
-                stale.append(stem)
-        elif not module.exists():
-            stale.append(stem)  # machine code or sidecar without its module
+    stale = [stem for stem, paths in entries.items() if not _entry_current(folder, stem, paths)]
     info.update(
         entries=len(entries),
         files=sum(len(p) for p in entries.values()),
