@@ -678,6 +678,15 @@ def scenario_figures(results: Mapping, scenario: str, out_dir: str | Path) -> li
     return written
 
 
+#: Where each controller's note sits beside its first point (points, alignment).
+_NOTE_OFFSETS = {
+    "oasmc": (7, 4, "left"),
+    "asmc": (7, 4, "left"),
+    "pi": (7, -11, "left"),
+    "pd": (-7, 6, "right"),
+}
+
+
 def effort_tracking_figure(rows: Sequence[Mapping], *, figsize=(11, 4.6), title=None):
     """Control effort against tracking, one panel per scenario.
 
@@ -689,7 +698,8 @@ def effort_tracking_figure(rows: Sequence[Mapping], *, figsize=(11, 4.6), title=
         (``int_tauR_sq + int_tauL_sq``) and ``errors``
         (``int_q1_sq + int_q2_sq + int_q3_sq``). Each controller's rows, in
         order, are joined by a line (a sweep of its gains); the first is
-        drawn larger (the setting of the comparison table).
+        drawn larger, with its setting written beside it (the setting of
+        the comparison table).
     figsize : tuple
     title : str, optional
 
@@ -714,17 +724,17 @@ def effort_tracking_figure(rows: Sequence[Mapping], *, figsize=(11, 4.6), title=
             y = [r["errors"] for r in pts]
             ax.plot(x, y, "-o", color=st["color"], ms=4, lw=1.2, label=st["label"])
             ax.plot(x[:1], y[:1], "o", color=st["color"], ms=9, mfc="white", mew=2)
-            first, last = pts[0]["setting"], pts[-1]["setting"]
-            for point, setting in ((pts[0], first), (pts[-1], last)):
-                text = ", ".join(f"{k} {v:g}" for k, v in setting.items())
-                ax.annotate(
-                    text,
-                    (point["effort"], point["errors"]),
-                    xytext=(5, 4),
-                    textcoords="offset points",
-                    fontsize=7,
-                    color=st["color"],
-                )
+            dx, dy, ha = _NOTE_OFFSETS.get(controller, (6, 5, "left"))
+            text = ", ".join(f"{k} {v:g}" for k, v in pts[0]["setting"].items())
+            ax.annotate(
+                text,
+                (x[0], y[0]),
+                xytext=(dx, dy),
+                textcoords="offset points",
+                fontsize=7,
+                color=st["color"],
+                ha=ha,
+            )
         ax.set_yscale("log")
         ax.set_xlabel("effort: int tau_R^2 + int tau_L^2 dt (N^2 m^2 s)")
         ax.set_ylabel("tracking: int q1^2 + q2^2 + q3^2 dt")
