@@ -25,6 +25,7 @@ from wmr_control.core.parameters import (
     nearest_key,
 )
 from wmr_control.loop.closed_loop import closed_loop, initial_state
+from wmr_control.loop.scenarios import SCENARIOS
 from wmr_control.loop.simulate import simulate
 
 PLANT0 = [-0.3, -0.1, np.radians(30), 1.0, 0.0]
@@ -133,27 +134,34 @@ def test_bind_known_keys_is_the_union_of_the_blocks_keys(bound_loop):
 
 
 def test_user_block_bare_key_passes_when_a_block_of_the_loop_has_it():
+    """A bare key of a user's block ("phi") is that block's in a loop that
+    simulate evaluates (each declared block gets its own keys); alone, the
+    kinematic block still refuses it as a bare name of its own."""
     from wmr_control.blocks.kinematic import kinematic_controller
 
     kin = kinematic_controller()
-    user = ct.nlsys(
+    u = np.zeros(kin.ninputs)
+    u[kin.input_labels.index("vr")] = 1.0
+    with pytest.raises(ValueError, match="'phi' needs its block prefix"):
+        kin.output(0.0, [0.8, 0.8], u, params={"phi": 0.1})  # alone: a bare kinematic name
+    loop = closed_loop("sim1", controller=_user_controller_with_phi())
+    x0 = initial_state(loop, SCENARIOS["sim1"].plant_state)
+    a = simulate(loop, x0, 0.5, params={"phi": 1.0}).metrics
+    b = simulate(loop, x0, 0.5, params={"phi": 3.0}).metrics
+    assert a["int_tauR_sq"] != pytest.approx(b["int_tauR_sq"], rel=1e-6)  # applied
+    with pytest.raises(ValueError, match="unknown parameter 'phii'.*did you mean 'phi'"):
+        simulate(loop, x0, 0.5, params={"phii": 0.1})
+
+
+def _user_controller_with_phi():
+    return ct.nlsys(
         None,
-        lambda t, x, u, p: [u[0] * p["phi"]],
-        inputs=["a"],
-        outputs=["b"],
-        params={"phi": 0.5},
+        lambda t, x, u, p: [p["phi"] * (u[2] - u[0])] * 2,
+        inputs=["v", "psidot", "v_d"],
+        outputs=["tau_R_cmd", "tau_L_cmd"],
+        params={"phi": 2.0},
         name="user",
     )
-    n_in = kin.ninputs
-    u = np.zeros(n_in)
-    u[kin.input_labels.index("vr")] = 1.0
-    x = [0.8, 0.8]
-    with pytest.raises(ValueError, match="'phi' needs its block prefix"):
-        kin.output(0.0, x, u, params={"phi": 0.1})  # alone: a bare kinematic name
-    bind_known_keys([kin, user])
-    assert np.all(np.isfinite(kin.output(0.0, x, u, params={"phi": 0.1})))
-    with pytest.raises(ValueError, match="unknown parameter 'phii'.*did you mean 'phi'"):
-        kin.output(0.0, x, u, params={"phii": 0.1})
 
 
 @pytest.mark.parametrize(

@@ -3,14 +3,12 @@ declared from :func:`symbolic.actuator.saturation`."""
 
 from __future__ import annotations
 
-from functools import cache
-
 import control as ct
 
 from symbolic.actuator import saturation
 from wmr_control.core.parameters import Param, ParamSet
 from wmr_control.engine.blocksystem import declared_block
-from wmr_control.engine.declaration import BlockSpec, Declaration, signal_symbols
+from wmr_control.engine.declaration import BlockSpec, Declaration, cached_factory, signal_symbols
 
 __all__ = ["ACTUATOR_PARAMS", "actuator_saturation", "actuator_spec"]
 
@@ -36,7 +34,7 @@ def _declare() -> Declaration:
     )
 
 
-@cache
+@cached_factory
 def actuator_spec() -> BlockSpec:
     """The declared saturation block."""
     return BlockSpec("actuator", ACTUATOR_PARAMS, _declare, key=("actuator",))

@@ -7,8 +7,6 @@ psidot_d_dot``; outputs ``tau_R_cmd, tau_L_cmd``), so the two swap in the loop.
 
 from __future__ import annotations
 
-from functools import cache
-
 import control as ct
 import sympy as sm
 
@@ -18,7 +16,7 @@ from symbolic.wmr_model import WMRVariant, torque_allocation, velocity_dynamics,
 from wmr_control.blocks.plant import plant_parameters
 from wmr_control.core.parameters import Param, ParamSet
 from wmr_control.engine.blocksystem import declared_block
-from wmr_control.engine.declaration import BlockSpec, Declaration, signal_symbols
+from wmr_control.engine.declaration import BlockSpec, Declaration, cached_factory, signal_symbols
 
 __all__ = [
     "ASMC_PARAMS",
@@ -107,7 +105,7 @@ def nominal_symbols(f, h, x) -> list:
     return sorted((f.free_symbols | h.free_symbols) - set(x), key=lambda s: s.name)
 
 
-@cache
+@cached_factory
 def nominal_parameters(description=WMRVariant()) -> ParamSet:
     """The controllers' nominal model parameters (prefix ``nominal_``):
     Table 2 (or the description's values) for every parameter of eqs (64)-(67)."""
@@ -116,13 +114,13 @@ def nominal_parameters(description=WMRVariant()) -> ParamSet:
     return ParamSet("nominal", [plant.param(s.name) for s in nominal_symbols(f, h, x)])
 
 
-@cache
+@cached_factory
 def asmc_parameters(description=WMRVariant()) -> ParamSet:
     """The ASMC's design parameters and its nominal model's."""
     return ParamSet.union(ASMC_PARAMS, nominal_parameters(description))
 
 
-@cache
+@cached_factory
 def asmc_spec(description=WMRVariant(), switching: str = "sat") -> BlockSpec:
     """The declared ASMC for the robot ``description`` believes in."""
     if switching not in SWITCHING_MODES:

@@ -10,7 +10,6 @@ Gibbs–Appell model (nothing retyped). The law itself is
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from functools import cache
 
 import control as ct
 import numpy as np
@@ -25,7 +24,13 @@ from wmr_control.blocks.asmc import nominal_parameters
 from wmr_control.blocks.plant import PHYSICAL
 from wmr_control.core.parameters import Param, ParamSet
 from wmr_control.engine.blocksystem import declared_block
-from wmr_control.engine.declaration import BlockSpec, Declaration, Guard, signal_symbols
+from wmr_control.engine.declaration import (
+    BlockSpec,
+    Declaration,
+    Guard,
+    cached_factory,
+    signal_symbols,
+)
 
 __all__ = [
     "WMR_ALLOCATION",
@@ -464,7 +469,7 @@ def composite_controller(
     return sys
 
 
-@cache
+@cached_factory
 def oasmc_spec(
     description=WMRVariant(), tracking: str = "feedforward", sdot: str = "measured"
 ) -> BlockSpec:

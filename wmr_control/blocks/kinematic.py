@@ -16,15 +16,19 @@ anything divides by it.
 
 from __future__ import annotations
 
-from functools import cache
-
 import control as ct
 import sympy as sm
 
 from symbolic.kinematic_smc import kinematic_law
 from wmr_control.core.parameters import Param, ParamSet
 from wmr_control.engine.blocksystem import declared_block
-from wmr_control.engine.declaration import BlockSpec, Declaration, Guard, signal_symbols
+from wmr_control.engine.declaration import (
+    BlockSpec,
+    Declaration,
+    Guard,
+    cached_factory,
+    signal_symbols,
+)
 
 __all__ = ["KINEMATIC_PARAMS", "kinematic_controller", "kinematic_spec"]
 
@@ -145,7 +149,7 @@ def _declare(saturation: str, derivative: str) -> Declaration:
     )
 
 
-@cache
+@cached_factory
 def kinematic_spec() -> BlockSpec:
     """The declared kinematic controller (options ``kin_saturation``,
     ``kin_derivative``)."""

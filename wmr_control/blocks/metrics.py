@@ -6,14 +6,12 @@ integrates them to its own tolerance, independent of the output time grid.
 
 from __future__ import annotations
 
-from functools import cache
-
 import control as ct
 
 from wmr_control.core.parameters import ParamSet
 from wmr_control.core.signals import METRIC_NAMES, METRIC_SIGNALS, METRIC_UNITS
 from wmr_control.engine.blocksystem import declared_block
-from wmr_control.engine.declaration import BlockSpec, Declaration, signal_symbols
+from wmr_control.engine.declaration import BlockSpec, Declaration, cached_factory, signal_symbols
 
 __all__ = ["METRIC_SIGNALS", "METRIC_NAMES", "METRIC_UNITS", "cost_integrals", "metrics_spec"]
 
@@ -33,7 +31,7 @@ def _declare() -> Declaration:
     )
 
 
-@cache
+@cached_factory
 def metrics_spec() -> BlockSpec:
     """The declared integrators of Table 3."""
     return BlockSpec("metrics", ParamSet("metrics", []), _declare, key=("metrics",))

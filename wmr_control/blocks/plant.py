@@ -27,7 +27,6 @@ to the paper's values, so setting a time alone switches on the paper's event.
 from __future__ import annotations
 
 import math
-from functools import cache
 
 import control as ct
 import sympy as sm
@@ -35,7 +34,13 @@ import sympy as sm
 from symbolic.wmr_model import WMRVariant, friction_law, wmr_model
 from wmr_control.core.parameters import Param, ParamSet
 from wmr_control.engine.blocksystem import declared_block
-from wmr_control.engine.declaration import TIME, BlockSpec, Declaration, signal_symbols
+from wmr_control.engine.declaration import (
+    TIME,
+    BlockSpec,
+    Declaration,
+    cached_factory,
+    signal_symbols,
+)
 
 __all__ = [
     "STATE_NAMES",
@@ -134,7 +139,7 @@ def _physical(model, name: str) -> Param:
     return Param(name, float(model.parameter_defaults[name]), unit, doc, kind)
 
 
-@cache
+@cached_factory
 def plant_parameters(description=WMRVariant()) -> ParamSet:
     """The plant's parameters (prefix ``plant_``) for a robot description
     (a :class:`WMRVariant` or a :class:`symbolic.robot.Robot`)."""
@@ -195,7 +200,7 @@ def _declare(description, accelerations: bool, friction_mode: str) -> Declaratio
     )
 
 
-@cache
+@cached_factory
 def plant_spec(description=WMRVariant(), accelerations: bool = False) -> BlockSpec:
     """The declared robot (option ``plant_friction_mode``)."""
     if not isinstance(description, WMRVariant) and type(description).__name__ != "Robot":

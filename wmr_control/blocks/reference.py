@@ -30,7 +30,13 @@ from symbolic.reference import (
 from wmr_control.core.errors import SimulationError
 from wmr_control.core.parameters import ParamSet
 from wmr_control.engine.blocksystem import declared_block
-from wmr_control.engine.declaration import BlockSpec, Declaration, Guard, signal_symbols
+from wmr_control.engine.declaration import (
+    BlockSpec,
+    Declaration,
+    Guard,
+    cached_factory,
+    signal_symbols,
+)
 
 __all__ = [
     "PATHS",
@@ -314,7 +320,7 @@ def _declare_reference(xr, yr, min_speed) -> Declaration:
     )
 
 
-@cache
+@cached_factory
 def reference_spec(xr: sm.Expr, yr: sm.Expr, min_speed: float = 1e-6) -> BlockSpec:
     """The declared reference of a symbolic path ``(xr(t), yr(t))`` (eq (71))."""
     xr, yr = _path_expr(xr, "xr"), _path_expr(yr, "yr")
@@ -372,7 +378,7 @@ def _declare_posture() -> Declaration:
     )
 
 
-@cache
+@cached_factory
 def posture_error_spec() -> BlockSpec:
     """The declared posture error (47)-(48)."""
     return BlockSpec("posture_error", ParamSet("posture", []), _declare_posture, key=("posture",))

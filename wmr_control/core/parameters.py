@@ -254,16 +254,17 @@ def nearest_key(key: str, known: Iterable[str]) -> str | None:
     return close[0] if close else None
 
 
-def unknown_keys_error(keys, known, where: str = "for this closed loop") -> ValueError:
-    """The one error for parameter keys nobody knows: each named, with the
-    nearest known key (``unknown parameter 'kin_fi' (did you mean 'kin_phi'?)``)."""
+def unknown_keys_error(keys, known, where: str = " for this closed loop") -> ValueError:
+    """The one error for parameter keys nobody knows: each named, then the
+    nearest known keys (``unknown parameter 'kin_fi' for this closed loop
+    (did you mean 'kin_phi'?)``)."""
     known = list(known)
-    hints = []
-    for key in keys:
-        guess = nearest_key(key, known)
-        hints.append(f"{key!r}" + (f" (did you mean {guess!r}?)" if guess else ""))
-    noun = "parameter" if len(hints) == 1 else "parameters"
-    return ValueError(f"unknown {noun} {', '.join(hints)} {where}")
+    keys = list(keys)
+    guesses = [(k, nearest_key(k, known)) for k in keys]
+    hints = [f"{g!r}" if len(keys) == 1 else f"{g!r} for {k!r}" for k, g in guesses if g]
+    noun = "parameter" if len(keys) == 1 else "parameters"
+    hint = f" (did you mean {', '.join(hints)}?)" if hints else ""
+    return ValueError(f"unknown {noun} {', '.join(map(repr, keys))}{where}{hint}")
 
 
 class Resolver:

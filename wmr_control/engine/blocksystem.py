@@ -158,11 +158,7 @@ def declared_block(
         raise TypeError(f"spec must be a BlockSpec, got {type(spec).__name__}")
     name = spec.name if name is None else name
     decl = spec.default
-    defaults = spec.params.defaults(params)
-    choices = spec.choices(defaults)
-    chosen = spec.declaration(choices)
-    if chosen.validate is not None:
-        chosen.validate(defaults)
+    defaults = spec.check(params)
     evaluator = _Evaluator(spec, name)
     sys = ct.nlsys(
         evaluator.rates if decl.states else None,

@@ -52,15 +52,52 @@ import sympy as sm
 from symbolic.program import Guard
 from wmr_control.core.parameters import ParamSet
 
-__all__ = ["TIME", "BlockSpec", "Declaration", "Guard", "signal_symbols"]
+__all__ = ["TIME", "BlockSpec", "Declaration", "Guard", "cached_factory", "signal_symbols"]
 
 #: The time symbol of every declaration.
 TIME = sm.Symbol("t", real=True)
 
 
+def cached_factory(fn):
+    """Cache a spec factory on its arguments as bound to its signature, so
+    ``plant_spec()``, ``plant_spec(WMRVariant())`` and
+    ``plant_spec(description=WMRVariant())`` are one spec (thread-safe)."""
+    import functools
+    import inspect
+
+    signature = inspect.signature(fn)
+    made: dict = {}
+    lock = threading.Lock()
+
+    @functools.wraps(fn)
+    def factory(*args, **kwargs):
+        bound = signature.bind(*args, **kwargs)
+        bound.apply_defaults()
+        key = tuple(bound.arguments.items())
+        found = made.get(key)
+        if found is None:
+            with lock:
+                found = made.get(key)
+                if found is None:
+                    found = made[key] = fn(*bound.args, **bound.kwargs)
+        return found
+
+    factory.cache_clear = made.clear
+    return factory
+
+
 def signal_symbols(names: Iterable[str]) -> dict[str, sm.Symbol]:
     """``{name: Symbol(name, real=True)}``: the symbols of inputs and states."""
     return {name: sm.Symbol(name, real=True) for name in names}
+
+
+def _expr(value, what: str) -> sm.Expr:
+    """A SymPy expression or a number; never a string (nothing is parsed)."""
+    if isinstance(value, sm.Basic):
+        return value
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return sm.Integer(value) if isinstance(value, int) else sm.Float(value)
+    raise TypeError(f"{what} must be a SymPy expression or a number, got {value!r}")
 
 
 def _as_tuple(items) -> tuple:
@@ -122,9 +159,22 @@ class Declaration:
         set_ = object.__setattr__
         for attr in ("inputs", "states", "outputs", "output_exprs", "rate_exprs"):
             set_(self, attr, _as_tuple(getattr(self, attr)))
-        set_(self, "internals", tuple((s, sm.sympify(e)) for s, e in self.internals))
-        set_(self, "output_exprs", tuple(sm.S.Zero + e for e in self.output_exprs))
-        set_(self, "rate_exprs", tuple(sm.S.Zero + e for e in self.rate_exprs))
+        where = f"declaration {self.name!r}"
+        set_(
+            self,
+            "internals",
+            tuple((s, _expr(e, f"{where}: internal {s}")) for s, e in self.internals),
+        )
+        set_(
+            self,
+            "output_exprs",
+            tuple(_expr(e, f"{where}: output expression") for e in self.output_exprs),
+        )
+        set_(
+            self,
+            "rate_exprs",
+            tuple(_expr(e, f"{where}: rate expression") for e in self.rate_exprs),
+        )
         self._check()
 
     def _check(self) -> None:
@@ -289,6 +339,16 @@ class BlockSpec:
                 self._check_same_signals(found)
                 self._declarations[choices] = found
         return found
+
+    def check(self, values: Mapping | None = None) -> dict:
+        """Every parameter by full key: the defaults, then ``values``
+        (full keys or bare names) validated, then the chosen declaration's
+        own ``validate``; raises ``ValueError`` naming the key and value."""
+        full = self.params.defaults(values)
+        decl = self.declaration(self.choices(full))
+        if decl.validate is not None:
+            decl.validate(full)
+        return full
 
     def _check_same_signals(self, new: Declaration) -> None:
         for other in self._declarations.values():

@@ -19,7 +19,11 @@ def describe_status(status: int, module, labels) -> tuple[str, str | None]:
         return tuple(module.GUARDS[status - 1])
     if status >= FIRST_STAGE_CODE:
         stage = module.STAGES[status - FIRST_STAGE_CODE]
-        return f"division by zero in the {stage}", stage
+        return (
+            f"math error in the {stage} (a division by zero, an overflow, or a value "
+            "outside a function's domain)",
+            stage,
+        )
     return "non-finite result", labels[-1 - status]
 
 

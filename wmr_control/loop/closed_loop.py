@@ -217,7 +217,7 @@ def closed_loop(
     for blk in blocks:  # every given value is checked by its block now
         own = {k: v for k, v in params.items() if k in blk.params}
         if own and getattr(blk, "spec", None) is not None:
-            blk.spec.params.defaults(own)
+            blk.spec.check({**blk.params, **own})
     sys.params.update(params)
     sys.ignored_params = tuple(other)
     return sys

@@ -133,7 +133,16 @@ class BlockLoop:
         """Each block's parameters as python-control merges them: the
         block's own, then the loop's, then ``params``."""
         merged = {**self.system.params, **dict(params or {})}
-        return [{**blk.params, **merged} for blk in self.blocks]
+        out = []
+        for blk in self.blocks:
+            if getattr(blk, "spec", None) is not None:
+                # Its own keys only: a bare key of another block (a user's
+                # "phi") is that block's, and unknown keys are refused for
+                # the whole loop before any work (simulate).
+                out.append({**blk.params, **{k: v for k, v in merged.items() if k in blk.params}})
+            else:
+                out.append({**blk.params, **merged})
+        return out
 
     def _bound(self, bparams) -> list:
         """Per block ``(outputs(t, x, u), rates(t, x, u))`` with its parameters

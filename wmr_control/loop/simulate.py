@@ -186,7 +186,7 @@ def _check_block_loop_keys(system, params: Mapping) -> None:
         known |= set(blk.params)
     unknown = [k for k in params if k not in known]
     if unknown:
-        raise unknown_keys_error(unknown, known, "(no block of this loop has it)")
+        raise unknown_keys_error(unknown, known, ": no block of this loop has it")
 
 
 def _system_functions(system, params: Mapping):
