@@ -261,3 +261,9 @@ def test_compiled_loop_refuses_what_it_cannot_run():
     loop = sampled_loop("sim1", sample_time=0.01)
     with pytest.raises(ValueError, match="method = 'LSODA' is invalid with compiled=True"):
         loop.simulate(0.1, method="LSODA", compiled=True)
+    from wmr_control.engine.ccode import c_compiler
+
+    if c_compiler() is not None:
+        loop = sampled_loop("sim1", controller="asmc", sample_time=0.01, implementation="c")
+        with pytest.raises(ValueError, match="implementation = 'c' is invalid with compiled"):
+            loop.simulate(0.1, compiled=True)

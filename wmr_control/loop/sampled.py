@@ -1086,6 +1086,11 @@ def _run_compiled(
     sensors = loop.sensors
     if method != "rk4":
         raise ValueError(f"method = {method!r} is invalid with compiled=True: only 'rk4'")
+    if loop.implementation != "python":
+        raise ValueError(
+            f"implementation = {loop.implementation!r} is invalid with compiled=True: the "
+            "compiled loop runs its own (numba) step; build the loop with implementation='python'"
+        )
     if not (
         sensors.ideal
         or (
