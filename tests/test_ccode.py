@@ -286,3 +286,42 @@ def test_export_c_usage_errors(args, message, capsys, tmp_path):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err
     assert not out.exists()
+
+
+def test_reference_in_c_equals_the_loops_reference(cache, tmp_path):
+    import ctypes
+
+    from wmr_control.loop.sampled import REFERENCE, export_reference_c, sampled_loop
+
+    h, c = export_reference_c("sim1", tmp_path)
+    lib = ctypes.CDLL(str(compile_library(c, tmp_path / "libref.so")))
+    Ref = type("Ref", (ctypes.Structure,), {"_fields_": [(n, ctypes.c_double) for n in REFERENCE]})
+    fn = lib.wmr_reference_sim1
+    fn.argtypes = [ctypes.c_double, ctypes.POINTER(Ref), ctypes.POINTER(Ref)]
+    fn.restype = ctypes.c_int
+    res = sampled_loop("sim1", controller="asmc", sample_time=0.05).simulate(20.0)
+    prev = None
+    for k, t in enumerate(res.time):
+        out = Ref()
+        assert (
+            fn(float(t), ctypes.byref(prev) if prev is not None else None, ctypes.byref(out)) == 0
+        )
+        for name in REFERENCE:
+            expected = float(res[name][k])
+            assert getattr(out, name) == pytest.approx(expected, rel=1e-12, abs=1e-12), (t, name)
+        prev = out
+    # psir sweeps most of a turn and stays continuous from sample to sample.
+    assert np.ptp(res["psir"]) > np.pi
+    assert np.abs(np.diff(res["psir"])).max() < 0.5
+
+
+def test_export_c_writes_the_reference_too(capsys, tmp_path, cache):
+    from wmr_control.cli.main import main
+
+    out = tmp_path / "fw"
+    argv = ["export-c", "--controller", "asmc", "--out", str(out), "--reference", "sim2", "--check"]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert (out / "wmr_reference_sim2.c").exists() and "wmr_reference_sim2.c compiled" in text
+    assert main(["export-c", "--controller", "asmc", "--out", str(out), "--reference", "x"]) == 2
+    assert "--reference x: allowed paths are sim1, sim2" in capsys.readouterr().err

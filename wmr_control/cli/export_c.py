@@ -6,8 +6,9 @@ SymPy expressions as the Python blocks, one sample per call of
 ``wmr_<controller>_step``; no malloc, no globals, only ``<math.h>``; the
 guards (eq (60)'s denominator, a h) as return codes. ``--sample-time`` sets
 the default of ``p->sample_time`` (s). ``--check`` compiles the files with
-``cc -std=c99 -O2 -Wall -Wextra -Werror -pedantic``. How to call it on a
-board: docs/embedded.md.
+``cc -std=c99 -O2 -Wall -Wextra -Werror -pedantic``. ``--reference sim1``
+also writes the reference signals of eq (71) for that path as C. How to
+call them on a board: docs/embedded.md.
 """
 
 from __future__ import annotations
@@ -35,6 +36,12 @@ def add_parser(subparsers) -> None:
         metavar="MODE",
         help="OASMC s': difference (of the measured velocities, default) or filter",
     )
+    p.add_argument(
+        "--reference",
+        default=None,
+        metavar="PATH",
+        help="also write wmr_reference_<PATH>.h/.c, the reference signals of sim1 or sim2",
+    )
     p.add_argument("--check", action="store_true", help="compile the files with -Werror")
     p.set_defaults(func=run)
 
@@ -59,6 +66,8 @@ def run(args: argparse.Namespace) -> int:
             f"--sample-time {args.sample_time} with --sdot filter: forward Euler of the s' "
             "filter needs sample_time < 2 oasmc_T_f = 0.02 s"
         )
+    if args.reference is not None and args.reference not in ("sim1", "sim2"):
+        raise UsageError(f"--reference {args.reference}: allowed paths are sim1, sim2")
     out = check_output_path(args.out, kind="folder", option="--out")
     if args.check:
         from wmr_control.engine.ccode import c_compiler
@@ -70,14 +79,21 @@ def run(args: argparse.Namespace) -> int:
 
     options = {"sdot": args.sdot} if args.controller == "oasmc" else {}
     h, c = export_c(args.controller, out, sample_time=ts, **options)
-    print(f"written {h} ({h.stat().st_size} bytes) and {c} ({c.stat().st_size} bytes)")
+    written = [(h, c)]
+    if args.reference is not None:
+        from wmr_control.loop.sampled import export_reference_c
+
+        written.append(export_reference_c(args.reference, out))
+    for h, c in written:
+        print(f"written {h} ({h.stat().st_size} bytes) and {c} ({c.stat().st_size} bytes)")
     if args.check:
         import tempfile
         from pathlib import Path
 
         from wmr_control.engine.ccode import CFLAGS, compile_library
 
-        with tempfile.TemporaryDirectory() as tmp:
-            so = compile_library(c, Path(tmp) / f"lib{c.stem}.so")
-            print(f"compiled with {' '.join(CFLAGS)}: {so.stat().st_size} bytes (shared object)")
+        for _, c in written:
+            with tempfile.TemporaryDirectory() as tmp:
+                so = compile_library(c, Path(tmp) / f"lib{c.stem}.so")
+                print(f"{c.name} compiled with {' '.join(CFLAGS)}: {so.stat().st_size} bytes")
     return 0

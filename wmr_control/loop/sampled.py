@@ -70,6 +70,8 @@ __all__ = [
     "controller_program",
     "discrete_controller",
     "export_c",
+    "export_reference_c",
+    "reference_c_source",
     "sampled_loop",
     "simulate_sampled",
 ]
@@ -376,6 +378,53 @@ def export_c(
     header, source, _, prefix = c_source(
         controller, sample_time=sample_time, params=params, **options
     )
+    return write_c_library(out, prefix, header, source)
+
+
+def reference_c_source(path="sim1", *, min_speed: float = 1e-6) -> tuple[str, str, str]:
+    """``(header, source, prefix)`` of a C function giving the reference
+    signals of a symbolic path at time ``t`` (eq (71), the fields of the
+    controllers' reference struct, in the same order): ``int
+    wmr_reference_<path>(double t, const wmr_reference_<path>_t *prev,
+    wmr_reference_<path>_t *out)``; ``psir`` stays on the branch nearest
+    ``prev->psir``; returns 1 when ``vr < min_speed`` (heading undefined)."""
+    from symbolic.reference import reference_expressions
+    from symbolic.reference import t as time
+    from wmr_control.blocks.reference import PATHS
+    from wmr_control.engine.ccode import c_time_functions
+
+    if isinstance(path, str):
+        if path not in PATHS:
+            raise ValueError(f"path = {path!r} is invalid: built-in paths are {tuple(PATHS)}")
+        xr, yr = PATHS[path]()
+        prefix = f"wmr_reference_{path}"
+    else:
+        xr, yr = path
+        prefix = "wmr_reference"
+    exprs = reference_expressions(xr, yr)
+    outputs = [(n, exprs[n], SIGNAL_DOCS[n]) for n in REFERENCE]
+    vr = sm.Symbol("vr", real=True)
+    header, source = c_time_functions(
+        prefix,
+        outputs,
+        time,
+        title=f"the reference signals of eq (71) for xr = {xr}, yr = {yr}",
+        notes=[
+            "Copy the fields into the controller's reference struct (same names, same "
+            "order): wmr_<controller>_reference r = {o.xr, o.yr, o.psir, o.vr, o.vr_dot, "
+            "o.psidot_r, o.vr_ddot, o.psidot_r_dot}."
+        ],
+        continuous={"psir": "psir"},
+        guards=[("vr", vr - float(min_speed), f"vr < {min_speed:g} m/s: heading undefined")],
+    )
+    return header, source, prefix
+
+
+def export_reference_c(path="sim1", out: str | Path = ".", **kwargs) -> tuple[Path, Path]:
+    """Write the reference library of :func:`reference_c_source` into ``out``."""
+    from wmr_control.engine.ccode import write_c_library
+
+    header, source, prefix = reference_c_source(path, **kwargs)
     return write_c_library(out, prefix, header, source)
 
 
