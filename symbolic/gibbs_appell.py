@@ -299,20 +299,18 @@ class GibbsAppellMethod(_Methods):
                 f"kd_eqs must be linear in the coordinate derivatives and the speeds; "
                 f"they are not in {nonlinear}"
             )
-        aux_zero = dict.fromkeys(self._uaux, 0)
-        k_ku = k_ku[:, : len(self._u)]
+        # k_kqdot q' = rest(q, u): the right side keeps the grouping it was given in
+        rest = -kd.xreplace(dict.fromkeys([*self._qdot, *self._uaux], 0))
         self._k_kqdot_implicit = k_kqdot
-        self._k_ku_implicit = k_ku
-        self._f_k_implicit = f_k.xreplace(aux_zero)
-        if k_kqdot == sm.eye(len(self._q)):
-            # the common explicit form q' = f(q, u): nothing to solve
-            k_ku_explicit, f_k_explicit = k_ku, f_k
-        else:
-            k_ku_explicit = self._kd_solver(k_kqdot, k_ku)
-            f_k_explicit = self._kd_solver(k_kqdot, f_k)
-        self._k_ku = k_ku_explicit
-        self._f_k = f_k_explicit
-        self._qdot_u_map = dict(zip(self._qdot, -(k_ku_explicit * self._u + f_k_explicit)))
+        self._rest_kin = rest
+        if k_kqdot == sm.eye(len(self._q)):  # the common explicit form: nothing to solve
+            self._qdot_rhs = rest
+        else:  # as KanesMethod: q' = -(k_kqdot^-1 k_ku u + k_kqdot^-1 f_k)
+            k_ku = k_ku[:, : len(self._u)]
+            self._qdot_rhs = -(
+                self._kd_solver(k_kqdot, k_ku) * self._u + self._kd_solver(k_kqdot, f_k)
+            )
+        self._qdot_u_map = dict(zip(self._qdot, self._qdot_rhs))
 
     def _init_constraints(self, configuration, velocity, acceleration) -> None:
         config = _column(configuration, "configuration_constraints")
@@ -644,9 +642,7 @@ class GibbsAppellMethod(_Methods):
     @property
     def forcing_kin(self) -> sm.Matrix:
         """Right side of the kinematic equations ``mass_matrix_kin q' = forcing_kin``."""
-        if self.explicit_kinematics:
-            return -(self._k_ku * self._u + self._f_k)
-        return -(self._k_ku_implicit * self._u + self._f_k_implicit)
+        return self._qdot_rhs if self.explicit_kinematics else self._rest_kin
 
     @property
     def mass_matrix_full(self) -> sm.Matrix:
@@ -706,7 +702,7 @@ class GibbsAppellMethod(_Methods):
         u, q = self._u, self._q
         udot, qdot = sm.Matrix(self._udot), sm.Matrix(self._qdot)
         f_0 = qdot
-        f_1 = self._k_ku * u + self._f_k
+        f_1 = -self._qdot_rhs
         f_2 = -self._inertia_udot
         f_3 = self._f_d
         f_4 = sm.zeros(len(f_2), 1)
@@ -719,7 +715,7 @@ class GibbsAppellMethod(_Methods):
         known = set([*q, *qdot, *u, *udot])
         if any(
             find_dynamicsymbols(m, known)
-            for m in (self._k_ku, self._f_k, self._k_d, self._k_dnh, self._f_dnh)
+            for m in (self._qdot_rhs, self._k_d, self._k_dnh, self._f_dnh)
         ):
             raise ValueError(
                 "to_linearizer: only the forcing may hold dynamicsymbols other than q, u "
