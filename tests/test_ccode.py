@@ -325,3 +325,35 @@ def test_export_c_writes_the_reference_too(capsys, tmp_path, cache):
     assert (out / "wmr_reference_sim2.c").exists() and "wmr_reference_sim2.c compiled" in text
     assert main(["export-c", "--controller", "asmc", "--out", str(out), "--reference", "x"]) == 2
     assert "--reference x: allowed paths are sim1, sim2" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "controller, options",
+    [
+        ("oasmc", {"sdot": "filter"}),
+        ("oasmc", {"tracking": "sontag"}),
+        ("oasmc", {"kin_saturation": "linear", "kin_derivative": "none"}),
+        ("asmc", {"switching": "sgn"}),
+    ],
+)
+def test_every_option_compiles_and_equals_python(cache, rng, controller, options):
+    from wmr_control.loop.sampled import c_controller, discrete_controller
+
+    lib = c_controller(controller, sample_time=0.005, **options)
+    kin = {k: v for k, v in options.items() if k.startswith("kin_")}
+    other = {k: v for k, v in options.items() if not k.startswith("kin_")}
+    py = discrete_controller(controller, sample_time=0.005, params=kin, **other)
+    dp = py.program
+    for key, value in kin.items():
+        assert py.params[key] == value
+    params, vector = lib.params(py.params), dp.vector(py.params)
+    compared = 0
+    for _ in range(200):
+        x, u = _random_sample(rng, dp)
+        status, out, nxt = lib.evaluate(params, x, u)
+        ref = [0.0] * (dp.n_outputs + len(dp.state_labels))
+        assert status == py.step_function(0.0, [*x, *u], vector, ref)
+        if status == 0:
+            compared += 1
+            np.testing.assert_allclose(np.concatenate([out, nxt]), ref, rtol=1e-12, atol=0)
+    assert compared >= 100

@@ -202,6 +202,16 @@ def test_robot_controller_equals_the_continuous_blocks_at_a_sample(controller):
         assert nxt["diff_v_prev"] == MEAS["v"] and nxt["diff_psidot_prev"] == MEAS["psidot"]
 
 
+def test_options_select_the_program_and_a_different_one_is_refused():
+    from wmr_control.loop.sampled import discrete_controller
+
+    ctrl = discrete_controller("asmc", sample_time=0.01, params={"kin_saturation": "linear"})
+    assert ctrl.params["kin_saturation"] == "linear"
+    assert ctrl.program.blocks[0][2] == ("exact", "linear")
+    with pytest.raises(ValueError, match="kin_saturation = 'smooth' differs from the option"):
+        discrete_system(ctrl.program, 0.01, {"kin_saturation": "smooth"})
+
+
 def test_filter_mode_needs_a_sample_time_below_twice_its_time_constant():
     from wmr_control.loop.sampled import discrete_controller
 

@@ -186,14 +186,16 @@ class DiscreteProgram:
                 f"known: {sorted(out)}"
             )
         for bname, spec, choices in self.blocks:
-            now = spec.choices(out)
-            if now != choices:
-                opts = dict(zip(spec.option_keys, choices))
-                raise ValueError(
-                    f"params: the options {dict(zip(spec.option_keys, now))} of block {bname!r} "
-                    f"differ from the ones this controller was generated for ({opts}); build "
-                    "another controller with them"
-                )
+            # The options are the program's (its declarations were chosen by them).
+            for key, value in zip(spec.option_keys, choices):
+                if key in overrides and overrides[key] != value:
+                    opts = dict(zip(spec.option_keys, choices))
+                    raise ValueError(
+                        f"params: {key} = {overrides[key]!r} differs from the option this "
+                        f"controller was generated for (block {bname!r}: {opts}); build another "
+                        "controller with it"
+                    )
+                out[key] = value
             decl = spec.declaration(choices)
             if decl.validate is not None:
                 decl.validate(out)
