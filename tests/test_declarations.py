@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import sympy as sm
 
+from wmr_control.core.errors import SimulationError
 from wmr_control.core.parameters import Param, ParamSet
 from wmr_control.engine.assemble import AlgebraicLoopError, assemble
 from wmr_control.engine.blocksystem import declared_block
@@ -86,8 +87,15 @@ def _compare(fused, blocks, options, rng, n=200):
         if k % 10 == 0:  # exactly at a tie of the psir branch: psir_int - psir = pi
             wrapped = blocks.blocks["reference"].output(t, [0.0], [])[2]
             x[heading] = wrapped + np.pi + 2 * np.pi * (k % 3 - 1)
-        worst = max(worst, _rel(fused.updfcn(t, x, empty, merged), rhs_b(t, x)))
-        worst = max(worst, _rel(fused.outfcn(t, x, empty, merged), out_b(t, x)))
+        for fused_fn, block_fn in ((fused.updfcn, rhs_b), (fused.outfcn, out_b)):
+            try:
+                a = fused_fn(t, x, empty, merged)
+            except SimulationError as err:  # then the block loop fails the same way
+                with pytest.raises(SimulationError) as same:
+                    block_fn(t, x)
+                assert (same.value.signal, same.value.time) == (err.signal, err.time)
+                continue
+            worst = max(worst, _rel(a, block_fn(t, x)))
     return worst
 
 
@@ -257,8 +265,6 @@ def test_guard_protects_what_follows_it():
     )
     blk = declared_block(spec)
     assert blk.output(0.0, [], [3.0])[0] == pytest.approx(0.5)
-    from wmr_control.core.errors import SimulationError
-
     with pytest.raises(SimulationError, match=r"d = 0 too small .*'y'"):
         blk.output(0.0, [], [1.0])
 
