@@ -14,7 +14,7 @@ OASMC effort ratio to the paper 0.85-1.19  ``table3_text`` (its ratio column)
 sensitivity blocks, ``defaults`` rows      ``reproduce()`` (``.4g``, as the command)
 gain0 table (every row)                    ``run_scenario(..., gain0=g)`` (``.4g``)
 bounds against Table 3 (bound column)      ``reproduce.PHYSICAL_LIMITS`` (the marks)
-``tracking=sontag`` rows (6 min, opt-in)   ``sensitivity --only tracking=sontag``
+``tracking=sontag`` rows (opt-in)         ``sensitivity --only tracking=sontag``
 PI / PD / OASMC / ASMC table (slow)        ``controller_comparison`` settings
 ========================================  =========================================
 """
@@ -213,7 +213,7 @@ def test_design_comparison_section_has_its_figure():
 @pytest.mark.slow
 @pytest.mark.skipif(
     os.environ.get("WMR_CHECK_SONTAG") != "1",
-    reason="about 6 min (two 20 s runs at a 62.5 us RK4 step): WMR_CHECK_SONTAG=1 runs it",
+    reason="1-2 min on a cold cache (compiles two loops): WMR_CHECK_SONTAG=1 runs it",
 )
 def test_sontag_rows_are_the_commands(capsys):
     """The ``tracking=sontag`` rows of design.md against ``wmr-control
