@@ -118,7 +118,11 @@ def _derive(args: argparse.Namespace) -> int:
 
     if args.latex:
         check_output_path(args.latex, kind="file", option="--latex")
-    model = wmr_model(_variant(args.variant))
+    variant = _variant(args.variant)
+    from wmr_control.output.progress import step
+
+    with step("deriving the equations of motion (SymPy, Gibbs-Appell)", after=1.0):
+        model = wmr_model(variant)
     v, w = model.speeds
     plain = {v: sm.Symbol("v_O"), w: sm.Symbol("psidot")}
     mass = model.mass_matrix
