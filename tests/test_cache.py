@@ -369,3 +369,58 @@ def test_cache_command_usage_errors(folder, capsys, argv, words):
     assert err.value.code == 2
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and all(w in lines[0] for w in words), lines
+
+
+CORRUPT_RUN = textwrap.dedent(
+    """
+    import warnings
+    from wmr_control.loop.closed_loop import closed_loop, initial_state
+    from wmr_control.loop.scenarios import SCENARIOS
+    from wmr_control.studies.batch import run_batch
+    loop = closed_loop("sim1", controller="oasmc", fused=True)
+    x0 = initial_state(loop, SCENARIOS["sim1"].plant_state)
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        res = run_batch(loop, x0, [{}], t_final=0.5)
+    print(res.messages[0], repr(float(res.metrics[0][0])))
+    print("WARNINGS", " | ".join(str(w.message) for w in seen))
+    """
+)
+
+
+@pytest.mark.slow  # copies the compiled cache, then a process loads it: 15-40 s
+def test_a_corrupted_numba_cache_file_is_removed_and_compiled_in_memory(tmp_path):
+    import shutil
+
+    from wmr_control.loop.closed_loop import closed_loop, initial_state
+    from wmr_control.loop.scenarios import SCENARIOS
+    from wmr_control.studies.batch import compiled_batch_module, run_batch
+
+    loop = closed_loop("sim1", controller="oasmc", fused=True)
+    x0 = initial_state(loop, SCENARIOS["sim1"].plant_state)
+    expected = run_batch(loop, x0, [{}], t_final=0.5).metrics[0][0]
+    module = compiled_batch_module(loop, loop.choices())
+    source = Path(module.__file__).parent
+    copy = tmp_path / "cache"
+    shutil.copytree(source, copy, copy_function=shutil.copy2)
+    broken = sorted((copy / "__pycache__").glob(f"{module.__name__}.rhs-*.nbc"))
+    assert broken, "the machine code of rhs is on disk"
+    for path in broken:
+        path.write_bytes(b"\x80\x04 this is not numba's data")
+    env = {**os.environ, "WMR_CONTROL_CACHE": str(copy)}
+    for attempt in ("broken", "healed"):
+        run = subprocess.run(
+            [sys.executable, "-c", CORRUPT_RUN],
+            capture_output=True,
+            text=True,
+            env=env,
+            cwd=ROOT,
+            timeout=600,
+        )
+        assert run.returncode == 0, run.stderr[-2000:]
+        first, warned = run.stdout.strip().splitlines()[-2:]
+        assert first.startswith("ok ") and float(first.split()[1]) == expected
+        if attempt == "broken":
+            assert "did not load" in warned and "compiling in memory" in warned
+        else:
+            assert "did not load" not in warned  # the broken files are gone

@@ -162,8 +162,38 @@ def compiled_batch_module(loop, choices: tuple):
         module = None
     if module is None:
         raise RuntimeError("the batch engine's generated module could not be made current")
-    module.jit(cache=bool(getattr(module, "NUMBA_CACHE", False)))
+    if not getattr(module, "JIT_DONE", False):
+        module.jit(cache=bool(getattr(module, "NUMBA_CACHE", False)))
+        _warm_up(module, definition)
     return module
+
+
+def _warm_up(module, definition) -> None:
+    """Compile (or load from numba's cache) ``rhs`` and ``out`` with the
+    signature every caller uses; a cache file that does not load (truncated,
+    from another build) is removed and the module compiled in memory, so it
+    never fails twice."""
+    n = len(getattr(definition, "state_labels", ()) or ())
+    m = len(getattr(definition, "output_labels", ()) or ())
+    k = int(getattr(module, "N_PARAMS", len(getattr(module, "PARAM_SLOTS", ()))))
+    if not n:
+        return
+    x, p = np.zeros(n), np.zeros(max(k, 0))
+    try:
+        module.rhs(0.0, x, p, np.zeros(n))
+        if m:
+            module.out(0.0, x, p, np.zeros(m))
+    except Exception as exc:  # a broken machine-code cache file
+        import warnings
+
+        warnings.warn(
+            f"batch engine: numba's cache of {module.__name__} did not load "
+            f"({type(exc).__name__}: {exc}); removed, compiling in memory",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        _drop_numba_cache(module)
+        module.jit(cache=False, again=True)
 
 
 def _drop(module) -> None:
