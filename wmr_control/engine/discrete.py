@@ -35,10 +35,9 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import control as ct
-import numpy as np
 import sympy as sm
 
 from symbolic.program import Program, Stage, python_function
@@ -130,8 +129,7 @@ class DiscreteProgram:
         ``{state label: input}`` for the states updated as ``x[k+1] = u[k]``.
     blocks : tuple of (name, BlockSpec, choices)
     method : str
-    units : dict
-        Unit of every parameter key (for C comments and docs).
+        The state update (``"euler"``).
     """
 
     name: str
@@ -143,7 +141,6 @@ class DiscreteProgram:
     delays: dict
     blocks: tuple
     method: str = "euler"
-    params: tuple = field(default_factory=tuple)
 
     @property
     def guards(self) -> tuple:
@@ -433,7 +430,3 @@ def discrete_system(
     sys.step_function = ev.fn
     sys.evaluator = ev
     return sys
-
-
-def as_array(values) -> np.ndarray:
-    return np.asarray(values, dtype=float).reshape(-1)
