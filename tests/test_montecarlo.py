@@ -369,3 +369,14 @@ def test_histograms_share_an_axis_per_metric_with_log_when_ranges_differ():
     for row in range(2):
         assert ax[row, 0].get_xlim() == ax[row, 1].get_xlim()
         assert ax[row, 0].get_xscale() == "log"
+
+
+def test_a_checkpoint_of_an_earlier_format_or_a_broken_stamp_is_recomputed(tmp_path):
+    opts = dict(OPTIONS, samples=2, t_final=0.3, chunk_size=1)
+    first = monte_carlo("sim1", "asmc", checkpoint=tmp_path, **opts)
+    for stamp in ('{"scenario": "sim1", "seed": 99}', "{not json"):
+        (tmp_path / "study.json").write_text(stamp)
+        with pytest.warns(UserWarning, match="another code version"):
+            again = monte_carlo("sim1", "asmc", checkpoint=tmp_path, **opts)
+        pd.testing.assert_frame_equal(again, first)
+        assert json.loads((tmp_path / "study.json").read_text())["seed"] == 7

@@ -688,6 +688,9 @@ def _load_checkpoint(folder: Path, settings: Mapping, chunks: list) -> dict:
         same = {k: v for k, v in old.items() if k != "code"}
         here = {k: v for k, v in json.loads(text).items() if k != "code"}
         diff = _differences(same, here)
+        if old.get("format") != settings["format"]:
+            diff = []  # a study of an earlier version of this module: computed again
+            old["code"] = f"format {old.get('format')!r}"
         if diff:
             raise ValueError(
                 f"checkpoint = {str(folder)!r} holds chunks of another study ("
