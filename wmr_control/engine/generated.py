@@ -11,31 +11,21 @@ others are addressed by their own content.
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Mapping
-from pathlib import Path
 
 import numpy as np
-import sympy as sm
 
 from symbolic.program import Program, import_source, program_source, source_digest
-from wmr_control.engine.cache import cache_dir, load_module
+from wmr_control.engine.cache import cache_dir, code_key, load_module
 
 __all__ = ["code_version", "module_source", "slot_values", "generated_module"]
 
-_VERSION: list = []
-_LOCK = threading.Lock()
 
 
 def code_version() -> str:
-    """A digest of the code that generates programs: ``symbolic/``, this
-    package's ``engine/`` and ``blocks/`` (cache invalidation)."""
-    if not _VERSION:
-        here = Path(__file__).resolve().parent
-        files = sorted((here.parent.parent / "symbolic").glob("*.py"))
-        files += sorted(here.glob("*.py")) + sorted((here.parent / "blocks").glob("*.py"))
-        _VERSION.append(source_digest([f.read_bytes().hex() for f in files], sm.__version__))
-    return _VERSION[0]
+    """What shapes generated code: the generating modules, the package,
+    Python, SymPy, numba and LLVM versions (:func:`wmr_control.engine.cache.code_key`)."""
+    return code_key()
 
 
 def module_source(programs: list[Program], slots, *, flavour: str = "python") -> str:

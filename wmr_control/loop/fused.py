@@ -192,7 +192,7 @@ class _Evaluator:
         if use == "auto":
             use = _compiled_on_disk(self.definition, choices)
         if use:
-            from wmr_control.studies.batch import compiled_batch_module
+            from wmr_control.engine.compiled import compiled_batch_module
 
             module = compiled_batch_module(self.definition, choices)
             return (module.rhs if self.kind == "rhs" else module.out), module, True
@@ -241,10 +241,8 @@ class _Evaluator:
 def _compiled_on_disk(definition: LoopDefinition, choices: tuple) -> bool:
     """Whether numba's machine code of this loop is on disk (so using it
     costs no compilation)."""
-    try:
-        from wmr_control.studies.batch import compiled_on_disk
-    except ImportError:
-        return False
+    from wmr_control.engine.compiled import compiled_on_disk
+
     return bool(compiled_on_disk(definition, choices))
 
 

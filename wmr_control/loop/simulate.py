@@ -245,7 +245,7 @@ def _compiled_rk4(system, merged: Mapping):
         )
         calls[0] = int(used[0])
         if status != 0:
-            from wmr_control.studies.batch import describe_status
+            from wmr_control.engine.compiled import describe_compiled_status as describe_status
 
             message, signal = describe_status(int(status), module, system.state_labels)
             raise SimulationError(message, time=float(t_stop), signal=signal)

@@ -31,16 +31,23 @@ signal; the other runs finish.
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from wmr_control.blocks.metrics import METRIC_NAMES
-from wmr_control.engine import integrators
+from wmr_control.engine.compiled import (
+    INCOMPLETE,
+    STATUS_TEXT,
+    _choice_keys,
+    _drop_numba_cache,
+    _switching_time_keys,
+    _validate,
+    compiled_batch_module,
+)
+from wmr_control.engine.compiled import describe_compiled_status as describe_status
 from wmr_control.engine.integrators import (
     BUDGET_EXHAUSTED,
     DIVERGING,
@@ -49,9 +56,7 @@ from wmr_control.engine.integrators import (
     NOT_FINISHED,
     STEP_TOO_SMALL,
 )
-from wmr_control.loop import fused as _fused
-from wmr_control.loop.fused import FusedLoop, slot_values, validate_params
-from wmr_control.loop.fused import describe_status as fused_status
+from wmr_control.loop.fused import FusedLoop, slot_values
 from wmr_control.loop.simulate import (
     DIVERGENCE_LIMIT,
     MIN_RHS_BUDGET,
@@ -60,153 +65,6 @@ from wmr_control.loop.simulate import (
 )
 
 __all__ = ["BatchResult", "run_batch", "run_grid", "STATUS_TEXT", "describe_status"]
-
-#: Status of a run that stopped before its final time without a reason the
-#: integrator could give (never reported as "ok").
-INCOMPLETE = -100_006
-STATUS_TEXT = {
-    STEP_TOO_SMALL: "the step size fell below the spacing of floating-point numbers "
-    "(or was not a positive finite number)",
-    BUDGET_EXHAUSTED: "the budget of right-hand-side calls is exhausted",
-    DIVERGING: "a state diverged",
-    NONFINITE_STATE: "a state became non-finite",
-    NOT_FINISHED: "the run was not finished by the compiled loop",
-    INTERNAL_ERROR: "an exception inside the compiled loop",
-    INCOMPLETE: "the run stopped before its final time",
-}
-
-
-@functools.cache
-def _integrators_text() -> str:
-    return Path(integrators.__file__).read_text(encoding="utf-8")
-
-
-@functools.cache
-def _integrators_source() -> str:
-    """The source of :mod:`wmr_control.engine.integrators`, appended to the
-    generated module, with its digest (checked on load)."""
-    text = _integrators_text()
-    return f"\n\n{text}\nINTEGRATORS_SHA = {_digest(text)!r}\n"
-
-
-def _digest(text: str) -> str:
-    import hashlib
-
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
-def _choice_keys(definition) -> tuple:
-    return tuple(getattr(definition, "choice_keys", None) or _fused.CHOICE_KEYS)
-
-
-def _switching_time_keys(definition) -> tuple:
-    keys = getattr(definition, "switching_time_keys", None)
-    if keys is None:
-        from wmr_control.loop.simulate import SWITCHING_TIME_KEYS as keys
-    return tuple(keys)
-
-
-def _validate(definition, params):
-    validate = getattr(definition, "validate", None)
-    return validate(params) if validate is not None else validate_params(definition, params)
-
-
-def _generated(definition, choices: tuple, extra: str):
-    if hasattr(definition, "module"):  # the declared engine
-        return definition.module(choices, flavour="numba", extra_source=extra)
-    return _fused.generated_module(definition, choices, flavour="numba", build=lambda _: extra)
-
-
-def compiled_on_disk(loop, choices: tuple) -> bool:
-    """Whether numba's machine code of the batch module of ``loop`` (a fused
-    loop or its definition) and ``choices`` is in a trusted disk cache, so
-    that using it costs no compilation."""
-    from symbolic.program import source_digest
-    from wmr_control.engine.cache import numba_cache_folder, trusted_folder
-
-    definition = getattr(loop, "definition", loop)
-    key = getattr(definition, "key", None)
-    if key is None or not hasattr(definition, "module"):
-        return False
-    from wmr_control.engine.generated import code_version
-
-    parts = ("fused", key, tuple(choices), "numba", _integrators_source())
-    stem = f"wmr_gen_{source_digest(repr(parts), code_version())}"
-    folder = trusted_folder()
-    if folder is None or not (folder / f"{stem}.py").exists():
-        return False
-    return any(numba_cache_folder(folder).glob(f"{stem}.rhs-*.nbi"))
-
-
-def compiled_batch_module(loop, choices: tuple):
-    """The numba flavour of the generated module of ``loop`` (a fused loop or
-    its definition) with the integrators of
-    :mod:`wmr_control.engine.integrators`, compiled (on first use, then
-    loaded from numba's on-disk cache when the cache folder is trusted)."""
-    from symbolic.program import StaleCacheEntry
-
-    definition = getattr(loop, "definition", loop)
-    extra = _integrators_source()
-    module = None
-    for attempt in range(3):
-        try:
-            module = _generated(definition, choices, extra)
-        except StaleCacheEntry:
-            if attempt == 2:
-                raise
-            continue
-        if getattr(module, "INTEGRATORS_SHA", None) == _digest(_integrators_text()):
-            break
-        # An entry written with other integrators (an older version): regenerate.
-        _drop(module)
-        module = None
-    if module is None:
-        raise RuntimeError("the batch engine's generated module could not be made current")
-    if not getattr(module, "JIT_DONE", False):
-        module.jit(cache=bool(getattr(module, "NUMBA_CACHE", False)))
-        _warm_up(module, definition)
-    return module
-
-
-def _warm_up(module, definition) -> None:
-    """Compile (or load from numba's cache) ``rhs`` and ``out`` with the
-    signature every caller uses; a cache file that does not load (truncated,
-    from another build) is removed and the module compiled in memory, so it
-    never fails twice."""
-    n = len(getattr(definition, "state_labels", ()) or ())
-    m = len(getattr(definition, "output_labels", ()) or ())
-    k = int(getattr(module, "N_PARAMS", len(getattr(module, "PARAM_SLOTS", ()))))
-    if not n:
-        return
-    x, p = np.zeros(n), np.zeros(max(k, 0))
-    try:
-        module.rhs(0.0, x, p, np.zeros(n))
-        if m:
-            module.out(0.0, x, p, np.zeros(m))
-    except Exception as exc:  # a broken machine-code cache file
-        import warnings
-
-        warnings.warn(
-            f"batch engine: numba's cache of {module.__name__} did not load "
-            f"({type(exc).__name__}: {exc}); removed, compiling in memory",
-            RuntimeWarning,
-            stacklevel=3,
-        )
-        _drop_numba_cache(module)
-        module.jit(cache=False, again=True)
-
-
-def _drop(module) -> None:
-    """Forget a module and remove its cache entry (it is generated again)."""
-    import sys
-
-    from wmr_control.engine.cache import purge_entry
-
-    name = module.__name__
-    sys.modules.pop(name, None)
-    file = getattr(module, "__file__", "") or ""
-    if not file.startswith("<"):
-        purge_entry(Path(file).parent, name)
 
 
 @dataclass
@@ -244,17 +102,6 @@ class BatchResult:
     def metrics_dicts(self) -> list[dict]:
         """One ``{metric: value}`` per run."""
         return [dict(zip(METRIC_NAMES, map(float, row))) for row in self.metrics]
-
-
-def describe_status(status: int, module, labels) -> tuple[str, str | None]:
-    """``(message, signal)`` of a non-zero status of the compiled code: an
-    integrator's own (:data:`STATUS_TEXT`) or the generated function's."""
-    if status in STATUS_TEXT:
-        return STATUS_TEXT[status], None
-    message, signal = fused_status(status, module, labels)
-    if status < 0:
-        message = "non-finite right-hand side"
-    return message, signal
 
 
 def _blamed_state(status: int, t: float, y, p, module, labels, mask, atol, rtol) -> str | None:
@@ -320,19 +167,6 @@ def _integrate(module, y, p, starts, args) -> dict:
             status[r], t_stop[r], calls[r] = INTERNAL_ERROR, 0.0, 0
             errors[r] = f"{type(exc).__name__}: {exc}"
     return errors
-
-
-def _drop_numba_cache(module) -> None:
-    from wmr_control.engine.cache import numba_cache_folder
-
-    file = getattr(module, "__file__", "") or ""
-    if file.startswith("<"):
-        return
-    for path in numba_cache_folder(Path(file).parent).glob(f"{module.__name__}.*"):
-        try:
-            path.unlink()
-        except OSError:
-            pass
 
 
 def run_batch(

@@ -1,0 +1,192 @@
+"""Generated modules of fused loops as numba machine code, with the integrators.
+
+The numba flavour of a fused loop's generated module
+(:meth:`wmr_control.loop.fused.LoopDefinition.module`) with the source of
+:mod:`wmr_control.engine.integrators` appended, jitted (on first use, then
+loaded from numba's on-disk cache when the cache folder is trusted). Used by
+the fused loop's ``compiled=True`` evaluation, its compiled RK4, and the
+batch engine (:mod:`wmr_control.studies.batch`).
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import numpy as np
+
+from wmr_control.engine import integrators
+from wmr_control.engine.status import describe_status
+
+__all__ = [
+    "INCOMPLETE",
+    "STATUS_TEXT",
+    "compiled_batch_module",
+    "compiled_on_disk",
+    "describe_compiled_status",
+]
+
+#: Status of a run that stopped before its final time without a reason the
+#: integrator could give (never reported as "ok").
+INCOMPLETE = -100_006
+STATUS_TEXT = {
+    integrators.STEP_TOO_SMALL: "the step size fell below the spacing of floating-point numbers "
+    "(or was not a positive finite number)",
+    integrators.BUDGET_EXHAUSTED: "the budget of right-hand-side calls is exhausted",
+    integrators.DIVERGING: "a state diverged",
+    integrators.NONFINITE_STATE: "a state became non-finite",
+    integrators.NOT_FINISHED: "the run was not finished by the compiled loop",
+    integrators.INTERNAL_ERROR: "an exception inside the compiled loop",
+    INCOMPLETE: "the run stopped before its final time",
+}
+
+
+def describe_compiled_status(status: int, module, labels) -> tuple[str, str | None]:
+    """``(message, signal)`` of a non-zero status of the compiled code: an
+    integrator's own (:data:`STATUS_TEXT`) or the generated function's."""
+    if status in STATUS_TEXT:
+        return STATUS_TEXT[status], None
+    message, signal = describe_status(status, module, labels)
+    if status < 0:
+        message = "non-finite right-hand side"
+    return message, signal
+
+
+@functools.cache
+def _integrators_text() -> str:
+    return Path(integrators.__file__).read_text(encoding="utf-8")
+
+
+@functools.cache
+def _integrators_source() -> str:
+    """The source of :mod:`wmr_control.engine.integrators`, appended to the
+    generated module, with its digest (checked on load)."""
+    text = _integrators_text()
+    return f"\n\n{text}\nINTEGRATORS_SHA = {_digest(text)!r}\n"
+
+
+def _digest(text: str) -> str:
+    import hashlib
+
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _choice_keys(definition) -> tuple:
+    return tuple(definition.choice_keys)
+
+
+def _switching_time_keys(definition) -> tuple:
+    return tuple(definition.switching_time_keys)
+
+
+def _validate(definition, params):
+    return definition.validate(params)
+
+
+def _generated(definition, choices: tuple, extra: str):
+    return definition.module(choices, flavour="numba", extra_source=extra)
+
+
+def compiled_on_disk(loop, choices: tuple) -> bool:
+    """Whether numba's machine code of the batch module of ``loop`` (a fused
+    loop or its definition) and ``choices`` is in a trusted disk cache, so
+    that using it costs no compilation."""
+    from symbolic.program import source_digest
+    from wmr_control.engine.cache import numba_cache_folder, trusted_folder
+
+    definition = getattr(loop, "definition", loop)
+    key = getattr(definition, "key", None)
+    if key is None or not hasattr(definition, "module"):
+        return False
+    from wmr_control.engine.generated import code_version
+
+    parts = ("fused", key, tuple(choices), "numba", _integrators_source())
+    stem = f"wmr_gen_{source_digest(repr(parts), code_version())}"
+    folder = trusted_folder()
+    if folder is None or not (folder / f"{stem}.py").exists():
+        return False
+    return any(numba_cache_folder(folder).glob(f"{stem}.rhs-*.nbi"))
+
+
+def compiled_batch_module(loop, choices: tuple):
+    """The numba flavour of the generated module of ``loop`` (a fused loop or
+    its definition) with the integrators of
+    :mod:`wmr_control.engine.integrators`, compiled (on first use, then
+    loaded from numba's on-disk cache when the cache folder is trusted)."""
+    from symbolic.program import StaleCacheEntry
+
+    definition = getattr(loop, "definition", loop)
+    extra = _integrators_source()
+    module = None
+    for attempt in range(3):
+        try:
+            module = _generated(definition, choices, extra)
+        except StaleCacheEntry:
+            if attempt == 2:
+                raise
+            continue
+        if getattr(module, "INTEGRATORS_SHA", None) == _digest(_integrators_text()):
+            break
+        # An entry written with other integrators (an older version): regenerate.
+        _drop(module)
+        module = None
+    if module is None:
+        raise RuntimeError("the batch engine's generated module could not be made current")
+    if not getattr(module, "JIT_DONE", False):
+        module.jit(cache=bool(getattr(module, "NUMBA_CACHE", False)))
+        _warm_up(module, definition)
+    return module
+
+
+def _warm_up(module, definition) -> None:
+    """Compile (or load from numba's cache) ``rhs`` and ``out`` with the
+    signature every caller uses; a cache file that does not load (truncated,
+    from another build) is removed and the module compiled in memory, so it
+    never fails twice."""
+    n = len(getattr(definition, "state_labels", ()) or ())
+    m = len(getattr(definition, "output_labels", ()) or ())
+    k = int(getattr(module, "N_PARAMS", len(getattr(module, "PARAM_SLOTS", ()))))
+    if not n:
+        return
+    x, p = np.zeros(n), np.zeros(max(k, 0))
+    try:
+        module.rhs(0.0, x, p, np.zeros(n))
+        if m:
+            module.out(0.0, x, p, np.zeros(m))
+    except Exception as exc:  # a broken machine-code cache file
+        import warnings
+
+        warnings.warn(
+            f"batch engine: numba's cache of {module.__name__} did not load "
+            f"({type(exc).__name__}: {exc}); removed, compiling in memory",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        _drop_numba_cache(module)
+        module.jit(cache=False, again=True)
+
+
+def _drop(module) -> None:
+    """Forget a module and remove its cache entry (it is generated again)."""
+    import sys
+
+    from wmr_control.engine.cache import purge_entry
+
+    name = module.__name__
+    sys.modules.pop(name, None)
+    file = getattr(module, "__file__", "") or ""
+    if not file.startswith("<"):
+        purge_entry(Path(file).parent, name)
+
+
+def _drop_numba_cache(module) -> None:
+    from wmr_control.engine.cache import numba_cache_folder
+
+    file = getattr(module, "__file__", "") or ""
+    if file.startswith("<"):
+        return
+    for path in numba_cache_folder(Path(file).parent).glob(f"{module.__name__}.*"):
+        try:
+            path.unlink()
+        except OSError:
+            pass
