@@ -43,4 +43,5 @@ html_static_path: list[str] = []
 # would read that as a substitution, so it is defined as itself.
 rst_prolog = r"""
 .. |s_i| replace:: \|s_i\|
+.. |deviation| replace:: \|deviation\|
 """

@@ -5,8 +5,8 @@ which adds its sub-command and sets ``func`` (a callable taking the parsed
 arguments and returning the exit status). ``wmr_control.cli.main`` registers them.
 
 Help is plain text on a terminal: :func:`register` turns the
-reStructuredText markup a module's docstring may carry (````--out````,
-``:func:`name```, ``**bold**``) into plain words in every description and
+reStructuredText markup a module's docstring may carry (double backquotes,
+roles such as ``:func:``, bold) into plain words in every description and
 option help (:func:`plain_text`).
 """
 
