@@ -381,3 +381,22 @@ def test_table3_converged_in_rtol(scenario, controller):
     assert fine.rhs_calls > coarse.rhs_calls  # the tolerance really was applied
     for k, v in fine.metrics.items():
         assert coarse.metrics[k] == pytest.approx(v, rel=1e-2), k
+
+
+def test_closed_loop_with_a_sample_time_is_the_sampled_loop_and_converges():
+    """closed_loop(sample_time=Ts): the laws sampled, the plant continuous;
+    at 1 ms it is within 2 % of the continuous loop (first-order convergence,
+    docs/embedded.md)."""
+    from wmr_control.loop.simulate import simulate
+
+    sampled = closed_loop("sim1", sample_time=1e-3)
+    continuous = closed_loop("sim1", fused=True, compiled=False)
+    plant = SCENARIOS["sim1"].plant_state
+    a = simulate(sampled, initial_state(sampled, plant), 2.0).metrics
+    b = simulate(
+        continuous, initial_state(continuous, plant), 2.0, method="RK45", rtol=1e-8
+    ).metrics
+    for key in b:
+        assert a[key] == pytest.approx(b[key], rel=2e-2), key
+    coarse = simulate(closed_loop("sim1", sample_time=2e-2), initial_state(sampled, plant), 2.0)
+    assert coarse.metrics["int_q1_sq"] != pytest.approx(a["int_q1_sq"], rel=1e-3)

@@ -89,6 +89,10 @@ def closed_loop(
     name: str = "wmr_closed_loop",
     fused: bool | None = False,
     compiled: bool | str = "auto",
+    sample_time: float | None = None,
+    delay: int = 0,
+    sensors=None,
+    implementation: str = "python",
 ) -> ct.NonlinearIOSystem:
     """Build the closed loop of Fig. 5.
 
@@ -129,6 +133,20 @@ def closed_loop(
     compiled : {"auto", True, False}
         For a fused loop: evaluate with numba's machine code (see
         :func:`wmr_control.loop.fused.fuse`).
+    sample_time : float, optional
+        The controller as it runs on a robot: the kinematic and dynamic laws
+        sampled every ``sample_time`` s (forward Euler of their declared
+        rates, torques held), the continuous plant integrated between samples
+        (:func:`wmr_control.loop.sampled.sampled_loop`, ``docs/embedded.md``).
+        Returns a :class:`~wmr_control.loop.sampled.SampledLoop`, which
+        :func:`initial_state` and :func:`wmr_control.loop.simulate.simulate`
+        take.
+    delay : {0, 1}
+        Samples of computation delay (sampled loop only).
+    sensors : wmr_control.blocks.sensors.Sensors, optional
+        Encoders, gyro and pose source (sampled loop only; ideal by default).
+    implementation : {"python", "c"}
+        The sampled controller in Python or as the generated C library.
 
     Returns
     -------
@@ -143,6 +161,23 @@ def closed_loop(
         An unknown parameter key (the nearest named), a controller without
         ``tau_R_cmd, tau_L_cmd``, or an algebraic loop (its signals named).
     """
+    if sample_time is not None:
+        from wmr_control.loop.sampled import sampled_loop
+
+        return sampled_loop(
+            path,
+            controller=controller,
+            sample_time=sample_time,
+            delay=delay,
+            sensors=sensors,
+            params=params,
+            implementation=implementation,
+            plant_variant=plant_variant,
+            controller_variant=controller_variant,
+            tracking=tracking,
+            sdot={"measured": "difference"}.get(sdot, sdot),
+            switching=switching,
+        )
     params = dict(params or {})
     if isinstance(path, str) and path in SCENARIOS:
         params = {**SCENARIOS[path].params, **params}
@@ -268,6 +303,8 @@ def initial_state(
     ndarray
         The state vector, ordered as ``system.state_labels``.
     """
+    if hasattr(system, "sample_time") and hasattr(system, "initial_state"):  # sampled
+        return system.initial_state(plant_state)
     if s0 not in ("zero", "paper"):
         raise ValueError(f"s0 = {s0!r} is invalid: allowed values are ('zero', 'paper')")
     if gain0 is not None and not (np.isfinite(gain0) and gain0 > 0):

@@ -326,6 +326,8 @@ def simulate(
         With the time and the signal, on a singular denominator, a
         non-finite or diverging state, a solver failure or an exhausted budget.
     """
+    if hasattr(system, "sample_time") and hasattr(system, "simulate"):  # a sampled loop
+        return system.simulate(t_final, x0)
     _validate_numbers(
         t_final=t_final,
         dt=dt,
