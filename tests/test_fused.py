@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 
 from wmr_control.core.errors import SimulationError
-from wmr_control.loop.closed_loop import closed_loop, initial_state
-from wmr_control.loop.closed_loop import fused_loop
+from wmr_control.loop.closed_loop import closed_loop, fused_loop, initial_state
 from wmr_control.loop.fused import FusedLoop
 from wmr_control.loop.scenarios import SCENARIOS
 from wmr_control.loop.simulate import run_scenario, simulate

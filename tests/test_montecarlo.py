@@ -245,7 +245,7 @@ def test_resume_checks_code_version_and_chunks(tmp_path, monkeypatch):
     frame.loc[0, "plant_M"] = 1.0
     frame.loc[0, "int_q1_sq"] = 99.0
     (mc.write_table if hasattr(mc, "write_table") else __import__(
-        "wmr_control.output.atomic", fromlist=["write_table"]
+        "wmr_control.core.atomic", fromlist=["write_table"]
     ).write_table)(frame, chunk)  # fmt: skip
     with pytest.warns(UserWarning, match="chunk 1 does not hold the samples"):
         again = monte_carlo("sim1", "asmc", checkpoint=tmp_path, **opts)
@@ -327,7 +327,7 @@ def test_command_another_study_in_the_folder_is_one_line(tmp_path, capsys, monke
 
 def test_command_refuses_a_second_writer_into_out(tmp_path, capsys, monkeypatch):
     import wmr_control.studies.montecarlo as mc
-    from wmr_control.output.atomic import ResultFolder
+    from wmr_control.core.atomic import ResultFolder
 
     monkeypatch.setattr(mc, "_run_chunk", _forbidden)
     with ResultFolder(tmp_path):  # another montecarlo (or reproduce) writing there
@@ -337,7 +337,7 @@ def test_command_refuses_a_second_writer_into_out(tmp_path, capsys, monkeypatch)
 
 def test_command_removes_files_of_a_previous_run(tmp_path, capsys):
     from wmr_control.cli.main import main as cli
-    from wmr_control.output.atomic import read_results
+    from wmr_control.core.atomic import read_results
 
     argv = ["montecarlo", "--controller", "asmc", "--samples", "2", "--t-final", "0.3"]
     argv += ["--out", str(tmp_path)]

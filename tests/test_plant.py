@@ -431,7 +431,7 @@ def test_variant_must_be_a_wmrvariant():
         wmr_plant(variant="payload")
 
 
-# -- known bugs in wmr_control/blocks/plant.py (reported; strict: they flip to failures once fixed) --
+# -- known bugs in wmr_control/blocks/plant.py (reported; strict: they flip to failures once fixed)
 def test_bare_name_at_simulation_time_is_not_ignored():
     with pytest.raises(ValueError, match="plant_M"):
         wmr_plant().dynamics(0.0, np.zeros(5), [0, 0], params={"M": -1.0})

@@ -16,8 +16,8 @@ from pathlib import Path
 import pytest
 
 from wmr_control.cli.main import main
-from wmr_control.output import atomic
-from wmr_control.output.atomic import (
+from wmr_control.core import atomic
+from wmr_control.core.atomic import (
     ConcurrentWriterError,
     IncompleteResultError,
     ResultFolder,
@@ -480,7 +480,7 @@ def test_an_interrupted_commit_is_finished_by_the_next_reader(tmp_path, monkeypa
 CHILD = FAKE + textwrap.dedent(
     """
     import os, signal, sys, time
-    import wmr_control.output.atomic as atomic
+    import wmr_control.core.atomic as atomic
     folder, t_final, moment = sys.argv[1], float(sys.argv[2]), sys.argv[3]
 
     def fault(at):

@@ -192,7 +192,7 @@ def test_sampled_refuses_an_unwritable_out(capsys, tmp_path):
 def test_sampled_command_writes_the_study(capsys, tmp_path):
     import pandas as pd
 
-    from wmr_control.output.atomic import read_results
+    from wmr_control.core.atomic import read_results
 
     out = tmp_path / "study"
     argv = ["sampled", "--controller", "asmc", "--rates", "50,100", "--encoder", "ideal,4096"]

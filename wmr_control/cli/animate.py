@@ -66,9 +66,9 @@ def run(args: argparse.Namespace) -> int:
     import math
 
     from wmr_control.cli.main import CONTROLLERS, name_list
+    from wmr_control.core.atomic import UsageError
     from wmr_control.loop.scenarios import SCENARIOS
     from wmr_control.output import animate as animation
-    from wmr_control.output.atomic import UsageError
 
     if args.old_scenario is not None:
         raise UsageError(

@@ -41,8 +41,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    from wmr_control.core.atomic import UsageError
     from wmr_control.engine import cache
-    from wmr_control.output.atomic import UsageError
 
     days = getattr(args, "older_than", None)
     if days is not None and not (math.isfinite(days) and days >= 0):

@@ -47,7 +47,7 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from wmr_control.output.atomic import UsageError, check_output_path
+    from wmr_control.core.atomic import UsageError, check_output_path
 
     if args.controller not in ("oasmc", "asmc"):
         raise UsageError(f"--controller {args.controller}: allowed names are oasmc, asmc")

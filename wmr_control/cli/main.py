@@ -24,7 +24,7 @@ import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 
-from wmr_control.output.atomic import (
+from wmr_control.core.atomic import (
     ConcurrentWriterError,
     UsageError,
     check_folder_free,
@@ -143,7 +143,7 @@ def _derive(args: argparse.Namespace) -> int:
             f"{sm.latex(mass)} {sm.latex(accel)} = {sm.latex(forcing)}\n"
             "\\end{equation}\n"
         )
-        from wmr_control.output.atomic import atomic_write_text
+        from wmr_control.core.atomic import atomic_write_text
 
         atomic_write_text(args.latex, text)
         print(f"\nLaTeX written to {args.latex}")
@@ -325,7 +325,7 @@ def _sensitivity(args: argparse.Namespace) -> int:
             return 1
     print(sensitivity_text(rows))
     if args.json:
-        from wmr_control.output.atomic import atomic_write_text
+        from wmr_control.core.atomic import atomic_write_text
 
         atomic_write_text(args.json, json.dumps(rows, indent=2) + "\n")
         print(f"rows written to {args.json}")

@@ -81,7 +81,7 @@ def _check(args: argparse.Namespace) -> tuple[list, object]:
     """Every usage error, before any work: UsageError (one line, exit 2)."""
     import math
 
-    from wmr_control.output.atomic import UsageError, check_folder_free, check_output_path
+    from wmr_control.core.atomic import UsageError, check_folder_free, check_output_path
 
     controllers = [c.strip() for c in args.controller.split(",") if c.strip()]
     bad = [c for c in controllers if c not in ("oasmc", "asmc")]
@@ -136,7 +136,7 @@ def _address_ok(address: str) -> bool:
 
 
 def _connect(address: str, timeout: float):
-    from wmr_control.output.atomic import UsageError
+    from wmr_control.core.atomic import UsageError
 
     distributed = __import__("distributed")
     try:
@@ -147,7 +147,7 @@ def _connect(address: str, timeout: float):
 
 
 def run(args: argparse.Namespace) -> int:
-    from wmr_control.output.atomic import ResultFolder, UsageError
+    from wmr_control.core.atomic import ResultFolder, UsageError
 
     controllers, out = _check(args)
     from wmr_control.studies.montecarlo import ClusterError, prepare_study, run_study
@@ -201,8 +201,8 @@ def _write(args, out, folder, tables) -> None:
 
     from wmr_control import __version__ as version
     from wmr_control.blocks.metrics import METRIC_NAMES
+    from wmr_control.core.atomic import write_table
     from wmr_control.engine.cache import code_key
-    from wmr_control.output.atomic import write_table
     from wmr_control.studies.montecarlo import figures, summary
 
     table = pd.concat(tables, ignore_index=True)

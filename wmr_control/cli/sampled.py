@@ -69,7 +69,7 @@ def _number(text: str, option: str) -> float:
 
 
 def _usage(message: str):
-    from wmr_control.output.atomic import UsageError
+    from wmr_control.core.atomic import UsageError
 
     return UsageError(message)
 
@@ -122,7 +122,7 @@ def parse_encoders(text: str) -> list[int | None]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from wmr_control.output.atomic import check_folder_free, check_output_path
+    from wmr_control.core.atomic import check_folder_free, check_output_path
 
     if args.scenario not in ("sim1", "sim2"):
         raise _usage(f"--scenario {args.scenario}: allowed names are sim1, sim2")
@@ -164,8 +164,8 @@ def run(args: argparse.Namespace) -> int:
 
     import matplotlib.pyplot as plt
 
+    from wmr_control.core.atomic import ResultFolder
     from wmr_control.core.signals import METRIC_NAMES
-    from wmr_control.output.atomic import ResultFolder
     from wmr_control.studies.rates import figures, minimum_rates, rate_study
 
     def progress(done, total):

@@ -501,7 +501,7 @@ def write_c_library(
     folder: str | os.PathLike, prefix: str, header: str, source: str
 ) -> tuple[Path, Path]:
     """Write ``<prefix>.h`` and ``<prefix>.c`` into ``folder`` atomically."""
-    from wmr_control.output.atomic import atomic_write_text
+    from wmr_control.core.atomic import atomic_write_text
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

@@ -401,7 +401,7 @@ def save_signals(results: Any, path: str | os.PathLike) -> Path:
         A Parquet name without pyarrow: one line naming the extra (or use
         ``.csv``), before anything is written.
     """
-    from wmr_control.output.atomic import TABLE_SUFFIXES, write_table
+    from wmr_control.core.atomic import TABLE_SUFFIXES, write_table
 
     path = Path(path)
     if path.suffix.lower() not in TABLE_SUFFIXES:

@@ -631,7 +631,7 @@ def _chunk_format() -> str:
 
 
 def _save_chunk(folder: Path, k: int, frame: pd.DataFrame) -> None:
-    from wmr_control.output.atomic import write_table
+    from wmr_control.core.atomic import write_table
 
     write_table(frame, folder / f"chunk_{k:05d}.{_chunk_format()}")
 
@@ -675,7 +675,7 @@ def _load_checkpoint(folder: Path, settings: Mapping, chunks: list) -> dict:
     version emptied (module doc of :func:`monte_carlo`)."""
     import warnings
 
-    from wmr_control.output.atomic import atomic_write_text
+    from wmr_control.core.atomic import atomic_write_text
 
     folder.mkdir(parents=True, exist_ok=True)
     stamp = folder / "study.json"

@@ -152,7 +152,7 @@ def reproduce(
     ----------
     out_dir : path, optional
         Where to write the PNG figures and ``manifest.json`` (none if omitted).
-        The folder is written as one commit (:class:`wmr_control.output.atomic.ResultFolder`):
+        The folder is written as one commit (:class:`wmr_control.core.atomic.ResultFolder`):
         killed at any moment it holds the previous complete result or the new
         one; a second concurrent writer into it is refused before any work.
     json_path : path, optional
@@ -182,7 +182,7 @@ def reproduce(
     """
     from contextlib import nullcontext
 
-    from wmr_control.output.atomic import ResultFolder, atomic_write_json
+    from wmr_control.core.atomic import ResultFolder, atomic_write_json
     from wmr_control.output.progress import step
 
     runs = tuple((str(s), str(c)) for s, c in runs)
