@@ -599,6 +599,35 @@ class Robot:
             footprint=tuple(replace(b, centre=move(b.centre)) for b in self.footprint),
         )
 
+    def scaled(self, factor: float) -> Robot:
+        """The same robot with every mass and inertia multiplied by ``factor``.
+
+        Platform, bodies, casters and wheels alike (masses and inertia
+        tensors); geometry, loads and symbols are kept. ``robot.scaled(1.2)``
+        is a robot 20 % heavier, e.g. a controller's nominal model with a
+        20 % model error (``closed_loop(..., nominal_robot=robot.scaled(1.2))``).
+
+        Examples
+        --------
+        >>> round(paper_robot().scaled(1.2).total_mass(), 3)
+        7.968
+        """
+        k = float(factor)
+        if not (math.isfinite(k) and k > 0):
+            raise ValueError(f"factor = {factor!r} is invalid: must be a finite number > 0")
+
+        def body(b):
+            return replace(b, mass=k * b.mass, inertia=tuple(k * i for i in b.inertia))
+
+        return replace(
+            self,
+            platform=body(self.platform),
+            bodies=tuple(body(b) for b in self.bodies),
+            casters=tuple(body(b) for b in self.casters),
+            right_wheel=body(self.right_wheel),
+            left_wheel=body(self.left_wheel),
+        )
+
     # -- shipped descriptions --------------------------------------------------------
     @classmethod
     def from_variant(cls, variant) -> Robot:
