@@ -293,6 +293,7 @@ WRITER = textwrap.dedent(
     """
     import sys, time
     from wmr_control.engine import cache
+    cache._KEY["key"] = sys.argv[3]  # one code version (the tree may be edited meanwhile)
     def make():
         time.sleep(0.3)  # a slow generator: the other process waits for the lock
         return "VALUE = " + repr(sys.argv[2]) + "\\n"
@@ -306,7 +307,7 @@ def test_concurrent_compilers_agree_on_one_entry(folder):
     env = {**os.environ, "WMR_CONTROL_CACHE": str(folder)}
     procs = [
         subprocess.Popen(
-            [sys.executable, "-c", WRITER, stem, tag],
+            [sys.executable, "-c", WRITER, stem, tag, cache.code_key()],
             stdout=subprocess.PIPE,
             text=True,
             env=env,
@@ -373,7 +374,9 @@ def test_cache_command_usage_errors(folder, capsys, argv, words):
 
 CORRUPT_RUN = textwrap.dedent(
     """
-    import warnings
+    import sys, warnings
+    import wmr_control.engine.cache as cache
+    cache._KEY["key"] = sys.argv[1]  # the parent's code version: the same module names
     from wmr_control.loop.closed_loop import closed_loop, initial_state
     from wmr_control.loop.scenarios import SCENARIOS
     from wmr_control.studies.batch import run_batch
@@ -383,6 +386,8 @@ CORRUPT_RUN = textwrap.dedent(
         warnings.simplefilter("always")
         res = run_batch(loop, x0, [{}], t_final=0.5)
     print(res.messages[0], repr(float(res.metrics[0][0])))
+    from wmr_control.studies.batch import compiled_batch_module
+    print("MODULE", compiled_batch_module(loop, loop.choices()).__name__)
     print("WARNINGS", " | ".join(str(w.message) for w in seen))
     """
 )
@@ -410,7 +415,7 @@ def test_a_corrupted_numba_cache_file_is_removed_and_compiled_in_memory(tmp_path
     env = {**os.environ, "WMR_CONTROL_CACHE": str(copy)}
     for attempt in ("broken", "healed"):
         run = subprocess.run(
-            [sys.executable, "-c", CORRUPT_RUN],
+            [sys.executable, "-c", CORRUPT_RUN, cache.code_key()],
             capture_output=True,
             text=True,
             env=env,
@@ -418,7 +423,8 @@ def test_a_corrupted_numba_cache_file_is_removed_and_compiled_in_memory(tmp_path
             timeout=600,
         )
         assert run.returncode == 0, run.stderr[-2000:]
-        first, warned = run.stdout.strip().splitlines()[-2:]
+        first, name, warned = run.stdout.strip().splitlines()[-3:]
+        assert name == f"MODULE {module.__name__}"
         assert first.startswith("ok ") and float(first.split()[1]) == expected
         if attempt == "broken":
             assert "did not load" in warned and "compiling in memory" in warned
