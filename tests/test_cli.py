@@ -276,3 +276,27 @@ def test_reproduce_runs_the_chosen_scenario_and_controller(tmp_path, capsys, mon
     assert "sim2 asmc" in out and "sim1" not in out.split("Marked")[0]
     assert "control effort" not in out  # needs both controllers
     assert "1 simulations" in out
+
+
+def test_derive_urdf_prints_that_robots_equations(capsys, tmp_path):
+    from pathlib import Path
+
+    fixture = Path(__file__).parent / "fixtures" / "urdf" / "mast_casters.urdf"
+    out = tmp_path / "eom.tex"
+    assert main(["derive", "--urdf", str(fixture), "--latex", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "m_platform" in text and "Ispin_R" in text  # the description's own symbols
+    assert "m_platform" in out.read_text()
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["derive", "--urdf", "/no/such/robot.urdf"], "not found"),
+        (["derive", "--urdf", "x.urdf", "--variant", "payload"], "give one robot"),
+    ],
+)
+def test_derive_urdf_usage_errors_are_one_line(argv, message, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and "\n" not in err

@@ -118,11 +118,21 @@ def _derive(args: argparse.Namespace) -> int:
 
     if args.latex:
         check_output_path(args.latex, kind="file", option="--latex")
-    variant = _variant(args.variant)
+    if args.urdf and args.variant:
+        raise UsageError("--urdf and --variant: give one robot (a URDF file or variant options)")
+    if args.urdf:
+        from symbolic.urdf import load_urdf
+
+        try:
+            description = load_urdf(args.urdf)
+        except (OSError, ValueError) as exc:
+            raise UsageError(f"--urdf {args.urdf}: {exc}") from None
+    else:
+        description = _variant(args.variant)
     from wmr_control.output.progress import step
 
     with step("deriving the equations of motion (SymPy, Gibbs-Appell)", after=1.0):
-        model = wmr_model(variant)
+        model = wmr_model(description)
     v, w = model.speeds
     plain = {v: sm.Symbol("v_O"), w: sm.Symbol("psidot")}
     mass = model.mass_matrix
@@ -347,6 +357,12 @@ def build_parser() -> argparse.ArgumentParser:
         "by the Gibbs-Appell method. It runs no scenario and no controller.",
     )
     p.add_argument("--latex", metavar="FILE", help="also write the equations as LaTeX")
+    p.add_argument(
+        "--urdf",
+        metavar="FILE",
+        help="derive the robot described by this URDF file (its two driven wheels, "
+        "fixed bodies merged, casters lumped; see docs/robots.md)",
+    )
     p.add_argument(
         "--variant",
         default="",
