@@ -286,7 +286,7 @@ def test_derive_urdf_prints_that_robots_equations(capsys, tmp_path):
     assert main(["derive", "--urdf", str(fixture), "--latex", str(out)]) == 0
     text = capsys.readouterr().out
     assert "m_platform" in text and "Ispin_R" in text  # the description's own symbols
-    assert "m_platform" in out.read_text()
+    assert "m_{platform}" in out.read_text()
 
 
 @pytest.mark.parametrize(
