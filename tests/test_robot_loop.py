@@ -198,3 +198,25 @@ def test_closed_loop_refuses_what_is_not_a_robot(bad, which):
     with pytest.raises(TypeError, match=r"WMRVariant or a Robot, got") as info:
         closed_loop("sim1", fused=False, **{which: bad})
     assert repr(bad) in str(info.value)
+
+
+def test_docs_section_runs_as_written(loops, tmp_path, monkeypatch):
+    """The ``py`` blocks of "Your robot through the loop" in docs/robots.md."""
+    import re
+    import shutil
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "robots.md").read_text()
+    section = text.split("## Your robot through the loop", 1)[1].split("\n## ", 1)[0]
+    blocks = re.findall(r"```py\n(.*?)```", section, re.S)
+    assert len(blocks) == 3
+    shutil.copy(URDF, tmp_path / "my_robot.urdf")
+    monkeypatch.chdir(tmp_path)
+    scope: dict = {}
+    exec(blocks[0], scope)  # noqa: S102 - the project's own documentation
+    first = scope["result"].metrics
+    assert all(np.isfinite(v) and v > 0 for v in first.values())
+    exec(blocks[1], scope)  # noqa: S102
+    assert scope["wrong"].params["nominal_m_platform"] == pytest.approx(1.2 * 12.0)
+    exec(blocks[2], scope)  # noqa: S102
+    assert "Ispin_R" in scope["names"] and "m_payload" in scope["names"]
+    assert scope["result"].metrics != first  # the heavier platform changed the run
