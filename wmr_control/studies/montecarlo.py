@@ -209,21 +209,27 @@ def draw_samples(
     return pd.DataFrame(columns)
 
 
-def _inputs(loop, plant_state, frame: pd.DataFrame, gain0):
-    """Initial states and parameter overrides of the samples of ``frame``."""
-    from wmr_control.loop.closed_loop import initial_state
-
+def _sample_dicts(plant_state, frame: pd.DataFrame):
+    """``(robot state, parameter overrides)`` of each sample of ``frame``."""
     keys = [c for c in frame.columns if c != "sample"]
-    x0s, overrides = [], []
-    for row in frame.itertuples(index=False):
-        values = dict(zip(frame.columns, row))
+    columns = {k: frame[k].to_numpy(dtype=float) for k in keys}
+    for i in range(len(frame)):
         state = list(plant_state)
         params = {}
         for key in keys:
             if key in INITIAL_KEYS:
-                state[INITIAL_KEYS.index(key)] = float(values[key])
+                state[INITIAL_KEYS.index(key)] = float(columns[key][i])
             else:
-                params[key] = float(values[key])
+                params[key] = float(columns[key][i])
+        yield state, params
+
+
+def _inputs(loop, plant_state, frame: pd.DataFrame, gain0):
+    """Initial states and parameter overrides of the samples of ``frame``."""
+    from wmr_control.loop.closed_loop import initial_state
+
+    x0s, overrides = [], []
+    for state, params in _sample_dicts(plant_state, frame):
         x0s.append(initial_state(loop, state, params, gain0=gain0))
         overrides.append(params)
     return x0s, overrides
@@ -232,18 +238,21 @@ def _inputs(loop, plant_state, frame: pd.DataFrame, gain0):
 def validate_samples(loop, plant_state, table: pd.DataFrame, gain0=None) -> None:
     """Check every sample before the first run; ValueError naming the first
     invalid sample, its values and what is wrong."""
+    from wmr_control.loop.closed_loop import initial_state
     from wmr_control.studies.batch import _validate
 
     keys = [c for c in table.columns if c != "sample"]
-    for k in range(len(table)):
-        frame = table.iloc[k : k + 1]
+    sampled_state = any(k in INITIAL_KEYS for k in keys)
+    base = dict(loop.params)
+    for k, (state, params) in enumerate(_sample_dicts(plant_state, table)):
         try:
-            _, overrides = _inputs(loop, plant_state, frame, gain0)
-            _validate(loop.definition, {**loop.params, **overrides[0]})
+            _validate(loop.definition, {**base, **params})
+            if sampled_state or k == 0:
+                initial_state(loop, state, params, gain0=gain0)
         except (ValueError, TypeError) as exc:
-            values = ", ".join(f"{key} = {float(frame[key].iloc[0]):.6g}" for key in keys)
+            values = ", ".join(f"{key} = {float(table[key].iloc[k]):.6g}" for key in keys)
             raise ValueError(
-                f"sample {int(frame['sample'].iloc[0])} ({values}) is invalid: {exc}"
+                f"sample {int(table['sample'].iloc[k])} ({values}) is invalid: {exc}"
             ) from None
 
 
