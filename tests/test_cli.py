@@ -300,3 +300,13 @@ def test_derive_urdf_usage_errors_are_one_line(argv, message, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and "\n" not in err
+
+
+def test_animate_urdf_usage_error_is_one_line_before_any_work(capsys, tmp_path):
+    assert (
+        main(["animate", "--urdf", str(tmp_path / "none.urdf"), "--out", str(tmp_path / "a.gif")])
+        == 2
+    )
+    err = capsys.readouterr().err.strip()
+    assert "--urdf" in err and "not found" in err and "\n" not in err
+    assert not (tmp_path / "a.gif").exists()

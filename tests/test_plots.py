@@ -258,3 +258,21 @@ def test_effort_tracking_figure():
     with pytest.raises(ValueError, match="empty"):
         plots.effort_tracking_figure([])
     plt.close("all")
+
+
+def test_a_robot_description_is_drawn_from_its_collision_boxes():
+    """A run on a URDF robot carries its description: the figures draw its
+    track, wheel radius and footprint boxes, not the paper robot's."""
+    from pathlib import Path
+
+    from symbolic.urdf import load_urdf
+    from wmr_control.loop.simulate import run_scenario
+
+    robot = load_urdf(Path(__file__).parent / "fixtures" / "urdf" / "mast_casters.urdf")
+    res = run_scenario("sim1", "asmc", t_final=0.5, robot=robot, compiled=False)
+    geom = plots.robot_geometry(res)
+    assert geom["d"] == pytest.approx(robot.half_track)
+    assert len(geom["footprint"]) == len([b for b in robot.footprint if len(b.outline()) >= 3])
+    shapes = plots.robot_outline(0.0, 0.0, 0.0, geom)
+    assert np.allclose(shapes["body"], geom["footprint"][0])
+    assert geom != plots.robot_geometry(None)

@@ -57,6 +57,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         metavar="X",
         help="simulated seconds per second of animation (default 1)",
     )
+    p.add_argument(
+        "--urdf",
+        metavar="FILE",
+        help="run the scenario with the robot of this URDF file (the controller's nominal "
+        "model from the same file) and draw it from its collision boxes",
+    )
     p.set_defaults(func=run)
     return p
 
@@ -84,6 +90,14 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--speed {args.speed}: must be a positive number")
     if args.t_final is not None and not (math.isfinite(args.t_final) and args.t_final > 0):
         raise UsageError(f"--t-final {args.t_final}: must be a positive number of seconds")
+    robot = None
+    if args.urdf:
+        from symbolic.urdf import load_urdf
+
+        try:
+            robot = load_urdf(args.urdf)
+        except (OSError, ValueError) as exc:
+            raise UsageError(f"--urdf {args.urdf}: {exc}") from None
     out = args.out or f"{args.scenario}.gif"
     try:
         path = animation.check_output_path(out)
@@ -108,7 +122,9 @@ def run(args: argparse.Namespace) -> int:
         for name in controllers:
             # machine code, as reproduce: compiled once per machine, then loaded
             with compiling(args.scenario, name):
-                runs[name] = run_scenario(args.scenario, name, t_final=args.t_final, compiled=True)
+                runs[name] = run_scenario(
+                    args.scenario, name, t_final=args.t_final, compiled=True, robot=robot
+                )
             print(f"{args.scenario} {name}: simulated in {runs[name].wall_time:.1f} s")
     except (SimulationError, ValueError) as exc:
         print(f"wmr-control animate: a simulation failed: {exc}", file=sys.stderr)

@@ -504,6 +504,8 @@ def run_scenario(
     max_rhs_calls: int | None = None,
     fused: bool | None = None,
     compiled: bool | str = "auto",
+    robot=None,
+    nominal_robot=None,
 ) -> SimulationResult:
     """Run one of the paper's experiments (Section 3.3).
 
@@ -530,6 +532,10 @@ def run_scenario(
         Run the fused loop (one generated function; the default whenever the
         controller is ``"oasmc"``/``"asmc"`` and the path symbolic) or the
         block loop (``False``).
+    robot, nominal_robot : symbolic.robot.Robot, optional
+        Another robot (and the controller's model of it), as
+        :func:`wmr_control.loop.closed_loop.closed_loop` takes them: the
+        scenario's path and events on your robot.
     compiled : {"auto", True, False}
         Evaluate the fused loop with numba's machine code: ``"auto"`` when
         it is already in the disk cache, ``True`` compiling it if needed
@@ -564,10 +570,13 @@ def run_scenario(
         horizon=max(float(t_final), 1.0),
         fused=fused,
         compiled=compiled,
+        robot=robot,
+        nominal_robot=nominal_robot,
     )
     x0 = initial_state(system, sc.plant_state, params, s0=s0, gain0=gain0)
     label = controller if isinstance(controller, str) else controller.name
     settings = {
+        **({"robot": robot} if robot is not None else {}),
         "scenario": sc.name,
         "controller": label,
         "s0": s0,

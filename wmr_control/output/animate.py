@@ -319,7 +319,8 @@ def animate(
             line.set_data(np.append(np.asarray(res["x"])[mask], sig["x"][k]),
                           np.append(np.asarray(res["y"])[mask], sig["y"][k]))  # fmt: skip
             shapes = plots.robot_outline(sig["x"][k], sig["y"][k], sig["psi"][k], geom)
-            for patch, key in zip(patches, keys):
+            boxes = sorted(key for key in shapes if key.startswith("box_"))
+            for patch, key in zip(patches, (*keys, *boxes)):
                 patch.set_xy(shapes[key])
             artists += [line, *patches]
         if ref_point is not None:

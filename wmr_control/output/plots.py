@@ -293,6 +293,16 @@ def robot_geometry(res=None) -> dict:
     """``{"d", "r", "l"}`` (m) of the run's plant (its params, else Table 2)."""
     from wmr_control.blocks.plant import PHYSICAL
 
+    robot = getattr(res, "settings", {}).get("robot") if res is not None else None
+    if robot is not None:  # a description (Python or URDF): drawn from it
+        r = 0.5 * (robot.right_wheel.radius + robot.left_wheel.radius)
+        outlines = [np.asarray(b.outline(), dtype=float) for b in robot.footprint]
+        return {
+            "d": float(robot.half_track),
+            "r": float(r),
+            "l": float(robot.platform.com[0]),
+            "footprint": [o for o in outlines if len(o) >= 3],
+        }
     p = _params(res) if res is not None else {}
     return {k: float(p.get(f"plant_{k}", PHYSICAL[k].default)) for k in ("d", "r", "l")}
 
@@ -324,6 +334,10 @@ def robot_outline(x: float, y: float, psi: float, geometry: Mapping | None = Non
         "heading": [(front - 0.6 * r, -0.35 * half), (front, 0.0), (front - 0.6 * r, 0.35 * half)],
         "G": [(l, 0.0)],
     }
+    if g.get("footprint"):  # the description's collision boxes seen from above
+        shapes["body"] = g["footprint"][0]
+        for k, outline in enumerate(g["footprint"][1:]):
+            shapes[f"box_{k}"] = outline
     c, s = math.cos(psi), math.sin(psi)
     rot = np.array([[c, -s], [s, c]])
     out = {k: np.asarray(v) @ rot.T + (x, y) for k, v in shapes.items()}
@@ -341,6 +355,11 @@ def draw_robot(ax, x, y, psi, geometry=None, *, color="k", alpha=1.0, zorder=3) 
         Polygon(shapes["wheel_R"], closed=True, fc=color, ec=color, lw=0.6, alpha=alpha),
         Polygon(shapes["wheel_L"], closed=True, fc=color, ec=color, lw=0.6, alpha=alpha),
         Polygon(shapes["heading"], closed=True, fc=color, ec=color, lw=0.6, alpha=alpha),
+    ]
+    patches += [
+        Polygon(shape, closed=True, fc="none", ec=color, lw=0.8, alpha=alpha)
+        for key, shape in shapes.items()
+        if key.startswith("box_")
     ]
     for p in patches:
         p.set_zorder(zorder)
