@@ -54,7 +54,7 @@ from sympy.core.sorting import default_sort_key
 from sympy.physics.mechanics.functions import find_dynamicsymbols, msubs
 from sympy.physics.mechanics.linearize import Linearizer
 from sympy.physics.mechanics.method import _Methods
-from sympy.physics.vector import Vector
+from sympy.physics.vector import Dyadic, Vector
 from sympy.utilities.iterables import iterable
 
 __all__ = ["GibbsAppellMethod", "form_eoms"]
@@ -121,10 +121,13 @@ def _as_bodies(bodies, name: str = "bodies") -> list:
     return bodies
 
 
-def _vmsubs(vec: Vector, rule: dict) -> Vector:
-    """``msubs`` on every measure number of a vector."""
+def _vmsubs(vec, rule: dict):
+    """``msubs`` on every measure number of a vector or a dyadic (a body's
+    inertia that changes in its own frame: ``I'``)."""
     if not rule or vec == 0:
         return vec
+    if isinstance(vec, Dyadic):
+        return Dyadic([(msubs(m, rule), a, b) for m, a, b in vec.args])
     return Vector([(msubs(m, rule), f) for m, f in vec.args])
 
 

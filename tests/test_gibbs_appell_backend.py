@@ -464,3 +464,25 @@ def test_whipple_bicycle_linearisation_matches_the_benchmark():
     for speed in range(6):
         error = BENCHMARK_A.subs(v, speed) - A.subs(v, speed)
         assert all(abs(x) < 1e-12 for x in error)
+
+
+def test_body_whose_inertia_changes_in_its_own_frame_matches_kane():
+    """A telescoping arm, I = m s^2 about its axis in its own frame: the
+    term I' of the Gibbs function is a dyadic (it used to fail to unpack)."""
+    q, s, u, w = me.dynamicsymbols("q s u w")
+    m, k = sm.symbols("m k", positive=True)
+    N = me.ReferenceFrame("N")
+    B = N.orientnew("B", "Axis", [q, N.z])
+    B.set_ang_vel(N, u * N.z)
+    O = me.Point("O")
+    O.set_vel(N, 0)
+    arm = me.RigidBody("arm", O, B, m, (me.inertia(B, 0, 0, m * s**2), O))
+    P = O.locatenew("P", s * B.x)
+    kd = [q.diff() - u, s.diff() - w]
+    bodies, loads = [arm, me.Particle("p", P, m)], [(P, -k * s * B.x)]
+    ga = GibbsAppellMethod(N, [q, s], [u, w], kd_eqs=kd)
+    ga.form_equations(bodies, loads)
+    km = me.KanesMethod(N, [q, s], [u, w], kd_eqs=kd)
+    km.kanes_equations(bodies, loads)
+    assert sm.simplify(ga.mass_matrix - km.mass_matrix) == sm.zeros(2, 2)
+    assert sm.simplify(ga.forcing - km.forcing) == sm.zeros(2, 1)
