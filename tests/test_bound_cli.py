@@ -159,6 +159,7 @@ def test_an_unconverged_solve_is_no_bound(tmp_path, capsys, monkeypatch):
     assert bound  # the module the patch applies to
 
 
+@pytest.mark.slow  # IPOPT iterates until it declares the problem infeasible: 20-40 s
 def test_an_infeasible_constraint_is_no_bound(tmp_path, capsys, monkeypatch):
     _fast_ours(monkeypatch)
     path = tmp_path / "b.json"

@@ -294,7 +294,10 @@ def _usage(argv, capsys):
         (["--samples", "0"], ["--samples 0"]),
         (["--cluster-timeout", "0"], ["--cluster-timeout 0"]),
         (["--scheduler", "not an address"], ["--scheduler", "tcp://HOST:PORT"]),
-        (["--scheduler", "tcp://127.0.0.1:1"], ["--scheduler", "cannot connect"]),
+        (
+            ["--scheduler", "tcp://127.0.0.1:1", "--cluster-timeout", "2"],
+            ["--scheduler", "cannot connect"],
+        ),
         (["--samples", "x"], ["--samples", "invalid int"]),
         (["--format", "xlsx"], ["--format", "invalid choice"]),
     ],
