@@ -36,7 +36,7 @@ one triangle only (it is symmetric). :math:`S` itself is never expanded: it is
 built only when :attr:`GibbsAppellMethod.gibbs_function` is asked for. With
 dependent speeds :math:`u_d` (velocity constraints
 :math:`u_d = A_{rs} u_i + c`), the function of the independent
-accelerations is :math:`S(\\dot u_i, \\dot u_d(\\dot u_i))`, so
+accelerations is :math:`S = S\\left(\\dot u_i, \\dot u_d(\\dot u_i)\\right)`, so
 :math:`\\partial S/\\partial\\dot u_i` is the partial derivative in
 :math:`\\dot u_i` plus :math:`A_{rs}^T` times the one in :math:`\\dot u_d`;
 the dependent speeds stay in the equations as symbols, closed by the

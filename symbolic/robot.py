@@ -51,6 +51,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 __all__ = [
+    "WMRVariant",
     "Body",
     "Wheel",
     "Loads",
@@ -129,6 +130,33 @@ def _check_psd(inertia: tuple, what: str) -> None:
             f"{what} = {inertia!r} is invalid: not positive semi-definite "
             f"(principal moments {eig.tolist()} kg m^2)"
         )
+
+
+@dataclass(frozen=True)
+class WMRVariant:
+    """Physics options of the robot; all off is the paper's robot.
+
+    Attributes
+    ----------
+    payload : bool
+        A point mass ``m_p`` (kg) fixed on the platform at ``(p_x, p_y)`` (m)
+        from O in the robot frame (x forward, y to the left).
+    caster : bool
+        A passive caster, modelled as a point mass ``m_c`` (kg) at ``(c_x, c_y)``
+        (m) from O; its swivel is massless and frictionless, so it adds inertia
+        and no constraint.
+    wheel_diametral_inertia : bool
+        Each wheel's own inertia ``I_wd`` (kg m^2) about a diameter, which the
+        paper leaves out; it adds to the yaw inertia.
+    unequal_wheel_radii : bool
+        Separate radii ``r_R`` and ``r_L`` (m) for the right and left wheels
+        (the axle stays level; O moves in the plane).
+    """
+
+    payload: bool = False
+    caster: bool = False
+    wheel_diametral_inertia: bool = False
+    unequal_wheel_radii: bool = False
 
 
 @dataclass(frozen=True)
@@ -631,7 +659,7 @@ class Robot:
     # -- shipped descriptions --------------------------------------------------------
     @classmethod
     def from_variant(cls, variant) -> Robot:
-        """The paper's robot with the options of a :class:`~symbolic.wmr_model.WMRVariant`.
+        """The paper's robot with the options of a :class:`WMRVariant`.
 
         The derived model has the symbols of ``wmr_model(variant)`` (``l, d,
         r, M, I, I_w`` and ``I_wd``, ``m_p, p_x, p_y``, ``m_c, c_x, c_y``,
@@ -639,12 +667,11 @@ class Robot:
 
         Examples
         --------
-        >>> from symbolic.wmr_model import WMRVariant
+        >>> from symbolic.robot import WMRVariant
         >>> robot = Robot.from_variant(WMRVariant(payload=True))
         >>> [b.name for b in robot.bodies], robot.bodies[0].mass
         (['payload'], 1.0)
         """
-        from symbolic.wmr_model import WMRVariant
 
         if not isinstance(variant, WMRVariant):
             raise TypeError(f"variant must be a WMRVariant, got {variant!r}")
@@ -663,7 +690,6 @@ def paper_robot() -> Robot:
     and none about a diameter. The paper's ``O`` is the axle midpoint, ours
     is the point on the ground below it; they move alike.
     """
-    from symbolic.wmr_model import WMRVariant
 
     return _paper_description(WMRVariant())
 

@@ -41,7 +41,7 @@ import sympy as sm
 import sympy.physics.mechanics as me
 
 from symbolic.gibbs_appell import GibbsAppellMethod
-from symbolic.robot import Robot
+from symbolic.robot import Robot, WMRVariant
 
 __all__ = [
     "WMRVariant",
@@ -53,33 +53,6 @@ __all__ = [
     "torque_allocation",
     "velocity_dynamics",
 ]
-
-
-@dataclass(frozen=True)
-class WMRVariant:
-    """Physics options of the robot; all off is the paper's robot.
-
-    Attributes
-    ----------
-    payload : bool
-        A point mass ``m_p`` (kg) fixed on the platform at ``(p_x, p_y)`` (m)
-        from O in the robot frame (x forward, y to the left).
-    caster : bool
-        A passive caster, modelled as a point mass ``m_c`` (kg) at ``(c_x, c_y)``
-        (m) from O; its swivel is massless and frictionless, so it adds inertia
-        and no constraint.
-    wheel_diametral_inertia : bool
-        Each wheel's own inertia ``I_wd`` (kg m^2) about a diameter, which the
-        paper leaves out; it adds to the yaw inertia.
-    unequal_wheel_radii : bool
-        Separate radii ``r_R`` and ``r_L`` (m) for the right and left wheels
-        (the axle stays level; O moves in the plane).
-    """
-
-    payload: bool = False
-    caster: bool = False
-    wheel_diametral_inertia: bool = False
-    unequal_wheel_radii: bool = False
 
 
 @dataclass(frozen=True)

@@ -12,8 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from symbolic.program import import_source, source_digest, write_atomically
+from symbolic.program import source_digest
 from wmr_control.engine import cache
+from wmr_control.engine.cache import import_source, write_atomically
 
 ROOT = Path(__file__).resolve().parents[1]
 SOURCE = "import math\n\n\ndef f(x):\n    return math.sqrt(x) + 1.0\n"

@@ -24,8 +24,8 @@ COMMAND_MODULES = ("montecarlo", "bound", "animate", "cache", "sampled", "export
 _ROLE = re.compile(r":[a-zA-Z:]+:`~?([^`<]*?)(?:\s*<[^`>]*>)?`")
 _LINK = re.compile(r"`([^`<]+?)\s*<([^`>]+)>`_+")
 _LITERAL = re.compile(r"``(.+?)``")
-_STRONG = re.compile(r"\*\*(\S(?:.*?\S)?)\*\*")
-_EMPHASIS = re.compile(r"(?<![\w*])\*(\S(?:[^*]*?\S)?)\*(?![\w*])")
+_STRONG = re.compile(r"\*\*([^\s](?:.*?[^\s])?)\*\*")
+_EMPHASIS = re.compile(r"(?<![\w*])\*([^\s](?:[^*]*?[^\s])?)\*(?![\w*])")
 _INTERPRETED = re.compile(r"(?<![\w`])`([^`]+)`(?![\w`])")
 
 

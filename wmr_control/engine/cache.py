@@ -14,7 +14,7 @@ The cache only ever runs code this process would have generated:
   with the SHA-256 of its content and :func:`code_key`; a file that does not
   match (edited, truncated, another code version) is regenerated with a
   warning, and numba's machine code for it removed. Content-addressed
-  modules (:func:`symbolic.program.import_source`) are compared with the
+  modules (:func:`import_source`) are compared with the
   source the caller generated. Imports run the verified bytes held in
   memory, never a second read of the file, and no ``.pyc`` is written or read.
 - **Atomic writes and a lock per entry.** Files are written to a temporary
@@ -33,12 +33,17 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import importlib.abc
+import importlib.util
 import os
 import stat
 import sys
+import tempfile
 import time
 import warnings
 from pathlib import Path
+
+from symbolic.program import Program, program_source, source_digest
 
 __all__ = [
     "CacheWarning",
@@ -55,6 +60,10 @@ __all__ = [
     "prune_cache",
     "purge_entry",
     "trusted_folder",
+    "StaleCacheEntry",
+    "import_source",
+    "python_function",
+    "write_atomically",
 ]
 
 #: Files of the package whose content shapes generated code (relative to the
@@ -331,8 +340,6 @@ def read_sidecar(folder: Path, stem: str) -> tuple[str, str] | None:
 
 
 def write_sidecar(folder: Path, stem: str, text: str) -> None:
-    from symbolic.program import write_atomically
-
     write_atomically(Path(folder) / f"{stem}{SIDECAR}", f"{sha256_text(text)} {code_key()}\n")
 
 
@@ -367,8 +374,6 @@ def load_module(stem: str, make_source):
 
     The one place where keyed generated code is read from disk.
     """
-    from symbolic.program import import_source
-
     if stem in sys.modules:
         return sys.modules[stem]
     folder = trusted_folder()
@@ -484,3 +489,156 @@ def prune_cache(folder: Path | None = None, *, older_than_days: float | None = N
                     path.unlink()
                     n += 1
     return n
+
+
+# --------------------------------------------------------------------------
+# writing and importing generated modules
+# --------------------------------------------------------------------------
+
+
+def write_atomically(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file (mode 0o600,
+    ``fsync``) and ``os.replace``; the folder is created with mode 0o700.
+
+    A module (``.py``) gets a sidecar ``<stem>.sha256`` first, recording its
+    SHA-256 and the code key (:func:`wmr_control.engine.code_key`), so
+    that a later load can tell this file from an edited or foreign one.
+    """
+    path = Path(path)
+    path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+    if path.suffix == ".py":
+        digest = hashlib.sha256(text.encode()).hexdigest()
+        _write(path.with_name(path.stem + SIDECAR), f"{digest} {code_key()}\n")
+    _write(path, text)
+
+
+def _write(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+class StaleCacheEntry(RuntimeError):
+    """A cached module read back from disk did not match what was recorded
+    when it was written; it has been removed (generate it again)."""
+
+
+class _VerifiedLoader(importlib.abc.SourceLoader):
+    """Runs the verified source held in memory: never a second read of the
+    file, never a ``.pyc`` (``path_stats`` refuses, so none is read or written)."""
+
+    def __init__(self, source: str, filename: str) -> None:
+        self._source, self._filename = source, filename
+
+    def get_filename(self, fullname):
+        return self._filename
+
+    def get_data(self, path):
+        return self._source.encode()
+
+    def path_stats(self, path):
+        raise OSError("generated modules are never cached as bytecode")
+
+
+def _verify_on_disk(source: str, stem: str, folder: Path) -> None:
+    """Make ``folder/stem.py`` hold ``source`` (lock held): check the file
+    that is there against the source and its sidecar, rewrite what differs."""
+
+    path = folder / f"{stem}.py"
+    digest = hashlib.sha256(source.encode()).hexdigest()
+    on_disk = None
+    if path.exists() or path.is_symlink():
+        try:
+            check_private_file(path)
+            on_disk = path.read_bytes().decode()
+        except (OSError, UnicodeError, UnsafeCacheError) as exc:
+            warn_once(f"wmr-control cache: {path} cannot be used ({exc}); rewriting it")
+    if on_disk == source:
+        recorded = read_sidecar(folder, stem)
+        named = stem.endswith(source_digest(source))
+        if recorded is None and not named:
+            write_sidecar(folder, stem, source)  # written before sidecars existed
+        elif recorded is not None and recorded[0] != digest and not named:
+            # The caller read this file from disk, and it is not what was written.
+            purge_entry(folder, stem)
+            raise StaleCacheEntry(
+                f"{path} does not match its recorded SHA-256 (edited or corrupted); removed, "
+                "it is generated again on the next load"
+            )
+        return
+    if on_disk is not None:
+        warn_once(f"wmr-control cache: {path} does not match the code generated for it; rewritten")
+    purge_entry(folder, stem)
+    write_atomically(path, source)
+
+
+def import_source(source: str, stem: str, folder: Path | None, *, locked: bool = False):
+    """Import generated ``source`` as the module ``stem``.
+
+    With ``folder`` a trusted cache folder
+    (:func:`wmr_control.engine.trusted_folder`), the source is kept
+    there as ``stem.py`` (written once, atomically, under the entry's lock;
+    a file that differs from ``source`` is rewritten with a warning) — a
+    file is what numba's on-disk cache and tracebacks need. The module runs
+    the verified ``source`` held in memory. With ``folder`` None, or one
+    that cannot be trusted or written, it is imported from memory only.
+
+    The module gets ``NUMBA_CACHE``: whether numba may keep its machine
+    code on disk (:func:`wmr_control.engine.numba_cache_allowed`).
+    """
+    digest = hashlib.sha256(source.encode()).hexdigest()
+    module = sys.modules.get(stem)
+    if module is not None and getattr(module, "__wmr_sha256__", None) == digest:
+        return module
+
+    trusted = trusted_folder(folder) if folder is not None else None
+    numba_cache = False
+    filename = f"<wmr-control generated {stem}>"
+    if trusted is not None:
+        try:
+            if locked:
+                _verify_on_disk(source, stem, trusted)
+            else:
+                with entry_lock(trusted, stem):
+                    _verify_on_disk(source, stem, trusted)
+            filename = str(trusted / f"{stem}.py")
+            numba_cache = numba_cache_allowed(trusted, stem)
+        except OSError as exc:
+            warn_once(
+                f"wmr-control cache {trusted} cannot be written ({exc.strerror or exc}); "
+                "compiling in memory"
+            )
+    loader = _VerifiedLoader(source, filename)
+    spec = importlib.util.spec_from_loader(stem, loader, origin=filename)
+    module = importlib.util.module_from_spec(spec)
+    module.__file__ = filename
+    module.__wmr_sha256__ = digest
+    module.NUMBA_CACHE = numba_cache
+    if filename.startswith("<"):
+        import linecache
+
+        linecache.cache[filename] = (len(source), None, source.splitlines(True), filename)
+    sys.modules[stem] = module
+    try:
+        loader.exec_module(module)
+    except BaseException:
+        sys.modules.pop(stem, None)
+        raise
+    return module
+
+
+def python_function(program: Program, folder: Path):
+    """The function of ``program`` (Python flavour, catching a division by
+    zero), imported from a content-addressed file in ``folder``. The source
+    is generated here from SymPy expressions, never taken from a user."""
+    source = program_source(program, catch_zero_division=True)
+    module = import_source(source, f"wmr_law_{source_digest(source)}", folder)
+    return getattr(module, program.name)

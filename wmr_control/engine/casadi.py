@@ -54,8 +54,7 @@ def _namespace(ca) -> dict:
 
 #: The SymPy functions the translation knows (others are refused by name).
 CASADI_FUNCTIONS = (
-    "sin cos tan atan atan2 asin acos sqrt exp log Abs sign tanh sinh cosh Min Max floor "
-    "Piecewise"
+    "sin cos tan atan atan2 asin acos sqrt exp log Abs sign tanh sinh cosh Min Max floor Piecewise"
 ).split()
 
 

@@ -113,7 +113,7 @@ def compiled_batch_module(loop, choices: tuple):
     its definition) with the integrators of
     :mod:`wmr_control.engine.integrators`, compiled (on first use, then
     loaded from numba's on-disk cache when the cache folder is trusted)."""
-    from symbolic.program import StaleCacheEntry
+    from wmr_control.engine.cache import StaleCacheEntry
 
     definition = getattr(loop, "definition", loop)
     extra = _integrators_source()

@@ -40,10 +40,10 @@ from dataclasses import dataclass
 import control as ct
 import sympy as sm
 
-from symbolic.program import Program, Stage, python_function
+from symbolic.program import Program, Stage
 from wmr_control.core.parameters import Param, ParamSet, by_params
 from wmr_control.engine.assemble import assemble
-from wmr_control.engine.cache import cache_dir
+from wmr_control.engine.cache import cache_dir, python_function
 from wmr_control.engine.declaration import BlockSpec, Declaration, signal_symbols
 from wmr_control.engine.generated import slot_values
 from wmr_control.engine.status import status_error

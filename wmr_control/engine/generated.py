@@ -15,11 +15,10 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from symbolic.program import Program, import_source, program_source, source_digest
-from wmr_control.engine.cache import cache_dir, code_key, load_module
+from symbolic.program import Program, program_source, source_digest
+from wmr_control.engine.cache import cache_dir, code_key, import_source, load_module
 
 __all__ = ["code_version", "module_source", "slot_values", "generated_module"]
-
 
 
 def code_version() -> str:

@@ -20,8 +20,8 @@ def describe_status(status: int, module, labels) -> tuple[str, str | None]:
     if status >= FIRST_STAGE_CODE:
         stage = module.STAGES[status - FIRST_STAGE_CODE]
         return (
-            f"math error in the {stage} (a division by zero, an overflow, or a value "
-            "outside a function's domain)",
+            f"the {stage} cannot be evaluated (a division by zero, an overflow, or a "
+            "value outside a function's domain)",
             stage,
         )
     return "non-finite result", labels[-1 - status]

@@ -10,7 +10,8 @@ attributes (``syslist``, ``connect_map``, ``output_map``, each block's
 - every block output is a node; it reads the block's inputs it depends on
   (a declared block says which, :meth:`Declaration.feedthrough`; a plain
   block is assumed to read all its inputs unless it has none, no output
-  function, or ``direct_feedthrough = False``);
+  function, ``direct_feedthrough = False``, or ``feedthrough_outputs``
+  naming the only outputs that read them);
 - nodes are sorted once; each block is evaluated at each level where one of
   its outputs is due (the OASMC's torques before the plant, its ``s'``
   after), with the newest values of its inputs;
@@ -39,6 +40,9 @@ def output_reads(blk) -> dict[str, tuple[str, ...]]:
     inputs = tuple(blk.input_labels)
     if not inputs or getattr(blk, "direct_feedthrough", True) is False:
         return {o: () for o in blk.output_labels}
+    through = getattr(blk, "feedthrough_outputs", None)
+    if through is not None:  # only these outputs depend on the inputs
+        return {o: inputs if o in through else () for o in blk.output_labels}
     if getattr(blk, "outfcn", None) is None:
         return {o: () for o in blk.output_labels}
     return {o: inputs for o in blk.output_labels}

@@ -40,13 +40,13 @@ import control as ct
 import numpy as np
 import sympy as sm
 
-from symbolic.program import Program, python_function
+from symbolic.program import Program
 from symbolic.wmr_model import WMRVariant
 from wmr_control.blocks.sensors import Sensors, sensor_initial_state, sensor_system
 from wmr_control.core.errors import SimulationError
 from wmr_control.core.parameters import Param, ParamSet
 from wmr_control.engine.assemble import assemble
-from wmr_control.engine.cache import cache_dir
+from wmr_control.engine.cache import cache_dir, python_function
 from wmr_control.engine.declaration import BlockSpec, Declaration, signal_symbols
 from wmr_control.engine.discrete import (
     SAMPLE_TIME_KEY,
@@ -1109,7 +1109,8 @@ def compiled_module(loop: SampledLoop):
     for numba) and :data:`DRIVER_SOURCE` (samples, hold, delay, encoders,
     RK4 between samples) in one generated module, compiled once per content
     (numba's disk cache keeps it)."""
-    from symbolic.program import import_source, program_source, source_digest
+    from symbolic.program import program_source, source_digest
+    from wmr_control.engine.cache import import_source
 
     cont_src = program_source(loop.continuous.program)
     ctrl_src = program_source(loop.program.program).split("import math\n", 1)[1]
