@@ -40,4 +40,3 @@ def rename_symbols(expr, targets):
 def is_zero_matrix(m) -> bool:
     """``simplify`` every entry; True if all are 0."""
     return all(sm.simplify(e) == 0 for e in sm.Matrix(m))
-

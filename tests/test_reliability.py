@@ -16,10 +16,8 @@ import sympy as sm
 
 from wmr_control.core.errors import SimulationError
 from wmr_control.core.parameters import (
-    LastCall,
     Param,
     ParamSet,
-    bind_known_keys,
     by_params,
     check_scalar,
     nearest_key,
@@ -34,9 +32,9 @@ T_SHORT = 0.05
 
 @pytest.fixture(scope="module")
 def bound_loop():
-    """The paper's loop with every block bound to the loop's keys."""
+    """The paper's block loop, its initial state and the keys its blocks know."""
     loop = closed_loop("sim1", controller="oasmc")
-    known = bind_known_keys(list(loop.syslist))
+    known = frozenset(k for blk in loop.syslist for k in blk.params) | frozenset(loop.params)
     return loop, initial_state(loop, PLANT0), known
 
 
@@ -126,11 +124,15 @@ def test_unknown_key_at_closed_loop_is_refused():
         closed_loop("sim1", params={"plnt_M": 7.0})
 
 
-def test_bind_known_keys_is_the_union_of_the_blocks_keys(bound_loop):
-    loop, _, known = bound_loop
-    union = {k for blk in loop.syslist for k in blk.params}
-    assert known == frozenset(union)
+def test_a_block_loop_knows_the_union_of_its_blocks_keys(bound_loop):
+    """simulate refuses, for the whole loop, a key no block has (the union of
+    the blocks' keys), and accepts every one of them."""
+    loop, x0, known = bound_loop
     assert {"plant_M", "kin_phi", "oasmc_delta", "act_tau_max"} <= known
+    res = simulate(loop, x0, T_SHORT, params={"kin_phi": 0.06, "act_tau_max": 14.0})
+    assert np.all(np.isfinite(res["q1"]))
+    with pytest.raises(ValueError, match="unknown parameter 'kin_phii'.*did you mean 'kin_phi'"):
+        simulate(loop, x0, T_SHORT, params={"kin_phii": 0.06})
 
 
 def test_user_block_bare_key_passes_when_a_block_of_the_loop_has_it():
@@ -457,13 +459,17 @@ def test_by_params_sees_an_array_changed_in_place():
     assert fn(d) == 4.0
 
 
-def test_last_call_misses_after_an_in_place_change():
-    last = LastCall()
-    d = {"a": 1.0}
-    last.put((0.0, 1.0), d, "value")
-    assert last.get((0.0, 1.0), d) == "value"
-    d["a"] = 2.0
-    assert last.get((0.0, 1.0), d) is None
+def test_a_declared_block_misses_its_last_evaluation_after_an_in_place_change():
+    """A declared block keeps its last evaluation (per thread) for the same
+    time, state, input and parameters: a dict changed in place is new."""
+    from wmr_control.blocks.plant import wmr_plant
+
+    plant = wmr_plant()
+    d = dict(plant.params)
+    before = plant.dynamics(0.0, [0, 0, 0, 1.0, 0], [1.0, 1.0], params=d)[3]
+    d["plant_M"] = 2 * d["plant_M"]
+    after = plant.dynamics(0.0, [0, 0, 0, 1.0, 0], [1.0, 1.0], params=d)[3]
+    assert after != pytest.approx(before, rel=1e-6)
 
 
 def test_resolver_validates_a_dict_changed_in_place():
@@ -521,13 +527,10 @@ def test_reference_options_accept_numpy_scalars():
     assert np.all(np.isfinite(ref.output(1.0, [ref.initial_heading], [])))
 
 
-def test_bind_known_keys_accepts_extra_keys():
-    from wmr_control.blocks.asmc import ASMC_PARAMS
-
+def test_one_params_dict_serves_both_controllers():
+    """The other built-in controller's keys are checked, not used; a typo of
+    one is refused naming the nearest key."""
     loop = closed_loop("sim1", controller="oasmc")
-    extra = [ASMC_PARAMS.key(p.name) for p in ASMC_PARAMS.params]
-    known = bind_known_keys(list(loop.syslist), extra=extra)
-    assert "asmc_k" in known
     res = simulate(loop, initial_state(loop, PLANT0), T_SHORT, params={"asmc_k": 3.0})
     assert np.all(np.isfinite(res["q1"]))
     with pytest.raises(ValueError, match="did you mean 'asmc_k'"):

@@ -119,17 +119,17 @@ row(
 )
 row(
     G1,
-    "`bind_known_keys(loop.syslist)`",
-    "returns the union of the blocks' keys; every ParamSet block checks against it",
+    "a block loop simulated with any of its blocks' keys, or `kin_phii`",
+    "the union of the blocks' keys accepted; `kin_phii` refused for the loop: did you mean 'kin_phi'",
     A,
-    f"{TR}::test_bind_known_keys_is_the_union_of_the_blocks_keys",
+    f"{TR}::test_a_block_loop_knows_the_union_of_its_blocks_keys",
 )
 row(
     G1,
-    "`bind_known_keys(blocks, extra=ASMC keys)`, then `asmc_k` / `asmc_kk` given to an OASMC loop",
-    "`asmc_k` accepted (one dict for both controllers), `asmc_kk` refused: did you mean 'asmc_k'",
+    "`asmc_k` / `asmc_kk` given to an OASMC loop",
+    "`asmc_k` checked and not used (one dict for both controllers), `asmc_kk` refused: did you mean 'asmc_k'",
     A,
-    f"{TR}::test_bind_known_keys_accepts_extra_keys",
+    f"{TR}::test_one_params_dict_serves_both_controllers",
 )
 row(
     G1,
@@ -755,10 +755,10 @@ row(
 )
 row(
     G6,
-    "`LastCall` with the same key after an in-place change",
-    "a miss (was: stale hit)",
+    "a declared block called again with its params dict changed in place",
+    "a miss: the new values are used (was: stale hit)",
     A,
-    f"{TR}::test_last_call_misses_after_an_in_place_change",
+    f"{TR}::test_a_declared_block_misses_its_last_evaluation_after_an_in_place_change",
 )
 row(
     G6,
@@ -783,7 +783,7 @@ row(
 )
 row(
     G6,
-    "a loop bound with `bind_known_keys`, then another loop built",
+    "one loop simulated, then another loop built and simulated",
     "the other loop is unaffected",
     A,
     f"{TR}::test_bound_blocks_do_not_affect_other_loops",
@@ -1220,8 +1220,8 @@ def render(run_file):
         "  checks `--out`, `--json`, `--signals` and the folder's lock before importing",
         "  anything heavy.",
         "- *Parameters*: caches compare a snapshot of the dict (keys and values by",
-        "  identity, arrays and lists by content); `bind_known_keys(blocks)` makes every",
-        "  ParamSet block refuse keys outside the loop's union, with the nearest key.",
+        "  identity, arrays and lists by content); `simulate` refuses, for a whole",
+        "  block loop, a key outside its blocks' union, naming the nearest key.",
         "- *Shared state*: the cached robot model hands out `ImmutableMatrix`.",
         "- *For sub-command authors*: before any work, call",
         "  `wmr_control.core.atomic.check_output_path(path, kind='file' | 'folder', option='--out')`",

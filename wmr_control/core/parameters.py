@@ -12,9 +12,9 @@ compared by identity and, for arrays and lists, by value): python-control
 hands a block the same dict for a whole simulation, so the check runs once
 per simulation, and a dict changed in place is validated again.
 
-:func:`bind_known_keys` makes every block of a loop built from a
-:class:`ParamSet` refuse, at simulation time, a key that no block of the loop
-has (``plnt_M``), naming the nearest known key.
+A key that no block of a loop has (``plnt_M``) is refused for the whole
+loop (:func:`unknown_keys_error`, naming the nearest known key) by
+``closed_loop``, the fused loop and ``simulate``.
 """
 
 from __future__ import annotations
@@ -30,11 +30,9 @@ import numpy as np
 import sympy as sm
 
 __all__ = [
-    "LastCall",
     "Param",
     "ParamSet",
     "Snapshot",
-    "bind_known_keys",
     "by_params",
     "check_scalar",
     "nearest_key",
@@ -213,35 +211,6 @@ def by_params(fn):
     return cached
 
 
-class LastCall:
-    """The result of a block's last evaluation, for one key and one params dict.
-
-    python-control calls a block's output function several times per step
-    with the same arguments and then its update function once more: a hit
-    returns the stored result instead of evaluating the law again. A params
-    dict changed in place since the value was stored is a miss.
-    """
-
-    __slots__ = ("key", "params", "value", "_snapshot")
-
-    def __init__(self) -> None:
-        self.key = self.params = self.value = None
-        self._snapshot = Snapshot()
-
-    def get(self, key, params=None):
-        """The stored value for ``(key, params)``, or ``None``."""
-        if params is self.params and key == self.key and self._snapshot.matches(params):
-            return self.value
-        return None
-
-    def put(self, key, params, value):
-        """Store and return ``value``."""
-        self.key, self.params, self.value = key, params, value
-        if not self._snapshot.matches(params):
-            self._snapshot = Snapshot(params)
-        return value
-
-
 def nearest_key(key: str, known: Iterable[str]) -> str | None:
     """The known key a misspelt ``key`` most likely meant (or None)."""
     known = sorted(k for k in known if isinstance(k, str))
@@ -271,21 +240,14 @@ class Resolver:
     """``params dict -> dict of validated bare-name values`` for one block.
 
     Made by :meth:`ParamSet.resolver`; cached on the dict's content.
-    :meth:`bind` (or :func:`bind_known_keys` for a whole loop) sets the keys
-    the block's loop knows: any other key is then refused.
     """
 
     def __init__(self, pset: ParamSet) -> None:
         self.pset = pset
-        self.known: frozenset | None = None
         self._cached = by_params(self._resolve)
 
-    def bind(self, known: Iterable[str] | None) -> None:
-        self.known = None if known is None else frozenset(known)
-        self._cached = by_params(self._resolve)  # forget what was checked before
-
     def _resolve(self, params: Mapping) -> dict:
-        self.pset.check_keys(params, known=self.known)
+        self.pset.check_keys(params)
         values = {}
         for p in self.pset.params:
             key = self.pset.key(p.name)
@@ -294,84 +256,6 @@ class Resolver:
 
     def __call__(self, params: Mapping) -> dict:
         return self._cached(params)
-
-
-def _resolvers_in(obj, found: list, seen: set, depth: int = 0) -> None:
-    """Collect the :class:`Resolver` objects a block's functions close over."""
-    if depth > 8 or id(obj) in seen:
-        return
-    seen.add(id(obj))
-    if isinstance(obj, Resolver):
-        found.append(obj)
-        return
-    if hasattr(obj, "__func__") and hasattr(obj, "__self__"):  # bound method
-        _resolvers_in(obj.__func__, found, seen, depth + 1)
-        _resolvers_in(obj.__self__, found, seen, depth + 1)
-        return
-    closure = getattr(obj, "__closure__", None)
-    if closure:
-        for cell in closure:
-            try:
-                value = cell.cell_contents
-            except ValueError:  # an empty cell
-                continue
-            _resolvers_in(value, found, seen, depth + 1)
-    wrapped = getattr(obj, "__wrapped__", None)
-    if wrapped is not None:
-        _resolvers_in(wrapped, found, seen, depth + 1)
-    if isinstance(obj, (list, tuple)):
-        for item in obj:
-            _resolvers_in(item, found, seen, depth + 1)
-    if isinstance(obj, dict):
-        for item in obj.values():
-            _resolvers_in(item, found, seen, depth + 1)
-
-
-def _flatten(blocks) -> list:
-    out = []
-    for blk in blocks:
-        inner = getattr(blk, "syslist", None)
-        if inner:
-            out += _flatten(inner)
-        out.append(blk)
-    return out
-
-
-def bind_known_keys(blocks, extra=()) -> frozenset:
-    """Make every block of a loop refuse a parameter key no block of it has.
-
-    Parameters
-    ----------
-    blocks : iterable of InputOutputSystem
-        The loop's blocks (``loop.syslist``; nested interconnections are
-        searched too).
-    extra : iterable of str, optional
-        More keys to accept (checked by no block here), e.g. the other
-        built-in controller's, when one params dict serves OASMC and ASMC runs.
-
-    Returns
-    -------
-    frozenset of str
-        The union of the blocks' ``params`` keys. Every block built from a
-        :class:`ParamSet` then refuses, at simulation time, a key outside it
-        (a misspelt prefix ``plnt_M``, an unknown key), naming the key and
-        the nearest known one; a bare key of a user block in the loop
-        (``phi``) is accepted by the others.
-    """
-    blocks = _flatten(list(blocks))
-    known = frozenset(
-        k for blk in blocks for k in (getattr(blk, "params", None) or {}) if isinstance(k, str)
-    ) | frozenset(extra)
-    seen: set = set()
-    for blk in blocks:
-        found: list = []
-        for name in ("updfcn", "outfcn", "_rhs", "_out"):
-            fn = getattr(blk, name, None)
-            if fn is not None:
-                _resolvers_in(fn, found, seen)
-        for resolver in found:
-            resolver.bind(known)
-    return known
 
 
 class ParamSet:
@@ -477,34 +361,20 @@ class ParamSet:
         values``, cached on the content of the dict it was last given."""
         return Resolver(self)
 
-    def check_keys(self, params: Mapping, known: frozenset | None = None) -> None:
+    def check_keys(self, params: Mapping) -> None:
         """Refuse a misspelt key of this block and a bare name that would be
-        silently ignored (python-control gives every block the whole dict).
-
-        With ``known`` (the keys of every block of the loop, see
-        :func:`bind_known_keys`), refuse any key outside it and accept a bare
-        name that some block of the loop has.
-        """
+        silently ignored (python-control gives every block the whole dict)."""
         heads = tuple(g + "_" for g in self.groups)
         names = set(self._bare) if not self.prefix else {p.name for p in self.params}
         for key in params:
             if not isinstance(key, str):
                 continue
-            if known is not None:
-                if key not in known:
-                    guess = nearest_key(key, known)
-                    hint = f"; did you mean {guess!r}?" if guess else ""
-                    raise ValueError(
-                        f"unknown parameter {key!r}: no block of this loop has it{hint} "
-                        f"(known keys: {', '.join(sorted(known))})"
-                    )
-                continue
             if heads and key.startswith(heads) and key not in self._by_key:
                 guess = nearest_key(key, self._by_key)
                 hint = f" (did you mean {guess!r}?)" if guess else ""
                 raise ValueError(
-                    f"unknown parameter {key!r}{hint}; the {self.prefix!r} block knows "
-                    f"{sorted(self._by_key)}"
+                    f"unknown parameter {key!r}{hint}; the {self.prefix or self.groups!r} block "
+                    f"knows {sorted(self._by_key)}"
                 )
             if key in names and key not in self._by_key:
                 raise ValueError(
