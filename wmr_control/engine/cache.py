@@ -38,7 +38,6 @@ import importlib.util
 import os
 import stat
 import sys
-import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -513,17 +512,9 @@ def write_atomically(path: Path, text: str) -> None:
 
 
 def _write(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+    from wmr_control.core.atomic import atomic_write_bytes
+
+    atomic_write_bytes(path, text.encode(), mode=0o600)
 
 
 class StaleCacheEntry(RuntimeError):

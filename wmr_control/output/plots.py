@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from wmr_control.core.signals import SIGNAL_UNITS as _SIGNAL_UNITS
+
 __all__ = [
     "FIGURE_NUMBERS",
     "SIGNAL_UNITS",
@@ -63,29 +65,8 @@ _PALETTE = (
 )
 REFERENCE_COLOR = "0.15"
 
-#: Units of the closed loop's signals (for axis labels).
-SIGNAL_UNITS = {
-    **dict.fromkeys(("x", "y", "xr", "yr", "q1", "q2", "s1"), "m"),
-    **dict.fromkeys(("psi", "psir", "q3", "s2"), "rad"),
-    **dict.fromkeys(("v", "vr", "v_d", "s_v", "K1"), "m/s"),
-    **dict.fromkeys(("psidot", "psidot_r", "psidot_d", "s_psidot", "K2"), "rad/s"),
-    **dict.fromkeys(("v_dot", "vr_dot", "v_d_dot", "sdot_v", "K_v"), "m/s²"),
-    **dict.fromkeys(("psidot_dot", "psidot_r_dot", "psidot_d_dot", "sdot_psidot"), "rad/s²"),
-    "K_psidot": "rad/s²",
-    "vr_ddot": "m/s³",
-    **dict.fromkeys(
-        ("tau_R", "tau_L", "tau_R_cmd", "tau_L_cmd", "U1", "U2")
-        + ("u1_U1", "u1_U2", "u2_U1", "u2_U2"),
-        "N m",
-    ),
-    "mu": "-",
-    "int_q1_sq": "m² s",
-    "int_q2_sq": "m² s",
-    "int_q3_sq": "rad² s",
-    "int_tauR_sq": "N² m² s",
-    "int_tauL_sq": "N² m² s",
-    "psir_int": "rad",
-}
+#: Units of the closed loop's signals (for axis labels): the one signal table.
+SIGNAL_UNITS = _SIGNAL_UNITS
 
 #: Wheel width (m) for drawing only: Table 2 does not give it.
 WHEEL_WIDTH = 0.025
