@@ -310,3 +310,11 @@ def test_animate_urdf_usage_error_is_one_line_before_any_work(capsys, tmp_path):
     err = capsys.readouterr().err.strip()
     assert "--urdf" in err and "not found" in err and "\n" not in err
     assert not (tmp_path / "a.gif").exists()
+
+
+def test_montecarlo_urdf_usage_error_is_one_line_before_any_work(capsys, tmp_path):
+    out = tmp_path / "mc"
+    assert main(["montecarlo", "--urdf", str(tmp_path / "no.urdf"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--urdf" in err and "not found" in err and "\n" not in err
+    assert not (out / "manifest.json").exists()

@@ -220,3 +220,15 @@ def test_docs_section_runs_as_written(loops, tmp_path, monkeypatch):
     exec(blocks[2], scope)  # noqa: S102
     assert "Ispin_R" in scope["names"] and "m_payload" in scope["names"]
     assert scope["result"].metrics != first  # the heavier platform changed the run
+
+
+def test_monte_carlo_samples_the_descriptions_masses_by_name():
+    """monte_carlo(robot=...) runs your robot and, by default, spreads its
+    own masses and inertias (plant_m_platform …), not the paper's M, I, I_w."""
+    from wmr_control.studies.montecarlo import monte_carlo
+
+    robot = load_urdf(URDF)
+    table = monte_carlo("sim1", "asmc", samples=4, t_final=1.0, seed=0, robot=robot)
+    assert (table["status"] == "ok").all()
+    assert "plant_m_platform" in table.columns and "plant_M" not in table.columns
+    assert table["plant_m_platform"].nunique() == 4

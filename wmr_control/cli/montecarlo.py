@@ -64,6 +64,12 @@ def add_parser(subparsers) -> None:
         "seconds (finished chunks are kept; the same command resumes); default 120 (the first "
         "chunk, while cold workers compile, gets up to 600 s)",
     )
+    p.add_argument(
+        "--urdf",
+        metavar="FILE",
+        help="run your robot from this URDF file (the controller's nominal model from the "
+        "same file); --spread then applies to its masses and inertias, by name",
+    )
     p.set_defaults(func=run)
 
 
@@ -152,7 +158,23 @@ def run(args: argparse.Namespace) -> int:
     controllers, out = _check(args)
     from wmr_control.studies.montecarlo import ClusterError, prepare_study, run_study
 
-    spread = {key: args.spread for key in ("plant_M", "plant_I", "plant_I_w")}
+    robot = None
+    if args.urdf:
+        from symbolic.urdf import load_urdf
+        from symbolic.wmr_model import wmr_model
+
+        try:
+            robot = load_urdf(args.urdf)
+        except (OSError, ValueError) as exc:
+            raise UsageError(f"--urdf {args.urdf}: {exc}") from None
+        model = wmr_model(robot)
+        spread = {
+            f"plant_{n}": args.spread
+            for n in model.mass_properties
+            if model.parameter_defaults.get(n, 0.0) != 0.0
+        }
+    else:
+        spread = {key: args.spread for key in ("plant_M", "plant_I", "plant_I_w")}
     client = None
     try:
         with ResultFolder(out) as folder:  # the lock: one writer into --out
@@ -169,6 +191,7 @@ def run(args: argparse.Namespace) -> int:
                             t_final=args.t_final,
                             chunk_size=args.chunk_size,
                             checkpoint=out / "chunks" / controller,
+                            robot=robot,
                         )
                     )
                 except ValueError as exc:

@@ -327,6 +327,8 @@ def prepare_study(
     gain0: float | None = None,
     chunk_size: int = 250,
     checkpoint: str | Path | None = None,
+    robot=None,
+    nominal_robot=None,
 ) -> Study:
     """Everything :func:`monte_carlo` checks before its first run: the
     settings, every sample (drawn and validated), and the checkpoint folder
@@ -348,7 +350,25 @@ def prepare_study(
     if gain0 is not None:
         _check_real("gain0", gain0, low=0.0, low_open=True)
     fixed = {**sc.params, **dict(params or {})}
-    loop = closed_loop(sc.path, controller=controller, params=fixed, fused=True)
+    loop = closed_loop(
+        sc.path,
+        controller=controller,
+        params=fixed,
+        fused=True,
+        robot=robot,
+        nominal_robot=nominal_robot,
+    )
+    if robot is not None and spread is None:
+        # Your robot's masses and inertias, by name (±25 % like the paper's).
+        from symbolic.wmr_model import wmr_model
+
+        spread = {
+            f"plant_{n}": 0.25
+            for n in wmr_model(robot).mass_properties
+            if loop.params.get(f"plant_{n}", 0.0) != 0.0  # a zero stays zero
+        }
+    if not isinstance(controller, str):
+        controller = controller.name
     identities: dict = {}
     table = draw_samples(
         loop,
@@ -381,6 +401,8 @@ def prepare_study(
         "params": fixed,
         **options,
         "code": code_key(),
+        **({"robot": repr(robot)} if robot is not None else {}),
+        **({"nominal_robot": repr(nominal_robot)} if nominal_robot is not None else {}),
     }
     if folder is not None:
         unnamed = [k for k, (_, ident) in identities.items() if ident == ("callable", None)]
@@ -535,13 +557,21 @@ def monte_carlo(
     progress: bool = False,
     cluster_timeout: float = 120.0,
     on_chunk: Callable | None = None,
+    robot=None,
+    nominal_robot=None,
 ) -> pd.DataFrame:
     """Monte Carlo runs of one scenario and controller.
 
     Parameters
     ----------
     scenario : {"sim1", "sim2"} or Scenario
-    controller : {"oasmc", "asmc"}
+    controller : {"oasmc", "asmc"} or NonlinearIOSystem
+        A built-in controller, or a declared block of your own (its name is
+        the table's ``controller``).
+    robot, nominal_robot : symbolic.robot.Robot, optional
+        Your robot (Python or URDF) and the controller's model of it; the
+        default spread is then ±25 % on its masses and inertias, by name
+        (``plant_m_platform``, ``plant_Izz_platform`` …).
     samples : int
         Number of runs.
     spread : dict, optional
@@ -624,6 +654,8 @@ def monte_carlo(
         gain0=gain0,
         chunk_size=chunk_size,
         checkpoint=checkpoint,
+        robot=robot,
+        nominal_robot=nominal_robot,
     )
     return run_study(
         study, client=client, progress=progress, cluster_timeout=cluster_timeout,
