@@ -90,14 +90,9 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--speed {args.speed}: must be a positive number")
     if args.t_final is not None and not (math.isfinite(args.t_final) and args.t_final > 0):
         raise UsageError(f"--t-final {args.t_final}: must be a positive number of seconds")
-    robot = None
-    if args.urdf:
-        from symbolic.urdf import load_urdf
+    from wmr_control.cli.commands import robot_option
 
-        try:
-            robot = load_urdf(args.urdf)
-        except (OSError, ValueError) as exc:
-            raise UsageError(f"--urdf {args.urdf}: {exc}") from None
+    robot = robot_option(args.urdf)
     out = args.out or f"{args.scenario}.gif"
     try:
         path = animation.check_output_path(out)

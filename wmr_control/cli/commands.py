@@ -79,3 +79,17 @@ def register(subparsers) -> None:
             plain_help(subparsers.choices[added])
     for choice in subparsers._choices_actions:
         choice.help = plain_text(choice.help)
+
+
+def robot_option(path):
+    """The robot of a ``--urdf FILE`` option (None without one); a file that
+    is missing or cannot be a differential drive is a one-line usage error."""
+    if not path:
+        return None
+    from symbolic.urdf import load_urdf
+    from wmr_control.core.atomic import UsageError
+
+    try:
+        return load_urdf(path)
+    except (OSError, ValueError) as exc:
+        raise UsageError(f"--urdf {path}: {exc}") from None

@@ -120,15 +120,9 @@ def _derive(args: argparse.Namespace) -> int:
         check_output_path(args.latex, kind="file", option="--latex")
     if args.urdf and args.variant:
         raise UsageError("--urdf and --variant: give one robot (a URDF file or variant options)")
-    if args.urdf:
-        from symbolic.urdf import load_urdf
+    from wmr_control.cli.commands import robot_option
 
-        try:
-            description = load_urdf(args.urdf)
-        except (OSError, ValueError) as exc:
-            raise UsageError(f"--urdf {args.urdf}: {exc}") from None
-    else:
-        description = _variant(args.variant)
+    description = robot_option(args.urdf) or _variant(args.variant)
     from wmr_control.output.progress import step
 
     with step("deriving the equations of motion (SymPy, Gibbs-Appell)", after=1.0):

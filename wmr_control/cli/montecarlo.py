@@ -156,17 +156,13 @@ def run(args: argparse.Namespace) -> int:
     from wmr_control.core.atomic import ResultFolder, UsageError
 
     controllers, out = _check(args)
+    from wmr_control.cli.commands import robot_option
     from wmr_control.studies.montecarlo import ClusterError, prepare_study, run_study
 
-    robot = None
-    if args.urdf:
-        from symbolic.urdf import load_urdf
+    robot = robot_option(args.urdf)
+    if robot is not None:
         from symbolic.wmr_model import wmr_model
 
-        try:
-            robot = load_urdf(args.urdf)
-        except (OSError, ValueError) as exc:
-            raise UsageError(f"--urdf {args.urdf}: {exc}") from None
         model = wmr_model(robot)
         spread = {
             f"plant_{n}": args.spread
