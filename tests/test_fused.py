@@ -171,3 +171,19 @@ def test_compiled_evaluation_equals_python(rng):
     bad = {**params, "kin_min_denominator": 10.0}
     with pytest.raises(SimulationError, match=r"\(60\)"):
         machine.updfcn(0.0, x0, empty, bad)
+
+
+def test_machine_rk4_equals_python_rk4_across_the_events():
+    """Fixed-step RK4 inside the machine code and in Python agree through the
+    switching times (both evaluate a step ending at an event with the
+    dynamics before it), and the events act."""
+    python = fused_loop("sim1", controller="asmc", compiled=False)
+    machine = fused_loop("sim1", controller="asmc", compiled=True)
+    x0 = initial_state(python, SCENARIOS["sim1"].plant_state)
+    params = {"plant_uncertainty_time": 0.3, "plant_friction_time": 0.6}
+    a = simulate(python, x0, 1.0, params=params, method="rk4", fixed_step=1e-3)
+    b = simulate(machine, x0, 1.0, params=params, method="rk4", fixed_step=1e-3)
+    for key in a.metrics:
+        assert b.metrics[key] == pytest.approx(a.metrics[key], rel=1e-11), key
+    none = simulate(python, x0, 1.0, method="rk4", fixed_step=1e-3).metrics
+    assert none["int_tauR_sq"] != pytest.approx(a.metrics["int_tauR_sq"], rel=1e-4)

@@ -82,7 +82,7 @@ def _bad_state(x, mask, limit):
     return 0
 
 
-def _initial_step(t0, interval, y, f, p, rtol, atol, calls, work):
+def _initial_step(t0, interval, y, f, p, rtol, atol, calls, work, t_lim):
     """``(status, h)``: scipy's ``select_initial_step`` (order 4), or
     ``STEP_TOO_SMALL`` when the step is not a positive finite number."""
     n = y.size
@@ -102,7 +102,7 @@ def _initial_step(t0, interval, y, f, p, rtol, atol, calls, work):
         return STEP_TOO_SMALL, 0.0
     for i in range(n):
         ytmp[i] = y[i] + h0 * f[i]
-    status = rhs(t0 + h0, ytmp, p, k0)
+    status = rhs(min(t0 + h0, t_lim), ytmp, p, k0)
     calls[0] += 1
     if status != 0:
         return status, h0
@@ -121,8 +121,10 @@ def _initial_step(t0, interval, y, f, p, rtol, atol, calls, work):
     return 0, h
 
 
-def _rk45_segment(t0, t1, y, p, rtol, atol, mask, limit, calls, max_calls, work):
-    """Dormand–Prince from ``t0`` to ``t1`` in place on ``y``: ``(status, t)``."""
+def _rk45_segment(t0, t1, y, p, rtol, atol, mask, limit, calls, max_calls, work, t_lim):
+    """Dormand–Prince from ``t0`` to ``t1`` in place on ``y``: ``(status, t)``;
+    the right-hand side is evaluated at times up to ``t_lim`` (the left limit
+    at a switching time that ends the segment)."""
     n = y.size
     f = work[0]
     K = work[1:8]
@@ -131,7 +133,7 @@ def _rk45_segment(t0, t1, y, p, rtol, atol, mask, limit, calls, max_calls, work)
     calls[0] += 1
     if status != 0:
         return status, t0
-    status, h_abs = _initial_step(t0, t1 - t0, y, f, p, rtol, atol, calls, work)
+    status, h_abs = _initial_step(t0, t1 - t0, y, f, p, rtol, atol, calls, work, t_lim)
     if status != 0:
         return status, t0
     t = t0
@@ -160,7 +162,7 @@ def _rk45_segment(t0, t1, y, p, rtol, atol, mask, limit, calls, max_calls, work)
                     for j in range(s_):
                         acc += K[j][i] * _A[s_, j]
                     ytmp[i] = y[i] + acc * h
-                status = rhs(t + _C[s_] * h, ytmp, p, K[s_])
+                status = rhs(min(t + _C[s_] * h, t_lim), ytmp, p, K[s_])
                 calls[0] += 1
                 if status != 0:
                     return status, t + _C[s_] * h
@@ -169,7 +171,7 @@ def _rk45_segment(t0, t1, y, p, rtol, atol, mask, limit, calls, max_calls, work)
                 for j in range(6):
                     acc += K[j][i] * _B[j]
                 y_new[i] = y[i] + h * acc
-            status = rhs(t + h, y_new, p, f_new)
+            status = rhs(min(t + h, t_lim), y_new, p, f_new)
             calls[0] += 1
             if status != 0:
                 return status, t + h
@@ -210,8 +212,9 @@ def _rk45_segment(t0, t1, y, p, rtol, atol, mask, limit, calls, max_calls, work)
     return 0, t1
 
 
-def _rk4_segment(t0, t1, y, p, step, mask, limit, calls, max_calls, work):
-    """Fixed-step RK4 from ``t0`` to ``t1`` in place on ``y``: ``(status, t)``."""
+def _rk4_segment(t0, t1, y, p, step, mask, limit, calls, max_calls, work, t_lim):
+    """Fixed-step RK4 from ``t0`` to ``t1`` in place on ``y``: ``(status, t)``;
+    the right-hand side is evaluated at times up to ``t_lim``."""
     n = y.size
     k1 = work[0]
     k2 = work[1]
@@ -231,17 +234,17 @@ def _rk4_segment(t0, t1, y, p, step, mask, limit, calls, max_calls, work):
             return st, t
         for i in range(n):
             ytmp[i] = y[i] + h / 2 * k1[i]
-        st = rhs(t + h / 2, ytmp, p, k2)
+        st = rhs(min(t + h / 2, t_lim), ytmp, p, k2)
         if st != 0:
             return st, t + h / 2
         for i in range(n):
             ytmp[i] = y[i] + h / 2 * k2[i]
-        st = rhs(t + h / 2, ytmp, p, k3)
+        st = rhs(min(t + h / 2, t_lim), ytmp, p, k3)
         if st != 0:
             return st, t + h / 2
         for i in range(n):
             ytmp[i] = y[i] + h * k3[i]
-        st = rhs(t + h, ytmp, p, k4)
+        st = rhs(min(t + h, t_lim), ytmp, p, k4)
         if st != 0:
             return st, t + h
         calls[0] += 4
@@ -256,7 +259,7 @@ def _rk4_segment(t0, t1, y, p, step, mask, limit, calls, max_calls, work):
     return 0, t1
 
 
-def rk4_on_grid(y, p, t_out, step, mask, limit, max_calls, states, calls):
+def rk4_on_grid(y, p, t_out, step, mask, limit, max_calls, states, calls, t_lim):
     """Fixed-step RK4 from ``t_out[0]`` through every time of ``t_out`` (one
     segment), the states at exactly those times written to the columns of
     ``states``: ``(status, t)``."""
@@ -265,7 +268,7 @@ def rk4_on_grid(y, p, t_out, step, mask, limit, max_calls, states, calls):
         states[i, 0] = y[i]
     for k in range(1, t_out.size):
         st, tf = _rk4_segment(
-            t_out[k - 1], t_out[k], y, p, step, mask, limit, calls, max_calls, work
+            t_out[k - 1], t_out[k], y, p, step, mask, limit, calls, max_calls, work, t_lim
         )
         if st != 0:
             return st, tf
@@ -279,13 +282,17 @@ def _one_run(y, p, breaks, nbreaks, method, rtol, atol, step, mask, limit, max_c
     ``(status, t_stop, rhs_calls)``; ``method`` 0 is RK45, 1 is RK4."""
     calls = np.zeros(1, dtype=np.int64)
     for k in range(nbreaks - 1):
+        # Inside a segment the dynamics are those before its closing switch
+        # (the left limit), as in wmr_control.loop.simulate.
+        t1 = breaks[k + 1]
+        t_lim = t1 if k == nbreaks - 2 else np.nextafter(t1, -np.inf)
         if method == 0:
             st, tf = _rk45_segment(
-                breaks[k], breaks[k + 1], y, p, rtol, atol, mask, limit, calls, max_calls, work
+                breaks[k], t1, y, p, rtol, atol, mask, limit, calls, max_calls, work, t_lim
             )
         else:
             st, tf = _rk4_segment(
-                breaks[k], breaks[k + 1], y, p, step, mask, limit, calls, max_calls, work
+                breaks[k], t1, y, p, step, mask, limit, calls, max_calls, work, t_lim
             )
         if st != 0:
             return st, tf, calls[0]

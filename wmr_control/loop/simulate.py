@@ -235,13 +235,22 @@ def _compiled_rk4(system, merged: Mapping):
         return None
     mask = _monitored(system.state_labels)
 
-    def run(t_seg, x_seg, step, limit, budget, calls):
+    def run(t_seg, x_seg, step, limit, budget, calls, t_lim):
         y = np.array(x_seg, dtype=float)
         states = np.empty((y.size, len(t_seg)))
         used = np.zeros(1, dtype=np.int64)
         used[0] = calls[0]
         status, t_stop = module.rk4_on_grid(
-            y, vector, np.asarray(t_seg, dtype=float), step, mask, limit, budget, states, used
+            y,
+            vector,
+            np.asarray(t_seg, dtype=float),
+            step,
+            mask,
+            limit,
+            budget,
+            states,
+            used,
+            float(t_lim),
         )
         calls[0] = int(used[0])
         if status != 0:
@@ -402,7 +411,7 @@ def simulate(
             t_seg = np.concatenate([[ta], inner, [tb]])
             if machine is not None:
                 seg_states = machine(
-                    t_seg, x_seg, fixed_step, divergence_limit, max_rhs_calls, calls
+                    t_seg, x_seg, fixed_step, divergence_limit, max_rhs_calls, calls, segment_end[0]
                 )
             elif method == "rk4":
                 seg_states, t_stop, x_bad = _rk4(counted, ta, tb, x_seg, fixed_step, t_seg)
