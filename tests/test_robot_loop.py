@@ -232,3 +232,21 @@ def test_monte_carlo_samples_the_descriptions_masses_by_name():
     assert (table["status"] == "ok").all()
     assert "plant_m_platform" in table.columns and "plant_M" not in table.columns
     assert table["plant_m_platform"].nunique() == 4
+
+
+def test_physical_limit_of_your_robot():
+    """The optimal-control bound runs on a URDF robot (its plant declaration,
+    its own wheel friction): a finite value that its re-simulation reproduces,
+    below what the ASMC reaches on the same robot over the same horizon."""
+    from wmr_control.loop.simulate import run_scenario
+    from wmr_control.studies.optimal import physical_limit
+
+    robot = load_urdf(URDF)
+    res = physical_limit(
+        "sim1", "int_q1_sq", horizon=1.0, variant=robot, n=10, max_n=20,
+        guesses=("zero", "reference"), random_starts=1, refine=False,
+    )  # fmt: skip
+    assert res.solver_converged and np.isfinite(res.bound) and res.bound > 0
+    assert res.resimulated == pytest.approx(res.bound, rel=1e-3)
+    ours = run_scenario("sim1", "asmc", t_final=1.0, robot=robot, compiled=False)
+    assert res.bound < ours.metrics["int_q1_sq"]

@@ -247,8 +247,12 @@ class OCPProblem:
             raise ValueError(
                 f"objective = {objective!r} is invalid: allowed values are {OBJECTIVES}"
             )
-        if not isinstance(variant, WMRVariant):
-            raise ValueError(f"variant = {variant!r} is invalid: must be a WMRVariant")
+        from symbolic.robot import Robot
+
+        if not isinstance(variant, (WMRVariant, Robot)):
+            raise ValueError(
+                f"variant = {variant!r} is invalid: must be a WMRVariant or a robot description"
+            )
         if not (_is_number(tau_max) and tau_max > 0):
             raise ValueError(f"tau_max = {tau_max!r} is invalid: must be a finite number > 0 (N m)")
         merged = {**sc.params, **dict(params or {})}
