@@ -139,8 +139,10 @@ def closed_loop(
         rates, torques held), the continuous plant integrated between samples
         (:func:`wmr_control.loop.sampled.sampled_loop`, ``docs/embedded.md``).
         Returns a :class:`~wmr_control.loop.sampled.SampledLoop`, which
-        :func:`initial_state` and :func:`wmr_control.loop.simulate.simulate`
-        take.
+        :func:`initial_state`, :func:`wmr_control.loop.simulate.simulate`,
+        the batch engine and Monte Carlo take; ``robot``/``nominal_robot``
+        apply as here; ``fused=True`` makes its ``simulate`` run the whole
+        loop as machine code (``compiled``: not ``False``).
     delay : {0, 1}
         Samples of computation delay (sampled loop only).
     sensors : wmr_control.blocks.sensors.Sensors, optional
@@ -164,6 +166,17 @@ def closed_loop(
     if sample_time is not None:
         from wmr_control.loop.sampled import sampled_loop
 
+        if isinstance(controller, ct.NonlinearIOSystem):
+            raise ValueError(
+                "controller: a sampled loop runs the built-in controllers ('oasmc', 'asmc'); "
+                "a block of your own runs in the continuous loop (no sample_time)"
+            )
+        if nominal_robot is None and robot is not None and controller_variant == WMRVariant():
+            nominal_robot = robot
+        if compiled not in ("auto", True, False):
+            raise ValueError(
+                f"compiled = {compiled!r} is invalid: allowed values are ('auto', True, False)"
+            )
         return sampled_loop(
             path,
             controller=controller,
@@ -172,12 +185,21 @@ def closed_loop(
             sensors=sensors,
             params=params,
             implementation=implementation,
-            plant_variant=plant_variant,
-            controller_variant=controller_variant,
+            plant_variant=_description(plant_variant, robot),
+            controller_variant=_description(controller_variant, nominal_robot),
             tracking=tracking,
             sdot={"measured": "difference"}.get(sdot, sdot),
             switching=switching,
+            compiled=bool(fused) and compiled is not False and implementation == "python",
         )
+    given = {
+        "delay": delay != 0,
+        "sensors": sensors is not None,
+        "implementation": implementation != "python",
+    }
+    if any(given.values()):
+        names = ", ".join(k for k, v in given.items() if v)
+        raise ValueError(f"{names}: options of a sampled loop; give sample_time too")
     params = dict(params or {})
     if isinstance(path, str) and path in SCENARIOS:
         params = {**SCENARIOS[path].params, **params}
@@ -303,8 +325,8 @@ def initial_state(
     ndarray
         The state vector, ordered as ``system.state_labels``.
     """
-    if hasattr(system, "sample_time") and hasattr(system, "initial_state"):  # sampled
-        return system.initial_state(plant_state)
+    if hasattr(system, "sample_time") and hasattr(system, "loop_state"):  # sampled
+        return system.loop_state(plant_state, params, gain0=gain0, s0=s0)
     if s0 not in ("zero", "paper"):
         raise ValueError(f"s0 = {s0!r} is invalid: allowed values are ('zero', 'paper')")
     if gain0 is not None and not (np.isfinite(gain0) and gain0 > 0):

@@ -33,6 +33,7 @@ import numbers
 import threading
 import time as _time
 from collections.abc import Mapping
+from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 
@@ -201,12 +202,18 @@ def controller_program(
     return discrete_program(blocks, external=(*REFERENCE, *MEASUREMENTS), name=f"wmr_{controller}")
 
 
-def init_rules(dp: DiscreteProgram) -> dict:
+S0_MODES = ("zero", "paper")
+
+
+def init_rules(dp: DiscreteProgram, s0: str = "zero") -> dict:
     """How each controller state starts: ``("param", key)``, ``("input",
     measurement)`` or ``("value", x)`` (the C ``init`` and
     :func:`controller_initial_state`): the adaptive gains at their floors
-    ``sigma``, the integrals ``z`` at the measured velocities (``s(0) = 0``),
-    the previous samples at the first one, everything else at 0."""
+    ``sigma``, the integrals ``z`` at the measured velocities (``s(0) = 0``;
+    ``s0="paper"``: at 0, so ``s(0) = x(0)``, eq (9) literally, as the
+    continuous loop's ``initial_state(..., s0="paper")``), the previous
+    samples at the first one, everything else at 0."""
+    _check_choice("s0", s0, S0_MODES)
     rules = {}
     for label in dp.state_labels:
         block, name = label.split("_", 1)
@@ -216,7 +223,7 @@ def init_rules(dp: DiscreteProgram) -> dict:
             rules[label] = ("param", "kin_sigma")
         elif block == "oasmc" and name == "mu":
             rules[label] = ("param", "oasmc_sigma")
-        elif block == "oasmc" and name in ("z_v", "z_psidot"):
+        elif block == "oasmc" and name in ("z_v", "z_psidot") and s0 == "zero":
             rules[label] = ("input", name[2:])
         elif block == "asmc" and name in ("K_v", "K_psidot"):
             rules[label] = ("param", "asmc_sigma")
@@ -226,15 +233,25 @@ def init_rules(dp: DiscreteProgram) -> dict:
 
 
 def controller_initial_state(
-    dp: DiscreteProgram, values: Mapping, measurements: Mapping, gain0: float | None = None
+    dp: DiscreteProgram,
+    values: Mapping,
+    measurements: Mapping,
+    gain0: float | None = None,
+    s0: str = "zero",
 ) -> np.ndarray:
     """The controller's state at the first sample (:func:`init_rules`).
 
     ``values``: parameters by full key; ``measurements``: the first
     sample's ``x, y, psi, v, psidot``; ``gain0``: every adaptive gain's
-    initial value instead of its floor."""
+    initial value instead of its floor (> 0); ``s0``: ``"zero"`` or
+    ``"paper"`` (:func:`init_rules`)."""
+    if gain0 is not None and not (
+        isinstance(gain0, numbers.Real) and not isinstance(gain0, bool) and math.isfinite(gain0)
+        and gain0 > 0
+    ):  # fmt: skip
+        raise ValueError(f"gain0 = {gain0!r} is invalid: must be a finite number > 0")
     out = []
-    for kind, what in init_rules(dp).values():
+    for kind, what in init_rules(dp, s0).values():
         if kind == "param":
             out.append(float(gain0) if gain0 is not None else float(values[what]))
         elif kind == "input":
@@ -578,6 +595,18 @@ class _Continuous:
 # -- the loop --------------------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class RunValues:
+    """One run's validated values (:meth:`SampledLoop.run_values`)."""
+
+    sample_time: float
+    cont_values: dict
+    ctrl_values: dict
+    cont_vector: list
+    ctrl_vector: list
+    switching: list
+
+
 class SampledLoop:
     """A sampled-data closed loop (module doc); made by :func:`sampled_loop`.
 
@@ -623,6 +652,7 @@ class SampledLoop:
         self.delay = delay
         self.sensors = Sensors() if sensors is None else sensors
         self.implementation = implementation
+        self.compiled = False  # simulate's default (sampled_loop(compiled=...))
         params = dict(params or {})
         kin_opts = {k: params[k] for k in ("kin_saturation", "kin_derivative") if k in params}
         self.program = controller_program(
@@ -648,6 +678,19 @@ class SampledLoop:
                 f"params: unknown key(s) {unknown} for the sampled loop; known: "
                 f"{sorted(ctrl_keys | self.continuous.keys)}"
             )
+        self._ctrl_keys, self._other_keys = ctrl_keys, other
+        self._given = dict(params)
+        self._build = {
+            "controller": controller,
+            "delay": delay,
+            "sensors": sensors,
+            "implementation": implementation,
+            "plant_variant": plant_variant,
+            "controller_variant": controller_variant,
+            "tracking": tracking,
+            "sdot": sdot,
+            "switching": switching,
+        }
         ctrl_params = {k: v for k, v in params.items() if k in ctrl_keys}
         ctrl_params[SAMPLE_TIME_KEY] = sample_time
         _check_filter(self.program, ctrl_params, sample_time)
@@ -680,6 +723,12 @@ class SampledLoop:
             *(f"controller_{s}" for s in self.program.state_labels),
         ]
 
+    def __reduce__(self):
+        # Rebuilt from what made it (the generated code is found again in the
+        # cache), so a loop goes to Dask workers and process pools.
+        return (_rebuild, (self.path, self.sample_time, self._given, self._build, self.scenario,
+                           self.compiled))  # fmt: skip
+
     def __repr__(self) -> str:
         return (
             f"<SampledLoop {self.controller}, Ts = {self.sample_time:g} s, delay {self.delay}, "
@@ -702,6 +751,160 @@ class SampledLoop:
         x0[index["reference_psir_int"]] = self._initial_heading()
         return x0
 
+    def run_values(self, overrides: Mapping | None = None) -> RunValues:
+        """The validated values of one run with ``overrides`` (by full key,
+        ``sample_time`` among them) on top of the loop's: ValueError naming
+        the key, the value and the allowed range; an option that would need
+        another program (``kin_saturation``, ``plant_friction_mode`` …) is
+        refused, naming the loop it needs."""
+        overrides = dict(overrides or {})
+        ts = _check_sample_time(overrides.pop(SAMPLE_TIME_KEY, self.sample_time))
+        cont = self.continuous
+        unknown = [
+            k
+            for k in overrides
+            if k not in self._ctrl_keys and k not in cont.keys and k not in self._other_keys
+        ]
+        if unknown:
+            from wmr_control.core.parameters import unknown_keys_error
+
+            raise unknown_keys_error(
+                unknown, {**self.params, SAMPLE_TIME_KEY: ts}, " for the sampled loop"
+            )
+        cont_values = cont.defaults({**cont.values, **overrides})
+        for bname, spec in cont.specs:
+            if spec.choices(cont_values) != spec.choices(cont.values):
+                opts = dict(zip(spec.option_keys, spec.choices(cont.values)))
+                raise ValueError(
+                    f"params: {dict(zip(spec.option_keys, spec.choices(cont_values)))} differs "
+                    f"from the options this loop was built with (block {bname!r}: {opts}); "
+                    "build another loop with them"
+                )
+            decl = spec.declaration(spec.choices(cont_values))
+            if decl.validate is not None:
+                decl.validate(cont_values)
+        ctrl_over = {k: v for k, v in overrides.items() if k in self._ctrl_keys}
+        ctrl_values = self.program.defaults({**self.ctrl_values, **ctrl_over, SAMPLE_TIME_KEY: ts})
+        _check_filter(self.program, ctrl_values, ts)
+        return RunValues(
+            ts,
+            cont_values,
+            ctrl_values,
+            slot_values(cont.asm.slots, cont_values),
+            self.program.vector(ctrl_values),
+            sorted({float(cont_values[k]) for k in cont.switching_keys}),
+        )
+
+    def loop_state(
+        self, plant_state, params: Mapping | None = None, *, gain0=None, s0: str = "zero"
+    ) -> np.ndarray:
+        """The whole loop's state at t = 0, ordered as :attr:`state_labels`:
+        the continuous state of :meth:`initial_state`, then the controller's
+        at the first sample (:func:`controller_initial_state`, the first
+        measurement taken as the true state, as ideal sensors and encoders
+        give it)."""
+        values = self.run_values(params)
+        xc = self.initial_state(plant_state)
+        meas = dict(zip(MEASUREMENTS, np.asarray(plant_state, dtype=float).reshape(-1)))
+        xk = controller_initial_state(self.program, values.ctrl_values, meas, gain0, s0)
+        return np.concatenate([xc, xk])
+
+    def with_params(self, params: Mapping) -> SampledLoop:
+        """The same loop with more parameter overrides (``sample_time``
+        among them); the loop itself is left as it is."""
+        params = dict(params)
+        ts = params.pop(SAMPLE_TIME_KEY, self.sample_time)
+        return SampledLoop(
+            self.path,
+            sample_time=_check_sample_time(ts),
+            params={**self._given, **params},
+            scenario=self.scenario,
+            **self._build,
+        )
+
+    def run_many(
+        self, x0, overrides, *, t_final: float, max_step: float = 1e-3, method: str = "rk4"
+    ) -> dict:
+        """Run many samples of this loop as numba machine code, spread over
+        the cores (the batch engine's form of the sampled loop; use
+        :func:`wmr_control.studies.batch.run_batch`).
+
+        ``x0``: rows of the whole loop state (:meth:`loop_state`);
+        ``overrides``: one dict per row (``sample_time`` may differ per row:
+        the plant runs on from the last sample to ``t_final`` with the last
+        torques held, so ``t_final`` need not be a whole number of samples).
+        Returns ``final`` (rows of the state at ``t_final``), ``status`` (0
+        or the failure's code), ``t_stop`` and ``messages``."""
+        check_machine_code(self, method, batch=True)
+        values = [self.run_values(o) for o in overrides]
+        x0 = np.array(np.atleast_2d(np.asarray(x0, dtype=float)))
+        nc = self.continuous.n_states
+        n_runs = len(values)
+        if x0.shape != (n_runs, len(self.state_labels)):
+            raise ValueError(
+                f"x0: need {n_runs} rows of {len(self.state_labels)} states {self.state_labels} "
+                f"(loop.loop_state), got shape {x0.shape}"
+            )
+        if not np.all(np.isfinite(x0)):
+            raise ValueError("x0: initial states must be finite")
+        module = compiled_module(self)
+        cont, dp = self.continuous, self.program
+        ix = {lbl: i for i, lbl in enumerate(cont.state_labels)}
+        xc = np.ascontiguousarray(x0[:, :nc])
+        xk = np.ascontiguousarray(x0[:, nc:])
+        n_samples = np.array([int(math.floor(t_final / v.sample_time + 1e-9)) for v in values])
+        m = max(1, max(len(v.switching) for v in values))
+        sw = np.zeros((n_runs, m))
+        nsw = np.zeros(n_runs, dtype=np.int64)
+        for r, v in enumerate(values):
+            inside = [t for t in v.switching if 0.0 < t < t_final]
+            sw[r, : len(inside)] = inside
+            nsw[r] = len(inside)
+        enc = self.sensors.encoder_counts
+        status = np.zeros(n_runs, dtype=np.int64)
+        fail = np.zeros((n_runs, 3), dtype=np.int64)
+        module.run_sampled_many(
+            xc,
+            xk,
+            np.array([v.cont_vector for v in values], dtype=float).reshape(n_runs, -1),
+            np.array([v.ctrl_vector for v in values], dtype=float).reshape(n_runs, -1),
+            np.array([v.sample_time for v in values]),
+            n_samples,
+            float(t_final),
+            float(max_step),
+            sw,
+            nsw,
+            int(self.delay),
+            np.full(n_runs, 0.0 if enc is None else 2.0 * math.pi / enc),
+            np.array([float(v.ctrl_values.get("nominal_r", 0.08)) for v in values]),
+            np.array([float(v.ctrl_values.get("nominal_d", 0.145)) for v in values]),
+            np.array([ix[f"wmr_{n}"] for n in MEASUREMENTS], dtype=np.int64),
+            np.array([ix["wheels_theta_R"], ix["wheels_theta_L"]], dtype=np.int64),
+            np.array([cont.output_labels.index(n) for n in REFERENCE], dtype=np.int64),
+            np.array([dp.output_labels.index(t) for t in TORQUES], dtype=np.int64),
+            len(REFERENCE),
+            len(cont.output_labels),
+            dp.n_outputs,
+            status,
+            fail,
+        )
+        t_stop = np.full(n_runs, float(t_final))
+        messages = []
+        for r, v in enumerate(values):
+            if status[r] == 0:
+                messages.append("ok")
+                continue
+            t_stop[r] = min(float(fail[r, 1]) * v.sample_time, float(t_final))
+            message, signal = _failure(self, int(status[r]), int(fail[r, 0]))
+            where = f"t = {t_stop[r]:.6g} s" + (f", signal {signal!r}" if signal else "")
+            messages.append(f"{message} ({where})")
+        return {
+            "final": np.concatenate([xc, xk], axis=1),
+            "status": status,
+            "t_stop": t_stop,
+            "messages": messages,
+        }
+
     def _initial_heading(self) -> float:
         """``psir(0)``: with ``psir_int = 0`` the reference picks the branch of
         atan2 nearest 0, the heading the continuous loop starts from."""
@@ -719,7 +922,9 @@ class SampledLoop:
         rtol: float = 1e-8,
         atol: float = 1e-10,
         gain0: float | None = None,
-        compiled: bool = False,
+        s0: str = "zero",
+        compiled: bool | None = None,
+        params: Mapping | None = None,
     ):
         """Run the loop from ``plant_state`` (default: the scenario's) over
         ``[0, t_final]`` (default: the scenario's, 20 s).
@@ -729,9 +934,12 @@ class SampledLoop:
         t_final : float
             A whole number of samples.
         plant_state : sequence of floats, optional
-            The robot's ``(x, y, psi, v, psidot)``, or a whole continuous
+            The robot's ``(x, y, psi, v, psidot)``, a whole continuous
             state (``loop.initial_state(...)``, ordered as
-            ``loop.continuous.state_labels``).
+            ``loop.continuous.state_labels``), or the whole loop's state
+            (:meth:`loop_state`, ordered as :attr:`state_labels`: its
+            controller part is then the controller's state at the first
+            sample, and ``gain0``, ``s0`` are not used).
         method : str
             ``"rk4"``: classical Runge–Kutta with steps of at most
             ``max_step`` inside each sample (the torques are constant there,
@@ -740,11 +948,19 @@ class SampledLoop:
             restarted at every sample.
         gain0 : float, optional
             Initial value of every adaptive gain (default: their floors).
-        compiled : bool
+        s0 : {"zero", "paper"}
+            The OASMC's integral sliding variable at the first sample:
+            ``s(0) = 0`` or eq (9) literally (:func:`init_rules`).
+        compiled : bool, optional
             Run the whole loop as numba machine code (:func:`compiled_module`:
             the same programs, samples and RK4; tens of times faster, the
             first call compiles for a while). Needs ``method="rk4"`` and
             ideal sensors or encoders alone (no gyro, pose ``"truth"``).
+            Default: the loop's (``closed_loop(..., sample_time=Ts,
+            fused=True)`` compiles).
+        params : dict, optional
+            Parameter overrides for this run (``sample_time`` among them),
+            checked as the loop's (:meth:`with_params`).
 
         Returns
         -------
@@ -754,7 +970,21 @@ class SampledLoop:
             the measurements ``meas_*``, and the controller's outputs (those
             whose name the continuous part also has prefixed ``ctrl_``).
         """
-        return _run(self, t_final, plant_state, method, max_step, rtol, atol, gain0, compiled)
+        if params:
+            loop = self.with_params(params)
+            loop.compiled = self.compiled
+            return loop.simulate(
+                t_final, plant_state, method=method, max_step=max_step, rtol=rtol, atol=atol,
+                gain0=gain0, s0=s0, compiled=compiled,
+            )  # fmt: skip
+        compiled = self.compiled if compiled is None else bool(compiled)
+        return _run(self, t_final, plant_state, method, max_step, rtol, atol, gain0, compiled, s0)
+
+
+def _rebuild(path, sample_time, given, build, scenario, compiled) -> SampledLoop:
+    loop = SampledLoop(path, sample_time=sample_time, params=given, scenario=scenario, **build)
+    loop.compiled = compiled
+    return loop
 
 
 def _other_controller_keys(controller, variant) -> set:
@@ -790,7 +1020,7 @@ def _rk4(fun, t0, t1, x, max_step):
 
 
 def _run(
-    loop: SampledLoop, t_final, plant_state, method, max_step, rtol, atol, gain0, compiled=False
+    loop: SampledLoop, t_final, plant_state, method, max_step, rtol, atol, gain0, compiled, s0
 ):
     from scipy.integrate import solve_ivp
 
@@ -823,10 +1053,13 @@ def _run(
     labels_c = cont.state_labels
     ix = {lbl: i for i, lbl in enumerate(labels_c)}
     given = np.asarray(plant_state, dtype=float).reshape(-1)
-    if given.size == len(labels_c):  # a whole continuous state (initial_state's)
+    xk0 = None
+    if given.size in (len(labels_c), len(loop.state_labels)):  # initial_state's, loop_state's
         if not np.all(np.isfinite(given)):
             raise ValueError(f"x0: non-finite values {given.tolist()}")
-        xc = given.copy()
+        xc = given[: len(labels_c)].copy()
+        if given.size > len(labels_c):
+            xk0 = given[len(labels_c) :].copy()
         plant_state = [float(xc[ix[f"wmr_{n}"]]) for n in MEASUREMENTS]
     else:
         xc = loop.initial_state(plant_state)
@@ -847,8 +1080,9 @@ def _run(
     times = ts * np.arange(n_samples + 1)
     if compiled:
         return _run_compiled(
-            loop, xc, plant_state, times, n_samples, switching, max_step, gain0, t_final, method
-        )
+            loop, xc, xk0, plant_state, times, n_samples, switching, max_step, gain0, t_final,
+            method, s0,
+        )  # fmt: skip
     rec_c = np.empty((len(cont.output_labels), n_samples + 1))
     rec_x = np.empty((len(labels_c), n_samples + 1))
     rec_k = np.empty((n_out, n_samples + 1))
@@ -856,7 +1090,7 @@ def _run(
     rec_m = np.empty((len(MEASUREMENTS), n_samples + 1))
     rec_u = np.empty((2, n_samples + 1))
     pending = [0.0, 0.0]
-    xk = None
+    xk = xk0
     calls = [0]
     start = _time.perf_counter()
     tau_idx = [dp.output_labels.index(t) for t in TORQUES]
@@ -872,7 +1106,7 @@ def _run(
             meas = true
         u = [y[i] for i in ref_out] + meas
         if xk is None:
-            xk = controller_initial_state(dp, params, dict(zip(MEASUREMENTS, meas)), gain0)
+            xk = controller_initial_state(dp, params, dict(zip(MEASUREMENTS, meas)), gain0, s0)
         if loop._c is not None:
             status, out, nxt = loop._c.evaluate(loop._c_params, xk, u)
             if status:
@@ -982,9 +1216,13 @@ def _rk4(t0, t1, xc, u0, u1, pc, arg, buf, n, max_step, k1, k2, k3, k4, tmp):
     return 0
 
 
-def run_sampled(xc, xk, pc, pk, ts, n_samples, max_step, sw, delay, enc_step, r_b, d_b,
+def run_sampled(xc, xk, pc, pk, ts, n_samples, t_end, max_step, sw, delay, enc_step, r_b, d_b,
                 i_plant, i_wheels, i_ref, i_tau, n_in_ref,
-                rec_c, rec_x, rec_k, rec_kx, rec_m, rec_u, fail):
+                rec_c, rec_x, rec_k, rec_kx, rec_m, rec_u, fail, record):
+    # Samples t_k = k ts, k = 0 .. n_samples; after the last one the plant runs
+    # on to t_end (>= n_samples ts) with the last torques held. record = 1:
+    # column k of the rec_* arrays for sample k; 0: column 0, overwritten (the
+    # batch engine keeps only the final state).
     n = xc.size
     nk = xk.size
     n_out_c = rec_c.shape[0]
@@ -1005,6 +1243,7 @@ def run_sampled(xc, xk, pc, pk, ts, n_samples, max_step, sw, delay, enc_step, r_
     prev_l = 0.0
     for k in range(n_samples + 1):
         t = ts * k
+        col = k if record else 0
         st = _cont_rates(t, xc, 0.0, 0.0, pc, arg, buf, n)
         if st != 0:
             fail[0] = st
@@ -1046,22 +1285,24 @@ def run_sampled(xc, xk, pc, pk, ts, n_samples, max_step, sw, delay, enc_step, r_
             pend1 = tl
         st = _cont_rates(t, xc, c0, c1, pc, arg, buf, n)
         for i in range(n_out_c):
-            rec_c[i, k] = buf[n + i]
+            rec_c[i, col] = buf[n + i]
         for i in range(n):
-            rec_x[i, k] = xc[i]
+            rec_x[i, col] = xc[i]
         for i in range(n_out_k):
-            rec_k[i, k] = kbuf[i]
+            rec_k[i, col] = kbuf[i]
         for i in range(nk):
-            rec_kx[i, k] = xk[i]
+            rec_kx[i, col] = xk[i]
         for i in range(5):
-            rec_m[i, k] = meas[i]
-        rec_u[0, k] = c0
-        rec_u[1, k] = c1
-        if k == n_samples:
-            break
+            rec_m[i, col] = meas[i]
+        rec_u[0, col] = c0
+        rec_u[1, col] = c1
         for i in range(nk):
             xk[i] = kbuf[n_out_k + i]
         t_next = ts * (k + 1)
+        if k == n_samples:
+            if t_end - t <= 1e-12 * ts:
+                break
+            t_next = t_end
         ta = t
         for s in sw:
             if t < s < t_next:
@@ -1084,7 +1325,29 @@ def run_sampled(xc, xk, pc, pk, ts, n_samples, max_step, sw, delay, enc_step, r_
     return 0
 
 
+def run_sampled_many(xc, xk, pc, pk, ts, n_samples, t_end, max_step, sw, nsw, delay,
+                     enc_step, r_b, d_b, i_plant, i_wheels, i_ref, i_tau, n_in_ref,
+                     n_out_c, n_out_k, status, fail):
+    # One run per row, spread over the cores; each row's state is advanced in
+    # place to t_end (the controller's state to its value after the last sample).
+    for r in _parallel_range(xc.shape[0]):
+        n = xc.shape[1]
+        nk = xk.shape[1]
+        rec_c = np.empty((n_out_c, 1))
+        rec_x = np.empty((n, 1))
+        rec_k = np.empty((n_out_k, 1))
+        rec_kx = np.empty((nk, 1))
+        rec_m = np.empty((5, 1))
+        rec_u = np.empty((2, 1))
+        status[r] = run_sampled(
+            xc[r], xk[r], pc[r], pk[r], ts[r], n_samples[r], t_end, max_step, sw[r, : nsw[r]],
+            delay, enc_step[r], r_b[r], d_b[r], i_plant, i_wheels, i_ref, i_tau, n_in_ref,
+            rec_c, rec_x, rec_k, rec_kx, rec_m, rec_u, fail[r], 0,
+        )
+
+
 JITTED = ("continuous", "ctrl", "_cont_rates", "_rk4", "run_sampled")
+_parallel_range = range  # numba.prange once compiled
 
 
 def jit(cache=True):
@@ -1095,6 +1358,10 @@ def jit(cache=True):
 
     for name in JITTED:
         g[name] = numba.njit(cache=cache, error_model="numpy")(g[name])
+    g["_parallel_range"] = numba.prange
+    g["run_sampled_many"] = numba.njit(cache=cache, error_model="numpy", parallel=True)(
+        g["run_sampled_many"]
+    )
     g["JIT_DONE"] = True
 """
 
@@ -1129,14 +1396,15 @@ def compiled_module(loop: SampledLoop):
     return module
 
 
-def _run_compiled(
-    loop, xc, plant_state, times, n_samples, switching, max_step, gain0, t_final, method
-):
-
+def check_machine_code(loop, method: str, batch: bool = False) -> None:
+    """What the machine-code loop runs: RK4, the Python step's program
+    (the batch engine runs it for a C loop too: the C library equals it to
+    rounding), ideal sensors or encoders alone."""
     sensors = loop.sensors
+    where = "in the batch engine" if batch else "with compiled=True"
     if method != "rk4":
-        raise ValueError(f"method = {method!r} is invalid with compiled=True: only 'rk4'")
-    if loop.implementation != "python":
+        raise ValueError(f"method = {method!r} is invalid {where}: only 'rk4'")
+    if loop.implementation != "python" and not batch:
         raise ValueError(
             f"implementation = {loop.implementation!r} is invalid with compiled=True: the "
             "compiled loop runs its own (numba) step; build the loop with implementation='python'"
@@ -1153,15 +1421,37 @@ def _run_compiled(
         )
     ):
         raise ValueError(
-            f"sensors = {sensors!r} is invalid with compiled=True: only ideal sensors or "
-            "encoders alone (pose='truth', no gyro)"
+            f"sensors = {sensors!r} is invalid {where}: only ideal sensors or "
+            "encoders alone (pose='truth', no gyro); the Python loop (simulate) runs every "
+            "sensor model"
         )
+
+
+def _failure(loop, status: int, code: int) -> tuple[str, str | None]:
+    """``(message, signal)`` of the compiled driver's ``status`` (1: the
+    continuous part, 2: the controller, 3: a non-finite state) and code."""
+    if status == 2:
+        return _describe(loop.program, code)
+    if status == 3:
+        return "non-finite state", None
+    from wmr_control.engine.status import describe_status
+
+    return describe_status(code, loop.continuous._module, loop.continuous.labels)
+
+
+def _run_compiled(
+    loop, xc, xk0, plant_state, times, n_samples, switching, max_step, gain0, t_final, method, s0
+):
+    check_machine_code(loop, method)
+    sensors = loop.sensors
     module = compiled_module(loop)
     cont, dp = loop.continuous, loop.program
     labels_c = cont.state_labels
     ix = {lbl: i for i, lbl in enumerate(labels_c)}
     meas0 = dict(zip(MEASUREMENTS, (float(xc[ix[f"wmr_{n}"]]) for n in MEASUREMENTS)))
-    xk = controller_initial_state(dp, loop.ctrl_values, meas0, gain0)
+    xk = xk0 if xk0 is not None else controller_initial_state(
+        dp, loop.ctrl_values, meas0, gain0, s0
+    )
     n_out_c, n_out_k = len(cont.output_labels), dp.n_outputs
     rec_c = np.empty((n_out_c, n_samples + 1))
     rec_x = np.empty((len(labels_c), n_samples + 1))
@@ -1180,6 +1470,7 @@ def _run_compiled(
         np.array(dp.vector(loop.ctrl_values), dtype=float),
         float(loop.sample_time),
         int(n_samples),
+        float(loop.sample_time) * int(n_samples),
         float(max_step),
         np.array(switching, dtype=float),
         int(loop.delay),
@@ -1198,18 +1489,12 @@ def _run_compiled(
         rec_m,
         rec_u,
         fail,
+        1,
     )
     wall = _time.perf_counter() - start
     if status:
         t = float(times[min(int(fail[1]), n_samples)])
-        if status == 2:
-            message, signal = _describe(dp, int(fail[0]))
-        elif status == 3:
-            message, signal = "non-finite state", None
-        else:
-            from wmr_control.engine.status import describe_status
-
-            message, signal = describe_status(int(fail[0]), cont._module, cont.labels)
+        message, signal = _failure(loop, int(status), int(fail[0]))
         raise SimulationError(message, time=t, signal=signal)
     return _response(
         loop,
@@ -1307,6 +1592,7 @@ def sampled_loop(
     tracking: str = "feedforward",
     sdot: str = "difference",
     switching: str = "sat",
+    compiled: bool = False,
 ) -> SampledLoop:
     """The sampled-data loop of a path (module doc).
 
@@ -1334,6 +1620,9 @@ def sampled_loop(
     plant_variant, controller_variant : WMRVariant
     tracking, sdot, switching : str
         Controller options (:func:`controller_program`).
+    compiled : bool
+        :meth:`SampledLoop.simulate`'s default: the whole loop as numba
+        machine code (``closed_loop(..., sample_time=Ts, fused=True)``).
 
     Returns
     -------
@@ -1355,7 +1644,9 @@ def sampled_loop(
     if isinstance(path, str) and path in SCENARIOS:
         scenario = path
         params = {**SCENARIOS[path].params, **params}
-    return SampledLoop(
+    if compiled not in (True, False):
+        raise ValueError(f"compiled = {compiled!r} is invalid: allowed values are (True, False)")
+    loop = SampledLoop(
         path,
         controller=controller,
         sample_time=ts,
@@ -1370,6 +1661,8 @@ def sampled_loop(
         switching=switching,
         scenario=scenario,
     )
+    loop.compiled = bool(compiled)
+    return loop
 
 
 def simulate_sampled(loop: SampledLoop, t_final: float | None = None, plant_state=None, **kwargs):

@@ -336,7 +336,17 @@ def simulate(
         non-finite or diverging state, a solver failure or an exhausted budget.
     """
     if hasattr(system, "sample_time") and hasattr(system, "simulate"):  # a sampled loop
-        return system.simulate(t_final, x0)
+        if ignore_errors or breaks:
+            raise ValueError(
+                "ignore_errors, breaks: not available for a sampled loop (its switching times "
+                "are its blocks'; a failure raises SimulationError with the time and the signal)"
+            )
+        # Its own integrator: RK4 of at most fixed_step inside each sample
+        # (or a solve_ivp method given explicitly, restarted every sample).
+        solver = {} if method == DEFAULT_SOLVER["method"] else {"method": method}
+        return system.simulate(
+            t_final, x0, params=params, max_step=fixed_step, rtol=rtol, atol=atol, **solver
+        )
     _validate_numbers(
         t_final=t_final,
         dt=dt,

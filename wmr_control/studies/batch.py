@@ -175,7 +175,7 @@ def run_batch(
     params: Sequence[Mapping] | None = None,
     *,
     t_final: float = 20.0,
-    method: str = "RK45",
+    method: str | None = None,
     rtol: float = 1e-5,
     atol: float = 1e-7,
     fixed_step: float = 1e-3,
@@ -187,18 +187,27 @@ def run_batch(
 
     Parameters
     ----------
-    loop : FusedLoop
-        From :func:`wmr_control.loop.fused.fused_loop` (or ``closed_loop(..., fused=True)``).
+    loop : FusedLoop or SampledLoop
+        From :func:`wmr_control.loop.fused.fused_loop` (or ``closed_loop(..., fused=True)``),
+        or a sampled-data loop (``closed_loop(..., sample_time=Ts)``): its
+        discrete controller and continuous plant as one machine-code loop
+        per run (:meth:`~wmr_control.loop.sampled.SampledLoop.run_many`;
+        ``method="rk4"`` with steps of at most ``fixed_step`` inside each
+        sample; ideal sensors or encoders).
     x0 : array (runs x states) or (states,)
         Initial states (:func:`wmr_control.loop.closed_loop.initial_state`); one
         row is used for every run.
     params : sequence of dict, optional
-        Per-run overrides of ``loop.params`` (one dict per run).
+        Per-run overrides of ``loop.params`` (one dict per run); for a
+        sampled loop ``sample_time`` too (the plant runs on from the last
+        sample to ``t_final``, so ``t_final`` need not be a whole number of
+        samples).
     t_final : float
         Final time (s).
-    method : {"RK45", "rk4"}
+    method : {"RK45", "rk4"}, optional
         Adaptive Dormand–Prince with SciPy's step control, per run, or the
-        fixed-step RK4 (``fixed_step``).
+        fixed-step RK4 (``fixed_step``). Default ``"RK45"``; ``"rk4"`` (the
+        only one) for a sampled loop.
     rtol, atol, fixed_step, max_rhs_calls, divergence_limit
         As :func:`wmr_control.loop.simulate.simulate` (the budget is per run).
 
@@ -206,9 +215,16 @@ def run_batch(
     -------
     BatchResult
     """
+    from wmr_control.loop.sampled import SampledLoop
+
+    if isinstance(loop, SampledLoop):
+        method = "rk4" if method is None else method
+        return _run_sampled_batch(loop, x0, params, t_final, method, fixed_step)
+    method = "RK45" if method is None else method
     if not isinstance(loop, FusedLoop):
         raise TypeError(
-            f"loop must be a fused loop (closed_loop(..., fused=True)), got {type(loop).__name__}"
+            "loop must be a fused loop (closed_loop(..., fused=True)) or a sampled loop "
+            f"(closed_loop(..., sample_time=Ts)), got {type(loop).__name__}"
         )
     if method not in ("RK45", "rk4"):
         raise ValueError(f"method = {method!r} is invalid: allowed values are ('RK45', 'rk4')")
@@ -298,6 +314,28 @@ def run_batch(
     metrics = final[:, idx].copy()
     metrics[status != 0] = np.nan
     return BatchResult(metrics, final, status, t_stop, messages, calls, list(loop.state_labels))
+
+
+def _run_sampled_batch(loop, x0, params, t_final, method, fixed_step) -> BatchResult:
+    """The batch engine on a sampled-data loop (:meth:`SampledLoop.run_many`)."""
+    for key, value in (("t_final", t_final), ("fixed_step", fixed_step)):
+        if not (isinstance(value, (int, float, np.number)) and math.isfinite(value) and value > 0):
+            raise ValueError(f"{key} = {value!r} is invalid: must be a finite number > 0")
+    x0 = np.atleast_2d(np.asarray(x0, dtype=float))
+    overrides = list(params) if params is not None else [{}] * x0.shape[0]
+    if x0.shape[0] == 1 and len(overrides) > 1:
+        x0 = np.repeat(x0, len(overrides), axis=0)
+    if len(overrides) != x0.shape[0]:
+        raise ValueError(f"params: {len(overrides)} dicts for {x0.shape[0]} initial states")
+    out = loop.run_many(x0, overrides, t_final=float(t_final), max_step=float(fixed_step),
+                        method=method)  # fmt: skip
+    status = out["status"]
+    labels = list(loop.state_labels)
+    idx = [labels.index(f"metrics_{m}") for m in METRIC_NAMES]
+    metrics = out["final"][:, idx].copy()
+    metrics[status != 0] = np.nan
+    calls = np.zeros(len(status), dtype=np.int64)  # fixed steps: not counted
+    return BatchResult(metrics, out["final"], status, out["t_stop"], out["messages"], calls, labels)
 
 
 def run_grid(

@@ -43,6 +43,8 @@ DEFAULT_SPREAD = {"plant_M": 0.25, "plant_I": 0.25, "plant_I_w": 0.25}
 #: Sampled keys that set the robot's initial state instead of a parameter.
 INITIAL_KEYS = ("initial_x", "initial_y", "initial_psi", "initial_v", "initial_psidot")
 STATUS_OK = "ok"
+#: The named distributions: ``(name, a, b)``.
+DISTRIBUTIONS = ("uniform", "loguniform", "normal")
 
 
 def _real(value) -> bool:
@@ -120,20 +122,25 @@ def _sampler(spec, default: float, key: str, kind: str) -> tuple[Callable, objec
         return spec, ("callable", ident)
     if isinstance(spec, tuple) and len(spec) == 3 and spec[0] == "callable" and callable(spec[2]):
         return spec[2], ("callable", f"named:{spec[1]}")
-    if isinstance(spec, tuple) and len(spec) == 3 and spec[0] in ("uniform", "normal"):
+    if isinstance(spec, tuple) and len(spec) == 3 and spec[0] in DISTRIBUTIONS:
         kind_, a, b = spec
         a = _check_real(f"{where}[1]", a)
         b = _check_real(f"{where}[2]", b)
-        if kind_ == "uniform":
+        if kind_ in ("uniform", "loguniform"):
             if not (a < b):
                 raise ValueError(f"{where} = {spec!r}: needs low < high")
+            if kind_ == "loguniform":
+                if not a > 0:
+                    raise ValueError(f"{where} = {spec!r}: needs 0 < low < high")
+                la, lb = math.log(a), math.log(b)
+                return (lambda rng, n: np.exp(rng.uniform(la, lb, n))), ("loguniform", a, b)
             return (lambda rng, n: rng.uniform(a, b, n)), ("uniform", a, b)
         if not b > 0:
             raise ValueError(f"{where} = {spec!r}: needs a standard deviation > 0")
         return (lambda rng, n: rng.normal(a, b, n)), ("normal", a, b)
     raise ValueError(
-        f"{where} = {spec!r} is invalid: give ('uniform', low, high), "
-        "('normal', mean, std), a callable (rng, n) -> values, or named(name, callable)"
+        f"{where} = {spec!r} is invalid: give ('uniform', low, high), ('loguniform', low, "
+        "high), ('normal', mean, std), a callable (rng, n) -> values, or named(name, callable)"
     )
 
 
@@ -244,9 +251,15 @@ def validate_samples(loop, plant_state, table: pd.DataFrame, gain0=None) -> None
     keys = [c for c in table.columns if c != "sample"]
     sampled_state = any(k in INITIAL_KEYS for k in keys)
     base = dict(loop.params)
+    if hasattr(loop, "run_values"):  # a sampled loop
+        check = loop.run_values
+    else:
+        def check(params):
+            return _validate(loop.definition, {**base, **params})
+
     for k, (state, params) in enumerate(_sample_dicts(plant_state, table)):
         try:
-            _validate(loop.definition, {**base, **params})
+            check(params)
             if sampled_state or k == 0:
                 initial_state(loop, state, params, gain0=gain0)
         except (ValueError, TypeError) as exc:
@@ -320,7 +333,7 @@ def prepare_study(
     seed: int = 0,
     t_final: float | None = None,
     params: Mapping | None = None,
-    method: str = "RK45",
+    method: str | None = None,
     rtol: float = 1e-5,
     atol: float = 1e-7,
     fixed_step: float = 1e-3,
@@ -329,6 +342,9 @@ def prepare_study(
     checkpoint: str | Path | None = None,
     robot=None,
     nominal_robot=None,
+    sample_time: float | None = None,
+    delay: int = 0,
+    sensors=None,
 ) -> Study:
     """Everything :func:`monte_carlo` checks before its first run: the
     settings, every sample (drawn and validated), and the checkpoint folder
@@ -343,8 +359,12 @@ def prepare_study(
     chunk_size = _check_int("chunk_size", chunk_size, 1)
     samples = _check_int("samples", samples, 1)
     seed = _check_int("seed", seed, 0)
-    if method not in ("RK45", "rk4"):
-        raise ValueError(f"method = {method!r} is invalid: allowed values are ('RK45', 'rk4')")
+    sampled = sample_time is not None
+    methods = ("rk4",) if sampled else ("RK45", "rk4")
+    method = methods[0] if method is None else method
+    if method not in methods:
+        where = " for a sampled loop (sample_time given)" if sampled else ""
+        raise ValueError(f"method = {method!r} is invalid{where}: allowed values are {methods}")
     for key, value in (("rtol", rtol), ("atol", atol), ("fixed_step", fixed_step)):
         _check_real(key, value, low=0.0, low_open=True)
     if gain0 is not None:
@@ -357,7 +377,14 @@ def prepare_study(
         fused=True,
         robot=robot,
         nominal_robot=nominal_robot,
+        sample_time=sample_time,
+        delay=delay,
+        sensors=sensors,
     )
+    if sampled:
+        from wmr_control.loop.sampled import check_machine_code
+
+        check_machine_code(loop, method, batch=True)  # what the batch engine runs, before any work
     if robot is not None and spread is None:
         # Your robot's masses and inertias, by name (±25 % like the paper's).
         from symbolic.wmr_model import wmr_model
@@ -403,6 +430,15 @@ def prepare_study(
         "code": code_key(),
         **({"robot": repr(robot)} if robot is not None else {}),
         **({"nominal_robot": repr(nominal_robot)} if nominal_robot is not None else {}),
+        **(
+            {
+                "sample_time": loop.sample_time,
+                "delay": loop.delay,
+                "sensors": loop.sensors.as_dict(),
+            }
+            if sampled
+            else {}
+        ),
     }
     if folder is not None:
         unnamed = [k for k, (_, ident) in identities.items() if ident == ("callable", None)]
@@ -546,7 +582,7 @@ def monte_carlo(
     seed: int = 0,
     t_final: float | None = None,
     params: Mapping | None = None,
-    method: str = "RK45",
+    method: str | None = None,
     rtol: float = 1e-5,
     atol: float = 1e-7,
     fixed_step: float = 1e-3,
@@ -559,6 +595,9 @@ def monte_carlo(
     on_chunk: Callable | None = None,
     robot=None,
     nominal_robot=None,
+    sample_time: float | None = None,
+    delay: int = 0,
+    sensors=None,
 ) -> pd.DataFrame:
     """Monte Carlo runs of one scenario and controller.
 
@@ -581,7 +620,8 @@ def monte_carlo(
         is refused (give it a distribution).
     distributions : dict, optional
         Other distributions by key: ``("uniform", low, high)``,
-        ``("normal", mean, std)``, a callable ``(rng, n) -> values``, or
+        ``("loguniform", low, high)``, ``("normal", mean, std)``, a callable
+        ``(rng, n) -> values``, or
         :func:`named` ``(name, callable)`` (a checkpointed study with a
         callable needs a stable name: a module-level function's, or
         :func:`named`). Keys are the loop's parameters or
@@ -596,7 +636,19 @@ def monte_carlo(
     params : dict, optional
         Fixed overrides for every run.
     method, rtol, atol, fixed_step
-        Batch integrator (:func:`wmr_control.studies.batch.run_batch`).
+        Batch integrator (:func:`wmr_control.studies.batch.run_batch`);
+        default ``"RK45"`` (``"rk4"``, steps of at most ``fixed_step``, for a
+        sampled loop).
+    sample_time : float, optional
+        Run the controller as it runs on a robot: the sampled-data loop
+        (``closed_loop(..., sample_time=Ts)``, ``docs/embedded.md``), every
+        run on the batch engine. ``sample_time`` is then a parameter like
+        any other: ``distributions={"sample_time": ("loguniform", 0.002,
+        0.02)}`` samples it (a run's last sample interval is cut at
+        ``t_final`` when ``t_final`` is not a whole number of its samples).
+    delay, sensors
+        Of the sampled loop (``delay`` 0 or 1 samples; ideal sensors or
+        encoders, :class:`wmr_control.blocks.sensors.Sensors`).
     gain0 : float, optional
         Initial adaptive gains (:func:`wmr_control.loop.closed_loop.initial_state`).
     chunk_size : int
@@ -656,6 +708,9 @@ def monte_carlo(
         checkpoint=checkpoint,
         robot=robot,
         nominal_robot=nominal_robot,
+        sample_time=sample_time,
+        delay=delay,
+        sensors=sensors,
     )
     return run_study(
         study, client=client, progress=progress, cluster_timeout=cluster_timeout,
