@@ -45,6 +45,7 @@ from wmr_control.engine.declaration import (
 __all__ = [
     "STATE_NAMES",
     "INPUT_NAMES",
+    "physical_parameters",
     "plant_parameters",
     "plant_spec",
     "wmr_plant",
@@ -140,12 +141,19 @@ def _physical(model, name: str) -> Param:
 
 
 @cached_factory
-def plant_parameters(description=WMRVariant()) -> ParamSet:
-    """The plant's parameters (prefix ``plant_``) for a robot description
-    (a :class:`WMRVariant` or a :class:`symbolic.robot.Robot`)."""
+def physical_parameters(description=WMRVariant()) -> ParamSet:
+    """The robot's physical parameters (prefix ``plant_``: masses,
+    inertias, geometry) for a robot description (a :class:`WMRVariant` or a
+    :class:`symbolic.robot.Robot`), without the scenario's events."""
     model = wmr_model(description)
+    return ParamSet("plant", [_physical(model, n) for n in model.parameters])
+
+
+def plant_parameters(description=WMRVariant()) -> ParamSet:
+    """The plant's parameters (prefix ``plant_``) for a robot description:
+    :func:`physical_parameters` and the scenario's events."""
     return ParamSet(
-        "plant", [_physical(model, n) for n in model.parameters] + list(SCENARIO_PARAMS)
+        "plant", list(physical_parameters(description).params) + list(SCENARIO_PARAMS)
     )
 
 

@@ -185,9 +185,14 @@ class _SensorModel:
     """The sensor equations on plain floats (shared by the block's output
     and update functions)."""
 
-    def __init__(self, sensors: Sensors, sample_time: float, r: float, d: float) -> None:
+    def __init__(self, sensors: Sensors, sample_time: float, r, d: float) -> None:
         self.s, self.ts = sensors, float(sample_time)
-        self.r = float(sensors.wheel_radius or r)
+        # r: one radius, or the right and left wheels' (r_R, r_L)
+        r_R, r_L = (r, r) if isinstance(r, numbers.Real) else (float(r[0]), float(r[1]))
+        if sensors.wheel_radius:
+            r_R = r_L = sensors.wheel_radius
+        self.r_R, self.r_L = float(r_R), float(r_L)
+        self.r = (self.r_R + self.r_L) / 2.0
         self.d = float(sensors.half_track or d)
         n = sensors.encoder_counts
         self.step = None if n is None else 2.0 * math.pi / n
@@ -220,14 +225,14 @@ class _SensorModel:
         g = self.gyro(t, psidot) if s.uses_gyro else 0.0
         if started:
             d_r, d_l = a_r - th_r_prev, a_l - th_l_prev
-            ds = self.r * (d_r + d_l) / 2.0
-            dpsi_enc = self.r * (d_r - d_l) / (2.0 * self.d)
+            ds = (self.r_R * d_r + self.r_L * d_l) / 2.0
+            dpsi_enc = (self.r_R * d_r - self.r_L * d_l) / (2.0 * self.d)
             v_enc, psidot_enc = ds / self.ts, dpsi_enc / self.ts
             if window > 1:  # differences over the last j <= window samples
                 j = min(seen, window)
                 w_r, w_l = a_r - hist_r[j - 1], a_l - hist_l[j - 1]
-                v_enc = self.r * (w_r + w_l) / 2.0 / (j * self.ts)
-                psidot_enc = self.r * (w_r - w_l) / (2.0 * self.d) / (j * self.ts)
+                v_enc = (self.r_R * w_r + self.r_L * w_l) / 2.0 / (j * self.ts)
+                psidot_enc = (self.r_R * w_r - self.r_L * w_l) / (2.0 * self.d) / (j * self.ts)
             dpsi = self.ts * (g_prev + g) / 2.0 if s.pose == "odometry_gyro" else dpsi_enc
             heading = psi_o + dpsi / 2.0
             x_n, y_n = x_o + ds * math.cos(heading), y_o + ds * math.sin(heading)
@@ -278,7 +283,7 @@ def sensor_system(
     sensors: Sensors | None,
     sample_time: float,
     *,
-    wheel_radius: float = 0.08,
+    wheel_radius: float | tuple[float, float] = 0.08,
     half_track: float = 0.145,
     name: str = "sensors",
 ) -> ct.NonlinearIOSystem:
@@ -290,8 +295,11 @@ def sensor_system(
         ``None``: ideal.
     sample_time : float
         ``Ts`` (s), > 0: the block's ``dt``.
-    wheel_radius, half_track : float
-        The board's ``r`` and ``d`` (m) unless ``sensors`` sets them.
+    wheel_radius : float or (float, float)
+        The board's wheel radius ``r`` (m), or the right and left wheels'
+        ``(r_R, r_L)``, unless ``sensors`` sets it.
+    half_track : float
+        The board's ``d`` (m) unless ``sensors`` sets it.
     name : str
 
     Returns

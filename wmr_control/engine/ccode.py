@@ -19,13 +19,26 @@ or static variables, and includes only ``<math.h>``:
   sliding-mode states, previous samples);
 - ``<prefix>_measurements`` and ``<prefix>_reference``: the inputs of one
   sample;
-- ``<prefix>_init(&p, &s, &m0)``: the state at the first sample;
+- ``<prefix>_check_params(&p)``: 0, or the code of the first parameter out
+  of its range (the rule of its :class:`~wmr_control.core.parameters.Param`
+  kind, as ``Param.check``) or of the first broken rule between parameters
+  (the declarations' ``validate`` hooks, :func:`param_rules`);
+- ``<prefix>_init(&p, &s, &m0)``: checks the parameters (returns their code,
+  ``*s`` untouched, when one is refused), then the state at the first sample;
 - ``<prefix>_step(&p, &s, &m, &r, torques)``: one sample: the laws, the
   torques, the state update; returns 0 or a guard's code (the state and the
-  torques are then left as they were);
+  torques are then left as they were); it does not check the parameters
+  again (``init`` did; call ``check_params`` after changing them);
 - ``<prefix>_evaluate(...)``: the same without changing anything, every
   output of the laws and the next state (for tests and logging);
-- ``<prefix>_status_message(code)``: what a code means.
+- ``<prefix>_status_message(code)``: what a code means (a refused parameter
+  by its key and allowed range).
+
+Return codes never overlap: 0 is success, ``1 ..`` the step's guards, ``< 0``
+a non-finite output or next state, :data:`PARAM_CODE_BASE` ``+ i`` the
+``i``-th field of ``<prefix>_params`` out of its range and
+:data:`RULE_CODE_BASE` ``+ j`` the ``j``-th rule between parameters; each has
+a macro (``<PREFIX>_BAD_PARAM_<KEY>``, ``<PREFIX>_BAD_RULE_<NAME>``).
 
 :func:`compile_library` builds a shared object with the system compiler
 (``cc -std=c99 -O2 -Wall -Wextra -Werror -pedantic``) and :class:`CController`
@@ -35,27 +48,37 @@ calls it through ``ctypes``.
 from __future__ import annotations
 
 import ctypes
+import inspect
 import os
 import re
 import shutil
 import subprocess
 import tempfile
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import sympy as sm
 from sympy.printing.c import C99CodePrinter
 
-from wmr_control.engine.discrete import DiscreteProgram
+from wmr_control.core.parameters import _RANGES
+from wmr_control.engine.discrete import SAMPLE_TIME_KEY, DiscreteProgram
 
 __all__ = [
     "CFLAGS",
+    "PARAM_CODE_BASE",
+    "RULE_CODE_BASE",
     "CController",
+    "CParameterError",
     "CompilerNotFound",
+    "ParamChecks",
+    "ParamRule",
     "c_compiler",
     "c_library",
     "compile_library",
+    "param_codes",
+    "param_rules",
     "write_c_library",
 ]
 

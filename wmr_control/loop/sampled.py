@@ -45,7 +45,6 @@ from symbolic.program import Program
 from symbolic.wmr_model import WMRVariant
 from wmr_control.blocks.sensors import Sensors, sensor_initial_state, sensor_system
 from wmr_control.core.errors import SimulationError
-from wmr_control.core.parameters import Param, ParamSet
 from wmr_control.engine.assemble import assemble
 from wmr_control.engine.cache import cache_dir, python_function
 from wmr_control.engine.declaration import BlockSpec, Declaration, signal_symbols
@@ -470,35 +469,77 @@ def c_controller(controller: str = "oasmc", *, sample_time: float = 0.005, param
 
 # -- the continuous part -----------------------------------------------------------------
 
-WHEEL_PARAMS = ParamSet(
-    "plant",
-    [
-        Param("r", 0.08, "m", "wheel radius, Table 2"),
-        Param("d", 0.145, "m", "half the distance between the wheels, Table 2"),
-    ],
-)
+
+def _wheel_rates(description):
+    """The wheel rates ``theta_R', theta_L'`` of the robot's rolling
+    constraints (its kinematic differential equations, as the model derived
+    them) in the plain ``v, psidot`` and the model's parameter symbols."""
+    from symbolic.wmr_model import wmr_model
+
+    model = wmr_model(description)
+    kd = model.method.kindiffdict()
+    rates = [model.to_plain(kd[q.diff(q.args[0])]) for q in model.coordinates[3:5]]
+    plain = model.state_symbols()
+    return model, rates, (plain[3], plain[4])
 
 
-def _declare_wheels() -> Declaration:
+def _declare_wheels(description) -> Declaration:
+    from wmr_control.blocks.plant import physical_parameters
+
+    model, rates, (v, w) = _wheel_rates(description)
+    pset = physical_parameters(description)
     s = signal_symbols(("v", "psidot", "theta_R", "theta_L"))
-    r, d = WHEEL_PARAMS.symbol("r"), WHEEL_PARAMS.symbol("d")
+    bind = {sym: pset.symbol(name) for name, sym in model.parameters.items()}
+    bind.update({v: s["v"], w: s["psidot"]})
     return Declaration(
         "wheels",
         inputs=("v", "psidot"),
         states=("theta_R", "theta_L"),
         outputs=("theta_R", "theta_L"),
         output_exprs=(s["theta_R"], s["theta_L"]),
-        rate_exprs=((s["v"] + d * s["psidot"]) / r, (s["v"] - d * s["psidot"]) / r),
+        rate_exprs=tuple(e.xreplace(bind) for e in rates),
         symbols=s,
-        params=WHEEL_PARAMS,
+        params=pset,
         equations="(33)",
     )
 
 
 @cache
-def wheels_spec() -> BlockSpec:
-    """The wheel angles (rad) by eq (33), for the encoders."""
-    return BlockSpec("wheels", WHEEL_PARAMS, _declare_wheels, key=("wheels",))
+def wheels_spec(description=WMRVariant()) -> BlockSpec:
+    """The wheel angles (rad) the encoders read: the rolling constraints of
+    the robot's model, eq (33) for the paper's."""
+    from wmr_control.blocks.plant import physical_parameters
+
+    return BlockSpec(
+        "wheels",
+        physical_parameters(description),
+        lambda: _declare_wheels(description),
+        key=("wheels", description),
+    )
+
+
+def odometry_geometry(description, values: Mapping, prefix: str = "nominal") -> tuple:
+    """``(r_R, r_L, d)`` (m) of the robot the board believes in: its rolling
+    constraints ``theta_R' = (v + d psidot)/r_R``, ``theta_L' = (v - d
+    psidot)/r_L`` evaluated at ``values`` (by key ``<prefix>_<name>``); the
+    encoders' velocities and odometry invert them."""
+    model, rates, (v, w) = _wheel_rates(description)
+    num = {sym: float(values[f"{prefix}_{name}"]) for name, sym in model.parameters.items()
+           if f"{prefix}_{name}" in values}  # fmt: skip
+    jac = sm.Matrix(rates).jacobian([v, w]).xreplace(num)
+    try:
+        (a, b), (c, e) = [[float(jac[i, j]) for j in range(2)] for i in range(2)]
+    except TypeError:
+        raise ValueError(
+            f"odometry: the wheel rates of {description!r} depend on more than v, psidot and "
+            f"the {prefix}_* parameters"
+        ) from None
+    if not (a > 0 and c > 0 and b > 0 and e < 0):
+        raise ValueError(
+            f"odometry: wheel rates {[str(r) for r in rates]} are not of the form "
+            "(v +/- d psidot)/r with r, d > 0"
+        )
+    return 1.0 / a, 1.0 / c, b / a
 
 
 class _Continuous:
@@ -523,7 +564,7 @@ class _Continuous:
             ("actuator", actuator_spec()),
             ("wmr", plant_spec(plant_variant, False)),
             ("metrics", metrics_spec()),
-            ("wheels", wheels_spec()),
+            ("wheels", wheels_spec(plant_variant)),
         ]
         self.keys = set()
         for _, spec in self.specs:
@@ -698,12 +739,11 @@ class SampledLoop:
         self.ctrl_values = dict(self.discrete.params)
         self.params = {**self.continuous.values, **self.ctrl_values}
         self.options = {"tracking": tracking, "sdot": sdot, "switching": switching}
-        r = float(self.ctrl_values.get("nominal_r", 0.08))
-        d = float(self.ctrl_values.get("nominal_d", 0.145))
+        r_R, r_L, d = self.odometry(self.ctrl_values)
         self.sensor_block = (
             None
             if self.sensors.ideal
-            else sensor_system(self.sensors, sample_time, wheel_radius=r, half_track=d)
+            else sensor_system(self.sensors, sample_time, wheel_radius=(r_R, r_L), half_track=d)
         )
         self._c = None
         if implementation == "c":
@@ -750,6 +790,15 @@ class SampledLoop:
             x0[index[f"wmr_{name}"]] = value
         x0[index["reference_psir_int"]] = self._initial_heading()
         return x0
+
+    def odometry(self, ctrl_values: Mapping) -> tuple[float, float, float]:
+        """``(r_R, r_L, d)`` the encoders' velocities and odometry use: the
+        controller's model of the robot (:func:`odometry_geometry`), or what
+        :class:`Sensors` sets (``wheel_radius``, ``half_track``)."""
+        r_R, r_L, d = odometry_geometry(self._build["controller_variant"], ctrl_values)
+        if self.sensors.wheel_radius:
+            r_R = r_L = float(self.sensors.wheel_radius)
+        return r_R, r_L, float(self.sensors.half_track or d)
 
     def run_values(self, overrides: Mapping | None = None) -> RunValues:
         """The validated values of one run with ``overrides`` (by full key,
@@ -849,7 +898,6 @@ class SampledLoop:
             raise ValueError("x0: initial states must be finite")
         module = compiled_module(self)
         cont, dp = self.continuous, self.program
-        ix = {lbl: i for i, lbl in enumerate(cont.state_labels)}
         xc = np.ascontiguousarray(x0[:, :nc])
         xk = np.ascontiguousarray(x0[:, nc:])
         n_samples = np.array([int(math.floor(t_final / v.sample_time + 1e-9)) for v in values])
@@ -876,13 +924,8 @@ class SampledLoop:
             nsw,
             int(self.delay),
             np.full(n_runs, 0.0 if enc is None else 2.0 * math.pi / enc),
-            np.array([float(v.ctrl_values.get("nominal_r", 0.08)) for v in values]),
-            np.array([float(v.ctrl_values.get("nominal_d", 0.145)) for v in values]),
-            np.array([ix[f"wmr_{n}"] for n in MEASUREMENTS], dtype=np.int64),
-            np.array([ix["wheels_theta_R"], ix["wheels_theta_L"]], dtype=np.int64),
-            np.array([cont.output_labels.index(n) for n in REFERENCE], dtype=np.int64),
-            np.array([dp.output_labels.index(t) for t in TORQUES], dtype=np.int64),
-            len(REFERENCE),
+            np.array([self.odometry(v.ctrl_values) for v in values]).reshape(n_runs, 3),
+            *_driver_indices(self),
             len(cont.output_labels),
             dp.n_outputs,
             status,
@@ -1216,7 +1259,7 @@ def _rk4(t0, t1, xc, u0, u1, pc, arg, buf, n, max_step, k1, k2, k3, k4, tmp):
     return 0
 
 
-def run_sampled(xc, xk, pc, pk, ts, n_samples, t_end, max_step, sw, delay, enc_step, r_b, d_b,
+def run_sampled(xc, xk, pc, pk, ts, n_samples, t_end, max_step, sw, delay, enc_step, odo,
                 i_plant, i_wheels, i_ref, i_tau, n_in_ref,
                 rec_c, rec_x, rec_k, rec_kx, rec_m, rec_u, fail, record):
     # Samples t_k = k ts, k = 0 .. n_samples; after the last one the plant runs
@@ -1257,8 +1300,9 @@ def run_sampled(xc, xk, pc, pk, ts, n_samples, t_end, max_step, sw, delay, enc_s
             if k > 0:
                 d_r = a_r - prev_r
                 d_l = a_l - prev_l
-                meas[3] = (r_b * (d_r + d_l) / 2.0) / ts
-                meas[4] = (r_b * (d_r - d_l) / (2.0 * d_b)) / ts
+                # odo = (r_R, r_L, d): the inverse of the rolling constraints
+                meas[3] = ((odo[0] * d_r + odo[1] * d_l) / 2.0) / ts
+                meas[4] = ((odo[0] * d_r - odo[1] * d_l) / (2.0 * odo[2])) / ts
             prev_r = a_r
             prev_l = a_l
         for i in range(nk):
@@ -1326,7 +1370,7 @@ def run_sampled(xc, xk, pc, pk, ts, n_samples, t_end, max_step, sw, delay, enc_s
 
 
 def run_sampled_many(xc, xk, pc, pk, ts, n_samples, t_end, max_step, sw, nsw, delay,
-                     enc_step, r_b, d_b, i_plant, i_wheels, i_ref, i_tau, n_in_ref,
+                     enc_step, odo, i_plant, i_wheels, i_ref, i_tau, n_in_ref,
                      n_out_c, n_out_k, status, fail):
     # One run per row, spread over the cores; each row's state is advanced in
     # place to t_end (the controller's state to its value after the last sample).
@@ -1341,7 +1385,7 @@ def run_sampled_many(xc, xk, pc, pk, ts, n_samples, t_end, max_step, sw, nsw, de
         rec_u = np.empty((2, 1))
         status[r] = run_sampled(
             xc[r], xk[r], pc[r], pk[r], ts[r], n_samples[r], t_end, max_step, sw[r, : nsw[r]],
-            delay, enc_step[r], r_b[r], d_b[r], i_plant, i_wheels, i_ref, i_tau, n_in_ref,
+            delay, enc_step[r], odo[r], i_plant, i_wheels, i_ref, i_tau, n_in_ref,
             rec_c, rec_x, rec_k, rec_kx, rec_m, rec_u, fail[r], 0,
         )
 
@@ -1427,6 +1471,21 @@ def check_machine_code(loop, method: str, batch: bool = False) -> None:
         )
 
 
+def _driver_indices(loop) -> tuple:
+    """Where the driver finds the plant state, the wheel angles, the
+    reference and the torques (``i_plant, i_wheels, i_ref, i_tau,
+    n_in_ref``)."""
+    cont, dp = loop.continuous, loop.program
+    ix = {lbl: i for i, lbl in enumerate(cont.state_labels)}
+    return (
+        np.array([ix[f"wmr_{n}"] for n in MEASUREMENTS], dtype=np.int64),
+        np.array([ix["wheels_theta_R"], ix["wheels_theta_L"]], dtype=np.int64),
+        np.array([cont.output_labels.index(n) for n in REFERENCE], dtype=np.int64),
+        np.array([dp.output_labels.index(t) for t in TORQUES], dtype=np.int64),
+        len(REFERENCE),
+    )
+
+
 def _failure(loop, status: int, code: int) -> tuple[str, str | None]:
     """``(message, signal)`` of the compiled driver's ``status`` (1: the
     continuous part, 2: the controller, 3: a non-finite state) and code."""
@@ -1449,8 +1508,8 @@ def _run_compiled(
     labels_c = cont.state_labels
     ix = {lbl: i for i, lbl in enumerate(labels_c)}
     meas0 = dict(zip(MEASUREMENTS, (float(xc[ix[f"wmr_{n}"]]) for n in MEASUREMENTS)))
-    xk = xk0 if xk0 is not None else controller_initial_state(
-        dp, loop.ctrl_values, meas0, gain0, s0
+    xk = (
+        xk0 if xk0 is not None else controller_initial_state(dp, loop.ctrl_values, meas0, gain0, s0)
     )
     n_out_c, n_out_k = len(cont.output_labels), dp.n_outputs
     rec_c = np.empty((n_out_c, n_samples + 1))
@@ -1461,7 +1520,6 @@ def _run_compiled(
     rec_u = np.empty((2, n_samples + 1))
     fail = np.zeros(3, dtype=np.int64)
     enc = sensors.encoder_counts
-    model = loop.sensor_block.model if loop.sensor_block is not None else None
     start = _time.perf_counter()
     status = module.run_sampled(
         np.array(xc, dtype=float),
@@ -1475,13 +1533,8 @@ def _run_compiled(
         np.array(switching, dtype=float),
         int(loop.delay),
         0.0 if enc is None else 2.0 * math.pi / enc,
-        float(model.r if model else 0.08),
-        float(model.d if model else 0.145),
-        np.array([ix[f"wmr_{n}"] for n in MEASUREMENTS], dtype=np.int64),
-        np.array([ix["wheels_theta_R"], ix["wheels_theta_L"]], dtype=np.int64),
-        np.array([cont.output_labels.index(n) for n in REFERENCE], dtype=np.int64),
-        np.array([dp.output_labels.index(t) for t in TORQUES], dtype=np.int64),
-        len(REFERENCE),
+        np.array(loop.odometry(loop.ctrl_values)),
+        *_driver_indices(loop),
         rec_c,
         rec_x,
         rec_k,

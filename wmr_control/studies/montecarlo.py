@@ -254,6 +254,7 @@ def validate_samples(loop, plant_state, table: pd.DataFrame, gain0=None) -> None
     if hasattr(loop, "run_values"):  # a sampled loop
         check = loop.run_values
     else:
+
         def check(params):
             return _validate(loop.definition, {**base, **params})
 
