@@ -122,7 +122,7 @@ def test_argument_errors_name_the_argument():
         sampled_loop("sim1", sample_time=-0.1)
     with pytest.raises(ValueError, match=r"controller = 'lqr' is invalid"):
         sampled_loop("sim1", controller="lqr", sample_time=0.01)
-    with pytest.raises(ValueError, match=r"unknown key\(s\) \['kin_phy'\]"):
+    with pytest.raises(ValueError, match=r"unknown parameter 'kin_phy' for the sampled loop"):
         sampled_loop("sim1", sample_time=0.01, params={"kin_phy": 0.1})
     with pytest.raises(ValueError, match=r"kin_phi = -0.1 is invalid"):
         sampled_loop("sim1", sample_time=0.01, params={"kin_phi": -0.1})
@@ -216,28 +216,6 @@ def test_sampled_command_writes_the_study(capsys, tmp_path):
     minimum = pd.read_csv(out / "minimum_rates.csv")
     assert set(minimum.columns) >= {"controller", "encoder", "min_rate_hz", "rates_within"}
     assert "Lowest rate" in stdout
-
-
-def test_monte_carlo_samples_the_sample_time():
-    from wmr_control.studies.rates import sampled_monte_carlo
-
-    table = sampled_monte_carlo(
-        "sim1", "asmc", 3, sample_time=(0.005, 0.05), t_final=0.5, seed=3, jobs=1
-    )
-    assert list(table["sample"]) == [0, 1, 2] and (table["status"] == "ok").all()
-    assert table["sample_time"].between(0.005, 0.05).all()
-    assert table["sample_time"].nunique() == 3
-    for ts in table["sample_time"]:
-        assert abs(0.5 / ts - round(0.5 / ts)) < 1e-9
-    assert table["plant_M"].between(6.64 * 0.75, 6.64 * 1.25).all()
-    again = sampled_monte_carlo(
-        "sim1", "asmc", 3, sample_time=(0.005, 0.05), t_final=0.5, seed=3, jobs=1
-    )
-    assert table.equals(again)
-    with pytest.raises(ValueError, match=r"spread: \['plant_X'\] are not plant parameters"):
-        sampled_monte_carlo("sim1", "asmc", 2, spread={"plant_X": 0.1})
-    with pytest.raises(ValueError, match="samples = 0 is invalid"):
-        sampled_monte_carlo("sim1", "asmc", 0)
 
 
 @pytest.mark.slow

@@ -65,6 +65,26 @@ def add_parser(subparsers) -> None:
         "chunk, while cold workers compile, gets up to 600 s)",
     )
     p.add_argument(
+        "--sample-time",
+        metavar="S|LOW:HIGH",
+        help="run the controllers as on a robot: sampled every S seconds (the sampled-data "
+        "loop, docs/embedded.md), or a sample time drawn per run, log-uniform on [LOW, HIGH]",
+    )
+    p.add_argument(
+        "--encoder",
+        type=int,
+        default=None,
+        metavar="N",
+        help="with --sample-time: wheel encoders of N counts per revolution (default ideal)",
+    )
+    p.add_argument(
+        "--delay",
+        type=int,
+        default=0,
+        choices=(0, 1),
+        help="with --sample-time: computation delay in samples (default 0)",
+    )
+    p.add_argument(
         "--urdf",
         metavar="FILE",
         help="run your robot from this URDF file (the controller's nominal model from the "
@@ -113,6 +133,7 @@ def _check(args: argparse.Namespace) -> tuple[list, object]:
         raise UsageError(
             f"--cluster-timeout {args.cluster_timeout:g}: must be a finite number > 0 (s)"
         )
+    args.sampling = _sampling(args)
     if args.scheduler is not None and not _address_ok(args.scheduler):
         raise UsageError(f"--scheduler {args.scheduler}: not a scheduler address (tcp://HOST:PORT)")
     out = check_output_path(args.out, kind="folder", option="--out")
@@ -133,6 +154,43 @@ def _check(args: argparse.Namespace) -> tuple[list, object]:
         except MissingExtra as exc:
             raise UsageError(f"--scheduler: {exc}") from None
     return controllers, out
+
+
+def _sampling(args: argparse.Namespace) -> dict:
+    """``prepare_study``'s sampled-loop keywords from ``--sample-time``,
+    ``--encoder``, ``--delay`` (UsageError naming the option)."""
+    import math
+
+    from wmr_control.core.atomic import UsageError
+
+    text = args.sample_time
+    if text is None:
+        for option, value, default in (
+            ("--encoder", args.encoder, None),
+            ("--delay", args.delay, 0),
+        ):
+            if value != default:
+                raise UsageError(f"{option} {value}: needs --sample-time (a sampled loop)")
+        return {}
+    parts = text.split(":")
+    try:
+        values = [float(v) for v in parts]
+    except ValueError:
+        raise UsageError(f"--sample-time {text}: not a number (S or LOW:HIGH, seconds)") from None
+    if len(values) > 2 or not all(math.isfinite(v) and v > 0 for v in values):
+        raise UsageError(f"--sample-time {text}: give S or LOW:HIGH, each a number > 0 (s)")
+    if len(values) == 2 and not values[0] < values[1]:
+        raise UsageError(f"--sample-time {text}: needs LOW < HIGH")
+    if args.encoder is not None and args.encoder <= 0:
+        raise UsageError(f"--encoder {args.encoder}: must be a positive integer (counts per turn)")
+    out = {"sample_time": values[0], "delay": args.delay}
+    if args.encoder is not None:
+        from wmr_control.blocks.sensors import Sensors
+
+        out["sensors"] = Sensors(encoder_counts=args.encoder)
+    if len(values) == 2:
+        out["distributions"] = {"sample_time": ("loguniform", values[0], values[1])}
+    return out
 
 
 def _address_ok(address: str) -> bool:
@@ -188,6 +246,7 @@ def run(args: argparse.Namespace) -> int:
                             chunk_size=args.chunk_size,
                             checkpoint=out / "chunks" / controller,
                             robot=robot,
+                            **args.sampling,
                         )
                     )
                 except ValueError as exc:
@@ -239,7 +298,7 @@ def _write(args, out, folder, tables) -> None:
     for old in RESULT_FILES:
         if old not in written and (out / old).exists():
             (out / old).unlink()
-    settings = {k: v for k, v in vars(args).items() if k != "func"}
+    settings = {k: v for k, v in vars(args).items() if k not in ("func", "sampling")}
     failed = int((table["status"] != "ok").sum())
     folder.commit(
         settings={**settings, "runs": int(len(table)), "failed": failed},

@@ -194,6 +194,318 @@ def _number(value) -> str:
     return repr(float(value))
 
 
+# -- the parameters' checks ----------------------------------------------------------------
+
+#: Code of a parameter out of its range: ``PARAM_CODE_BASE + i``, ``i`` the
+#: parameter's position among the fields of ``<prefix>_params``.
+PARAM_CODE_BASE = 1000
+#: Code of a broken rule between parameters: ``RULE_CODE_BASE + j``, ``j`` the
+#: rule's position in :attr:`ParamChecks.rules`.
+RULE_CODE_BASE = 2000
+
+#: The C test of each scalar :class:`~wmr_control.core.parameters.Param` kind,
+#: in ``{v}`` (the field): true exactly when ``Param.check`` accepts the value
+#: (every test is false for NaN). ``matrix``: every entry finite; ``choice``
+#: options are no field (they chose the generated code).
+_KIND_TESTS = {
+    "positive": "isfinite({v}) && {v} > 0.0",
+    "nonnegative": "isfinite({v}) && {v} >= 0.0",
+    "real": "isfinite({v})",
+    "fraction": "{v} >= 0.0 && {v} < 1.0",
+    "scale": "isfinite({v}) && {v} > 0.0",
+    "odd": "isfinite({v}) && {v} >= 1.0 && floor({v}) == {v} && fmod({v}, 2.0) == 1.0",
+}
+
+
+class CParameterError(ValueError):
+    """The C library refused its parameters (``<prefix>_check_params`` or
+    ``<prefix>_init`` returned ``code``); the message names the parameter (or
+    rule) and the allowed range."""
+
+    def __init__(self, message: str, code: int) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+@dataclass(frozen=True)
+class ParamRule:
+    """A condition between parameters, tested by ``<prefix>_check_params``
+    after every parameter's own range.
+
+    Attributes
+    ----------
+    name : str
+        A C identifier; the macro is ``<PREFIX>_BAD_RULE_<NAME>`` (upper case).
+    message : str
+        What ``<prefix>_status_message`` says when it fails.
+    ok : str
+        A C expression in ``p->...`` and ``lines``' locals, true when the rule
+        holds (false when a value in it is NaN).
+    lines : tuple of str
+        C declarations computed before ``ok`` (in a block of their own).
+    """
+
+    name: str
+    message: str
+    ok: str
+    lines: tuple = ()
+
+
+@dataclass(frozen=True)
+class ParamChecks:
+    """The rules between parameters a C library tests (:func:`param_rules`)
+    and, in words, what its declarations' checks hold that C cannot."""
+
+    rules: tuple = ()
+    unchecked: tuple = ()
+
+
+def _param_shapes(dp: DiscreteProgram) -> dict:
+    """``{key: None | (rows, cols)}``: the fields of ``<prefix>_params``, in order."""
+    shapes: dict = {}
+    for key, entry in dp.slots:
+        if entry is None:
+            shapes.setdefault(key, None)
+        else:
+            shape = shapes.get(key) or (0, 0)
+            shapes[key] = (max(shape[0], entry[0] + 1), max(shape[1], entry[1] + 1))
+    return shapes
+
+
+def param_codes(dp: DiscreteProgram) -> dict[str, int]:
+    """``{key: code}``: what ``<prefix>_check_params`` returns when that
+    parameter is out of its range (:data:`PARAM_CODE_BASE` + its field's
+    position)."""
+    return {key: PARAM_CODE_BASE + i for i, key in enumerate(_param_shapes(dp))}
+
+
+def _macro(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "_", text).strip("_").upper()
+
+
+def _field(key: str, entry=None) -> str:
+    return f"p->{key}" if entry is None else f"p->{key}[{entry[0]}][{entry[1]}]"
+
+
+def _kind_check(key: str, param, shape) -> tuple[str, str]:
+    """``(C test, message)`` of one field: the rule of ``param.kind``."""
+    if param.kind == "matrix":
+        rows, cols = shape
+        test = " && ".join(
+            f"isfinite({_field(key, (i, j))})" for i in range(rows) for j in range(cols)
+        )
+        return test, f"{key} must be a {rows}x{cols} matrix of finite numbers ({param.unit})"
+    if param.kind not in _KIND_TESTS:
+        raise ValueError(f"C code: parameter {key} has kind {param.kind!r}, which has no C test")
+    if shape is not None:
+        raise ValueError(f"C code: parameter {key} of kind {param.kind!r} is not a scalar")
+    test = _KIND_TESTS[param.kind].format(v=_field(key))
+    if param.kind == "odd":
+        return test, f"{key} must be an odd positive integer"
+    if param.kind == "real":
+        return test, f"{key} must be finite ({param.unit})"
+    return test, f"{key} must be finite and {_RANGES[param.kind][0]} ({param.unit})"
+
+
+def _param_symbol(dp: DiscreteProgram, key: str):
+    for pset in dp.param_sets():
+        if key in pset.keys():
+            return pset.symbol(key)
+    raise KeyError(key)
+
+
+def param_rules(dp: DiscreteProgram) -> ParamChecks:
+    """The rules between parameters of ``dp``'s declarations as C.
+
+    Each block whose declaration has a ``validate`` hook is looked up by the
+    hook's qualified name; a known hook (the composite law's, eq (13) and
+    the matrices of the OASMC) gives its rules, an unknown one a line of
+    :attr:`ParamChecks.unchecked` (the library's header says it is not
+    checked in C). The composite law's ``sdot="filter"`` adds the forward-
+    Euler bound ``sample_time < 2 T_f`` (what the sampled loop's builders
+    check in Python).
+    """
+    rules: list = []
+    unchecked: list = []
+    shapes = _param_shapes(dp)
+    names = {sym: _field(key, entry) for (key, entry), sym in zip(dp.slots, dp.program.parameters)}
+    printer = _Printer(names)
+    for bname, spec, choices in dp.blocks:
+        decl = spec.declaration(choices)
+        hook = decl.validate
+        if hook is None:
+            continue
+        where = f"{getattr(hook, '__module__', '?')}.{getattr(hook, '__qualname__', repr(hook))}"
+        builder = _RULE_BUILDERS.get(where)
+        if builder is None:
+            unchecked.append(
+                f"block {bname}: its own check ({where}) has no C form; validate its "
+                "parameters in Python (the Python block refuses what it refuses)"
+            )
+            continue
+        more, missed = builder(dp, bname, decl, shapes, printer)
+        rules += more
+        unchecked += missed
+    seen: set = set()
+    for rule in rules:
+        _ident(rule.name, "rule")
+        if rule.name in seen:
+            raise ValueError(f"two parameter rules are named {rule.name!r}")
+        seen.add(rule.name)
+    return ParamChecks(tuple(rules), tuple(unchecked))
+
+
+def _min_eigenvalue(key: str, n: int) -> tuple[tuple, str] | None:
+    """``(lines, expression)`` of the smallest eigenvalue of the symmetric
+    ``p->key`` read from its lower triangle (as ``numpy.linalg.eigvalsh``), or
+    None beyond 2 x 2."""
+    if n == 1:
+        return (), _field(key, (0, 0))
+    if n == 2:
+        a, b, d = (_field(key, e) for e in ((0, 0), (1, 0), (1, 1)))
+        return (
+            f"const double low = 0.5 * {a} + 0.5 * {d} - hypot(0.5 * {a} - 0.5 * {d}, {b});",
+        ), "low"
+    return None
+
+
+def _composite_rules(dp, bname, decl, shapes, printer) -> tuple[list, list]:
+    """The C form of :func:`wmr_control.blocks.composite._validator`'s hook:
+    ``1 < alpha/beta < 1.5`` (eq (13)), ``Q`` and ``R`` symmetric (as
+    ``numpy.allclose``), ``R`` positive definite, ``Q`` positive
+    semi-definite (smallest eigenvalue >= -1e-12), the condition number of
+    ``a h`` below ``MAX_CONDITION`` (``h`` of the nominal model, when it does
+    not depend on the state), in that order; and, with the ``sdot="filter"``
+    states, ``sample_time < 2 T_f``."""
+    from wmr_control.blocks.composite import MAX_CONDITION
+
+    env = inspect.getclosurevars(decl.validate).nonlocals
+    prefix = env.get("prefix")
+    if not isinstance(prefix, str):
+        return [], [f"block {bname}: the composite law's check (its prefix unknown) is not in C"]
+    key = f"{prefix}_{{}}".format
+    rules: list = []
+    missed: list = []
+    alpha, beta = key("alpha"), key("beta")
+    if shapes.get(alpha, 0) is None and shapes.get(beta, 0) is None:
+        ratio = f"{_field(alpha)} / {_field(beta)}"
+        rules.append(
+            ParamRule(
+                f"{prefix}_alpha_beta",
+                f"eq (13) needs 1 < {alpha}/{beta} < 1.5",
+                "ratio > 1.0 && ratio < 1.5",
+                (f"const double ratio = {ratio};",),
+            )
+        )
+    rtol = inspect.signature(np.allclose).parameters["rtol"].default
+    atol = inspect.signature(np.allclose).parameters["atol"].default
+    for name in ("Q", "R"):
+        k = key(name)
+        shape = shapes.get(k)
+        if not shape or shape[0] != shape[1]:
+            missed.append(f"{k} symmetric: {k} is not a square matrix field")
+            continue
+        pairs = []
+        for i in range(shape[0]):
+            for j in range(shape[1]):
+                if i != j:
+                    x, y = _field(k, (i, j)), _field(k, (j, i))
+                    pairs.append(f"fabs({x} - {y}) <= {atol!r} + {rtol!r} * fabs({y})")
+        if pairs:
+            rules.append(
+                ParamRule(
+                    f"{prefix}_{name}_symmetric",
+                    f"{k} must be symmetric (to {rtol:g} relative, {atol:g} absolute)",
+                    " && ".join(pairs),
+                )
+            )
+    for name, test, what in (
+        ("R", "{} > 0.0", "positive definite"),
+        ("Q", "{} >= -1e-12", "positive semi-definite (smallest eigenvalue >= -1e-12)"),
+    ):
+        k = key(name)
+        shape = shapes.get(k)
+        low = _min_eigenvalue(k, shape[0]) if shape and shape[0] == shape[1] else None
+        if low is None:
+            missed.append(f"{k} {what.split(' (')[0]}: only up to 2 x 2 in C")
+            continue
+        lines, expr = low
+        suffix = "definite" if name == "R" else "semidefinite"
+        rules.append(
+            ParamRule(f"{prefix}_{name}_{suffix}", f"{k} must be {what}", test.format(expr), lines)
+        )
+    rules += _condition_rule(dp, prefix, key("a"), env, shapes, printer, MAX_CONDITION, missed)
+    states = decl.states
+    t_f = key("T_f")
+    if any(s.startswith("w_") for s in states) and shapes.get(t_f, 0) is None:
+        if shapes.get(SAMPLE_TIME_KEY, 0) is None:
+            rules.append(
+                ParamRule(
+                    f"{SAMPLE_TIME_KEY}_{t_f}",
+                    f"{SAMPLE_TIME_KEY} must be < 2 {t_f}: forward Euler of the s' filter "
+                    "(sdot = filter)",
+                    f"{_field(SAMPLE_TIME_KEY)} < 2.0 * {_field(t_f)}",
+                )
+            )
+    return rules, missed
+
+
+def _condition_rule(dp, prefix, a_key, env, shapes, printer, max_condition, missed) -> list:
+    """``cond(a h) < max_condition`` with ``h`` read from the hook itself
+    (its ``h_of``, called on the parameters' symbols)."""
+    h_of, names, shape = env.get("h_of"), env.get("names"), env.get("shape")
+    what = f"the condition number of {a_key} h"
+    if h_of is None:
+        missed.append(
+            f"{what}: h depends on the state, so the step's guard checks a h at every sample"
+        )
+        return []
+    try:
+        entries = h_of(*(_param_symbol(dp, n) for n in names))
+        h = sm.Matrix(shape[0], shape[1], [sm.sympify(e) for e in entries])
+        ah = _param_symbol(dp, a_key) * h
+    except (TypeError, ValueError, KeyError, sm.SympifyError, sm.ShapeError) as exc:
+        missed.append(f"{what}: h could not be read as an expression ({exc})")
+        return []
+    m = ah.shape[0]
+    if ah.shape != (m, m) or m > 2:
+        missed.append(f"{what}: only up to 2 x 2 in C")
+        return []
+    lines = [
+        f"const double ah{i}{j} = {printer.doprint(ah[i, j])};" for i in range(m) for j in range(m)
+    ]
+    if m == 1:
+        ok = "isfinite(ah00) && ah00 != 0.0"
+    else:
+        lines += [
+            "const double big = fmax(fmax(fabs(ah00), fabs(ah01)), fmax(fabs(ah10), fabs(ah11)));",
+            "const double inv = (isfinite(big) && big > 0.0) ? 1.0 / big : 0.0;",
+            "const double b00 = ah00 * inv, b01 = ah01 * inv, b10 = ah10 * inv, b11 = ah11 * inv;",
+            "const double det = fabs(b00 * b11 - b01 * b10);",
+            "const double f2 = b00 * b00 + b01 * b01 + b10 * b10 + b11 * b11;",
+            "/* largest singular value squared; cond = smax^2 / |det| */",
+            "const double gap = sqrt(fmax(0.0, (f2 - 2.0 * det) * (f2 + 2.0 * det)));",
+            "const double smax2 = 0.5 * (f2 + gap);",
+        ]
+        ok = f"det > 0.0 && smax2 < {float(max_condition)!r} * det"
+    nominal = ", ".join(names)
+    return [
+        ParamRule(
+            f"{prefix}_a_h_condition",
+            f"{a_key} h must be invertible, condition number < {max_condition:g} (eq (20); "
+            f"h: the nominal model's input matrix, from {nominal})",
+            ok,
+            tuple(lines),
+        )
+    ]
+
+
+#: The C form of known ``validate`` hooks, by their qualified name.
+_RULE_BUILDERS = {
+    "wmr_control.blocks.composite._validator.<locals>.validate": _composite_rules,
+}
+
+
 def c_library(
     dp: DiscreteProgram,
     *,
@@ -206,6 +518,7 @@ def c_library(
     units: Mapping[str, str] | None = None,
     title: str = "",
     notes: Sequence[str] = (),
+    checks: ParamChecks | None = None,
 ) -> tuple[str, str]:
     """The header and the source of the C library of ``dp`` (module doc).
 
@@ -231,6 +544,9 @@ def c_library(
         One line for the header comment.
     notes : sequence of str
         More paragraphs for the header comment.
+    checks : ParamChecks, optional
+        The rules between parameters ``<prefix>_check_params`` tests after
+        every parameter's range (:func:`param_rules` of ``dp`` by default).
 
     Returns
     -------
@@ -266,17 +582,18 @@ def c_library(
     for label, sym in zip(dp.input_labels, program.state[n_states:]):
         struct = "m" if label in measurements else "r"
         names[sym] = f"{struct}->{_ident(label, 'input')}"
-    shapes: dict = {}
     for (key, entry), sym in zip(dp.slots, program.parameters):
-        _ident(key, "parameter")
-        if entry is None:
-            names[sym] = f"p->{key}"
-            shapes.setdefault(key, None)
-        else:
-            names[sym] = f"p->{key}[{entry[0]}][{entry[1]}]"
-            shape = shapes.get(key) or (0, 0)
-            shapes[key] = (max(shape[0], entry[0] + 1), max(shape[1], entry[1] + 1))
+        names[sym] = _field(_ident(key, "parameter"), entry)
+    shapes = _param_shapes(dp)
     printer = _Printer(names)
+    checks = param_rules(dp) if checks is None else checks
+    codes = param_codes(dp)
+    kind_checks = {key: _kind_check(key, dp.param(key), shape) for key, shape in shapes.items()}
+    rule_codes = {rule.name: RULE_CODE_BASE + j for j, rule in enumerate(checks.rules)}
+    if len(codes) >= RULE_CODE_BASE - PARAM_CODE_BASE:
+        raise ValueError(
+            f"C code: {len(codes)} parameters do not fit the codes from {PARAM_CODE_BASE}"
+        )
 
     # -- which stage targets are read later (the rest is not computed) ----------
     needed: set = set()
@@ -323,6 +640,8 @@ def c_library(
                 body.append(f"        out[0] = {printer.doprint(sm.S.Zero + quantity)};")
             body.append(f"        return {guard_number};")
             body.append("    }")
+    if guard_number >= PARAM_CODE_BASE:
+        raise ValueError(f"C code: {guard_number} guards do not fit below {PARAM_CODE_BASE}")
     body.append("    /* results: the outputs, then the next state */")
     for i, expr in enumerate(program.results[:n_out]):
         body.append(f"    out[{i}] = {printer.doprint(expr)};")
@@ -359,6 +678,8 @@ def c_library(
     h += [
         f"/* A code < 0: output -1-code (or, from {up}_N_OUTPUTS on, next state",
         f"   -1-code-{up}_N_OUTPUTS) is not finite. */",
+        "",
+        *_check_codes_doc(up, codes, kind_checks, checks, rule_codes),
         "",
         "/* Indices of the outputs of _evaluate. */",
     ]
@@ -413,19 +734,30 @@ def c_library(
         f"    const {prefix}_measurements *m, const {prefix}_reference *r, double torques_out[2])"
     )
     sig_init = (
-        f"void {prefix}_init(const {prefix}_params *p, {prefix}_state *s,\n"
+        f"int {prefix}_init(const {prefix}_params *p, {prefix}_state *s,\n"
         f"    const {prefix}_measurements *m)"
     )
+    sig_check = f"int {prefix}_check_params(const {prefix}_params *p)"
     h += [
         "/* The default parameters (the values documented above). */",
         f"void {prefix}_default_params({prefix}_params *p);",
         "",
-        "/* The state at the first sample, from the first measurements. */",
+        f"/* 0 ({up}_OK) when every field of *p is in its range and every rule between",
+        f"   them holds; else the first failure's {up}_BAD_PARAM_* or {up}_BAD_RULE_* code",
+        "   (fields in struct order, then the rules). Reads *p only. */",
+        sig_check + ";",
+        "",
+        "/* The state at the first sample, from the first measurements. Calls",
+        f"   {prefix}_check_params first: returns its code and leaves *s untouched when",
+        "   a parameter is refused; else sets *s and returns 0. */",
         sig_init + ";",
         "",
         f"/* One sample: torques_out[0] = {torques[0]}, torques_out[1] = {torques[1]} (N m),",
-        "   then *s becomes the next sample's state. Returns 0, or a code above",
-        "   (nothing is written then: the caller keeps or zeroes its torques). */",
+        "   then *s becomes the next sample's state. Returns 0, or a guard's or a",
+        "   non-finite code above (nothing is written then: the caller keeps or zeroes",
+        "   its torques). It does not check *p again (that costs more than a guard,",
+        f"   and _init did): after changing a field of *p, call {prefix}_check_params",
+        "   and step only when it returns 0. */",
         sig_step + ";",
         "",
         "/* One sample without side effects: every output and the next state. */",
@@ -455,7 +787,21 @@ def c_library(
             for i in range(shape[0]):
                 for j in range(shape[1]):
                     c.append(f"    p->{key}[{i}][{j}] = {_number(arr[i, j])};")
-    c += ["}", "", sig_init, "{", "    (void)p;", "    (void)m;"]
+    c += ["}", "", sig_check, "{"]
+    for key, (test, _) in kind_checks.items():
+        c += _test_lines(test, _code_macro(up, key), "    ")
+    for rule in checks.rules:
+        c.append("    {")
+        c += _wrap(f"/* {_comment(rule.message)} */", "        ")
+        c += [f"        {line}" for line in rule.lines]
+        c += _test_lines(rule.ok, _rule_macro(up, rule.name), "        ")
+        c.append("    }")
+    c += ["    return 0;", "}", "", sig_init, "{"]
+    c += [
+        f"    const int status = {prefix}_check_params(p);",
+        "    (void)m;",
+        "    if (status != 0) return status;",
+    ]
     for label in dp.state_labels:
         kind, what = init.get(label, ("value", 0.0))
         if kind == "param":
@@ -470,7 +816,17 @@ def c_library(
             c.append(f"    s->{label} = {_number(what)};")
         else:
             raise ValueError(f"init: {label!r}: unknown kind {kind!r}")
-    c += ["}", "", sig_eval, "{", "    (void)p;", "    (void)s;", "    (void)m;", "    (void)r;"]
+    c += [
+        "    return 0;",
+        "}",
+        "",
+        sig_eval,
+        "{",
+        "    (void)p;",
+        "    (void)s;",
+        "    (void)m;",
+        "    (void)r;",
+    ]
     c += body
     idx = [dp.output_labels.index(t) for t in torques]
     c += [
@@ -495,6 +851,10 @@ def c_library(
     ]
     for k, guard in enumerate(guard_info, start=1):
         c.append(f"    case {k}: return {_c_string(guard.message)};")
+    for key, (_, message) in kind_checks.items():
+        c.append(f"    case {_code_macro(up, key)}: return {_c_string(message)};")
+    for rule in checks.rules:
+        c.append(f"    case {_rule_macro(up, rule.name)}: return {_c_string(rule.message)};")
     c += [
         "    default: break;",
         "    }",
@@ -505,6 +865,71 @@ def c_library(
         "",
     ]
     return "\n".join(h), "\n".join(c)
+
+
+def _test_lines(test: str, code: str, indent: str, width: int = 96) -> list[str]:
+    """``if (!(test)) return code;``: on one line, else the return on the
+    next, the ``&&`` terms one a line when the test alone is too long."""
+    line = f"{indent}if (!({test})) return {code};"
+    if len(line) <= width:
+        return [line]
+    ret = f"{indent}    return {code};"
+    if len(f"{indent}if (!({test}))") <= width:
+        return [f"{indent}if (!({test}))", ret]
+    terms = test.split(" && ")
+    out = [f"{indent}if (!({terms[0]}"]
+    out += [f"{indent}      && {t}" for t in terms[1:]]
+    out[-1] += "))"
+    return [*out, ret]
+
+
+def _code_macro(up: str, key: str) -> str:
+    return f"{up}_BAD_PARAM_{_macro(key)}"
+
+
+def _rule_macro(up: str, name: str) -> str:
+    return f"{up}_BAD_RULE_{_macro(name)}"
+
+
+def _check_codes_doc(up: str, codes, kind_checks, checks: ParamChecks, rule_codes) -> list[str]:
+    """The header's macros of the codes of _check_params (and _init), with
+    what each means and what C does not check."""
+    macros = [_code_macro(up, k) for k in codes] + [_rule_macro(up, r) for r in rule_codes]
+    clash = sorted({m for m in macros if macros.count(m) > 1})
+    if clash:
+        raise ValueError(f"C code: parameters or rules share the macro names {clash}")
+    h = [
+        "/* Return codes of _check_params and _init: a parameter out of its range is",
+        f"   {up}_PARAM_CODE_BASE + its field's position in the params struct (its",
+        f"   {up}_BAD_PARAM_<KEY> macro below; the range is that of the parameter's",
+        "   declared kind, the rule the Python side applies), a broken rule between",
+        f"   parameters {up}_RULE_CODE_BASE + its position ({up}_BAD_RULE_<NAME>). One",
+        "   base per class, away from the guards (1 ..) and the non-finite codes (< 0),",
+        "   so that a code's class is a range test, code - base indexes the struct's",
+        "   fields (or the rules) in order, and adding a guard shifts no parameter code;",
+        "   the macros name each code. */",
+        f"#define {up}_PARAM_CODE_BASE {PARAM_CODE_BASE}",
+        f"#define {up}_N_PARAMS {len(codes)}",
+    ]
+    for key, code in codes.items():
+        h.append(f"#define {_code_macro(up, key)} {code} /* {_comment(kind_checks[key][1])} */")
+    h += [
+        f"#define {up}_RULE_CODE_BASE {RULE_CODE_BASE}",
+        f"#define {up}_N_RULES {len(rule_codes)}",
+    ]
+    for rule in checks.rules:
+        h.append(f"#define {_rule_macro(up, rule.name)} {rule_codes[rule.name]}")
+        h += _wrap(f"/* {_comment(rule.message)} */", "        ")
+    unchecked = [
+        *checks.unchecked,
+        "the options (kinds 'choice') are not fields: they chose the generated code",
+        f"p->{SAMPLE_TIME_KEY} must be the period at which step is called; C cannot know it",
+    ]
+    h.append("/* Not checked by _check_params:")
+    for line in unchecked:
+        h += _wrap(f"- {_comment(line)};", "   ")
+    h[-1] = h[-1][:-1] + ". */"
+    return h
 
 
 def _used_temps(temps, exprs) -> set:
@@ -605,14 +1030,10 @@ class CController:
     def __init__(self, library, dp: DiscreteProgram, prefix: str, measurements, reference) -> None:
         self.dp, self.prefix = dp, prefix
         self.lib = ctypes.CDLL(str(library))
-        shapes: dict = {}
-        for key, entry in dp.slots:
-            if entry is None:
-                shapes.setdefault(key, None)
-            else:
-                shape = shapes.get(key) or (0, 0)
-                shapes[key] = (max(shape[0], entry[0] + 1), max(shape[1], entry[1] + 1))
-        self.shapes = shapes
+        self.shapes = shapes = _param_shapes(dp)
+        #: ``{key: code}`` of a parameter out of its range (:func:`param_codes`).
+        self.param_codes = param_codes(dp)
+        self._rule_codes = None
         d = ctypes.c_double
         pfields = [(k, d if s is None else (d * s[1]) * s[0]) for k, s in shapes.items()]
         self.Params = type("Params", (ctypes.Structure,), {"_fields_": pfields})
@@ -638,7 +1059,10 @@ class CController:
         self._step.restype = ctypes.c_int
         self._init = getattr(lib, f"{prefix}_init")
         self._init.argtypes = [P, S, M]
-        self._init.restype = None
+        self._init.restype = ctypes.c_int
+        self._check = getattr(lib, f"{prefix}_check_params")
+        self._check.argtypes = [P]
+        self._check.restype = ctypes.c_int
         self._defaults = getattr(lib, f"{prefix}_default_params")
         self._defaults.argtypes = [P]
         self._defaults.restype = None
@@ -695,9 +1119,37 @@ class CController:
         out = np.frombuffer(self._out, dtype=float).copy()
         return int(status), out, np.array([getattr(nxt, n) for n in self.dp.state_labels])
 
+    @property
+    def rule_codes(self) -> dict[str, int]:
+        """``{rule name: code}`` of the rules between parameters, for a
+        library made with the default ``checks`` (:func:`param_rules`)."""
+        if self._rule_codes is None:
+            rules = param_rules(self.dp).rules
+            self._rule_codes = {r.name: RULE_CODE_BASE + j for j, r in enumerate(rules)}
+        return self._rule_codes
+
+    def check_params(self, params, *, raise_error: bool = False) -> int:
+        """``<prefix>_check_params(&params)``: 0, or the code of the first
+        refused parameter or rule (:class:`CParameterError` with
+        ``raise_error``)."""
+        code = int(self._check(ctypes.byref(params)))
+        if code and raise_error:
+            raise self._refused("check_params", code)
+        return code
+
+    def _refused(self, where: str, code: int) -> CParameterError:
+        return CParameterError(
+            f"{self.prefix}_{where} refused the parameters (code {code}): {self.message(code)}",
+            code,
+        )
+
     def init(self, params, m):
+        """The state ``<prefix>_init`` sets; :class:`CParameterError` (naming
+        the parameter and its range) when it refuses the parameters."""
         s = self.State()
-        self._init(ctypes.byref(params), ctypes.byref(s), ctypes.byref(m))
+        code = int(self._init(ctypes.byref(params), ctypes.byref(s), ctypes.byref(m)))
+        if code:
+            raise self._refused("init", code)
         return np.array([getattr(s, n) for n in self.dp.state_labels])
 
     def message(self, code: int) -> str:

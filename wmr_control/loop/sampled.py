@@ -709,17 +709,8 @@ class SampledLoop:
             ctrl_keys |= set(pset.keys())
         self.continuous = _Continuous(path, plant_variant, params)
         other = _other_controller_keys(controller, controller_variant)
-        unknown = sorted(
-            k
-            for k in params
-            if k not in ctrl_keys and k not in self.continuous.keys and k not in other
-        )
-        if unknown:
-            raise ValueError(
-                f"params: unknown key(s) {unknown} for the sampled loop; known: "
-                f"{sorted(ctrl_keys | self.continuous.keys)}"
-            )
         self._ctrl_keys, self._other_keys = ctrl_keys, other
+        self._check_keys(params)
         self._given = dict(params)
         self._build = {
             "controller": controller,
@@ -791,6 +782,17 @@ class SampledLoop:
         x0[index["reference_psir_int"]] = self._initial_heading()
         return x0
 
+    def _check_keys(self, params: Mapping) -> None:
+        """Refuse a key no block of the loop has, naming the nearest one
+        (the other built-in controller's keys are accepted, as in the
+        continuous loop, so one params dict serves both)."""
+        from wmr_control.core.parameters import unknown_keys_error
+
+        known = self._ctrl_keys | self.continuous.keys | {SAMPLE_TIME_KEY}
+        unknown = [k for k in params if k not in known and k not in self._other_keys]
+        if unknown:
+            raise unknown_keys_error(unknown, sorted(known), " for the sampled loop")
+
     def odometry(self, ctrl_values: Mapping) -> tuple[float, float, float]:
         """``(r_R, r_L, d)`` the encoders' velocities and odometry use: the
         controller's model of the robot (:func:`odometry_geometry`), or what
@@ -809,17 +811,7 @@ class SampledLoop:
         overrides = dict(overrides or {})
         ts = _check_sample_time(overrides.pop(SAMPLE_TIME_KEY, self.sample_time))
         cont = self.continuous
-        unknown = [
-            k
-            for k in overrides
-            if k not in self._ctrl_keys and k not in cont.keys and k not in self._other_keys
-        ]
-        if unknown:
-            from wmr_control.core.parameters import unknown_keys_error
-
-            raise unknown_keys_error(
-                unknown, {**self.params, SAMPLE_TIME_KEY: ts}, " for the sampled loop"
-            )
+        self._check_keys(overrides)
         cont_values = cont.defaults({**cont.values, **overrides})
         for bname, spec in cont.specs:
             if spec.choices(cont_values) != spec.choices(cont.values):
@@ -891,7 +883,7 @@ class SampledLoop:
         n_runs = len(values)
         if x0.shape != (n_runs, len(self.state_labels)):
             raise ValueError(
-                f"x0: need {n_runs} rows of {len(self.state_labels)} states {self.state_labels} "
+                f"x0: need {n_runs} row(s) of {len(self.state_labels)} states {self.state_labels} "
                 f"(loop.loop_state), got shape {x0.shape}"
             )
         if not np.all(np.isfinite(x0)):

@@ -1,0 +1,271 @@
+"""The sampled-data loop in the batch engine, Monte Carlo and the command
+line: the batch runs equal single simulations, the sample time is a
+parameter like any other, robots of your own are sensed with their own
+wheels, and what the batch engine cannot run is refused before any work."""
+
+from __future__ import annotations
+
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from wmr_control.blocks.metrics import METRIC_NAMES
+from wmr_control.blocks.sensors import Sensors
+from wmr_control.loop.closed_loop import closed_loop, initial_state
+from wmr_control.loop.scenarios import SCENARIOS
+from wmr_control.studies.batch import run_batch
+from wmr_control.studies.montecarlo import monte_carlo, named
+
+PLANT = SCENARIOS["sim1"].plant_state
+FIXTURES = Path(__file__).parent / "fixtures" / "urdf"
+
+
+@pytest.fixture(scope="module", autouse=True)
+def cache(tmp_path_factory):
+    mp = pytest.MonkeyPatch()
+    mp.setenv("WMR_CONTROL_CACHE", str(tmp_path_factory.getbasetemp() / "wmr_sampled_cache"))
+    yield
+    mp.undo()
+
+
+@pytest.mark.parametrize(
+    "controller, encoder, delay", [("oasmc", None, 0), ("asmc", 1024, 1), ("oasmc", 1024, 0)]
+)
+def test_batch_runs_equal_single_simulations(controller, encoder, delay):
+    sensors = None if encoder is None else Sensors(encoder_counts=encoder)
+    loop = closed_loop("sim1", controller=controller, sample_time=0.01, sensors=sensors,
+                       delay=delay)  # fmt: skip
+    runs = [{}, {"plant_M": 7.5, "plant_I": 0.07}, {"sample_time": 0.005}, {"kin_phi": 0.5}]
+    x0 = [initial_state(loop, PLANT, o) for o in runs]
+    res = run_batch(loop, np.array(x0), runs, t_final=1.0)
+    assert list(res.status) == [0] * len(runs) and res.messages == ["ok"] * len(runs)
+    assert res.state_labels == loop.state_labels
+    for row, over in zip(res.metrics, runs):
+        alone = loop.simulate(1.0, params=over, compiled=False).metrics
+        # the Python loop (ct.nlsys controller, generated continuous part)
+        # and the batch's machine code: the same programs, the same RK4
+        np.testing.assert_allclose(row, [alone[m] for m in METRIC_NAMES], rtol=1e-9)
+    # the sample time matters: a different Ts gives different integrals
+    assert abs(res.metrics[2, 0] / res.metrics[0, 0] - 1) > 1e-4
+
+
+def test_a_last_sample_cut_at_t_final_is_bracketed_by_whole_samples():
+    # Ts = 3 ms does not divide 1 s: the plant runs on from the last sample
+    # (0.999 s) to 1 s with the last torques held. Every Table 3 integrand is a
+    # square, so the integrals at 1 s lie between those at 0.999 s and 1.002 s.
+    loop = closed_loop("sim1", controller="asmc", sample_time=0.003)
+    res = run_batch(loop, initial_state(loop, PLANT), [{}], t_final=1.0)
+    assert res.status[0] == 0 and res.t_stop[0] == 1.0
+    before, after = loop.simulate(0.999).metrics, loop.simulate(1.002).metrics
+    for j, m in enumerate(METRIC_NAMES):
+        assert before[m] < res.metrics[0, j] < after[m]
+
+
+def test_monte_carlo_samples_the_sample_time_and_matches_single_runs():
+    choices = np.array([0.005, 0.01, 0.02])
+
+    def pick(rng, n):
+        return choices[rng.integers(0, len(choices), n)]
+
+    kwargs = dict(
+        t_final=1.0,
+        seed=4,
+        sample_time=0.01,
+        distributions={"sample_time": named("ts-choice", pick)},
+    )
+    table = monte_carlo("sim1", "oasmc", 6, **kwargs)
+    assert (table["status"] == "ok").all() and set(table["sample_time"]) <= set(choices)
+    assert table["plant_M"].between(6.64 * 0.75, 6.64 * 1.25).all()
+    again = monte_carlo("sim1", "oasmc", 6, chunk_size=4, **kwargs)
+    pd.testing.assert_frame_equal(table, again)
+    loop = closed_loop("sim1", controller="oasmc", sample_time=0.01)
+    for _, row in table.iloc[:3].iterrows():
+        over = {k: float(row[k]) for k in ("plant_M", "plant_I", "plant_I_w", "sample_time")}
+        alone = loop.simulate(1.0, params=over).metrics
+        for m in METRIC_NAMES:
+            assert row[m] == pytest.approx(alone[m], rel=1e-9)
+
+
+def test_monte_carlo_log_uniform_sample_time_with_encoders():
+    table = monte_carlo(
+        "sim1",
+        "asmc",
+        8,
+        t_final=0.5,
+        seed=1,
+        spread={},
+        sample_time=0.005,
+        sensors=Sensors(encoder_counts=1024),
+        distributions={"sample_time": ("loguniform", 0.002, 0.02)},
+    )
+    assert (table["status"] == "ok").all()
+    assert table["sample_time"].between(0.002, 0.02).all() and table["sample_time"].nunique() == 8
+    assert np.isfinite(table[list(METRIC_NAMES)].to_numpy()).all()
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"method": "RK45"}, r"method = 'RK45' is invalid for a sampled loop"),
+        ({"sensors": Sensors(pose="odometry")}, r"invalid in the batch engine: only ideal sensors"),
+        ({"params": {"kin_phy": 0.1}}, r"unknown parameter 'kin_phy'.*did you mean 'kin_phi'"),
+        ({"distributions": {"sample_time": ("uniform", -0.01, 0.01)}}, r"sample_time = -0"),
+        ({"distributions": {"sample_time": ("loguniform", 0.0, 0.01)}}, r"needs 0 < low < high"),
+    ],
+)
+def test_monte_carlo_refuses_before_any_run(kwargs, message):
+    kw = {"sample_time": 0.01, "t_final": 0.2, **kwargs}
+    with pytest.raises(ValueError, match=message):
+        monte_carlo("sim1", "asmc", 3, seed=0, **kw)
+
+
+def test_batch_refuses_bad_runs_naming_them():
+    loop = closed_loop("sim1", controller="oasmc", sample_time=0.01)
+    x0 = initial_state(loop, PLANT)
+    with pytest.raises(ValueError, match=r"kin_saturation.*differs from the option"):
+        run_batch(loop, x0, [{"kin_saturation": "linear"}], t_final=0.1)
+    with pytest.raises(ValueError, match=r"sample_time = 0 is invalid: must be a finite number"):
+        run_batch(loop, x0, [{"sample_time": 0}], t_final=0.1)
+    with pytest.raises(ValueError, match=r"plant_friction_mode"):
+        run_batch(loop, x0, [{"plant_friction_mode": "force"}], t_final=0.1)
+    with pytest.raises(ValueError, match=r"oasmc_sigma = -1"):
+        run_batch(loop, x0, [{"oasmc_sigma": -1.0}], t_final=0.1)
+    with pytest.raises(ValueError, match=r"x0: need 1 row\(s\) of 22 states"):
+        run_batch(loop, x0[:-2], [{}], t_final=0.1)
+    with pytest.raises(ValueError, match=r"method = 'RK45' is invalid in the batch engine"):
+        run_batch(loop, x0, [{}], t_final=0.1, method="RK45")
+
+
+def test_a_failing_run_reports_its_time_and_signal_the_others_finish():
+    # A reference speed scaled far beyond the robot's: the kinematic guard
+    # of (60) (or a diverging state) stops that run alone.
+    loop = closed_loop("sim1", controller="asmc", sample_time=0.01)
+    x0 = initial_state(loop, PLANT)
+    bad = {"kin_min_denominator": 50.0}
+    res = run_batch(loop, x0, [{}, bad], t_final=0.5)
+    assert res.status[0] == 0 and res.status[1] != 0
+    assert np.isnan(res.metrics[1]).all() and np.isfinite(res.metrics[0]).all()
+    assert "t = " in res.messages[1] and res.t_stop[1] < 0.5
+
+
+def test_your_robot_is_sensed_with_its_own_wheels():
+    from symbolic.urdf import load_urdf
+
+    robot = load_urdf(FIXTURES / "unequal_wheels.urdf")
+    enc = 4096
+    loop = closed_loop(
+        "sim1",
+        controller="asmc",
+        sample_time=0.01,
+        robot=robot,
+        sensors=Sensors(encoder_counts=enc),
+    )
+    # the fixture's wheels: collision cylinders of radius 0.1 m (right) and
+    # 0.095 m (left), axles 0.18 m either side of the base
+    r_R, r_L, d = loop.odometry(loop.ctrl_values)
+    assert (r_R, r_L, d) == pytest.approx((0.1, 0.095, 0.18), rel=1e-12)
+    res = loop.simulate(2.0)
+    th_R, th_L = res.states["wheels_theta_R"], res.states["wheels_theta_L"]
+    # the wheel angles follow the rolling constraints theta' = (v -/+ y w)/r
+    dt = np.diff(res.time)
+    for theta, y, r in ((th_R, -d, r_R), (th_L, d, r_L)):
+        rate = (res["v"] - y * res["psidot"]) / r
+        np.testing.assert_allclose(np.diff(theta), dt * (rate[1:] + rate[:-1]) / 2, atol=2e-5)
+    # the encoders' speed is the distance the wheels rolled over the last
+    # sample, r_R dtheta_R/2 + r_L dtheta_L/2, within one count of each
+    # wheel, and without bias (a wrong radius, 0.08 m, would give ~15 %)
+    rolled = (r_R * np.diff(th_R) + r_L * np.diff(th_L)) / 2 / dt
+    err = res["meas_v"][1:] - rolled
+    quantum = max(r_R, r_L) * 2 * np.pi / enc / 0.01
+    assert np.abs(err).max() < quantum
+    assert abs(err.mean()) < 0.02 * quantum
+    # and the batch engine runs it as the Python loop does
+    batch = run_batch(loop, initial_state(loop, PLANT), [{}], t_final=2.0)
+    assert batch.status[0] == 0
+    assert batch.metrics[0, 0] == pytest.approx(res.metrics["int_q1_sq"], rel=1e-6)
+
+
+def test_sampled_loop_pickles_and_runs_the_same():
+    loop = closed_loop("sim1", controller="asmc", sample_time=0.01, delay=1,
+                       params={"plant_M": 7.0})  # fmt: skip
+    again = pickle.loads(pickle.dumps(loop))
+    assert again.params == loop.params and again.delay == 1
+    assert again.simulate(0.3).metrics == loop.simulate(0.3).metrics
+
+
+def test_simulate_takes_params_and_the_fused_flag():
+    from wmr_control.loop.simulate import simulate
+
+    loop = closed_loop("sim1", controller="asmc", sample_time=0.01)
+    x0 = initial_state(loop, PLANT)
+    base = simulate(loop, x0, 0.5).metrics
+    heavy = simulate(loop, x0, 0.5, params={"plant_M": 9.0}).metrics
+    assert heavy["int_tauR_sq"] > base["int_tauR_sq"]
+    assert heavy == loop.with_params({"plant_M": 9.0}).simulate(0.5).metrics
+    fused = closed_loop("sim1", controller="asmc", sample_time=0.01, fused=True)
+    res = fused.simulate(0.5)
+    assert res.settings["implementation"] == "compiled"
+    assert res.metrics["int_q1_sq"] == pytest.approx(base["int_q1_sq"], rel=1e-9)
+    with pytest.raises(ValueError, match="ignore_errors, breaks: not available"):
+        simulate(loop, x0, 0.5, ignore_errors=True)
+    with pytest.raises(ValueError, match="sensors: options of a sampled loop"):
+        closed_loop("sim1", sensors=Sensors(encoder_counts=100))
+
+
+def test_s0_paper_starts_the_integral_sliding_variable_at_the_state():
+    loop = closed_loop("sim1", controller="oasmc", sample_time=0.01)
+    zero = loop.simulate(0.2)
+    paper = loop.simulate(0.2, s0="paper")
+    # s = x - z: s(0) = 0 with s0="zero"; s(0) = x(0) with z(0) = 0 (eq (9))
+    assert zero["s_v"][0] == 0.0 and paper["s_v"][0] == pytest.approx(PLANT[3])
+    assert paper.states["controller_oasmc_z_v"][0] == 0.0
+    full = initial_state(loop, PLANT, s0="paper")
+    assert full[loop.state_labels.index("controller_oasmc_z_v")] == 0.0
+    np.testing.assert_array_equal(loop.simulate(0.2, full)["x"], paper["x"])
+    with pytest.raises(ValueError, match="s0 = 'maybe' is invalid"):
+        loop.simulate(0.2, s0="maybe")
+
+
+def _cli(argv, capsys):
+    from wmr_control.cli.main import main
+
+    status = main(argv)
+    out = capsys.readouterr()
+    return status, out.out, out.err
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--encoder", "1024"], "--encoder 1024: needs --sample-time"),
+        (["--delay", "1"], "--delay 1: needs --sample-time"),
+        (["--sample-time", "fast"], "--sample-time fast: not a number"),
+        (["--sample-time", "0.01:0.001"], "needs LOW < HIGH"),
+        (["--sample-time", "-0.01"], "each a number > 0"),
+        (["--sample-time", "0.01", "--encoder", "0"], "--encoder 0: must be a positive"),
+    ],
+)
+def test_montecarlo_sampled_usage_errors(args, message, capsys, tmp_path):
+    status, _, stderr = _cli(["montecarlo", *args, "--out", str(tmp_path / "o")], capsys)
+    assert status == 2
+    err = stderr.strip().splitlines()
+    assert len(err) == 1 and message in err[0]
+    assert not (tmp_path / "o").exists()
+
+
+def test_montecarlo_command_runs_the_sampled_loop(capsys, tmp_path):
+    out = tmp_path / "mc"
+    argv = ["montecarlo", "--controller", "asmc", "--samples", "4", "--t-final", "0.5"]
+    argv += ["--sample-time", "0.004:0.02", "--encoder", "2048", "--format", "csv"]
+    status, stdout, _ = _cli([*argv, "--out", str(out)], capsys)
+    assert status == 0
+    table = pd.read_csv(out / "montecarlo.csv")
+    assert table["sample_time"].between(0.004, 0.02).all() and (table["status"] == "ok").all()
+    import json
+
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["settings"]["sample_time"] == "0.004:0.02"
+    assert manifest["settings"]["encoder"] == 2048
