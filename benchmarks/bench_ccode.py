@@ -7,6 +7,10 @@ ASMC of ``wmr-control export-c`` (Ts = 5 ms):
   library, ``cc -std=c99 -O2``, no ctypes in the loop) over the (state,
   measurement, reference) samples of a 20 s Simulation I run, cycled, so
   the inputs change at every call as on a robot;
+- ns per ``wmr_<c>_check_params`` call (what ``init`` adds, and what a step
+  that re-checked its parameters would add), timed the same way on the
+  default parameters with one field changed at every call (so that the
+  compiler cannot hoist the check out of the loop);
 - the same step through ``ctypes`` and the Python discrete block (µs), for
   comparison;
 - code size: ``text`` of the library's object file at ``-O2`` and ``-Os``
@@ -57,7 +61,21 @@ int main(void)
     }
     clock_gettime(CLOCK_MONOTONIC, &b);
     double ns = (b.tv_sec - a.tv_sec) * 1e9 + (b.tv_nsec - a.tv_nsec);
-    printf("%.3f %ld %d %g\n", ns / calls, calls, failed, sink);
+    /* check_params, on parameters that change at every call */
+    long checks = 0;
+    int refused = 0;
+    const double ts = p.sample_time;
+    clock_gettime(CLOCK_MONOTONIC, &a);
+    for (int rep = 0; rep < REPS; ++rep) {
+        for (int i = 0; i < N_SAMPLES; ++i) {
+            p.sample_time = ts * (1.0 + 1e-9 * (double)(i & 7));
+            refused += PREFIX_check_params(&p) != 0;
+            ++checks;
+        }
+    }
+    clock_gettime(CLOCK_MONOTONIC, &b);
+    double ns_check = (b.tv_sec - a.tv_sec) * 1e9 + (b.tv_nsec - a.tv_nsec);
+    printf("%.3f %ld %d %g %.3f %d\n", ns / calls, calls, failed, sink, ns_check / checks, refused);
     return 0;
 }
 """
@@ -98,6 +116,7 @@ def bench(controller: str, folder: Path, t_final: float, reps: int) -> dict:
     )
     out = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.split()
     ns, calls, failed = float(out[0]), int(out[1]), int(out[2])
+    ns_check, refused = float(out[4]), int(out[5])
     sizes = {}
     for opt in ("-O2", "-Os"):
         obj = folder / f"{prefix}{opt}.o"
@@ -125,6 +144,8 @@ def bench(controller: str, folder: Path, t_final: float, reps: int) -> dict:
     return {
         "controller": controller,
         "ns_per_step": ns,
+        "ns_per_check": ns_check,
+        "refused": refused,
         "calls": calls,
         "failed": failed,
         "text_O2": sizes["-O2"],
@@ -151,6 +172,7 @@ def main(argv=None) -> int:
         print(
             f"{controller.upper():6s} {r['ns_per_step']:8.1f} ns/step in C "
             f"({r['calls']} calls, {r['failed']} failed); "
+            f"check_params {r['ns_per_check']:.1f} ns ({r['refused']} refused); "
             f"ctypes {r['ctypes_us']:.1f} us, Python block {r['python_us']:.1f} us; "
             f"code: text {r['text_O2']} B at -O2, {r['text_Os']} B at -Os; "
             f"source {r['source_lines']} lines, {r['source_bytes']} B"

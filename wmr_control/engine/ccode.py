@@ -62,6 +62,7 @@ import numpy as np
 import sympy as sm
 from sympy.printing.c import C99CodePrinter
 
+# The range texts of Param.check, so that C's messages say what Python's say.
 from wmr_control.core.parameters import _RANGES
 from wmr_control.engine.discrete import SAMPLE_TIME_KEY, DiscreteProgram
 
