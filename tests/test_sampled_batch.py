@@ -269,3 +269,5 @@ def test_montecarlo_command_runs_the_sampled_loop(capsys, tmp_path):
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["settings"]["sample_time"] == "0.004:0.02"
     assert manifest["settings"]["encoder"] == 2048
+    # the runs' own sample rates drawn: a figure against them
+    assert (out / "montecarlo_sample_rate.png").stat().st_size > 10_000

@@ -100,6 +100,7 @@ RESULT_FILES = (
     "summary.csv",
     "montecarlo_distributions.png",
     "montecarlo_effort_vs_tracking.png",
+    "montecarlo_sample_rate.png",
 )
 
 

@@ -853,7 +853,9 @@ def summary(table: pd.DataFrame) -> pd.DataFrame:
 
 
 def figures(table: pd.DataFrame) -> dict:
-    """``{"distributions": Figure, "effort_vs_tracking": Figure}``.
+    """``{"distributions": Figure, "effort_vs_tracking": Figure}`` (and
+    ``"sample_rate"``: both against each run's sample rate, when the study
+    sampled ``sample_time``).
 
     The distribution of the control effort ``∫τR² + ∫τL²`` and of the
     position-tracking error ``∫q1² + ∫q2²`` per controller, and effort
@@ -915,7 +917,39 @@ def figures(table: pd.DataFrame) -> dict:
     ax.set_ylabel(r"control effort $\int\tau_R^2+\int\tau_L^2$ [N$^2$ m$^2$ s]")
     ax.set_title("Effort against tracking, one point per run")
     ax.legend(loc="best", frameon=False)
-    return {"distributions": dist, "effort_vs_tracking": scatter}
+    out = {"distributions": dist, "effort_vs_tracking": scatter}
+    if "sample_time" in ok and ok["sample_time"].nunique() > 1:
+        out["sample_rate"] = _rate_figure(ok, quantities, colours)
+    return out
+
+
+def _rate_figure(ok: pd.DataFrame, quantities, colours):
+    """Effort and tracking against the sample rate of each run (a study
+    that samples ``sample_time``), one colour per controller."""
+    from matplotlib.figure import Figure
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    fig = Figure(figsize=(9, 4), layout="constrained")
+    axes = fig.subplots(1, 2)
+    for ax, (column, label) in zip(axes, quantities):
+        for controller, group in ok.groupby("controller", sort=False):
+            ax.scatter(
+                1.0 / group["sample_time"],
+                group[column],
+                s=8,
+                alpha=0.6,
+                color=colours.get(controller),
+                label=controller.upper(),
+            )
+        ax.set_xscale("log")
+        ax.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.set_xlabel("sample rate 1/Ts [Hz] (log scale)")
+        ax.set_ylabel(label)
+    axes[0].legend(loc="best", frameon=False)
+    fig.suptitle("Monte Carlo of the sampled-data loop: each run's own sample rate")
+    return fig
 
 
 def _shared_bins(
