@@ -37,11 +37,11 @@ def main(quick: bool = False) -> None:
     for controller in ("oasmc", "asmc"):
         loop = closed_loop("sim1", controller=controller, sample_time=0.005)
         x0 = initial_state(loop, sc.plant_state)
-        _, first = _timed(lambda: run_batch(loop, x0, [{}], t_final=0.01))
+        _, first = _timed(lambda lp=loop, x=x0: run_batch(lp, x, [{}], t_final=0.01))
         loop.simulate(0.01, compiled=True)  # its own compile or load, not timed
-        _, py = _timed(lambda: loop.simulate(t_final, compiled=False))
-        _, nb = _timed(lambda: loop.simulate(t_final, compiled=True))
-        _, one = _timed(lambda: run_batch(loop, x0, [{}], t_final=t_final))
+        _, py = _timed(lambda lp=loop: lp.simulate(t_final, compiled=False))
+        _, nb = _timed(lambda lp=loop: lp.simulate(t_final, compiled=True))
+        _, one = _timed(lambda lp=loop, x=x0: run_batch(lp, x, [{}], t_final=t_final))
         print(
             f"{controller}, 200 Hz, {t_final:g} s: Python loop {py:.2f} s, machine code "
             f"{nb:.3f} s ({py / nb:.0f}x), one batch run {one:.3f} s; first batch call "

@@ -152,9 +152,7 @@ def physical_parameters(description=WMRVariant()) -> ParamSet:
 def plant_parameters(description=WMRVariant()) -> ParamSet:
     """The plant's parameters (prefix ``plant_``) for a robot description:
     :func:`physical_parameters` and the scenario's events."""
-    return ParamSet(
-        "plant", list(physical_parameters(description).params) + list(SCENARIO_PARAMS)
-    )
+    return ParamSet("plant", list(physical_parameters(description).params) + list(SCENARIO_PARAMS))
 
 
 def _declare(description, accelerations: bool, friction_mode: str) -> Declaration:
