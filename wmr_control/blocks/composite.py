@@ -25,6 +25,7 @@ from wmr_control.blocks.plant import PHYSICAL
 from wmr_control.core.parameters import Param, ParamSet
 from wmr_control.engine.blocksystem import declared_block
 from wmr_control.engine.declaration import (
+    Constraint,
     BlockSpec,
     Declaration,
     Guard,
@@ -283,7 +284,77 @@ def _declare_composite(
         ),
         validate=_validator(h, x, prefix, nominal_prefix, model_syms),
         equations="(1)-(21)",
+        constraints=_constraints(h, x, prefix, nominal_prefix, model_syms, P, sdot),
     )
+
+
+def _constraints(h, x, prefix, nominal_prefix, model_syms, P, sdot) -> tuple:
+    """What :func:`_validator` checks, as data (:class:`Constraint`), for the
+    C library: eq (13), ``Q`` and ``R``, the condition of ``a h`` (``h`` of
+    the nominal model, when it does not depend on the state), and with the
+    ``s'`` filter forward Euler's ``Ts < 2 T_f`` (the sampled controller's
+    bound, :func:`wmr_control.loop.sampled.discrete_controller`)."""
+    from wmr_control.engine.discrete import SAMPLE_TIME_KEY
+
+    key = f"{prefix}_{{}}".format
+    out = [
+        Constraint(
+            f"{prefix}_alpha_beta",
+            "ratio",
+            (key("alpha"), key("beta")),
+            f"eq (13) needs 1 < {key('alpha')}/{key('beta')} < 1.5",
+            low=1.0,
+            high=1.5,
+        ),
+        Constraint(
+            f"{prefix}_Q_symmetric", "symmetric", (key("Q"),), f"{key('Q')} must be symmetric"
+        ),
+        Constraint(
+            f"{prefix}_R_symmetric", "symmetric", (key("R"),), f"{key('R')} must be symmetric"
+        ),
+        Constraint(
+            f"{prefix}_R_definite",
+            "min_eigenvalue",
+            (key("R"),),
+            f"{key('R')} must be positive definite",
+            low=0.0,
+        ),
+        Constraint(
+            f"{prefix}_Q_semidefinite",
+            "min_eigenvalue",
+            (key("Q"),),
+            f"{key('Q')} must be positive semi-definite (smallest eigenvalue >= -1e-12)",
+            low=-1e-12,
+            inclusive=True,
+        ),
+    ]
+    h = sm.Matrix(h)
+    if not h.free_symbols & set(x):
+        nominal = {q: P(f"{nominal_prefix}_{q.name}") for q in model_syms}
+        names = ", ".join(f"{nominal_prefix}_{q.name}" for q in model_syms)
+        out.append(
+            Constraint(
+                f"{prefix}_a_h_condition",
+                "condition",
+                (key("a"), *(f"{nominal_prefix}_{q.name}" for q in model_syms)),
+                f"{key('a')} h must be invertible, condition number < {MAX_CONDITION:g} (eq (20); "
+                f"h: the nominal model's input matrix, from {names})",
+                high=MAX_CONDITION,
+                matrix=P(key("a")) * h.xreplace(nominal),
+            )
+        )
+    if sdot == "filter":
+        out.append(
+            Constraint(
+                f"{SAMPLE_TIME_KEY}_{key('T_f')}",
+                "ratio",
+                (SAMPLE_TIME_KEY, key("T_f")),
+                f"{SAMPLE_TIME_KEY} must be < 2 {key('T_f')}: forward Euler of the s' filter "
+                "(sdot = filter)",
+                high=2.0,
+            )
+        )
+    return tuple(out)
 
 
 def _model_symbols(f, h, x) -> tuple:

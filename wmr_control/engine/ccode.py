@@ -316,16 +316,12 @@ def _param_symbol(dp: DiscreteProgram, key: str):
 
 
 def param_rules(dp: DiscreteProgram) -> ParamChecks:
-    """The rules between parameters of ``dp``'s declarations as C.
-
-    Each block whose declaration has a ``validate`` hook is looked up by the
-    hook's qualified name; a known hook (the composite law's, eq (13) and
-    the matrices of the OASMC) gives its rules, an unknown one a line of
-    :attr:`ParamChecks.unchecked` (the library's header says it is not
-    checked in C). The composite law's ``sdot="filter"`` adds the forward-
-    Euler bound ``sample_time < 2 T_f`` (what the sampled loop's builders
-    check in Python).
-    """
+    """The rules between parameters of ``dp``'s declarations as C: each
+    declaration's :class:`~wmr_control.engine.declaration.Constraint` data
+    (what its Python ``validate`` checks), in order. A constraint C cannot
+    test here (a parameter that is not a field, a matrix beyond 2 x 2) and a
+    ``validate`` hook without constraints give a line of
+    :attr:`ParamChecks.unchecked` (the library's header lists them)."""
     rules: list = []
     unchecked: list = []
     shapes = _param_shapes(dp)
@@ -334,19 +330,19 @@ def param_rules(dp: DiscreteProgram) -> ParamChecks:
     for bname, spec, choices in dp.blocks:
         decl = spec.declaration(choices)
         hook = decl.validate
-        if hook is None:
-            continue
-        where = f"{getattr(hook, '__module__', '?')}.{getattr(hook, '__qualname__', repr(hook))}"
-        builder = _RULE_BUILDERS.get(where)
-        if builder is None:
+        if hook is not None and not decl.constraints:
+            where = f"{getattr(hook, '__module__', '?')}.{getattr(hook, '__qualname__', hook)}"
             unchecked.append(
-                f"block {bname}: its own check ({where}) has no C form; validate its "
-                "parameters in Python (the Python block refuses what it refuses)"
+                f"block {bname}: its own check ({where}) has no C form (no constraints "
+                "declared); validate its parameters in Python (the Python block refuses what "
+                "it refuses)"
             )
-            continue
-        more, missed = builder(dp, bname, decl, shapes, printer)
-        rules += more
-        unchecked += missed
+        for constraint in decl.constraints:
+            rule, missed = _constraint_rule(constraint, shapes, printer)
+            if rule is not None:
+                rules.append(rule)
+            else:
+                unchecked.append(f"block {bname}: {constraint.message}: {missed}")
     seen: set = set()
     for rule in rules:
         _ident(rule.name, "rule")
@@ -370,141 +366,71 @@ def _min_eigenvalue(key: str, n: int) -> tuple[tuple, str] | None:
     return None
 
 
-def _composite_rules(dp, bname, decl, shapes, printer) -> tuple[list, list]:
-    """The C form of :func:`wmr_control.blocks.composite._validator`'s hook:
-    ``1 < alpha/beta < 1.5`` (eq (13)), ``Q`` and ``R`` symmetric (as
-    ``numpy.allclose``), ``R`` positive definite, ``Q`` positive
-    semi-definite (smallest eigenvalue >= -1e-12), the condition number of
-    ``a h`` below ``MAX_CONDITION`` (``h`` of the nominal model, when it does
-    not depend on the state), in that order; and, with the ``sdot="filter"``
-    states, ``sample_time < 2 T_f``."""
-    from wmr_control.blocks.composite import MAX_CONDITION
-
-    env = inspect.getclosurevars(decl.validate).nonlocals
-    prefix = env.get("prefix")
-    if not isinstance(prefix, str):
-        return [], [f"block {bname}: the composite law's check (its prefix unknown) is not in C"]
-    key = f"{prefix}_{{}}".format
-    rules: list = []
-    missed: list = []
-    alpha, beta = key("alpha"), key("beta")
-    if shapes.get(alpha, 0) is None and shapes.get(beta, 0) is None:
-        ratio = f"{_field(alpha)} / {_field(beta)}"
-        rules.append(
-            ParamRule(
-                f"{prefix}_alpha_beta",
-                f"eq (13) needs 1 < {alpha}/{beta} < 1.5",
-                "ratio > 1.0 && ratio < 1.5",
-                (f"const double ratio = {ratio};",),
-            )
+def _constraint_rule(c, shapes: dict, printer) -> tuple[ParamRule | None, str]:
+    """The C test of one constraint, or ``(None, why not)``."""
+    missing = [k for k in c.keys if k not in shapes]
+    if missing:
+        return None, f"{', '.join(missing)} not in the parameters"
+    if c.kind == "ratio":
+        a, b = c.keys
+        if shapes[a] is not None or shapes[b] is not None:
+            return None, "a ratio of matrices"
+        tests = ([f"ratio > {float(c.low)!r}"] if c.low is not None else []) + (
+            [f"ratio < {float(c.high)!r}"] if c.high is not None else []
         )
-    rtol = inspect.signature(np.allclose).parameters["rtol"].default
-    atol = inspect.signature(np.allclose).parameters["atol"].default
-    for name in ("Q", "R"):
-        k = key(name)
-        shape = shapes.get(k)
-        if not shape or shape[0] != shape[1]:
-            missed.append(f"{k} symmetric: {k} is not a square matrix field")
-            continue
-        pairs = []
-        for i in range(shape[0]):
-            for j in range(shape[1]):
-                if i != j:
-                    x, y = _field(k, (i, j)), _field(k, (j, i))
-                    pairs.append(f"fabs({x} - {y}) <= {atol!r} + {rtol!r} * fabs({y})")
-        if pairs:
-            rules.append(
-                ParamRule(
-                    f"{prefix}_{name}_symmetric",
-                    f"{k} must be symmetric (to {rtol:g} relative, {atol:g} absolute)",
-                    " && ".join(pairs),
-                )
-            )
-    for name, test, what in (
-        ("R", "{} > 0.0", "positive definite"),
-        ("Q", "{} >= -1e-12", "positive semi-definite (smallest eigenvalue >= -1e-12)"),
-    ):
-        k = key(name)
-        shape = shapes.get(k)
-        low = _min_eigenvalue(k, shape[0]) if shape and shape[0] == shape[1] else None
+        lines = (f"const double ratio = {_field(a)} / {_field(b)};",)
+        return ParamRule(c.name, c.message, " && ".join(tests) or "1", lines), ""
+    key = c.keys[0]
+    shape = shapes[key]
+    if c.kind in ("symmetric", "min_eigenvalue") and (not shape or shape[0] != shape[1]):
+        return None, f"{key} is not a square matrix"
+    if c.kind == "symmetric":
+        rtol = inspect.signature(np.allclose).parameters["rtol"].default
+        atol = inspect.signature(np.allclose).parameters["atol"].default
+        pairs = [
+            f"fabs({_field(key, (i, j))} - {_field(key, (j, i))}) <= {atol!r} + {rtol!r} * "
+            f"fabs({_field(key, (j, i))})"
+            for i in range(shape[0])
+            for j in range(shape[1])
+            if i != j
+        ]
+        message = f"{c.message} (to {rtol:g} relative, {atol:g} absolute)"
+        return ParamRule(c.name, message, " && ".join(pairs) or "1"), ""
+    if c.kind == "min_eigenvalue":
+        low = _min_eigenvalue(key, shape[0])
         if low is None:
-            missed.append(f"{k} {what.split(' (')[0]}: only up to 2 x 2 in C")
-            continue
+            return None, "only up to 2 x 2 in C"
         lines, expr = low
-        suffix = "definite" if name == "R" else "semidefinite"
-        rules.append(
-            ParamRule(f"{prefix}_{name}_{suffix}", f"{k} must be {what}", test.format(expr), lines)
-        )
-    rules += _condition_rule(dp, prefix, key("a"), env, shapes, printer, MAX_CONDITION, missed)
-    states = decl.states
-    t_f = key("T_f")
-    if any(s.startswith("w_") for s in states) and shapes.get(t_f, 0) is None:
-        if shapes.get(SAMPLE_TIME_KEY, 0) is None:
-            rules.append(
-                ParamRule(
-                    f"{SAMPLE_TIME_KEY}_{t_f}",
-                    f"{SAMPLE_TIME_KEY} must be < 2 {t_f}: forward Euler of the s' filter "
-                    "(sdot = filter)",
-                    f"{_field(SAMPLE_TIME_KEY)} < 2.0 * {_field(t_f)}",
-                )
-            )
-    return rules, missed
+        op = ">=" if c.inclusive else ">"
+        return ParamRule(c.name, c.message, f"{expr} {op} {float(c.low)!r}", lines), ""
+    return _condition(c, printer)
 
 
-def _condition_rule(dp, prefix, a_key, env, shapes, printer, max_condition, missed) -> list:
-    """``cond(a h) < max_condition`` with ``h`` read from the hook itself
-    (its ``h_of``, called on the parameters' symbols)."""
-    h_of, names, shape = env.get("h_of"), env.get("names"), env.get("shape")
-    what = f"the condition number of {a_key} h"
-    if h_of is None:
-        missed.append(
-            f"{what}: h depends on the state, so the step's guard checks a h at every sample"
-        )
-        return []
-    try:
-        entries = h_of(*(_param_symbol(dp, n) for n in names))
-        h = sm.Matrix(shape[0], shape[1], [sm.sympify(e) for e in entries])
-        ah = _param_symbol(dp, a_key) * h
-    except (TypeError, ValueError, KeyError, sm.SympifyError, sm.ShapeError) as exc:
-        missed.append(f"{what}: h could not be read as an expression ({exc})")
-        return []
+def _condition(c, printer) -> tuple[ParamRule | None, str]:
+    """``cond(matrix) < c.high`` for a 1 x 1 or 2 x 2 matrix (the largest
+    singular value squared over ``|det|`` of the matrix scaled by its
+    largest entry)."""
+    ah = sm.Matrix(c.matrix)
     m = ah.shape[0]
     if ah.shape != (m, m) or m > 2:
-        missed.append(f"{what}: only up to 2 x 2 in C")
-        return []
+        return None, "only up to 2 x 2 in C"
     lines = [
         f"const double ah{i}{j} = {printer.doprint(ah[i, j])};" for i in range(m) for j in range(m)
     ]
     if m == 1:
-        ok = "isfinite(ah00) && ah00 != 0.0"
-    else:
-        lines += [
-            "const double big = fmax(fmax(fabs(ah00), fabs(ah01)), fmax(fabs(ah10), fabs(ah11)));",
-            "const double inv = (isfinite(big) && big > 0.0) ? 1.0 / big : 0.0;",
-            "const double b00 = ah00 * inv, b01 = ah01 * inv, b10 = ah10 * inv, b11 = ah11 * inv;",
-            "const double det = fabs(b00 * b11 - b01 * b10);",
-            "const double f2 = b00 * b00 + b01 * b01 + b10 * b10 + b11 * b11;",
-            "/* largest singular value squared; cond = smax^2 / |det| */",
-            "const double gap = sqrt(fmax(0.0, (f2 - 2.0 * det) * (f2 + 2.0 * det)));",
-            "const double smax2 = 0.5 * (f2 + gap);",
-        ]
-        ok = f"det > 0.0 && smax2 < {float(max_condition)!r} * det"
-    nominal = ", ".join(names)
-    return [
-        ParamRule(
-            f"{prefix}_a_h_condition",
-            f"{a_key} h must be invertible, condition number < {max_condition:g} (eq (20); "
-            f"h: the nominal model's input matrix, from {nominal})",
-            ok,
-            tuple(lines),
-        )
+        return ParamRule(c.name, c.message, "isfinite(ah00) && ah00 != 0.0", tuple(lines)), ""
+    lines += [
+        "const double big = fmax(fmax(fabs(ah00), fabs(ah01)), fmax(fabs(ah10), fabs(ah11)));",
+        "const double inv = (isfinite(big) && big > 0.0) ? 1.0 / big : 0.0;",
+        "const double b00 = ah00 * inv, b01 = ah01 * inv, b10 = ah10 * inv, b11 = ah11 * inv;",
+        "const double det = fabs(b00 * b11 - b01 * b10);",
+        "const double f2 = b00 * b00 + b01 * b01 + b10 * b10 + b11 * b11;",
+        "/* largest singular value squared; cond = smax^2 / |det| */",
+        "const double gap = sqrt(fmax(0.0, (f2 - 2.0 * det) * (f2 + 2.0 * det)));",
+        "const double smax2 = 0.5 * (f2 + gap);",
     ]
-
-
-#: The C form of known ``validate`` hooks, by their qualified name.
-_RULE_BUILDERS = {
-    "wmr_control.blocks.composite._validator.<locals>.validate": _composite_rules,
-}
+    ok = f"det > 0.0 && smax2 < {float(c.high)!r} * det"
+    return ParamRule(c.name, c.message, ok, tuple(lines)), ""
 
 
 def c_library(

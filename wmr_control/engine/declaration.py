@@ -52,7 +52,15 @@ import sympy as sm
 from symbolic.program import Guard
 from wmr_control.core.parameters import ParamSet
 
-__all__ = ["TIME", "BlockSpec", "Declaration", "Guard", "cached_factory", "signal_symbols"]
+__all__ = [
+    "Constraint",
+    "TIME",
+    "BlockSpec",
+    "Declaration",
+    "Guard",
+    "cached_factory",
+    "signal_symbols",
+]
 
 #: The time symbol of every declaration.
 TIME = sm.Symbol("t", real=True)
@@ -106,6 +114,46 @@ def _as_tuple(items) -> tuple:
     return tuple(items)
 
 
+@dataclass(frozen=True)
+class Constraint:
+    """A rule between a block's parameters, written as data so that code
+    that cannot call the block's Python ``validate`` (the generated C
+    library) checks it too.
+
+    Attributes
+    ----------
+    name : str
+        An identifier (the C macro ``<PREFIX>_BAD_RULE_<NAME>``).
+    kind : {"ratio", "symmetric", "min_eigenvalue", "condition"}
+        ``"ratio"``: ``low < keys[0] / keys[1] < high`` (either bound may be
+        None); ``"symmetric"``: the matrix ``keys[0]`` equals its transpose
+        (``numpy.allclose``'s tolerances); ``"min_eigenvalue"``: the
+        smallest eigenvalue of the symmetric ``keys[0]`` is ``> low``
+        (``>= low`` with ``inclusive``); ``"condition"``: ``matrix`` (SymPy,
+        in the parameter symbols) is invertible with condition number
+        ``< high``.
+    keys : tuple of str
+        Full parameter keys.
+    message : str
+        What is wrong when it fails.
+    """
+
+    name: str
+    kind: str
+    keys: tuple = ()
+    message: str = ""
+    low: float | None = None
+    high: float | None = None
+    inclusive: bool = False
+    matrix: Any = None
+
+    KINDS = ("ratio", "symmetric", "min_eigenvalue", "condition")
+
+    def __post_init__(self) -> None:
+        if self.kind not in self.KINDS:
+            raise ValueError(f"Constraint {self.name}: kind = {self.kind!r}, allowed {self.KINDS}")
+
+
 @dataclass(frozen=True, eq=False)
 class Declaration:
     """A block, declared once (module docstring).
@@ -134,6 +182,10 @@ class Declaration:
     switching_times : tuple of str
         Parameter keys holding times (s) at which the expressions jump
         (``Piecewise`` in :data:`TIME`); simulations restart there.
+    constraints : tuple of Constraint
+        The rules between parameters that ``validate`` checks, as data, for
+        the code generators that cannot call Python (the C library's
+        ``check_params``, :mod:`wmr_control.engine.ccode`).
     validate : callable, optional
         ``validate(values)`` with the validated values by full key; raises
         ``ValueError`` for a combination no single range refuses.
@@ -154,6 +206,7 @@ class Declaration:
     switching_times: tuple = ()
     validate: Callable[[dict], None] | None = None
     equations: str = ""
+    constraints: tuple = ()
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
