@@ -541,3 +541,13 @@ def test_controller_for_a_variant_robot_builds_and_matches_its_model():
     u = [*x, *x, *xd_dot, 0.0, 0.0]
     rates = ctrl.dynamics(0.0, state, u)
     np.testing.assert_allclose(rates[:2], xd_dot, rtol=1e-9, atol=1e-12)
+
+
+def test_a_nominal_model_that_overflows_is_a_clear_error():
+    # h(nominal_r = 1e300) overflows in floating point: a ValueError naming
+    # the nominal parameters, never an OverflowError from inside the check
+    from wmr_control.loop.sampled import controller_program
+
+    dp = controller_program("oasmc")
+    with pytest.raises(ValueError, match=r"cannot be evaluated at .*nominal_r = 1e\+300"):
+        dp.defaults({"nominal_r": 1e300})

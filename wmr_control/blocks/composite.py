@@ -196,7 +196,14 @@ def _validator(h, x, prefix: str, nominal_prefix: str, model_syms):
         design = {k[len(prefix) + 1 :]: v for k, v in values.items() if k.startswith(prefix + "_")}
         _check_design(prefix, design)
         if h_of is not None:
-            h_num = np.reshape(np.asarray(h_of(*(values[n] for n in names)), float), shape)
+            try:
+                h_num = np.reshape(np.asarray(h_of(*(values[n] for n in names)), float), shape)
+            except (OverflowError, ZeroDivisionError, ValueError) as exc:
+                given = ", ".join(f"{n} = {values[n]!r}" for n in names)
+                raise ValueError(
+                    f"the nominal model's input matrix h cannot be evaluated at {given} "
+                    f"({type(exc).__name__}: {exc}); check {', '.join(sorted(names))}"
+                ) from None
             check_ah(values[f"{prefix}_a"], h_num, prefix, names)
 
     return validate
