@@ -436,18 +436,15 @@ def checked(cache):
 def _python_verdict(dp, overrides):
     """What the Python side says of ``overrides`` (the oracle): ``("param",
     key)`` when ``Param.check`` refuses a value, ``("rule", message)`` when a
-    declaration's ``validate`` or the sampled loop's s'-filter bound refuses
-    the whole, else ``("ok", None)``."""
-    from wmr_control.loop.sampled import _check_filter
-
+    declaration's ``validate`` (its constraints, the s'-filter bound among
+    them) refuses the whole, else ``("ok", None)``."""
     for key, value in overrides.items():
         try:
             dp.param(key).check(key, value)
         except ValueError:
             return "param", key
     try:
-        values = dp.defaults(overrides)
-        _check_filter(dp, values, values["sample_time"])
+        dp.defaults(overrides)  # the Param ranges, then every declaration's validate
     except ValueError as exc:
         return "rule", str(exc)
     return "ok", None
@@ -520,7 +517,9 @@ def test_status_messages_name_the_parameter_and_its_range(checked):
     assert lib.message(codes["sample_time"]) == "sample_time must be finite and > 0 (s)"
     assert lib.message(codes["oasmc_Q"]) == "oasmc_Q must be a 2x2 matrix of finite numbers (-)"
     rules = lib.rule_codes
-    assert "1 < oasmc_alpha/oasmc_beta < 1.5" in lib.message(rules["oasmc_alpha_beta"])
+    assert lib.message(rules["oasmc_alpha_beta"]) == (
+        "oasmc_alpha/oasmc_beta: eq (13) needs 1 < alpha/beta < 1.5"
+    )
     assert "positive definite" in lib.message(rules["oasmc_R_definite"])
     assert "condition number < 1e+12" in lib.message(rules["oasmc_a_h_condition"])
     assert lib.message(codes["oasmc_alpha"] + 10_000) == "unknown code"
@@ -635,7 +634,8 @@ def test_the_sample_time_rule_of_the_s_filter(checked, ts, tf):
     assert code == _expected_code(lib, verdict)
     if code:
         assert code == lib.rule_codes["sample_time_oasmc_T_f"]
-        assert lib.message(code).startswith("sample_time must be < 2 oasmc_T_f")
+        assert lib.message(code).startswith("sample_time/oasmc_T_f: forward Euler")
+        assert "needs sample_time < 2 oasmc_T_f" in lib.message(code)
     # The differencing OASMC has no filter: any T_f goes.
     assert _python_verdict(checked["oasmc"].dp, overrides) == ("ok", None)
     assert _c_code(checked["oasmc"], overrides) == 0

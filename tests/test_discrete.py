@@ -217,7 +217,9 @@ def test_filter_mode_needs_a_sample_time_below_twice_its_time_constant():
 
     ctrl = discrete_controller("oasmc", sample_time=0.005, sdot="filter")
     assert "oasmc_w_v" in ctrl.state_labels and "diff_v_prev" not in ctrl.state_labels
-    with pytest.raises(ValueError, match=r"sample_time = 0.02 is invalid with sdot='filter'"):
+    with pytest.raises(
+        ValueError, match=r"sample_time/oasmc_T_f = 0.02/0.01 = 2 is invalid: .*sdot='filter'"
+    ):
         discrete_controller("oasmc", sample_time=0.02, sdot="filter")
     with pytest.raises(ValueError, match="controller = 'pid' is invalid"):
         discrete_controller("pid", sample_time=0.01)

@@ -25,8 +25,8 @@ from wmr_control.blocks.plant import PHYSICAL
 from wmr_control.core.parameters import Param, ParamSet
 from wmr_control.engine.blocksystem import declared_block
 from wmr_control.engine.declaration import (
-    Constraint,
     BlockSpec,
+    Constraint,
     Declaration,
     Guard,
     cached_factory,
@@ -99,25 +99,6 @@ def composite_parameters(n: int, m: int, prefix: str = "oasmc") -> ParamSet:
     )
 
 
-def _check_design(prefix: str, p: Mapping) -> None:
-    ratio = p["alpha"] / p["beta"]
-    if not 1.0 < ratio < 1.5:
-        raise ValueError(
-            f"{prefix}_alpha/{prefix}_beta = {p['alpha']}/{p['beta']} = {ratio:.4g} is invalid: "
-            "eq (13) needs 1 < alpha/beta < 1.5"
-        )
-    for key in ("Q", "R"):
-        mat = p[key]
-        if not np.allclose(mat, mat.T):
-            raise ValueError(f"{prefix}_{key} = {mat.tolist()} is invalid: must be symmetric")
-    if np.linalg.eigvalsh(p["R"]).min() <= 0:
-        raise ValueError(f"{prefix}_R = {p['R'].tolist()} is invalid: must be positive definite")
-    if np.linalg.eigvalsh(p["Q"]).min() < -1e-12:
-        raise ValueError(
-            f"{prefix}_Q = {p['Q'].tolist()} is invalid: must be positive semi-definite"
-        )
-
-
 class _LazyLaw(Mapping):
     """:func:`symbolic.composite_law.composite_law` on the full model, built
     when first read (for inspecting the law's expressions, ``sys.law``)."""
@@ -182,19 +163,24 @@ def check_ah(a, h, prefix: str, nominal_names) -> None:
     )
 
 
-def _validator(h, x, prefix: str, nominal_prefix: str, model_syms):
-    """``validate(values)``: eq (13)'s exponent, Q and R, and (where ``h``
-    does not depend on the state) the condition of ``a h`` at construction
-    and before every simulation (a state-dependent ``h`` is guarded while
+def _validator(h, x, prefix: str, nominal_prefix: str, model_syms, constraints):
+    """``validate(values)``: the block's constraints (:func:`_constraints`:
+    eq (13)'s exponent, Q and R, and in a discrete controller with the
+    ``s'`` filter its sample time), and (where ``h`` does not depend on the
+    state) the condition of ``a h`` at construction and before every
+    simulation, naming its cause (a state-dependent ``h`` is guarded while
     simulating)."""
     names = [f"{nominal_prefix}_{s.name}" for s in model_syms]
     constant = not (sm.Matrix(h).free_symbols & set(x))
     shape = sm.Matrix(h).shape
     h_of = sm.lambdify(list(model_syms), list(sm.Matrix(h)), "math") if constant else None
+    # the condition of a h is check_ah's below (it tells h from a)
+    plain = [c for c in constraints if c.kind != "condition"]
 
     def validate(values: dict) -> None:
-        design = {k[len(prefix) + 1 :]: v for k, v in values.items() if k.startswith(prefix + "_")}
-        _check_design(prefix, design)
+        for constraint in plain:
+            if all(k in values for k in constraint.keys):  # sample_time: sampled only
+                constraint.check(values)
         if h_of is not None:
             try:
                 h_num = np.reshape(np.asarray(h_of(*(values[n] for n in names)), float), shape)
@@ -270,6 +256,7 @@ def _declare_composite(
         (scale, hadamard_bound(ah)),
         *zip(U1, u1),
     ]
+    constraints = _constraints(h, x, prefix, nominal_prefix, model_syms, P, sdot)
     return Declaration(
         prefix if prefix else "composite",
         inputs=inputs,
@@ -289,9 +276,9 @@ def _declare_composite(
                 det_ah,
             ),
         ),
-        validate=_validator(h, x, prefix, nominal_prefix, model_syms),
+        validate=_validator(h, x, prefix, nominal_prefix, model_syms, constraints),
         equations="(1)-(21)",
-        constraints=_constraints(h, x, prefix, nominal_prefix, model_syms, P, sdot),
+        constraints=constraints,
     )
 
 
@@ -309,28 +296,24 @@ def _constraints(h, x, prefix, nominal_prefix, model_syms, P, sdot) -> tuple:
             f"{prefix}_alpha_beta",
             "ratio",
             (key("alpha"), key("beta")),
-            f"eq (13) needs 1 < {key('alpha')}/{key('beta')} < 1.5",
+            "eq (13) needs 1 < alpha/beta < 1.5",
             low=1.0,
             high=1.5,
         ),
-        Constraint(
-            f"{prefix}_Q_symmetric", "symmetric", (key("Q"),), f"{key('Q')} must be symmetric"
-        ),
-        Constraint(
-            f"{prefix}_R_symmetric", "symmetric", (key("R"),), f"{key('R')} must be symmetric"
-        ),
+        Constraint(f"{prefix}_Q_symmetric", "symmetric", (key("Q"),), "must be symmetric"),
+        Constraint(f"{prefix}_R_symmetric", "symmetric", (key("R"),), "must be symmetric"),
         Constraint(
             f"{prefix}_R_definite",
             "min_eigenvalue",
             (key("R"),),
-            f"{key('R')} must be positive definite",
+            "must be positive definite",
             low=0.0,
         ),
         Constraint(
             f"{prefix}_Q_semidefinite",
             "min_eigenvalue",
             (key("Q"),),
-            f"{key('Q')} must be positive semi-definite (smallest eigenvalue >= -1e-12)",
+            "must be positive semi-definite (smallest eigenvalue >= -1e-12)",
             low=-1e-12,
             inclusive=True,
         ),
@@ -356,8 +339,8 @@ def _constraints(h, x, prefix, nominal_prefix, model_syms, P, sdot) -> tuple:
                 f"{SAMPLE_TIME_KEY}_{key('T_f')}",
                 "ratio",
                 (SAMPLE_TIME_KEY, key("T_f")),
-                f"{SAMPLE_TIME_KEY} must be < 2 {key('T_f')}: forward Euler of the s' filter "
-                "(sdot = filter)",
+                f"forward Euler of the s' filter (sdot='filter') needs {SAMPLE_TIME_KEY} < 2 "
+                f"{key('T_f')}",
                 high=2.0,
             )
         )

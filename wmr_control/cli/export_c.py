@@ -61,11 +61,17 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--sdot {args.sdot}: allowed values are difference, filter")
     if args.sdot == "filter" and args.controller != "oasmc":
         raise UsageError("--sdot filter: only the OASMC has an s' filter")
-    if args.sdot == "filter" and not ts < 0.02:
-        raise UsageError(
-            f"--sample-time {args.sample_time} with --sdot filter: forward Euler of the s' "
-            "filter needs sample_time < 2 oasmc_T_f = 0.02 s"
-        )
+    if args.sdot == "filter":
+        # the program's own rules (its declarations' constraints), not a copy
+        from wmr_control.engine.discrete import SAMPLE_TIME_KEY
+        from wmr_control.loop.sampled import controller_program
+
+        try:
+            controller_program(args.controller, sdot="filter").defaults({SAMPLE_TIME_KEY: ts})
+        except ValueError as exc:
+            raise UsageError(
+                f"--sample-time {args.sample_time} with --sdot filter: {exc}"
+            ) from None
     if args.reference is not None and args.reference not in ("sim1", "sim2"):
         raise UsageError(f"--reference {args.reference}: allowed paths are sim1, sim2")
     out = check_output_path(args.out, kind="folder", option="--out")

@@ -379,7 +379,7 @@ def _constraint_rule(c, shapes: dict, printer) -> tuple[ParamRule | None, str]:
             [f"ratio < {float(c.high)!r}"] if c.high is not None else []
         )
         lines = (f"const double ratio = {_field(a)} / {_field(b)};",)
-        return ParamRule(c.name, c.message, " && ".join(tests) or "1", lines), ""
+        return ParamRule(c.name, f"{c.subject}: {c.message}", " && ".join(tests) or "1", lines), ""
     key = c.keys[0]
     shape = shapes[key]
     if c.kind in ("symmetric", "min_eigenvalue") and (not shape or shape[0] != shape[1]):
@@ -394,7 +394,7 @@ def _constraint_rule(c, shapes: dict, printer) -> tuple[ParamRule | None, str]:
             for j in range(shape[1])
             if i != j
         ]
-        message = f"{c.message} (to {rtol:g} relative, {atol:g} absolute)"
+        message = f"{key} {c.message} (to {rtol:g} relative, {atol:g} absolute)"
         return ParamRule(c.name, message, " && ".join(pairs) or "1"), ""
     if c.kind == "min_eigenvalue":
         low = _min_eigenvalue(key, shape[0])
@@ -402,7 +402,7 @@ def _constraint_rule(c, shapes: dict, printer) -> tuple[ParamRule | None, str]:
             return None, "only up to 2 x 2 in C"
         lines, expr = low
         op = ">=" if c.inclusive else ">"
-        return ParamRule(c.name, c.message, f"{expr} {op} {float(c.low)!r}", lines), ""
+        return ParamRule(c.name, f"{key} {c.message}", f"{expr} {op} {float(c.low)!r}", lines), ""
     return _condition(c, printer)
 
 

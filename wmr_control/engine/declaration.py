@@ -153,6 +153,38 @@ class Constraint:
         if self.kind not in self.KINDS:
             raise ValueError(f"Constraint {self.name}: kind = {self.kind!r}, allowed {self.KINDS}")
 
+    @property
+    def subject(self) -> str:
+        """What the rule is about, for messages (``oasmc_alpha/oasmc_beta``, ``oasmc_R``)."""
+        return "/".join(self.keys[:2]) if self.kind == "ratio" else self.keys[0]
+
+    def check(self, values: Mapping) -> None:
+        """Raise ValueError naming the parameters, their values and the rule
+        when ``values`` (by full key) break it. A ``"condition"`` rule needs
+        its matrix evaluated numerically: its block's ``validate`` checks it
+        (with a diagnosis of the cause), this method refuses to guess."""
+        import numpy as np
+
+        if self.kind == "condition":
+            raise NotImplementedError(f"{self.name}: a condition rule is checked by its block")
+        if self.kind == "ratio":
+            a, b = (float(values[k]) for k in self.keys[:2])
+            ratio = a / b
+            ok = (self.low is None or ratio > self.low) and (self.high is None or ratio < self.high)
+            if not ok:
+                raise ValueError(
+                    f"{self.subject} = {a:g}/{b:g} = {ratio:.4g} is invalid: {self.message}"
+                )
+            return
+        mat = np.asarray(values[self.keys[0]], dtype=float)
+        if self.kind == "symmetric":
+            ok = bool(np.allclose(mat, mat.T))
+        else:
+            low = float(np.linalg.eigvalsh(mat).min())
+            ok = low >= self.low if self.inclusive else low > self.low
+        if not ok:
+            raise ValueError(f"{self.subject} = {mat.tolist()} is invalid: {self.message}")
+
 
 @dataclass(frozen=True, eq=False)
 class Declaration:

@@ -300,18 +300,7 @@ def discrete_controller(
         controller, variant=variant, tracking=tracking, sdot=sdot, switching=switching, **kin
     )
     params.update(kin)
-    _check_filter(dp, params, sample_time)
     return discrete_system(dp, _check_sample_time(sample_time), params, name=name or "controller")
-
-
-def _check_filter(dp: DiscreteProgram, params: Mapping, sample_time: float) -> None:
-    if "oasmc_w_v" in dp.state_labels:
-        tf = float(params.get("oasmc_T_f", dp.param("oasmc_T_f").default))
-        if not sample_time < 2 * tf:
-            raise ValueError(
-                f"sample_time = {sample_time!r} is invalid with sdot='filter': forward Euler of "
-                f"the s' filter needs sample_time < 2 oasmc_T_f = {2 * tf:g} s"
-            )
 
 
 # -- the C library ------------------------------------------------------------------------
@@ -330,7 +319,6 @@ def c_source(
     dp = controller_program(controller, **options)
     ts = _check_sample_time(sample_time)
     values = dp.defaults({**dict(params or {}), SAMPLE_TIME_KEY: ts})
-    _check_filter(dp, values, ts)
     prefix = f"wmr_{controller}"
     opts = {
         **{k: v for k, v in options.items()},
@@ -725,7 +713,6 @@ class SampledLoop:
         }
         ctrl_params = {k: v for k, v in params.items() if k in ctrl_keys}
         ctrl_params[SAMPLE_TIME_KEY] = sample_time
-        _check_filter(self.program, ctrl_params, sample_time)
         self.discrete = discrete_system(self.program, sample_time, ctrl_params, name="controller")
         self.ctrl_values = dict(self.discrete.params)
         self.params = {**self.continuous.values, **self.ctrl_values}
@@ -826,7 +813,6 @@ class SampledLoop:
                 decl.validate(cont_values)
         ctrl_over = {k: v for k, v in overrides.items() if k in self._ctrl_keys}
         ctrl_values = self.program.defaults({**self.ctrl_values, **ctrl_over, SAMPLE_TIME_KEY: ts})
-        _check_filter(self.program, ctrl_values, ts)
         return RunValues(
             ts,
             cont_values,
