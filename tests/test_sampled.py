@@ -231,11 +231,7 @@ def test_compiled_sampled_loop_equals_python(controller):
 
 
 def test_compiled_loop_refuses_what_it_cannot_run():
-    from wmr_control.blocks.sensors import Sensors
 
-    loop = sampled_loop("sim1", sample_time=0.01, sensors=Sensors(pose="odometry"))
-    with pytest.raises(ValueError, match="invalid with compiled=True: only ideal sensors"):
-        loop.simulate(0.1, compiled=True)
     loop = sampled_loop("sim1", sample_time=0.01)
     with pytest.raises(ValueError, match="method = 'LSODA' is invalid with compiled=True"):
         loop.simulate(0.1, method="LSODA", compiled=True)

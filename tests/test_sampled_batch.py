@@ -52,6 +52,50 @@ def test_batch_runs_equal_single_simulations(controller, encoder, delay):
     assert abs(res.metrics[2, 0] / res.metrics[0, 0] - 1) > 1e-4
 
 
+SENSOR_MODELS = {
+    "odometry": Sensors(encoder_counts=1024, pose="odometry"),
+    "odometry_gyro": Sensors(
+        encoder_counts=512, pose="odometry_gyro", yaw_rate="gyro", gyro_noise=0.01,
+        gyro_bias=0.02, seed=3,
+    ),
+    "gyro_only": Sensors(gyro_noise=0.005, yaw_rate="gyro", seed=1),
+    "window": Sensors(encoder_counts=1024, velocity_window=4),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("model", sorted(SENSOR_MODELS))
+def test_every_sensor_model_runs_as_machine_code_and_in_the_batch(model):
+    # One definition of the sensor equations (blocks/sensor_kernel.py): the
+    # Python block runs it as Python, the compiled loop as machine code, with
+    # the same gyro numbers (a function of the seed and the sample index).
+    # The controller starts from the first measurement in all three.
+    sensors = SENSOR_MODELS[model]
+    loop = closed_loop("sim1", controller="oasmc", sample_time=0.01, sensors=sensors)
+    python = loop.simulate(1.0)
+    machine = loop.simulate(1.0, compiled=True)
+    for name in ("meas_x", "meas_psi", "meas_v", "meas_psidot", "tau_R_cmd"):
+        np.testing.assert_allclose(machine[name], python[name], rtol=1e-9, atol=1e-12)
+    batch = run_batch(loop, initial_state(loop, PLANT), [{}], t_final=1.0)
+    np.testing.assert_allclose(
+        batch.metrics[0], [python.metrics[m] for m in METRIC_NAMES], rtol=1e-9
+    )
+    # the model is in the loop: the measurements are not the truth
+    assert np.abs(python["meas_psidot"] - python["psidot"]).max() > 1e-4
+
+
+def test_monte_carlo_with_a_noisy_gyro_and_odometry():
+    sensors = SENSOR_MODELS["odometry_gyro"]
+    table = monte_carlo("sim1", "asmc", 4, t_final=1.0, seed=2, sample_time=0.01,
+                        sensors=sensors)  # fmt: skip
+    assert (table["status"] == "ok").all()
+    loop = closed_loop("sim1", controller="asmc", sample_time=0.01, sensors=sensors)
+    row = table.iloc[1]
+    over = {k: float(row[k]) for k in ("plant_M", "plant_I", "plant_I_w")}
+    alone = loop.simulate(1.0, params=over).metrics
+    for m in METRIC_NAMES:
+        assert row[m] == pytest.approx(alone[m], rel=1e-9)
+
+
 def test_a_last_sample_cut_at_t_final_is_bracketed_by_whole_samples():
     # Ts = 3 ms does not divide 1 s: the plant runs on from the last sample
     # (0.999 s) to 1 s with the last torques held. Every Table 3 integrand is a
@@ -110,7 +154,6 @@ def test_monte_carlo_log_uniform_sample_time_with_encoders():
     "kwargs, message",
     [
         ({"method": "RK45"}, r"method = 'RK45' is invalid for a sampled loop"),
-        ({"sensors": Sensors(pose="odometry")}, r"invalid in the batch engine: only ideal sensors"),
         ({"params": {"kin_phy": 0.1}}, r"unknown parameter 'kin_phy'.*did you mean 'kin_phi'"),
         ({"distributions": {"sample_time": ("uniform", -0.01, 0.01)}}, r"sample_time = -0"),
         ({"distributions": {"sample_time": ("loguniform", 0.0, 0.01)}}, r"needs 0 < low < high"),

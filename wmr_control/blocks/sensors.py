@@ -47,12 +47,16 @@ from dataclasses import dataclass, fields
 import control as ct
 import numpy as np
 
+from wmr_control.blocks.sensor_kernel import encoder_angle, sensor_step
+
 __all__ = [
     "POSE_SOURCES",
     "YAW_RATE_SOURCES",
     "TRUE_SIGNALS",
     "MEASURED_SIGNALS",
     "Sensors",
+    "gyro_noise",
+    "sensor_config",
     "sensor_system",
     "sensor_initial_state",
     "sensor_states",
@@ -181,78 +185,63 @@ class Sensors:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
+def sensor_config(sensors: Sensors, sample_time: float, r, d: float) -> list[float]:
+    """The configuration vector of :func:`wmr_control.blocks.sensor_kernel.sensor_step`
+    (its :data:`~wmr_control.blocks.sensor_kernel.CFG_FIELDS`): ``r`` one
+    wheel radius or the right and left wheels' ``(r_R, r_L)``, ``d`` the
+    half-track (m), unless ``sensors`` sets them."""
+    r_R, r_L = (r, r) if isinstance(r, numbers.Real) else (float(r[0]), float(r[1]))
+    if sensors.wheel_radius:
+        r_R = r_L = sensors.wheel_radius
+    n = sensors.encoder_counts
+    ts = float(sample_time)
+    return [
+        0.0 if n is None else 2.0 * math.pi / n,
+        float(r_R),
+        float(r_L),
+        float(sensors.half_track or d),
+        ts,
+        float(POSE_SOURCES.index(sensors.pose)),
+        float(YAW_RATE_SOURCES.index(sensors.yaw_rate)),
+        1.0 if sensors.uses_gyro else 0.0,
+        float(sensors.gyro_bias),
+        float(sensors.gyro_noise) / math.sqrt(ts),
+        float(sensors.velocity_window),
+        1.0 if (n is None and sensors.pose == "truth") else 0.0,
+    ]
+
+
+def gyro_noise(sensors: Sensors, k: int) -> float:
+    """The gyro's standard normal number at sample ``k``: a function of
+    ``(sensors.seed, k)`` alone (the Python block and the machine-code loop
+    draw the same numbers)."""
+    if not (sensors.uses_gyro and sensors.gyro_noise > 0.0):
+        return 0.0
+    return float(np.random.default_rng([int(sensors.seed) & 0xFFFFFFFF, int(k)]).standard_normal())
+
+
 class _SensorModel:
-    """The sensor equations on plain floats (shared by the block's output
-    and update functions)."""
+    """The sensor equations (:func:`~wmr_control.blocks.sensor_kernel.sensor_step`)
+    for the block's output and update functions."""
 
     def __init__(self, sensors: Sensors, sample_time: float, r, d: float) -> None:
         self.s, self.ts = sensors, float(sample_time)
-        # r: one radius, or the right and left wheels' (r_R, r_L)
-        r_R, r_L = (r, r) if isinstance(r, numbers.Real) else (float(r[0]), float(r[1]))
-        if sensors.wheel_radius:
-            r_R = r_L = sensors.wheel_radius
-        self.r_R, self.r_L = float(r_R), float(r_L)
+        self.cfg = np.array(sensor_config(sensors, sample_time, r, d))
+        self.r_R, self.r_L, self.d = (float(v) for v in self.cfg[1:4])
         self.r = (self.r_R + self.r_L) / 2.0
-        self.d = float(sensors.half_track or d)
-        n = sensors.encoder_counts
-        self.step = None if n is None else 2.0 * math.pi / n
+        self.step = None if sensors.encoder_counts is None else float(self.cfg[0])
 
     def angle(self, theta: float) -> float:
         """The angle the encoder reports: a whole number of counts (rad)."""
-        if self.step is None:
-            return theta
-        return math.floor(theta / self.step) * self.step
-
-    def gyro(self, t: float, psidot: float) -> float:
-        s = self.s
-        value = psidot + s.gyro_bias
-        if s.gyro_noise > 0.0:
-            k = int(round(t / self.ts))
-            w = np.random.default_rng([int(s.seed) & 0xFFFFFFFF, k]).standard_normal()
-            value += s.gyro_noise / math.sqrt(self.ts) * float(w)
-        return value
+        return encoder_angle(theta, self.cfg[0])
 
     def evaluate(self, t: float, state, true) -> tuple[list, list]:
         """(measured x, y, psi, v, psidot; next state)."""
-        state = [float(v) for v in state]
-        started, th_r_prev, th_l_prev, x_o, y_o, psi_o, g_prev = state[:7]
-        window = self.s.velocity_window
-        seen = int(state[7]) if len(state) > 7 else 0
-        hist_r, hist_l = state[8 : 8 + window], state[8 + window : 8 + 2 * window]
-        x, y, psi, v, psidot, th_r, th_l = (float(u) for u in true)
-        s = self.s
-        a_r, a_l = self.angle(th_r), self.angle(th_l)
-        g = self.gyro(t, psidot) if s.uses_gyro else 0.0
-        if started:
-            d_r, d_l = a_r - th_r_prev, a_l - th_l_prev
-            ds = (self.r_R * d_r + self.r_L * d_l) / 2.0
-            dpsi_enc = (self.r_R * d_r - self.r_L * d_l) / (2.0 * self.d)
-            v_enc, psidot_enc = ds / self.ts, dpsi_enc / self.ts
-            if window > 1:  # differences over the last j <= window samples
-                j = min(seen, window)
-                w_r, w_l = a_r - hist_r[j - 1], a_l - hist_l[j - 1]
-                v_enc = (self.r_R * w_r + self.r_L * w_l) / 2.0 / (j * self.ts)
-                psidot_enc = (self.r_R * w_r - self.r_L * w_l) / (2.0 * self.d) / (j * self.ts)
-            dpsi = self.ts * (g_prev + g) / 2.0 if s.pose == "odometry_gyro" else dpsi_enc
-            heading = psi_o + dpsi / 2.0
-            x_n, y_n = x_o + ds * math.cos(heading), y_o + ds * math.sin(heading)
-            psi_n = psi_o + dpsi
-        else:  # the first sample: true velocities, odometry at the true pose
-            v_enc, psidot_enc = v, psidot
-            x_n, y_n, psi_n = x, y, psi
-        if s.encoder_counts is None and s.pose == "truth":
-            v_m, psidot_enc_m = v, psidot  # ideal: exact samples, no differencing
-        else:
-            v_m, psidot_enc_m = v_enc, psidot_enc
-        psidot_m = g if s.yaw_rate == "gyro" else psidot_enc_m
-        if s.pose == "truth":
-            pose = (x, y, psi)
-        else:
-            pose = (x_n, y_n, psi_n)
-        nxt = [1.0, a_r, a_l, x_n, y_n, psi_n, g]
-        if window > 1:
-            nxt += [float(min(seen + 1, window)), a_r, *hist_r[:-1], a_l, *hist_l[:-1]]
-        return [*pose, v_m, psidot_m], nxt
+        state = np.asarray(state, dtype=float)
+        meas, nxt = np.empty(5), np.empty(state.size)
+        noise = gyro_noise(self.s, int(round(t / self.ts)))
+        sensor_step(state, np.asarray(true, dtype=float), self.cfg, noise, meas, nxt)
+        return meas.tolist(), nxt.tolist()
 
 
 def sensor_states(sensors: Sensors | None = None) -> list[str]:

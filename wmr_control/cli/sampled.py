@@ -52,7 +52,7 @@ def add_parser(subparsers) -> None:
     p.add_argument(
         "--compiled",
         action="store_true",
-        help="run each loop as numba machine code (ideal sensors or encoders; faster)",
+        help="run each loop as numba machine code (the same results; faster)",
     )
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.set_defaults(func=run)

@@ -827,12 +827,11 @@ class SampledLoop:
     ) -> np.ndarray:
         """The whole loop's state at t = 0, ordered as :attr:`state_labels`:
         the continuous state of :meth:`initial_state`, then the controller's
-        at the first sample (:func:`controller_initial_state`, the first
-        measurement taken as the true state, as ideal sensors and encoders
-        give it)."""
+        at the first sample (:func:`controller_initial_state` of the sensors'
+        first measurement, as a board starts from what it measures)."""
         values = self.run_values(params)
         xc = self.initial_state(plant_state)
-        meas = dict(zip(MEASUREMENTS, np.asarray(plant_state, dtype=float).reshape(-1)))
+        meas = _first_measurement(self, values, xc)
         xk = controller_initial_state(self.program, values.ctrl_values, meas, gain0, s0)
         return np.concatenate([xc, xk])
 
@@ -886,7 +885,7 @@ class SampledLoop:
             inside = [t for t in v.switching if 0.0 < t < t_final]
             sw[r, : len(inside)] = inside
             nsw[r] = len(inside)
-        enc = self.sensors.encoder_counts
+        sensed, xs, cfg, noise = _sensor_inputs(self, values, xc, int(n_samples.max()))
         status = np.zeros(n_runs, dtype=np.int64)
         fail = np.zeros((n_runs, 3), dtype=np.int64)
         module.run_sampled_many(
@@ -901,8 +900,10 @@ class SampledLoop:
             sw,
             nsw,
             int(self.delay),
-            np.full(n_runs, 0.0 if enc is None else 2.0 * math.pi / enc),
-            np.array([self.odometry(v.ctrl_values) for v in values]).reshape(n_runs, 3),
+            sensed,
+            xs,
+            cfg,
+            noise,
             *_driver_indices(self),
             len(cont.output_labels),
             dp.n_outputs,
@@ -975,8 +976,8 @@ class SampledLoop:
         compiled : bool, optional
             Run the whole loop as numba machine code (:func:`compiled_module`:
             the same programs, samples and RK4; tens of times faster, the
-            first call compiles for a while). Needs ``method="rk4"`` and
-            ideal sensors or encoders alone (no gyro, pose ``"truth"``).
+            first call compiles for a while). Needs ``method="rk4"``; runs
+            every sensor model.
             Default: the loop's (``closed_loop(..., sample_time=Ts,
             fused=True)`` compiles).
         params : dict, optional
@@ -1237,8 +1238,8 @@ def _rk4(t0, t1, xc, u0, u1, pc, arg, buf, n, max_step, k1, k2, k3, k4, tmp):
     return 0
 
 
-def run_sampled(xc, xk, pc, pk, ts, n_samples, t_end, max_step, sw, delay, enc_step, odo,
-                i_plant, i_wheels, i_ref, i_tau, n_in_ref,
+def run_sampled(xc, xk, pc, pk, ts, n_samples, t_end, max_step, sw, delay, sensed, xs, cfg,
+                noise, i_plant, i_wheels, i_ref, i_tau, n_in_ref,
                 rec_c, rec_x, rec_k, rec_kx, rec_m, rec_u, fail, record):
     # Samples t_k = k ts, k = 0 .. n_samples; after the last one the plant runs
     # on to t_end (>= n_samples ts) with the last torques held. record = 1:
@@ -1258,10 +1259,10 @@ def run_sampled(xc, xk, pc, pk, ts, n_samples, t_end, max_step, sw, delay, enc_s
     k4 = np.empty(n)
     tmp = np.empty(n)
     meas = np.empty(5)
+    true = np.empty(7)
+    xs_next = np.empty(xs.size)
     pend0 = 0.0
     pend1 = 0.0
-    prev_r = 0.0
-    prev_l = 0.0
     for k in range(n_samples + 1):
         t = ts * k
         col = k if record else 0
@@ -1272,17 +1273,14 @@ def run_sampled(xc, xk, pc, pk, ts, n_samples, t_end, max_step, sw, delay, enc_s
             return 1
         for i in range(5):
             meas[i] = xc[i_plant[i]]
-        if enc_step > 0.0:
-            a_r = math.floor(xc[i_wheels[0]] / enc_step) * enc_step
-            a_l = math.floor(xc[i_wheels[1]] / enc_step) * enc_step
-            if k > 0:
-                d_r = a_r - prev_r
-                d_l = a_l - prev_l
-                # odo = (r_R, r_L, d): the inverse of the rolling constraints
-                meas[3] = ((odo[0] * d_r + odo[1] * d_l) / 2.0) / ts
-                meas[4] = ((odo[0] * d_r - odo[1] * d_l) / (2.0 * odo[2])) / ts
-            prev_r = a_r
-            prev_l = a_l
+        if sensed:  # the sensor block's own equations (sensor_kernel.sensor_step)
+            for i in range(5):
+                true[i] = meas[i]
+            true[5] = xc[i_wheels[0]]
+            true[6] = xc[i_wheels[1]]
+            sensor_step(xs, true, cfg, noise[k], meas, xs_next)
+            for i in range(xs.size):
+                xs[i] = xs_next[i]
         for i in range(nk):
             karg[i] = xk[i]
         for i in range(n_in_ref):
@@ -1348,7 +1346,7 @@ def run_sampled(xc, xk, pc, pk, ts, n_samples, t_end, max_step, sw, delay, enc_s
 
 
 def run_sampled_many(xc, xk, pc, pk, ts, n_samples, t_end, max_step, sw, nsw, delay,
-                     enc_step, odo, i_plant, i_wheels, i_ref, i_tau, n_in_ref,
+                     sensed, xs, cfg, noise, i_plant, i_wheels, i_ref, i_tau, n_in_ref,
                      n_out_c, n_out_k, status, fail):
     # One run per row, spread over the cores; each row's state is advanced in
     # place to t_end (the controller's state to its value after the last sample).
@@ -1363,12 +1361,13 @@ def run_sampled_many(xc, xk, pc, pk, ts, n_samples, t_end, max_step, sw, nsw, de
         rec_u = np.empty((2, 1))
         status[r] = run_sampled(
             xc[r], xk[r], pc[r], pk[r], ts[r], n_samples[r], t_end, max_step, sw[r, : nsw[r]],
-            delay, enc_step[r], odo[r], i_plant, i_wheels, i_ref, i_tau, n_in_ref,
+            delay, sensed, xs[r], cfg[r], noise, i_plant, i_wheels, i_ref, i_tau, n_in_ref,
             rec_c, rec_x, rec_k, rec_kx, rec_m, rec_u, fail[r], 0,
         )
 
 
-JITTED = ("continuous", "ctrl", "_cont_rates", "_rk4", "run_sampled")
+JITTED = ("encoder_angle", "sensor_step", "continuous", "ctrl", "_cont_rates", "_rk4",
+          "run_sampled")
 _parallel_range = range  # numba.prange once compiled
 
 
@@ -1392,6 +1391,15 @@ _COMPILED: dict = {}
 _COMPILED_LOCK = threading.Lock()
 
 
+@cache
+def _sensor_kernel_source() -> str:
+    """The sensor equations' source (:mod:`wmr_control.blocks.sensor_kernel`),
+    compiled with the loop: the Python sensor block runs the same text."""
+    from wmr_control.blocks import sensor_kernel
+
+    return Path(sensor_kernel.__file__).read_text(encoding="utf-8")
+
+
 def compiled_module(loop: SampledLoop):
     """The sampled loop as numba machine code: the continuous program, the
     discrete program (both printed by :func:`symbolic.program.program_source`
@@ -1406,7 +1414,13 @@ def compiled_module(loop: SampledLoop):
     ctrl_src = ctrl_src.replace(f"def {loop.program.name}(", "def ctrl(", 1)
     source = (
         '"""Generated by wmr_control.loop.sampled (compiled sampled loop); do not edit."""\n'
-        "import numpy as np\n" + cont_src.split('"""\n', 2)[-1] + "\n" + ctrl_src + DRIVER_SOURCE
+        "import numpy as np\n"
+        + cont_src.split('"""\n', 2)[-1]
+        + "\n"
+        + ctrl_src
+        + "\n\n"
+        + _sensor_kernel_source()
+        + DRIVER_SOURCE
     )
     stem = f"wmr_sampled_{source_digest(source)}"
     with _COMPILED_LOCK:
@@ -1419,10 +1433,9 @@ def compiled_module(loop: SampledLoop):
 
 
 def check_machine_code(loop, method: str, batch: bool = False) -> None:
-    """What the machine-code loop runs: RK4, the Python step's program
+    """What the machine-code loop runs: RK4 and the Python step's program
     (the batch engine runs it for a C loop too: the C library equals it to
-    rounding), ideal sensors or encoders alone."""
-    sensors = loop.sensors
+    rounding); every sensor model (the same equations as the Python block)."""
     where = "in the batch engine" if batch else "with compiled=True"
     if method != "rk4":
         raise ValueError(f"method = {method!r} is invalid {where}: only 'rk4'")
@@ -1431,22 +1444,47 @@ def check_machine_code(loop, method: str, batch: bool = False) -> None:
             f"implementation = {loop.implementation!r} is invalid with compiled=True: the "
             "compiled loop runs its own (numba) step; build the loop with implementation='python'"
         )
-    if not (
-        sensors.ideal
-        or (
-            sensors.pose == "truth"
-            and sensors.velocity_window == 1
-            and sensors.yaw_rate == "encoder"
-            and not sensors.uses_gyro
-            and sensors.gyro_noise == 0.0
-            and sensors.gyro_bias == 0.0
-        )
-    ):
-        raise ValueError(
-            f"sensors = {sensors!r} is invalid {where}: only ideal sensors or "
-            "encoders alone (pose='truth', no gyro); the Python loop (simulate) runs every "
-            "sensor model"
-        )
+
+
+def _first_measurement(loop, values: RunValues, xc) -> dict:
+    """What the sensors report at the first sample (t = 0) of a run from
+    the continuous state ``xc``: the controller starts from it."""
+    from wmr_control.blocks.sensor_kernel import sensor_step
+
+    sensed, xs, cfg, noise = _sensor_inputs(loop, [values], np.asarray(xc)[None, :], 0)
+    ix = {lbl: i for i, lbl in enumerate(loop.continuous.state_labels)}
+    true = [float(xc[ix[f"wmr_{n}"]]) for n in MEASUREMENTS]
+    if not sensed:
+        return dict(zip(MEASUREMENTS, true))
+    true += [float(xc[ix["wheels_theta_R"]]), float(xc[ix["wheels_theta_L"]])]
+    meas, nxt = np.empty(5), np.empty(xs.shape[1])
+    sensor_step(xs[0], np.array(true), cfg[0], float(noise[0]), meas, nxt)
+    return dict(zip(MEASUREMENTS, meas.tolist()))
+
+
+def _sensor_inputs(loop, values: list, xc, n_samples: int) -> tuple:
+    """``(sensed, xs, cfg, noise)`` of the driver: whether the sensors are
+    modelled, each run's sensor state before the first sample and its
+    :func:`~wmr_control.blocks.sensors.sensor_config` (the controller's
+    wheels, the run's sample time), and the gyro's standard normal numbers
+    of samples ``0 .. n_samples`` (a function of the sensors' seed alone)."""
+    from wmr_control.blocks.sensors import gyro_noise, sensor_config, sensor_states
+
+    sensors = loop.sensors
+    n_runs = len(values)
+    ix = {lbl: i for i, lbl in enumerate(loop.continuous.state_labels)}
+    ns = len(sensor_states(sensors))
+    xs = np.zeros((n_runs, ns))
+    cfg = np.zeros((n_runs, 12))
+    for r, v in enumerate(values):
+        row = xc[r]
+        plant = [float(row[ix[f"wmr_{n}"]]) for n in MEASUREMENTS]
+        wheels = (float(row[ix["wheels_theta_R"]]), float(row[ix["wheels_theta_L"]]))
+        xs[r] = sensor_initial_state(plant, wheels, sensors)
+        r_R, r_L, d = odometry_geometry(loop._build["controller_variant"], v.ctrl_values)
+        cfg[r] = sensor_config(sensors, v.sample_time, (r_R, r_L), d)
+    noise = np.array([gyro_noise(sensors, k) for k in range(n_samples + 1)])
+    return (0 if sensors.ideal else 1), xs, cfg, noise
 
 
 def _driver_indices(loop) -> tuple:
@@ -1480,12 +1518,10 @@ def _run_compiled(
     loop, xc, xk0, plant_state, times, n_samples, switching, max_step, gain0, t_final, method, s0
 ):
     check_machine_code(loop, method)
-    sensors = loop.sensors
     module = compiled_module(loop)
     cont, dp = loop.continuous, loop.program
     labels_c = cont.state_labels
-    ix = {lbl: i for i, lbl in enumerate(labels_c)}
-    meas0 = dict(zip(MEASUREMENTS, (float(xc[ix[f"wmr_{n}"]]) for n in MEASUREMENTS)))
+    meas0 = _first_measurement(loop, loop.run_values(), xc)
     xk = (
         xk0 if xk0 is not None else controller_initial_state(dp, loop.ctrl_values, meas0, gain0, s0)
     )
@@ -1497,7 +1533,7 @@ def _run_compiled(
     rec_m = np.empty((len(MEASUREMENTS), n_samples + 1))
     rec_u = np.empty((2, n_samples + 1))
     fail = np.zeros(3, dtype=np.int64)
-    enc = sensors.encoder_counts
+    sensed, xs, cfg, noise = _sensor_inputs(loop, [loop.run_values()], xc[None, :], n_samples)
     start = _time.perf_counter()
     status = module.run_sampled(
         np.array(xc, dtype=float),
@@ -1510,8 +1546,10 @@ def _run_compiled(
         float(max_step),
         np.array(switching, dtype=float),
         int(loop.delay),
-        0.0 if enc is None else 2.0 * math.pi / enc,
-        np.array(loop.odometry(loop.ctrl_values)),
+        sensed,
+        xs[0],
+        cfg[0],
+        noise,
         *_driver_indices(loop),
         rec_c,
         rec_x,

@@ -193,7 +193,7 @@ def run_batch(
         discrete controller and continuous plant as one machine-code loop
         per run (:meth:`~wmr_control.loop.sampled.SampledLoop.run_many`;
         ``method="rk4"`` with steps of at most ``fixed_step`` inside each
-        sample; ideal sensors or encoders).
+        sample; every sensor model).
     x0 : array (runs x states) or (states,)
         Initial states (:func:`wmr_control.loop.closed_loop.initial_state`); one
         row is used for every run.
