@@ -252,7 +252,7 @@ def test_simulate_takes_params_and_the_fused_flag():
     res = fused.simulate(0.5)
     assert res.settings["implementation"] == "compiled"
     assert res.metrics["int_q1_sq"] == pytest.approx(base["int_q1_sq"], rel=1e-9)
-    with pytest.raises(ValueError, match="ignore_errors, breaks: not available"):
+    with pytest.raises(ValueError, match="ignore_errors: not available"):
         simulate(loop, x0, 0.5, ignore_errors=True)
     with pytest.raises(ValueError, match="sensors: options of a sampled loop"):
         closed_loop("sim1", sensors=Sensors(encoder_counts=100))
@@ -287,7 +287,7 @@ def _cli(argv, capsys):
         (["--delay", "1"], "--delay 1: needs --sample-time"),
         (["--sample-time", "fast"], "--sample-time fast: not a number"),
         (["--sample-time", "0.01:0.001"], "needs LOW < HIGH"),
-        (["--sample-time", "-0.01"], "each a number > 0"),
+        (["--sample-time", "-0.01"], "each a number >= 1e-06 s"),
         (["--sample-time", "0.01", "--encoder", "0"], "--encoder 0: must be a positive"),
     ],
 )
@@ -314,3 +314,103 @@ def test_montecarlo_command_runs_the_sampled_loop(capsys, tmp_path):
     assert manifest["settings"]["encoder"] == 2048
     # the runs' own sample rates drawn: a figure against them
     assert (out / "montecarlo_sample_rate.png").stat().st_size > 10_000
+
+
+def test_the_sample_time_is_given_once():
+    with pytest.raises(
+        ValueError, match=r"params\['sample_time'\] = 0.02 differs from sample_time"
+    ):
+        closed_loop("sim1", controller="asmc", sample_time=0.005, params={"sample_time": 0.02})
+    with pytest.raises(ValueError, match=r"differs from sample_time = 0.005"):
+        monte_carlo("sim1", "asmc", 1, t_final=0.2, sample_time=0.005,
+                    params={"sample_time": 0.02})  # fmt: skip
+    same = closed_loop("sim1", controller="asmc", sample_time=0.005, params={"sample_time": 0.005})
+    assert same.sample_time == 0.005
+
+
+@pytest.mark.parametrize("ts", [1e-300, 1e-9, 0.0])
+def test_a_sample_time_too_small_is_refused_before_any_work(ts, tmp_path, capsys):
+    loop = closed_loop("sim1", controller="asmc", sample_time=0.01)
+    with pytest.raises(
+        ValueError, match=r"sample_time = .* is invalid: must be a finite number >= 1e-06"
+    ):
+        run_batch(loop, initial_state(loop, PLANT), [{"sample_time": ts}], t_final=0.2)
+    with pytest.raises(ValueError, match=r"sample_time = .* is invalid"):
+        loop.simulate(0.2, params={"sample_time": ts})
+    status, _, stderr = _cli(
+        ["montecarlo", "--sample-time", repr(ts), "--samples", "2", "--out", str(tmp_path / "o")],
+        capsys,
+    )
+    assert status == 2 and stderr.count("\n") == 1 and not (tmp_path / "o").exists()
+
+
+def test_too_many_samples_for_one_run_is_refused_naming_both():
+    loop = closed_loop("sim1", controller="asmc", sample_time=0.01)
+    with pytest.raises(ValueError, match=r"sample_time = 1e-06 is invalid with t_final = 20.0"):
+        loop.simulate(20.0, params={"sample_time": 1e-6})  # 2e7 recorded samples
+    with pytest.raises(ValueError, match=r"more than the 20000000 one run may take"):
+        monte_carlo("sim1", "asmc", 2, t_final=100.0, sample_time=1e-6, spread={})
+
+
+def test_one_sampled_loop_simulated_from_many_threads():
+    from concurrent.futures import ThreadPoolExecutor
+
+    loop = closed_loop("sim1", controller="asmc", sample_time=0.005)
+    ref = loop.simulate(0.3).metrics
+    with ThreadPoolExecutor(4) as pool:
+        outs = list(pool.map(lambda _: loop.simulate(0.3).metrics, range(8)))
+    assert all(o == ref for o in outs)
+
+
+def test_simulate_passes_the_method_and_refuses_dt_for_a_sampled_loop():
+    from wmr_control.loop.simulate import simulate
+
+    loop = closed_loop("sim1", controller="asmc", sample_time=0.01)
+    x0 = initial_state(loop, PLANT)
+    assert simulate(loop, x0, 0.2, method="LSODA").settings["method"] == "LSODA"
+    assert simulate(loop, x0, 0.2).settings["method"] == "rk4"
+    with pytest.raises(ValueError, match="dt: not available for a sampled loop"):
+        simulate(loop, x0, 0.2, dt=0.05)
+
+
+def test_with_params_keeps_the_machine_code_flag():
+    fused = closed_loop("sim1", controller="asmc", sample_time=0.01, fused=True)
+    assert fused.with_params({"plant_M": 7.0}).compiled is True
+
+
+def test_a_guard_message_is_complete_in_every_path():
+    # kin_min_denominator above every |denominator|: the kinematic law's guard
+    loop = closed_loop("sim1", controller="asmc", sample_time=0.01)
+    bad = {"kin_min_denominator": 50.0}
+    from wmr_control.core.errors import SimulationError
+
+    with pytest.raises(SimulationError) as exc:
+        loop.simulate(0.5, params=bad)
+    assert "{value" not in str(exc.value) and "denominator" in str(exc.value)
+    res = run_batch(loop, initial_state(loop, PLANT, bad), [bad], t_final=0.5)
+    assert "{value" not in res.messages[0] and "?" not in res.messages[0]
+
+
+@pytest.mark.parametrize(
+    "matrix",
+    [
+        {"oasmc_R": np.diag([1.0, 1e-17])},  # positive definite, badly scaled
+        {"oasmc_R": np.diag([1e8, 1e-9])},
+        {"oasmc_Q": np.diag([1e6, -2e-12])},  # not semi-definite
+        {"oasmc_Q": np.diag([1e6, -5e-13])},  # within the tolerance
+    ],
+)
+def test_badly_scaled_matrices_get_the_same_verdict_in_c_and_python(matrix):
+    from wmr_control.engine.ccode import c_compiler
+
+    if c_compiler() is None:
+        pytest.skip("no C compiler on this machine (cc)")
+    from wmr_control.loop.sampled import c_controller
+
+    lib = c_controller("oasmc", sample_time=0.005)
+    try:
+        lib.dp.defaults(matrix)
+        python_ok = True
+    except ValueError:
+        python_ok = False
+    assert (lib.check_params(lib.params({**lib.dp.defaults(), **matrix})) == 0) == python_ok

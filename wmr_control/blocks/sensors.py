@@ -145,8 +145,12 @@ class Sensors:
                 f"Sensors.yaw_rate = {self.yaw_rate!r} is invalid: allowed values are "
                 f"{YAW_RATE_SOURCES}"
             )
-        if not (isinstance(self.seed, numbers.Integral) and not isinstance(self.seed, bool)):
-            raise ValueError(f"Sensors.seed = {self.seed!r} is invalid: must be an integer")
+        if not (
+            isinstance(self.seed, numbers.Integral)
+            and not isinstance(self.seed, bool)
+            and self.seed >= 0
+        ):
+            raise ValueError(f"Sensors.seed = {self.seed!r} is invalid: must be an integer >= 0")
         _positive("velocity_window", self.velocity_window, integer=True)
         for name in ("wheel_radius", "half_track"):
             value = getattr(self, name)
@@ -214,10 +218,11 @@ def sensor_config(sensors: Sensors, sample_time: float, r, d: float) -> list[flo
 def gyro_noise(sensors: Sensors, k: int) -> float:
     """The gyro's standard normal number at sample ``k``: a function of
     ``(sensors.seed, k)`` alone (the Python block and the machine-code loop
-    draw the same numbers)."""
+    draw the same numbers; every run of a Monte Carlo study with the same
+    ``Sensors`` sees the same noise, common random numbers)."""
     if not (sensors.uses_gyro and sensors.gyro_noise > 0.0):
         return 0.0
-    return float(np.random.default_rng([int(sensors.seed) & 0xFFFFFFFF, int(k)]).standard_normal())
+    return float(np.random.default_rng([int(sensors.seed), int(k)]).standard_normal())
 
 
 class _SensorModel:

@@ -178,10 +178,20 @@ def _sampling(args: argparse.Namespace) -> dict:
         values = [float(v) for v in parts]
     except ValueError:
         raise UsageError(f"--sample-time {text}: not a number (S or LOW:HIGH, seconds)") from None
-    if len(values) > 2 or not all(math.isfinite(v) and v > 0 for v in values):
-        raise UsageError(f"--sample-time {text}: give S or LOW:HIGH, each a number > 0 (s)")
+    from wmr_control.loop.sampled import MAX_BATCH_SAMPLES, MIN_SAMPLE_TIME
+
+    if len(values) > 2 or not all(math.isfinite(v) and v >= MIN_SAMPLE_TIME for v in values):
+        raise UsageError(
+            f"--sample-time {text}: give S or LOW:HIGH, each a number >= {MIN_SAMPLE_TIME:g} s"
+        )
     if len(values) == 2 and not values[0] < values[1]:
         raise UsageError(f"--sample-time {text}: needs LOW < HIGH")
+    t_final = 20.0 if args.t_final is None else args.t_final
+    if t_final / values[0] > MAX_BATCH_SAMPLES:
+        raise UsageError(
+            f"--sample-time {text}: {t_final / values[0]:.3g} samples in {t_final:g} s, more "
+            f"than the {MAX_BATCH_SAMPLES} one run may take"
+        )
     if args.encoder is not None and args.encoder <= 0:
         raise UsageError(f"--encoder {args.encoder}: must be a positive integer (counts per turn)")
     out = {"sample_time": values[0], "delay": args.delay}

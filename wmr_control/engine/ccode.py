@@ -359,9 +359,13 @@ def _min_eigenvalue(key: str, n: int) -> tuple[tuple, str] | None:
     if n == 1:
         return (), _field(key, (0, 0))
     if n == 2:
+        # Constraint.min_eigenvalue_2x2's formula, operation for operation
         a, b, d = (_field(key, e) for e in ((0, 0), (1, 0), (1, 1)))
         return (
-            f"const double low = 0.5 * {a} + 0.5 * {d} - hypot(0.5 * {a} - 0.5 * {d}, {b});",
+            f"const double mean = 0.5 * {a} + 0.5 * {d};",
+            f"const double half = hypot(0.5 * {a} - 0.5 * {d}, {b});",
+            f"const double low = (mean > 0.0) ? ({a} * {d} - {b} * {b}) / (mean + half) "
+            ": mean - half;",
         ), "low"
     return None
 

@@ -153,6 +153,28 @@ class Constraint:
         if self.kind not in self.KINDS:
             raise ValueError(f"Constraint {self.name}: kind = {self.kind!r}, allowed {self.KINDS}")
 
+    @staticmethod
+    def min_eigenvalue(mat) -> float:
+        """The smallest eigenvalue of a symmetric matrix read from its lower
+        triangle. Up to 2 x 2 in closed form, the formula the C library
+        prints (so both give the same verdict): ``det / (mean + half)``
+        when the mean of the eigenvalues is positive (no cancellation when
+        they differ by many orders of magnitude), else ``mean - half``;
+        ``numpy.linalg.eigvalsh`` beyond."""
+        import math
+
+        import numpy as np
+
+        mat = np.asarray(mat, dtype=float)
+        if mat.shape == (1, 1):
+            return float(mat[0, 0])
+        if mat.shape == (2, 2):
+            a, b, d = float(mat[0, 0]), float(mat[1, 0]), float(mat[1, 1])
+            mean = 0.5 * a + 0.5 * d
+            half = math.hypot(0.5 * a - 0.5 * d, b)
+            return (a * d - b * b) / (mean + half) if mean > 0.0 else mean - half
+        return float(np.linalg.eigvalsh(mat).min())
+
     @property
     def subject(self) -> str:
         """What the rule is about, for messages (``oasmc_alpha/oasmc_beta``, ``oasmc_R``)."""
@@ -180,7 +202,7 @@ class Constraint:
         if self.kind == "symmetric":
             ok = bool(np.allclose(mat, mat.T))
         else:
-            low = float(np.linalg.eigvalsh(mat).min())
+            low = self.min_eigenvalue(mat)
             ok = low >= self.low if self.inclusive else low > self.low
         if not ok:
             raise ValueError(f"{self.subject} = {mat.tolist()} is invalid: {self.message}")

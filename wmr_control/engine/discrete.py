@@ -360,7 +360,7 @@ class _Evaluator:
         out = [0.0] * len(self.labels)
         status = self.fn(t, xs, vector, out)
         if status:
-            raise status_error(status, t, self.module, self.labels, self.arg_labels, xs)
+            raise status_error(status, t, self.module, self.labels, self.arg_labels, xs, out)
         self._local.last = (t, xs, vector, out)
         return out
 

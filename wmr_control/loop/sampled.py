@@ -125,14 +125,38 @@ def _check_choice(name, value, allowed) -> None:
         raise ValueError(f"{name} = {value!r} is invalid: allowed values are {allowed}")
 
 
+#: Shortest sample time (s): 1 MHz, far beyond any controller board (the
+#: plant is integrated in steps of at most ``max_step`` inside each sample).
+MIN_SAMPLE_TIME = 1e-6
+#: Most samples of one run: recorded by ``simulate`` (every signal at every
+#: sample is kept) and run by the batch engine (only the final state).
+MAX_RECORDED_SAMPLES = 1_000_000
+MAX_BATCH_SAMPLES = 20_000_000
+
+
 def _check_sample_time(sample_time) -> float:
     if isinstance(sample_time, bool) or not (
-        isinstance(sample_time, numbers.Real) and math.isfinite(sample_time) and sample_time > 0
+        isinstance(sample_time, numbers.Real)
+        and math.isfinite(sample_time)
+        and sample_time >= MIN_SAMPLE_TIME
     ):
         raise ValueError(
-            f"sample_time = {sample_time!r} is invalid: must be a finite number > 0 (s)"
+            f"sample_time = {sample_time!r} is invalid: must be a finite number >= "
+            f"{MIN_SAMPLE_TIME:g} s (1 MHz)"
         )
     return float(sample_time)
+
+
+def check_samples(sample_time: float, t_final: float, limit: int) -> int:
+    """The number of whole samples in ``t_final``; ValueError naming both
+    when a run would take more than ``limit`` samples."""
+    n = int(math.floor(t_final / sample_time + 1e-9))
+    if n > limit:
+        raise ValueError(
+            f"sample_time = {sample_time!r} is invalid with t_final = {t_final!r}: {n} samples, "
+            f"more than the {limit} one run may take (a larger sample time or a shorter run)"
+        )
+    return n
 
 
 # -- the discrete controller -------------------------------------------------------------
@@ -592,7 +616,6 @@ class _Continuous:
                 "STAGES": [s.name for s in program.stages],
             },
         )
-        self._out = [0.0] * len(self.labels)
 
     def defaults(self, params: Mapping) -> dict:
         out: dict = {}
@@ -607,7 +630,7 @@ class _Continuous:
         return sorted(t for t in times if 0.0 < t < t_final)
 
     def evaluate(self, t: float, x, u) -> list:
-        out = self._out
+        out = [0.0] * len(self.labels)  # per call: one loop may run in many threads
         xs = [*x, *u]
         status = self.fn(t, xs, self.vector, out)
         if status:
@@ -699,6 +722,11 @@ class SampledLoop:
         other = _other_controller_keys(controller, controller_variant)
         self._ctrl_keys, self._other_keys = ctrl_keys, other
         self._check_keys(params)
+        if SAMPLE_TIME_KEY in params and params[SAMPLE_TIME_KEY] != sample_time:
+            raise ValueError(
+                f"params[{SAMPLE_TIME_KEY!r}] = {params[SAMPLE_TIME_KEY]!r} differs from "
+                f"sample_time = {sample_time!r}: give the sample time once"
+            )
         self._given = dict(params)
         self._build = {
             "controller": controller,
@@ -840,13 +868,15 @@ class SampledLoop:
         among them); the loop itself is left as it is."""
         params = dict(params)
         ts = params.pop(SAMPLE_TIME_KEY, self.sample_time)
-        return SampledLoop(
+        loop = SampledLoop(
             self.path,
             sample_time=_check_sample_time(ts),
             params={**self._given, **params},
             scenario=self.scenario,
             **self._build,
         )
+        loop.compiled = self.compiled
+        return loop
 
     def run_many(
         self, x0, overrides, *, t_final: float, max_step: float = 1e-3, method: str = "rk4"
@@ -877,7 +907,9 @@ class SampledLoop:
         cont, dp = self.continuous, self.program
         xc = np.ascontiguousarray(x0[:, :nc])
         xk = np.ascontiguousarray(x0[:, nc:])
-        n_samples = np.array([int(math.floor(t_final / v.sample_time + 1e-9)) for v in values])
+        n_samples = np.array(
+            [check_samples(v.sample_time, t_final, MAX_BATCH_SAMPLES) for v in values]
+        )
         m = max(1, max(len(v.switching) for v in values))
         sw = np.zeros((n_runs, m))
         nsw = np.zeros(n_runs, dtype=np.int64)
@@ -994,7 +1026,6 @@ class SampledLoop:
         """
         if params:
             loop = self.with_params(params)
-            loop.compiled = self.compiled
             return loop.simulate(
                 t_final, plant_state, method=method, max_step=max_step, rtol=rtol, atol=atol,
                 gain0=gain0, s0=s0, compiled=compiled,
@@ -1069,6 +1100,7 @@ def _run(
             f"sample_time = {ts!r} s"
         )
     n_samples = int(round(n_samples))
+    check_samples(ts, float(t_final), MAX_RECORDED_SAMPLES)
     if not (isinstance(max_step, numbers.Real) and max_step > 0):
         raise ValueError(f"max_step = {max_step!r} is invalid: must be > 0 (s)")
     cont = loop.continuous
@@ -1483,7 +1515,10 @@ def _sensor_inputs(loop, values: list, xc, n_samples: int) -> tuple:
         xs[r] = sensor_initial_state(plant, wheels, sensors)
         r_R, r_L, d = odometry_geometry(loop._build["controller_variant"], v.ctrl_values)
         cfg[r] = sensor_config(sensors, v.sample_time, (r_R, r_L), d)
-    noise = np.array([gyro_noise(sensors, k) for k in range(n_samples + 1)])
+    if sensors.uses_gyro and sensors.gyro_noise > 0.0:
+        noise = np.array([gyro_noise(sensors, k) for k in range(n_samples + 1)])
+    else:
+        noise = np.zeros(n_samples + 1)
     return (0 if sensors.ideal else 1), xs, cfg, noise
 
 
@@ -1641,7 +1676,8 @@ def _response(
 def _describe(dp: DiscreteProgram, status: int) -> tuple[str, str | None]:
     if 0 < status <= len(dp.guards):
         g = dp.guards[status - 1]
-        return g.message.replace("{value:.3g}", "?"), g.signal
+        # the guarded quantity's value is not known here: the message without it
+        return g.message.replace(" = {value:.3g}", "").replace("{value:.3g}", "?"), g.signal
     labels = [*dp.output_labels, *dp.state_labels]
     i = -1 - status
     return "non-finite result", labels[i] if 0 <= i < len(labels) else None

@@ -269,8 +269,8 @@ def simulate(
     t_final: float,
     *,
     params: Mapping | None = None,
-    dt: float = 0.01,
-    method: str = DEFAULT_SOLVER["method"],
+    dt: float | None = None,
+    method: str | None = None,
     rtol: float = DEFAULT_SOLVER["rtol"],
     atol: float = DEFAULT_SOLVER["atol"],
     fixed_step: float = 1e-3,
@@ -294,12 +294,14 @@ def simulate(
     params : dict, optional
         Parameter overrides, as for ``input_output_response``; every key must
         be one of the system's.
-    dt : float
-        Output sampling step (s); the Table 3 integrals are solver states and
+    dt : float, optional
+        Output sampling step (s), default 0.01 (a sampled loop's outputs are
+        at its samples: not given); the Table 3 integrals are solver states and
         do not depend on it.
-    method : str
+    method : str, optional
         One of :data:`METHODS`: a ``scipy.integrate.solve_ivp`` method or
-        ``"rk4"`` (fixed step ``fixed_step``).
+        ``"rk4"`` (fixed step ``fixed_step``); default ``DEFAULT_SOLVER``'s
+        (``"rk4"`` inside the samples of a sampled loop).
     rtol, atol : float
         Tolerances of the adaptive solvers.
     fixed_step : float
@@ -336,17 +338,22 @@ def simulate(
         non-finite or diverging state, a solver failure or an exhausted budget.
     """
     if hasattr(system, "sample_time") and hasattr(system, "simulate"):  # a sampled loop
-        if ignore_errors or breaks:
+        given = [n for n, v in (("ignore_errors", ignore_errors), ("breaks", breaks),
+                                 ("dt", dt is not None)) if v]  # fmt: skip
+        if given:
             raise ValueError(
-                "ignore_errors, breaks: not available for a sampled loop (its switching times "
-                "are its blocks'; a failure raises SimulationError with the time and the signal)"
+                f"{', '.join(given)}: not available for a sampled loop (its outputs are at its "
+                "samples, its switching times its blocks'; a failure raises SimulationError with "
+                "the time and the signal)"
             )
         # Its own integrator: RK4 of at most fixed_step inside each sample
         # (or a solve_ivp method given explicitly, restarted every sample).
-        solver = {} if method == DEFAULT_SOLVER["method"] else {"method": method}
+        solver = {} if method is None else {"method": method}
         return system.simulate(
             t_final, x0, params=params, max_step=fixed_step, rtol=rtol, atol=atol, **solver
         )
+    dt = 0.01 if dt is None else dt
+    method = DEFAULT_SOLVER["method"] if method is None else method
     _validate_numbers(
         t_final=t_final,
         dt=dt,

@@ -242,7 +242,7 @@ def _inputs(loop, plant_state, frame: pd.DataFrame, gain0):
     return x0s, overrides
 
 
-def validate_samples(loop, plant_state, table: pd.DataFrame, gain0=None) -> None:
+def validate_samples(loop, plant_state, table: pd.DataFrame, gain0=None, t_final=None) -> None:
     """Check every sample before the first run; ValueError naming the first
     invalid sample, its values and what is wrong."""
     from wmr_control.loop.closed_loop import initial_state
@@ -251,8 +251,14 @@ def validate_samples(loop, plant_state, table: pd.DataFrame, gain0=None) -> None
     keys = [c for c in table.columns if c != "sample"]
     sampled_state = any(k in INITIAL_KEYS for k in keys)
     base = dict(loop.params)
-    if hasattr(loop, "run_values"):  # a sampled loop
-        check = loop.run_values
+    if hasattr(loop, "run_values"):  # a sampled loop: its values and its samples
+        from wmr_control.loop.sampled import MAX_BATCH_SAMPLES, check_samples
+
+        def check(params):
+            values = loop.run_values(params)
+            if t_final is not None:
+                check_samples(values.sample_time, t_final, MAX_BATCH_SAMPLES)
+
     else:
 
         def check(params):
@@ -407,7 +413,7 @@ def prepare_study(
         seed=seed,
         identities=identities,
     )
-    validate_samples(loop, sc.plant_state, table, gain0)
+    validate_samples(loop, sc.plant_state, table, gain0, t_final)
     options = {
         "t_final": t_final,
         "method": method,
@@ -648,8 +654,12 @@ def monte_carlo(
         0.02)}`` samples it (a run's last sample interval is cut at
         ``t_final`` when ``t_final`` is not a whole number of its samples).
     delay, sensors
-        Of the sampled loop (``delay`` 0 or 1 samples; ideal sensors or
-        encoders, :class:`wmr_control.blocks.sensors.Sensors`).
+        Of the sampled loop (``delay`` 0 or 1 samples;
+        :class:`wmr_control.blocks.sensors.Sensors`). The gyro's noise is a
+        function of ``Sensors.seed`` and the sample index: every run of the
+        study sees the same noise (common random numbers, so robots and
+        controllers are compared on it); for the spread over noise
+        realisations, run the study with several seeds.
     gain0 : float, optional
         Initial adaptive gains (:func:`wmr_control.loop.closed_loop.initial_state`).
     chunk_size : int
