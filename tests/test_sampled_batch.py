@@ -414,3 +414,26 @@ def test_badly_scaled_matrices_get_the_same_verdict_in_c_and_python(matrix):
     except ValueError:
         python_ok = False
     assert (lib.check_params(lib.params({**lib.dp.defaults(), **matrix})) == 0) == python_ok
+
+
+def test_each_run_may_have_its_own_gyro_noise():
+    # sensors_seed is a parameter of the sampled loop: drawn per run, each run
+    # has its own noise; a batch row equals the single run with that seed
+    sensors = Sensors(gyro_noise=0.01, yaw_rate="gyro", seed=0)
+    loop = closed_loop("sim1", controller="asmc", sample_time=0.01, sensors=sensors)
+    assert loop.params["sensors_seed"] == 0
+    x0 = initial_state(loop, PLANT)
+    runs = [{}, {"sensors_seed": 0}, {"sensors_seed": 5}, {"sensors_seed": 6}]
+    res = run_batch(loop, np.array([x0] * 4), runs, t_final=1.0)
+    q1 = res.metrics[:, 0]
+    assert q1[0] == q1[1] and len({q1[1], q1[2], q1[3]}) == 3
+    for row, seed in ((2, 5), (3, 6)):
+        alone = loop.simulate(1.0, params={"sensors_seed": seed}).metrics
+        assert res.metrics[row, 0] == pytest.approx(alone["int_q1_sq"], rel=1e-9)
+    table = monte_carlo(
+        "sim1", "asmc", 4, t_final=1.0, sample_time=0.01, sensors=sensors, spread={},
+        distributions={"sensors_seed": named("per-run", lambda rng, n: np.arange(n))},
+    )  # fmt: skip
+    assert list(table["sensors_seed"]) == [0, 1, 2, 3] and table["int_q1_sq"].nunique() == 4
+    with pytest.raises(ValueError, match=r"sensors_seed = 1.5 is invalid: must be a whole"):
+        run_batch(loop, x0, [{"sensors_seed": 1.5}], t_final=0.1)

@@ -218,8 +218,8 @@ def sensor_config(sensors: Sensors, sample_time: float, r, d: float) -> list[flo
 def gyro_noise(sensors: Sensors, k: int) -> float:
     """The gyro's standard normal number at sample ``k``: a function of
     ``(sensors.seed, k)`` alone (the Python block and the machine-code loop
-    draw the same numbers; every run of a Monte Carlo study with the same
-    ``Sensors`` sees the same noise, common random numbers)."""
+    draw the same numbers; a sampled loop's parameter ``sensors_seed`` sets
+    the seed per run)."""
     if not (sensors.uses_gyro and sensors.gyro_noise > 0.0):
         return 0.0
     return float(np.random.default_rng([int(sensors.seed), int(k)]).standard_normal())

@@ -147,6 +147,21 @@ def _check_sample_time(sample_time) -> float:
     return float(sample_time)
 
 
+#: The sensors' seed as a parameter of the loop (a Monte Carlo study can draw
+#: it per run: each run its own gyro noise).
+SENSORS_SEED_KEY = "sensors_seed"
+
+
+def _check_seed(value) -> int:
+    ok = isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
+    if not (ok and value >= 0 and float(value) == int(value)):
+        raise ValueError(
+            f"{SENSORS_SEED_KEY} = {value!r} is invalid: must be a whole number >= 0 (the seed "
+            "of the gyro's noise)"
+        )
+    return int(value)
+
+
 def check_samples(sample_time: float, t_final: float, limit: int) -> int:
     """The number of whole samples in ``t_final``; ValueError naming both
     when a run would take more than ``limit`` samples."""
@@ -657,6 +672,7 @@ class RunValues:
     cont_vector: list
     ctrl_vector: list
     switching: list
+    sensors_seed: int = 0
 
 
 class SampledLoop:
@@ -706,6 +722,11 @@ class SampledLoop:
         self.implementation = implementation
         self.compiled = False  # simulate's default (sampled_loop(compiled=...))
         params = dict(params or {})
+        if SENSORS_SEED_KEY in params:  # the seed as a parameter: the sensors' own
+            from dataclasses import replace
+
+            seed = _check_seed(params.pop(SENSORS_SEED_KEY))
+            self.sensors = sensors = replace(self.sensors, seed=seed)
         kin_opts = {k: params[k] for k in ("kin_saturation", "kin_derivative") if k in params}
         self.program = controller_program(
             controller,
@@ -743,7 +764,11 @@ class SampledLoop:
         ctrl_params[SAMPLE_TIME_KEY] = sample_time
         self.discrete = discrete_system(self.program, sample_time, ctrl_params, name="controller")
         self.ctrl_values = dict(self.discrete.params)
-        self.params = {**self.continuous.values, **self.ctrl_values}
+        self.params = {
+            **self.continuous.values,
+            **self.ctrl_values,
+            SENSORS_SEED_KEY: int(self.sensors.seed),
+        }
         self.options = {"tracking": tracking, "sdot": sdot, "switching": switching}
         r_R, r_L, d = self.odometry(self.ctrl_values)
         self.sensor_block = (
@@ -803,7 +828,7 @@ class SampledLoop:
         continuous loop, so one params dict serves both)."""
         from wmr_control.core.parameters import unknown_keys_error
 
-        known = self._ctrl_keys | self.continuous.keys | {SAMPLE_TIME_KEY}
+        known = self._ctrl_keys | self.continuous.keys | {SAMPLE_TIME_KEY, SENSORS_SEED_KEY}
         unknown = [k for k in params if k not in known and k not in self._other_keys]
         if unknown:
             raise unknown_keys_error(unknown, sorted(known), " for the sampled loop")
@@ -825,6 +850,7 @@ class SampledLoop:
         refused, naming the loop it needs."""
         overrides = dict(overrides or {})
         ts = _check_sample_time(overrides.pop(SAMPLE_TIME_KEY, self.sample_time))
+        seed = _check_seed(overrides.pop(SENSORS_SEED_KEY, self.sensors.seed))
         cont = self.continuous
         self._check_keys(overrides)
         cont_values = cont.defaults({**cont.values, **overrides})
@@ -848,6 +874,7 @@ class SampledLoop:
             slot_values(cont.asm.slots, cont_values),
             self.program.vector(ctrl_values),
             sorted({float(cont_values[k]) for k in cont.switching_keys}),
+            seed,
         )
 
     def loop_state(
@@ -1393,7 +1420,7 @@ def run_sampled_many(xc, xk, pc, pk, ts, n_samples, t_end, max_step, sw, nsw, de
         rec_u = np.empty((2, 1))
         status[r] = run_sampled(
             xc[r], xk[r], pc[r], pk[r], ts[r], n_samples[r], t_end, max_step, sw[r, : nsw[r]],
-            delay, sensed, xs[r], cfg[r], noise, i_plant, i_wheels, i_ref, i_tau, n_in_ref,
+            delay, sensed, xs[r], cfg[r], noise[r], i_plant, i_wheels, i_ref, i_tau, n_in_ref,
             rec_c, rec_x, rec_k, rec_kx, rec_m, rec_u, fail[r], 0,
         )
 
@@ -1490,7 +1517,7 @@ def _first_measurement(loop, values: RunValues, xc) -> dict:
         return dict(zip(MEASUREMENTS, true))
     true += [float(xc[ix["wheels_theta_R"]]), float(xc[ix["wheels_theta_L"]])]
     meas, nxt = np.empty(5), np.empty(xs.shape[1])
-    sensor_step(xs[0], np.array(true), cfg[0], float(noise[0]), meas, nxt)
+    sensor_step(xs[0], np.array(true), cfg[0], float(noise[0, 0]), meas, nxt)
     return dict(zip(MEASUREMENTS, meas.tolist()))
 
 
@@ -1500,6 +1527,8 @@ def _sensor_inputs(loop, values: list, xc, n_samples: int) -> tuple:
     :func:`~wmr_control.blocks.sensors.sensor_config` (the controller's
     wheels, the run's sample time), and the gyro's standard normal numbers
     of samples ``0 .. n_samples`` (a function of the sensors' seed alone)."""
+    from dataclasses import replace
+
     from wmr_control.blocks.sensors import gyro_noise, sensor_config, sensor_states
 
     sensors = loop.sensors
@@ -1515,10 +1544,14 @@ def _sensor_inputs(loop, values: list, xc, n_samples: int) -> tuple:
         xs[r] = sensor_initial_state(plant, wheels, sensors)
         r_R, r_L, d = odometry_geometry(loop._build["controller_variant"], v.ctrl_values)
         cfg[r] = sensor_config(sensors, v.sample_time, (r_R, r_L), d)
+    noise = np.zeros((n_runs, n_samples + 1))
     if sensors.uses_gyro and sensors.gyro_noise > 0.0:
-        noise = np.array([gyro_noise(sensors, k) for k in range(n_samples + 1)])
-    else:
-        noise = np.zeros(n_samples + 1)
+        drawn: dict = {}  # one draw per seed: runs that share a seed share it
+        for r, v in enumerate(values):
+            if v.sensors_seed not in drawn:
+                own = replace(sensors, seed=v.sensors_seed)
+                drawn[v.sensors_seed] = [gyro_noise(own, k) for k in range(n_samples + 1)]
+            noise[r] = drawn[v.sensors_seed]
     return (0 if sensors.ideal else 1), xs, cfg, noise
 
 
@@ -1584,7 +1617,7 @@ def _run_compiled(
         sensed,
         xs[0],
         cfg[0],
-        noise,
+        noise[0],
         *_driver_indices(loop),
         rec_c,
         rec_x,

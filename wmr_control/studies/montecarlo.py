@@ -656,10 +656,12 @@ def monte_carlo(
     delay, sensors
         Of the sampled loop (``delay`` 0 or 1 samples;
         :class:`wmr_control.blocks.sensors.Sensors`). The gyro's noise is a
-        function of ``Sensors.seed`` and the sample index: every run of the
-        study sees the same noise (common random numbers, so robots and
-        controllers are compared on it); for the spread over noise
-        realisations, run the study with several seeds.
+        function of the seed and the sample index: by default every run of
+        the study sees the same noise (common random numbers, so robots and
+        controllers are compared on it); the seed is also the loop's
+        parameter ``sensors_seed``, so ``distributions={"sensors_seed":
+        named("per-run", lambda rng, n: np.arange(n))}`` gives each run its
+        own noise.
     gain0 : float, optional
         Initial adaptive gains (:func:`wmr_control.loop.closed_loop.initial_state`).
     chunk_size : int
