@@ -40,3 +40,16 @@ def rename_symbols(expr, targets):
 def is_zero_matrix(m) -> bool:
     """``simplify`` every entry; True if all are 0."""
     return all(sm.simplify(e) == 0 for e in sm.Matrix(m))
+
+
+@pytest.fixture
+def cli(capsys):
+    """``cli(argv) -> (status, stdout, stderr)``: ``wmr-control`` run in-process."""
+    from wmr_control.cli.main import main
+
+    def run(argv):
+        status = main(argv)
+        out = capsys.readouterr()
+        return status, out.out, out.err
+
+    return run

@@ -148,14 +148,6 @@ def test_a_parameter_reaches_the_discrete_controller_and_the_plant():
 # -- the command line ----------------------------------------------------------------------
 
 
-def _cli(argv, capsys):
-    from wmr_control.cli.main import main
-
-    status = main(argv)
-    out = capsys.readouterr()
-    return status, out.out, out.err
-
-
 @pytest.mark.parametrize(
     "args, message",
     [
@@ -174,22 +166,22 @@ def _cli(argv, capsys):
         (["--scenario", "sim9"], "--scenario sim9: allowed names are sim1, sim2"),
     ],
 )
-def test_sampled_usage_errors_are_one_line_exit_2_before_any_work(args, message, capsys, tmp_path):
+def test_sampled_usage_errors_are_one_line_exit_2_before_any_work(args, message, cli, tmp_path):
     out = tmp_path / "study"
-    status, stdout, stderr = _cli(["sampled", *args, "--out", str(out)], capsys)
+    status, stdout, stderr = cli(["sampled", *args, "--out", str(out)])
     assert status == 2
     assert stderr.strip().count("\n") == 0 and message in stderr
     assert not out.exists() and stdout == ""
 
 
-def test_sampled_refuses_an_unwritable_out(capsys, tmp_path):
+def test_sampled_refuses_an_unwritable_out(cli, tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("x")
-    status, _, stderr = _cli(["sampled", "--out", str(blocker / "sub")], capsys)
+    status, _, stderr = cli(["sampled", "--out", str(blocker / "sub")])
     assert status == 2 and stderr.count("\n") == 1 and "--out" in stderr
 
 
-def test_sampled_command_writes_the_study(capsys, tmp_path):
+def test_sampled_command_writes_the_study(cli, tmp_path):
     import pandas as pd
 
     from wmr_control.core.atomic import read_results
@@ -197,7 +189,7 @@ def test_sampled_command_writes_the_study(capsys, tmp_path):
     out = tmp_path / "study"
     argv = ["sampled", "--controller", "asmc", "--rates", "50,100", "--encoder", "ideal,4096"]
     argv += ["--t-final", "1", "--jobs", "1", "--out", str(out)]
-    status, stdout, _ = _cli(argv, capsys)
+    status, stdout, _ = cli(argv)
     assert status == 0, stdout
     manifest = read_results(out)
     assert set(manifest["files"]) == {

@@ -272,14 +272,6 @@ def test_s0_paper_starts_the_integral_sliding_variable_at_the_state():
         loop.simulate(0.2, s0="maybe")
 
 
-def _cli(argv, capsys):
-    from wmr_control.cli.main import main
-
-    status = main(argv)
-    out = capsys.readouterr()
-    return status, out.out, out.err
-
-
 @pytest.mark.parametrize(
     "args, message",
     [
@@ -291,19 +283,19 @@ def _cli(argv, capsys):
         (["--sample-time", "0.01", "--encoder", "0"], "--encoder 0: must be a positive"),
     ],
 )
-def test_montecarlo_sampled_usage_errors(args, message, capsys, tmp_path):
-    status, _, stderr = _cli(["montecarlo", *args, "--out", str(tmp_path / "o")], capsys)
+def test_montecarlo_sampled_usage_errors(args, message, cli, tmp_path):
+    status, _, stderr = cli(["montecarlo", *args, "--out", str(tmp_path / "o")])
     assert status == 2
     err = stderr.strip().splitlines()
     assert len(err) == 1 and message in err[0]
     assert not (tmp_path / "o").exists()
 
 
-def test_montecarlo_command_runs_the_sampled_loop(capsys, tmp_path):
+def test_montecarlo_command_runs_the_sampled_loop(cli, tmp_path):
     out = tmp_path / "mc"
     argv = ["montecarlo", "--controller", "asmc", "--samples", "4", "--t-final", "0.5"]
     argv += ["--sample-time", "0.004:0.02", "--encoder", "2048", "--format", "csv"]
-    status, stdout, _ = _cli([*argv, "--out", str(out)], capsys)
+    status, stdout, _ = cli([*argv, "--out", str(out)])
     assert status == 0
     table = pd.read_csv(out / "montecarlo.csv")
     assert table["sample_time"].between(0.004, 0.02).all() and (table["status"] == "ok").all()
@@ -329,7 +321,7 @@ def test_the_sample_time_is_given_once():
 
 
 @pytest.mark.parametrize("ts", [1e-300, 1e-9, 0.0])
-def test_a_sample_time_too_small_is_refused_before_any_work(ts, tmp_path, capsys):
+def test_a_sample_time_too_small_is_refused_before_any_work(ts, tmp_path, cli):
     loop = closed_loop("sim1", controller="asmc", sample_time=0.01)
     with pytest.raises(
         ValueError, match=r"sample_time = .* is invalid: must be a finite number >= 1e-06"
@@ -337,9 +329,8 @@ def test_a_sample_time_too_small_is_refused_before_any_work(ts, tmp_path, capsys
         run_batch(loop, initial_state(loop, PLANT), [{"sample_time": ts}], t_final=0.2)
     with pytest.raises(ValueError, match=r"sample_time = .* is invalid"):
         loop.simulate(0.2, params={"sample_time": ts})
-    status, _, stderr = _cli(
-        ["montecarlo", "--sample-time", repr(ts), "--samples", "2", "--out", str(tmp_path / "o")],
-        capsys,
+    status, _, stderr = cli(
+        ["montecarlo", "--sample-time", repr(ts), "--samples", "2", "--out", str(tmp_path / "o")]
     )
     assert status == 2 and stderr.count("\n") == 1 and not (tmp_path / "o").exists()
 

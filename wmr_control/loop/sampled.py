@@ -545,15 +545,23 @@ def wheels_spec(description=WMRVariant()) -> BlockSpec:
     )
 
 
+@cache
+def _wheel_jacobian(description):
+    """``(d theta'/d(v, psidot), the model's parameters by name, rates)`` of
+    the rolling constraints, derived once per description."""
+    model, rates, (v, w) = _wheel_rates(description)
+    return sm.Matrix(rates).jacobian([v, w]), dict(model.parameters), rates
+
+
 def odometry_geometry(description, values: Mapping, prefix: str = "nominal") -> tuple:
     """``(r_R, r_L, d)`` (m) of the robot the board believes in: its rolling
     constraints ``theta_R' = (v + d psidot)/r_R``, ``theta_L' = (v - d
     psidot)/r_L`` evaluated at ``values`` (by key ``<prefix>_<name>``); the
     encoders' velocities and odometry invert them."""
-    model, rates, (v, w) = _wheel_rates(description)
-    num = {sym: float(values[f"{prefix}_{name}"]) for name, sym in model.parameters.items()
+    jac, parameters, rates = _wheel_jacobian(description)
+    num = {sym: float(values[f"{prefix}_{name}"]) for name, sym in parameters.items()
            if f"{prefix}_{name}" in values}  # fmt: skip
-    jac = sm.Matrix(rates).jacobian([v, w]).xreplace(num)
+    jac = jac.xreplace(num)
     try:
         (a, b), (c, e) = [[float(jac[i, j]) for j in range(2)] for i in range(2)]
     except TypeError:
@@ -1149,7 +1157,6 @@ def _run(
     ref_out = [cont.output_labels.index(n) for n in REFERENCE]
     switching = cont.switching_times(float(t_final))
     dp = loop.program
-    n_out = dp.n_outputs
     ctrl = loop.discrete
     params = loop.ctrl_values
     sensor = loop.sensor_block
@@ -1164,12 +1171,8 @@ def _run(
             loop, xc, xk0, plant_state, times, n_samples, switching, max_step, gain0, t_final,
             method, s0,
         )  # fmt: skip
-    rec_c = np.empty((len(cont.output_labels), n_samples + 1))
-    rec_x = np.empty((len(labels_c), n_samples + 1))
-    rec_k = np.empty((n_out, n_samples + 1))
-    rec_kx = np.empty((len(dp.state_labels), n_samples + 1))
-    rec_m = np.empty((len(MEASUREMENTS), n_samples + 1))
-    rec_u = np.empty((2, n_samples + 1))
+    records = _records(loop, n_samples + 1)
+    rec_c, rec_x, rec_k, rec_kx, rec_m, rec_u = records
     pending = [0.0, 0.0]
     xk = xk0
     calls = [0]
@@ -1235,12 +1238,7 @@ def _run(
     return _response(
         loop,
         times,
-        rec_c,
-        rec_x,
-        rec_k,
-        rec_kx,
-        rec_m,
-        rec_u,
+        records,
         calls[0],
         wall,
         method,
@@ -1262,37 +1260,28 @@ def _cont_rates(t, xc, u0, u1, pc, arg, buf, n):
     return continuous(t, arg, pc, buf)
 
 
-def _rk4(t0, t1, xc, u0, u1, pc, arg, buf, n, max_step, k1, k2, k3, k4, tmp):
+def _rk4(t0, t1, xc, u0, u1, pc, arg, buf, n, max_step, stages, tmp):
+    # classical RK4 in m equal steps of at most max_step; stages: 4 x n rates
     m = int(math.ceil((t1 - t0) / max_step - 1e-9))
     if m < 1:
         m = 1
     h = (t1 - t0) / m
     t = t0
     for j in range(m):
-        st = _cont_rates(t, xc, u0, u1, pc, arg, buf, n)
-        if st != 0:
-            return st
+        for s in range(4):
+            c = 0.0 if s == 0 else (1.0 if s == 3 else 0.5)  # the stage's node
+            st = _cont_rates(t + c * h, xc if s == 0 else tmp, u0, u1, pc, arg, buf, n)
+            if st != 0:
+                return st
+            a = 1.0 if s == 2 else 0.5  # the next stage's step
+            for i in range(n):
+                stages[s, i] = buf[i]
+                if s < 3:
+                    tmp[i] = xc[i] + a * h * stages[s, i]
         for i in range(n):
-            k1[i] = buf[i]
-            tmp[i] = xc[i] + h / 2 * k1[i]
-        st = _cont_rates(t + h / 2, tmp, u0, u1, pc, arg, buf, n)
-        if st != 0:
-            return st
-        for i in range(n):
-            k2[i] = buf[i]
-            tmp[i] = xc[i] + h / 2 * k2[i]
-        st = _cont_rates(t + h / 2, tmp, u0, u1, pc, arg, buf, n)
-        if st != 0:
-            return st
-        for i in range(n):
-            k3[i] = buf[i]
-            tmp[i] = xc[i] + h * k3[i]
-        st = _cont_rates(t + h, tmp, u0, u1, pc, arg, buf, n)
-        if st != 0:
-            return st
-        for i in range(n):
-            k4[i] = buf[i]
-            xc[i] = xc[i] + h / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
+            xc[i] = xc[i] + h / 6 * (
+                stages[0, i] + 2 * stages[1, i] + 2 * stages[2, i] + stages[3, i]
+            )
         t = t0 + (j + 1) * h
     return 0
 
@@ -1312,10 +1301,7 @@ def run_sampled(xc, xk, pc, pk, ts, n_samples, t_end, max_step, sw, delay, sense
     buf = np.empty(n + n_out_c)
     karg = np.empty(nk + n_in_ref + 5)
     kbuf = np.empty(n_out_k + nk)
-    k1 = np.empty(n)
-    k2 = np.empty(n)
-    k3 = np.empty(n)
-    k4 = np.empty(n)
+    stages = np.empty((4, n))
     tmp = np.empty(n)
     meas = np.empty(5)
     true = np.empty(7)
@@ -1385,13 +1371,13 @@ def run_sampled(xc, xk, pc, pk, ts, n_samples, t_end, max_step, sw, delay, sense
         ta = t
         for s in sw:
             if t < s < t_next:
-                st = _rk4(ta, s, xc, c0, c1, pc, arg, buf, n, max_step, k1, k2, k3, k4, tmp)
+                st = _rk4(ta, s, xc, c0, c1, pc, arg, buf, n, max_step, stages, tmp)
                 if st != 0:
                     fail[0] = st
                     fail[1] = k
                     return 1
                 ta = s
-        st = _rk4(ta, t_next, xc, c0, c1, pc, arg, buf, n, max_step, k1, k2, k3, k4, tmp)
+        st = _rk4(ta, t_next, xc, c0, c1, pc, arg, buf, n, max_step, stages, tmp)
         if st != 0:
             fail[0] = st
             fail[1] = k
@@ -1588,20 +1574,14 @@ def _run_compiled(
     check_machine_code(loop, method)
     module = compiled_module(loop)
     cont, dp = loop.continuous, loop.program
-    labels_c = cont.state_labels
-    meas0 = _first_measurement(loop, loop.run_values(), xc)
+    values = loop.run_values()
+    meas0 = _first_measurement(loop, values, xc)
     xk = (
         xk0 if xk0 is not None else controller_initial_state(dp, loop.ctrl_values, meas0, gain0, s0)
     )
-    n_out_c, n_out_k = len(cont.output_labels), dp.n_outputs
-    rec_c = np.empty((n_out_c, n_samples + 1))
-    rec_x = np.empty((len(labels_c), n_samples + 1))
-    rec_k = np.empty((n_out_k, n_samples + 1))
-    rec_kx = np.empty((len(dp.state_labels), n_samples + 1))
-    rec_m = np.empty((len(MEASUREMENTS), n_samples + 1))
-    rec_u = np.empty((2, n_samples + 1))
+    records = _records(loop, n_samples + 1)
     fail = np.zeros(3, dtype=np.int64)
-    sensed, xs, cfg, noise = _sensor_inputs(loop, [loop.run_values()], xc[None, :], n_samples)
+    sensed, xs, cfg, noise = _sensor_inputs(loop, [values], xc[None, :], n_samples)
     start = _time.perf_counter()
     status = module.run_sampled(
         np.array(xc, dtype=float),
@@ -1619,12 +1599,7 @@ def _run_compiled(
         cfg[0],
         noise[0],
         *_driver_indices(loop),
-        rec_c,
-        rec_x,
-        rec_k,
-        rec_kx,
-        rec_m,
-        rec_u,
+        *records,
         fail,
         1,
     )
@@ -1636,12 +1611,7 @@ def _run_compiled(
     return _response(
         loop,
         times,
-        rec_c,
-        rec_x,
-        rec_k,
-        rec_kx,
-        rec_m,
-        rec_u,
+        records,
         0,
         wall,
         "rk4",
@@ -1654,15 +1624,20 @@ def _run_compiled(
     )
 
 
+def _records(loop, columns: int) -> tuple:
+    """The recordings of a run, one column per sample: the continuous
+    outputs, the continuous states, the controller's outputs and states, the
+    measurements and the applied torques."""
+    cont, dp = loop.continuous, loop.program
+    rows = (len(cont.output_labels), cont.n_states, dp.n_outputs, len(dp.state_labels),
+            len(MEASUREMENTS), len(TORQUES))  # fmt: skip
+    return tuple(np.empty((n, columns)) for n in rows)
+
+
 def _response(
     loop,
     times,
-    rec_c,
-    rec_x,
-    rec_k,
-    rec_kx,
-    rec_m,
-    rec_u,
+    records,
     calls,
     wall,
     method,
@@ -1676,6 +1651,7 @@ def _response(
     from wmr_control.output.response import SimulationResponse
 
     cont, dp, ts = loop.continuous, loop.program, loop.sample_time
+    rec_c, rec_x, rec_k, rec_kx, rec_m, rec_u = records
     labels_c = cont.state_labels
     signals = dict(zip(cont.output_labels, rec_c))
     signals["tau_R_cmd"], signals["tau_L_cmd"] = rec_u
