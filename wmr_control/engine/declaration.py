@@ -50,11 +50,15 @@ from typing import Any
 import sympy as sm
 
 from symbolic.program import Guard
-from wmr_control.core.parameters import ParamSet
+from wmr_control.core.parameters import Param, ParamSet
 
 __all__ = [
     "Constraint",
+    "ROLES",
+    "SAMPLE_PARAMS",
+    "SAMPLE_TIME_KEY",
     "TIME",
+    "TS",
     "BlockSpec",
     "Declaration",
     "Guard",
@@ -64,6 +68,21 @@ __all__ = [
 
 #: The time symbol of every declaration.
 TIME = sm.Symbol("t", real=True)
+
+#: The sample time, a parameter of every discrete block (key ``sample_time``):
+#: a discrete declaration's updates may use its symbol :data:`TS`.
+SAMPLE_PARAMS = ParamSet(
+    "sample",
+    [Param("time", 0.005, "s", "sample time Ts of the discrete blocks (one update per Ts)")],
+)
+SAMPLE_TIME_KEY = SAMPLE_PARAMS.key("time")
+TS = SAMPLE_PARAMS.symbol("time")
+
+#: What a state's role tells the loops that start it: ``"gain"``, an adaptive
+#: gain (``initial_state(..., gain0=g)`` starts every gain at ``g``);
+#: ``"integral"``, the integral of an integral sliding variable
+#: (``s0="paper"`` starts it at 0 instead of its declared initial value).
+ROLES = ("gain", "integral")
 
 
 def cached_factory(fn):
@@ -245,6 +264,22 @@ class Declaration:
         ``ValueError`` for a combination no single range refuses.
     equations : str
         The paper's equation numbers, for stage names and messages.
+    discrete : bool
+        ``True``: the block is sampled (Drake's ``time_period``): each
+        ``rate_exprs`` entry is the state's next value ``x[k+1]`` in the
+        values at ``t_k`` (it may use the sample time :data:`TS`), and the
+        outputs at ``t_k`` are held until ``t_(k+1)``. A continuous block
+        becomes one by :func:`wmr_control.engine.discretize.discretize`.
+    initial_exprs : tuple of Expr
+        One per state: its value at the start, in the block's inputs (their
+        values at the first instant: a controller starts from what it first
+        measures) and parameters; default 0 for every state.
+    units : dict
+        ``{signal or state name: unit}`` (``"m/s"``), for docs, C comments
+        and tables.
+    roles : dict
+        ``{state: role}`` with a role of :data:`ROLES` (how ``gain0`` and
+        ``s0`` of the loops' initial states apply).
     """
 
     name: str
@@ -261,6 +296,10 @@ class Declaration:
     validate: Callable[[dict], None] | None = None
     equations: str = ""
     constraints: tuple = ()
+    discrete: bool = False
+    initial_exprs: tuple = ()
+    units: Mapping = field(default_factory=dict)
+    roles: Mapping = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -282,6 +321,10 @@ class Declaration:
             "rate_exprs",
             tuple(_expr(e, f"{where}: rate expression") for e in self.rate_exprs),
         )
+        initial = _as_tuple(self.initial_exprs) or (sm.S.Zero,) * len(self.states)
+        set_(self, "initial_exprs", tuple(_expr(e, f"{where}: initial value") for e in initial))
+        set_(self, "units", dict(self.units))
+        set_(self, "roles", dict(self.roles))
         self._check()
 
     def _check(self) -> None:
@@ -296,6 +339,17 @@ class Declaration:
                 f"{where}: {len(self.states)} states {list(self.states)} but "
                 f"{len(self.rate_exprs)} rate expressions"
             )
+        if len(self.initial_exprs) != len(self.states):
+            raise ValueError(
+                f"{where}: {len(self.states)} states {list(self.states)} but "
+                f"{len(self.initial_exprs)} initial values"
+            )
+        for state, role in self.roles.items():
+            if state not in self.states or role not in ROLES:
+                raise ValueError(
+                    f"{where}: roles[{state!r}] = {role!r} is invalid: keys are its states "
+                    f"{list(self.states)}, values one of {ROLES}"
+                )
         for label, names in (("inputs", self.inputs), ("states", self.states)):
             if len(set(names)) != len(names):
                 raise ValueError(f"{where}: {label} {list(names)} repeat a name")
@@ -312,6 +366,17 @@ class Declaration:
                 raise ValueError(f"{where}: switching time {key!r} is not one of its parameters")
         allowed = {TIME, *(self.symbols[n] for n in (*self.inputs, *self.states))}
         allowed |= set(self.params.all_symbols())
+        if self.discrete:
+            allowed.add(TS)
+        start = {*(self.symbols[n] for n in self.inputs), *self.params.all_symbols()}
+        for name, expr in zip(self.states, self.initial_exprs):
+            strangers = expr.free_symbols - start - ({TS} if self.discrete else set())
+            if strangers:
+                raise ValueError(
+                    f"declaration {self.name!r}: the initial value of state {name!r} uses "
+                    f"{sorted(map(str, strangers))}: it may use the block's inputs (at the "
+                    "first instant) and its parameters only"
+                )
         for sym, expr in self.internals:
             self._refuse_strangers(expr, allowed, f"internal {sym}")
             allowed.add(sym)

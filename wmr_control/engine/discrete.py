@@ -44,7 +44,14 @@ from symbolic.program import Program, Stage
 from wmr_control.core.parameters import Param, ParamSet, by_params
 from wmr_control.engine.assemble import assemble
 from wmr_control.engine.cache import cache_dir, python_function
-from wmr_control.engine.declaration import BlockSpec, Declaration, signal_symbols
+from wmr_control.engine.declaration import (
+    SAMPLE_PARAMS,
+    SAMPLE_TIME_KEY,
+    TS,
+    BlockSpec,
+    Declaration,
+    signal_symbols,
+)
 from wmr_control.engine.generated import slot_values
 from wmr_control.engine.status import status_error
 
@@ -60,13 +67,6 @@ __all__ = [
 #: Discretisations of the controller's state rates.
 METHODS = ("euler",)
 
-#: The sample time, a parameter of every discrete program (key ``sample_time``).
-SAMPLE_PARAMS = ParamSet(
-    "sample",
-    [Param("time", 0.005, "s", "controller sample time Ts (the state update is one Ts)")],
-)
-SAMPLE_TIME_KEY = SAMPLE_PARAMS.key("time")
-TS = SAMPLE_PARAMS.symbol("time")
 
 
 def _declare_difference(signals: tuple) -> Declaration:
