@@ -257,6 +257,8 @@ def _declare_composite(
         *zip(U1, u1),
     ]
     constraints = _constraints(h, x, prefix, nominal_prefix, model_syms, P, sdot)
+    initial = {f"z_{v}": s[v] for v in x_names}
+    initial["mu"] = P(f"{prefix}_sigma")
     return Declaration(
         prefix if prefix else "composite",
         inputs=inputs,
@@ -264,6 +266,10 @@ def _declare_composite(
         outputs=_outputs(out_names, u_names, s_names),
         output_exprs=[*act, *U1, *(s[f"u2_{u}"] for u in u_names), *late, s["mu"]],
         rate_exprs=[replace_symbols(e, to_u1) for e in rates],
+        # z(0) = x(0): s(0) = a (x - z) = 0, no reaching phase (s0="paper"
+        # starts the integral at 0 instead: eq (9) literally); mu at its floor.
+        initial_exprs=[initial.get(n, 0) for n in states],
+        roles={"mu": "gain", **{f"z_{v}": "integral" for v in x_names}},
         symbols=s,
         params=pset,
         internals=tuple(internals),

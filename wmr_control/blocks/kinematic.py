@@ -133,6 +133,10 @@ def _declare(saturation: str, derivative: str) -> Declaration:
         outputs=KINEMATIC_OUTPUTS,
         output_exprs=[*exprs, s["K1"], s["K2"]],
         rate_exprs=rates,
+        # The gains start at their floor sigma: no prior knowledge of the bounds.
+        initial_exprs=(P("sigma"), P("sigma")),
+        roles={"K1": "gain", "K2": "gain"},
+        units={"K1": "m/s", "K2": "rad/s"},
         symbols=s,
         params=KINEMATIC_PARAMS,
         internals=((d60, out[9]),),

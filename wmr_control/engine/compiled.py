@@ -21,6 +21,8 @@ from wmr_control.engine.status import describe_status
 __all__ = [
     "INCOMPLETE",
     "STATUS_TEXT",
+    "blamed_state",
+    "integrators_source",
     "compiled_batch_module",
     "compiled_on_disk",
     "describe_compiled_status",
@@ -52,13 +54,36 @@ def describe_compiled_status(status: int, module, labels) -> tuple[str, str | No
     return message, signal
 
 
+def blamed_state(status: int, t: float, y, p, module, labels, mask, atol, rtol) -> str | None:
+    """The state to name for an integrator's own status: the first non-finite
+    one, the largest monitored one (diverging), or the one with the largest
+    scaled rate at the stop (a step that collapsed)."""
+    y = np.asarray(y, dtype=float)
+    if status == integrators.NONFINITE_STATE:
+        bad = np.flatnonzero(~np.isfinite(y))
+        return labels[bad[0]] if bad.size else None
+    if status == integrators.DIVERGING:
+        return labels[int(np.argmax(np.where(mask, np.abs(y), -1.0)))]
+    if status in (integrators.STEP_TOO_SMALL, integrators.BUDGET_EXHAUSTED, INCOMPLETE):
+        f = np.zeros(y.size)
+        try:
+            module.rhs(float(t), y.copy(), np.asarray(p, dtype=float), f)
+        except Exception:  # only for the message
+            return None
+        with np.errstate(all="ignore"):
+            rate = np.abs(f) / (atol + np.abs(y) * rtol)
+        rate[~np.isfinite(rate)] = np.inf
+        return labels[int(np.argmax(rate))] if rate.size else None
+    return None
+
+
 @functools.cache
 def _integrators_text() -> str:
     return Path(integrators.__file__).read_text(encoding="utf-8")
 
 
 @functools.cache
-def _integrators_source() -> str:
+def integrators_source() -> str:
     """The source of :mod:`wmr_control.engine.integrators`, appended to the
     generated module, with its digest (checked on load)."""
     text = _integrators_text()
@@ -100,7 +125,7 @@ def compiled_on_disk(loop, choices: tuple) -> bool:
         return False
     from wmr_control.engine.generated import code_version
 
-    parts = ("fused", key, tuple(choices), "numba", _integrators_source())
+    parts = ("fused", key, tuple(choices), "numba", integrators_source())
     stem = f"wmr_gen_{source_digest(repr(parts), code_version())}"
     folder = trusted_folder()
     if folder is None or not (folder / f"{stem}.py").exists():
@@ -116,7 +141,7 @@ def compiled_batch_module(loop, choices: tuple):
     from wmr_control.engine.cache import StaleCacheEntry
 
     definition = getattr(loop, "definition", loop)
-    extra = _integrators_source()
+    extra = integrators_source()
     module = None
     for attempt in range(3):
         try:

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import control as ct
 import sympy as sm
@@ -54,12 +54,16 @@ from wmr_control.engine.declaration import (
 )
 from wmr_control.engine.generated import slot_values
 from wmr_control.engine.status import status_error
+from wmr_control.engine.values import check_values
 
 __all__ = [
     "METHODS",
     "SAMPLE_PARAMS",
+    "SAMPLE_TIME_KEY",
     "DiscreteProgram",
     "difference_spec",
+    "discrete_spec",
+    "discretize",
     "discrete_program",
     "discrete_system",
 ]
@@ -68,24 +72,61 @@ __all__ = [
 METHODS = ("euler",)
 
 
+def discretize(decl: Declaration, method: str = "euler") -> Declaration:
+    """The discrete declaration of a continuous one (module doc): every state
+    advanced by ``method`` over one sample, ``x[k+1] = x[k] + Ts x'(x[k],
+    u[k])`` for forward Euler, its outputs at ``t_k`` unchanged (held until
+    ``t_(k+1)``). A declaration that is discrete already is returned as it is.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method = {method!r} is invalid: allowed values are {METHODS}")
+    if decl.discrete:
+        return decl
+    nxt = tuple(decl.symbols[n] + TS * rate for n, rate in zip(decl.states, decl.rate_exprs))
+    return replace(decl, discrete=True, rate_exprs=nxt)
+
+
+_DISCRETE_SPECS: dict = {}
+_DISCRETE_LOCK = threading.Lock()
+
+
+def discrete_spec(spec: BlockSpec, method: str = "euler") -> BlockSpec:
+    """The spec whose every declaration is :func:`discretize` of ``spec``'s
+    (one per spec and method, so its generated code is found again)."""
+    if not isinstance(spec, BlockSpec):
+        raise TypeError(f"spec must be a BlockSpec, got {type(spec).__name__}")
+    if method not in METHODS:
+        raise ValueError(f"method = {method!r} is invalid: allowed values are {METHODS}")
+    found = _DISCRETE_SPECS.get((id(spec), method))
+    if found is not None and found[0] is spec:
+        return found[1]
+    with _DISCRETE_LOCK:
+        made = BlockSpec(
+            spec.name,
+            spec.params,
+            lambda **choices: discretize(spec.declaration(tuple(choices.values())), method),
+            key=None if spec.key is None else ("discrete", method, spec.key),
+            doc=spec.doc,
+        )
+        _DISCRETE_SPECS[(id(spec), method)] = (spec, made)
+    return made
+
 
 def _declare_difference(signals: tuple) -> Declaration:
     names = (*signals, *(f"{s}_prev" for s in signals))
     s = signal_symbols(names)
-    rates = [(s[n] - s[f"{n}_prev"]) / TS for n in signals]
     return Declaration(
         "difference",
         inputs=signals,
         states=tuple(f"{n}_prev" for n in signals),
         outputs=tuple(f"{n}_dot" for n in signals),
-        output_exprs=rates,
-        # The continuous equivalent of "the previous sample": a lag of time
-        # constant Ts (its forward-Euler step at Ts is the delay itself).
-        # discrete_program replaces this update by x[k+1] = u[k] exactly.
-        rate_exprs=rates,
+        output_exprs=[(s[n] - s[f"{n}_prev"]) / TS for n in signals],
+        rate_exprs=[s[n] for n in signals],  # x[k+1] = u[k]: the previous sample
+        initial_exprs=[s[n] for n in signals],  # the first difference is 0
         symbols=s,
         params=SAMPLE_PARAMS,
         equations="backward difference",
+        discrete=True,
     )
 
 
@@ -94,8 +135,7 @@ _DIFF_SPECS: dict = {}
 
 def difference_spec(signals: Sequence[str] = ("v", "psidot")) -> BlockSpec:
     """Backward differences ``<s>_dot = (s[k] - s[k-1]) / Ts`` of measured
-    signals (states ``<s>_prev``, the previous samples; delay states of
-    :func:`discrete_program`)."""
+    signals (a discrete block: states ``<s>_prev``, the previous samples)."""
     signals = tuple(signals)
     spec = _DIFF_SPECS.get(signals)
     if spec is None:
@@ -125,11 +165,15 @@ class DiscreteProgram:
         ``<block>_<state>``; the external inputs; every block output.
     slots : list of (key, entry)
         The parameter vector (``sample_time`` among them).
-    delays : dict
-        ``{state label: input}`` for the states updated as ``x[k+1] = u[k]``.
     blocks : tuple of (name, BlockSpec, choices)
+        The discrete specs (:func:`discrete_spec` of continuous ones).
+    initial : dict
+        ``{state label: Expr}``: each state's declared initial value in the
+        program's parameter symbols and external-input symbols.
+    roles : dict
+        ``{state label: role}`` (:data:`~wmr_control.engine.declaration.ROLES`).
     method : str
-        The state update (``"euler"``).
+        The state update of the continuous blocks (``"euler"``).
     """
 
     name: str
@@ -138,8 +182,9 @@ class DiscreteProgram:
     input_labels: list
     output_labels: list
     slots: list
-    delays: dict
     blocks: tuple
+    initial: dict
+    roles: dict
     method: str = "euler"
 
     @property
@@ -169,45 +214,58 @@ class DiscreteProgram:
 
     def defaults(self, overrides: Mapping | None = None) -> dict:
         """Every parameter by full key (options included), defaults then
-        validated ``overrides``; unknown keys are refused, naming them."""
-        overrides = dict(overrides or {})
-        out: dict = {}
-        for pset in self.param_sets():
-            own = {k: v for k, v in overrides.items() if k in pset.keys()}
-            values = pset.defaults(own)
-            out.update({k: v for k, v in values.items() if k not in out or k in own})
-        unknown = sorted(k for k in overrides if k not in out)
-        if unknown:
-            raise ValueError(
-                f"params: unknown key(s) {unknown} for the discrete controller {self.name!r}; "
-                f"known: {sorted(out)}"
-            )
-        for bname, spec, choices in self.blocks:
-            # The options are the program's (its declarations were chosen by them).
-            for key, value in zip(spec.option_keys, choices):
-                if key in overrides and overrides[key] != value:
-                    opts = dict(zip(spec.option_keys, choices))
-                    raise ValueError(
-                        f"params: {key} = {overrides[key]!r} differs from the option this "
-                        f"controller was generated for (block {bname!r}: {opts}); build another "
-                        "controller with it"
-                    )
-                out[key] = value
-            decl = spec.declaration(choices)
-            if decl.validate is not None:
-                decl.validate(out)
-        return out
+        validated ``overrides`` (:func:`~wmr_control.engine.values.check_values`);
+        an option other than the program's is refused."""
+        parts = [(bname, spec) for bname, spec, _ in self.blocks]
+        fixed = {
+            key: value
+            for _, spec, choices in self.blocks
+            for key, value in zip(spec.option_keys, choices)
+        }
+        where = f" for the discrete controller {self.name!r}"
+        return check_values(
+            parts, dict(overrides or {}), extra=(SAMPLE_PARAMS,), fixed=fixed, where=where
+        )
 
     def vector(self, values: Mapping) -> list[float]:
         """The parameter vector of validated values by full key."""
         return slot_values(self.slots, values)
+
+    def initial_state(self, values: Mapping, inputs: Mapping) -> list[float]:
+        """The declared initial state from parameter ``values`` (by full key)
+        and the first sample's external ``inputs`` (by name)."""
+        subs = {sym: float(v) for sym, v in zip(self.program.parameters, self.vector(values))}
+        for name, sym in zip(self.input_labels, self.program.state[len(self.state_labels) :]):
+            if name in inputs:
+                subs[sym] = float(inputs[name])
+        return [float(self.initial[label].xreplace(subs)) for label in self.state_labels]
+
+
+def _external_initial(bname: str, decl: Declaration, asm, external: set) -> list:
+    """A discrete block's initial values in the assembly's symbols: its
+    inputs must be external ones (a controller starts from what it measures)."""
+    by_name = dict(zip(asm.external, asm.inputs))
+    out = []
+    for state, expr in zip(decl.states, decl.initial_exprs):
+        rename = {}
+        for name in decl.inputs:
+            sym = decl.symbols[name]
+            if sym in expr.free_symbols:
+                if name not in external:
+                    raise ValueError(
+                        f"block {bname!r}: the initial value of {state!r} uses {name!r}, which "
+                        "is computed by another block; a discrete program starts from its "
+                        "external inputs and parameters only"
+                    )
+                rename[sym] = by_name[name]
+        out.append(expr.xreplace(rename))
+    return out
 
 
 def discrete_program(
     blocks: Sequence[tuple[str, BlockSpec, tuple | Mapping | None]],
     *,
     external: Sequence[str],
-    delays: Mapping[str, str] | None = None,
     method: str = "euler",
     name: str = "controller",
 ) -> DiscreteProgram:
@@ -217,13 +275,11 @@ def discrete_program(
     ----------
     blocks : sequence of (name, BlockSpec, choices)
         ``choices`` as for :meth:`BlockSpec.declaration` (``None``: defaults).
+        Continuous specs are discretised by ``method``
+        (:func:`discrete_spec`); discrete ones keep their updates.
     external : sequence of str
         The inputs of the discrete controller (measurements and reference);
         every other input must be a block's output.
-    delays : dict, optional
-        ``{state label: signal}``: states updated as ``x[k+1] = signal[k]``
-        (the previous sample); every other state by ``method``. By default
-        the states of :func:`difference_spec` blocks.
     method : {"euler"}
         Forward Euler of the rates (the module doc says why).
     name : str
@@ -242,25 +298,12 @@ def discrete_program(
             raise TypeError(f"block {bname!r}: expected a BlockSpec, got {type(spec).__name__}")
         if not isinstance(choices, tuple):
             choices = spec.choices(choices)
+        if not spec.default.discrete:
+            spec = discrete_spec(spec, method)
         decl = spec.declaration(choices)
         resolved.append((bname, spec, choices))
         decls.append((bname, decl))
     asm = assemble(decls, external=external)
-    if delays is None:
-        delays = {}
-        for bname, spec, _ in resolved:
-            if spec.key is not None and spec.key[0] == "difference":
-                for sig in spec.key[1]:
-                    delays[f"{bname}_{sig}_prev"] = sig
-    delays = dict(delays)
-    unknown = sorted(set(delays) - set(asm.state_labels))
-    if unknown:
-        raise ValueError(f"delays: {unknown} are not states of {asm.state_labels}")
-    signal_of = dict(zip(asm.external, asm.inputs))
-    signal_of.update(zip(asm.output_labels, asm.outputs))
-    for label, sig in delays.items():
-        if sig not in signal_of:
-            raise ValueError(f"delays: {label!r} follows {sig!r}, which is no signal of the loop")
     used_time = set()
     for stage in asm.stages:
         for expr in stage.exprs:
@@ -275,11 +318,8 @@ def discrete_program(
     if (SAMPLE_TIME_KEY, None) not in slots:
         slots.append((SAMPLE_TIME_KEY, None))
         parameters.append(TS)
-    targets, exprs = [], []
-    for label, state, rate in zip(asm.state_labels, asm.states, asm.rates):
-        targets.append(sm.Symbol(f"n_{label}", real=True))
-        exprs.append(signal_of[delays[label]] if label in delays else state + TS * rate)
-    update = Stage(f"state update ({method}: x + Ts x')", tuple(targets), tuple(exprs))
+    targets = [sm.Symbol(f"n_{label}", real=True) for label in asm.state_labels]
+    update = Stage(f"state update ({method})", tuple(targets), tuple(asm.rates))
     program = Program(
         name,
         sm.Symbol("t", real=True),
@@ -288,6 +328,15 @@ def discrete_program(
         tuple(asm.stages) + (update,),
         tuple(asm.outputs) + tuple(targets),
     )
+    initial, roles = {}, {}
+    external_set = set(external)
+    labels = iter(asm.state_labels)
+    for bname, decl in decls:
+        for state, value in zip(decl.states, _external_initial(bname, decl, asm, external_set)):
+            label = next(labels)
+            initial[label] = value
+            if state in decl.roles:
+                roles[label] = decl.roles[state]
     return DiscreteProgram(
         name=name,
         program=program,
@@ -295,8 +344,9 @@ def discrete_program(
         input_labels=list(asm.external),
         output_labels=list(asm.output_labels),
         slots=slots,
-        delays=delays,
         blocks=tuple(resolved),
+        initial=initial,
+        roles=roles,
         method=method,
     )
 

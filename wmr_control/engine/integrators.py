@@ -45,9 +45,29 @@ if "rhs" not in globals():  # the generated module defines the real ones
         raise NotImplementedError("integrators: bind an output function first (module.out = f)")
 
 
+if "update" not in globals():  # a sampled loop's module defines them (engine.hybrid)
+
+    def update(t, x, p, out):  # pragma: no cover - replaced before any call
+        raise NotImplementedError("integrators: a loop without discrete parts has no update")
+
+    def initial(t, x, p, out):  # pragma: no cover - replaced before any call
+        raise NotImplementedError("integrators: a loop without discrete parts has no initial")
+
+
 def _parallel_range(n):
     """``range`` in Python; :func:`jit` replaces it by ``numba.prange``."""
     return range(n)
+
+
+def _buffer(n):
+    """A scratch vector (a sampled loop run as Python binds a list here:
+    element access on lists is several times faster than on arrays)."""
+    return np.empty(n)
+
+
+def _work(rows, n):
+    """Scratch rows for the integrators (lists when run as Python, as :func:`_buffer`)."""
+    return np.empty((rows, n))
 
 
 _C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0])
@@ -67,14 +87,14 @@ _E = np.array([-71 / 57600, 0.0, 71 / 16695, -71 / 1920, 17253 / 339200, -22 / 5
 
 def _rms(v, scale):
     s = 0.0
-    for i in range(v.size):
+    for i in range(len(v)):
         z = v[i] / scale[i]
         s += z * z
-    return math.sqrt(s / v.size)
+    return math.sqrt(s / len(v))
 
 
 def _bad_state(x, mask, limit):
-    for i in range(x.size):
+    for i in range(len(x)):
         if not math.isfinite(x[i]):
             return NONFINITE_STATE
         if mask[i] and abs(x[i]) > limit:
@@ -85,7 +105,7 @@ def _bad_state(x, mask, limit):
 def _initial_step(t0, interval, y, f, p, rtol, atol, calls, work, t_lim):
     """``(status, h)``: scipy's ``select_initial_step`` (order 4), or
     ``STEP_TOO_SMALL`` when the step is not a positive finite number."""
-    n = y.size
+    n = len(y)
     k0 = work[1]
     ytmp = work[8]
     scale = work[9]
@@ -125,7 +145,7 @@ def _rk45_segment(t0, t1, y, p, rtol, atol, mask, limit, calls, max_calls, work,
     """Dormand–Prince from ``t0`` to ``t1`` in place on ``y``: ``(status, t)``;
     the right-hand side is evaluated at times up to ``t_lim`` (the left limit
     at a switching time that ends the segment)."""
-    n = y.size
+    n = len(y)
     f = work[0]
     K = work[1:8]
     ytmp = work[8]
@@ -215,7 +235,7 @@ def _rk45_segment(t0, t1, y, p, rtol, atol, mask, limit, calls, max_calls, work,
 def _rk4_segment(t0, t1, y, p, step, mask, limit, calls, max_calls, work, t_lim):
     """Fixed-step RK4 from ``t0`` to ``t1`` in place on ``y``: ``(status, t)``;
     the right-hand side is evaluated at times up to ``t_lim``."""
-    n = y.size
+    n = len(y)
     k1 = work[0]
     k2 = work[1]
     k3 = work[2]
@@ -263,43 +283,150 @@ def rk4_on_grid(y, p, t_out, step, mask, limit, max_calls, states, calls, t_lim)
     """Fixed-step RK4 from ``t_out[0]`` through every time of ``t_out`` (one
     segment), the states at exactly those times written to the columns of
     ``states``: ``(status, t)``."""
-    work = np.empty((5, y.size))
-    for i in range(y.size):
+    work = _work(5, len(y))
+    for i in range(len(y)):
         states[i, 0] = y[i]
-    for k in range(1, t_out.size):
+    for k in range(1, len(t_out)):
         st, tf = _rk4_segment(
             t_out[k - 1], t_out[k], y, p, step, mask, limit, calls, max_calls, work, t_lim
         )
         if st != 0:
             return st, tf
-        for i in range(y.size):
+        for i in range(len(y)):
             states[i, k] = y[i]
-    return 0, t_out[t_out.size - 1]
+    return 0, t_out[len(t_out) - 1]
+
+
+def _left_limit(t1, sw):
+    """``t1``, or the float just below it when ``t1`` is a switching time
+    (the dynamics of a segment are those before its closing switch)."""
+    for i in range(len(sw)):
+        if sw[i] == t1:
+            return np.nextafter(t1, -np.inf)
+    return t1
+
+
+def _segment(t0, t1, y, p, method, rtol, atol, step, mask, limit, calls, max_calls, work, sw):
+    if method == 0:
+        return _rk45_segment(
+            t0, t1, y, p, rtol, atol, mask, limit, calls, max_calls, work, _left_limit(t1, sw)
+        )
+    return _rk4_segment(
+        t0, t1, y, p, step, mask, limit, calls, max_calls, work, _left_limit(t1, sw)
+    )
+
+
+def advance(t0, t1, y, p, sw, method, rtol, atol, step, mask, limit, calls, max_calls, work):
+    """Integrate ``y`` in place from ``t0`` to ``t1``, restarting at every
+    switching time of ``sw`` inside: ``(status, t)``; ``method`` 0 is RK45,
+    1 is RK4."""
+    ta = t0
+    for i in range(len(sw)):
+        s = sw[i]
+        if s > ta and s < t1:
+            st, tf = _segment(ta, s, y, p, method, rtol, atol, step, mask, limit, calls,
+                              max_calls, work, sw)  # fmt: skip
+            if st != 0:
+                return st, tf
+            ta = s
+    return _segment(ta, t1, y, p, method, rtol, atol, step, mask, limit, calls, max_calls,
+                    work, sw)  # fmt: skip
 
 
 def _one_run(y, p, breaks, nbreaks, method, rtol, atol, step, mask, limit, max_calls, work):
     """One run through its segments (restarting at each switching time):
     ``(status, t_stop, rhs_calls)``; ``method`` 0 is RK45, 1 is RK4."""
     calls = np.zeros(1, dtype=np.int64)
-    for k in range(nbreaks - 1):
-        # Inside a segment the dynamics are those before its closing switch
-        # (the left limit), as in wmr_control.loop.simulate.
-        t1 = breaks[k + 1]
-        t_lim = t1 if k == nbreaks - 2 else np.nextafter(t1, -np.inf)
-        if method == 0:
-            st, tf = _rk45_segment(
-                breaks[k], t1, y, p, rtol, atol, mask, limit, calls, max_calls, work, t_lim
-            )
-        else:
-            st, tf = _rk4_segment(
-                breaks[k], t1, y, p, step, mask, limit, calls, max_calls, work, t_lim
-            )
-        if st != 0:
-            return st, tf, calls[0]
-    t_end = breaks[nbreaks - 1]
     if nbreaks < 2:
         return STEP_TOO_SMALL, breaks[0], calls[0]
-    return 0, t_end, calls[0]
+    st, tf = advance(breaks[0], breaks[nbreaks - 1], y, p, breaks[1 : nbreaks - 1], method,
+                     rtol, atol, step, mask, limit, calls, max_calls, work)  # fmt: skip
+    return st, tf, calls[0]
+
+
+#: Where a sampled run failed (``fail[2]``): the continuous part (its
+#: integration or ``rhs``), the sample update, the recorded outputs.
+IN_CONTINUOUS, IN_UPDATE, IN_OUTPUTS = 0, 1, 2
+
+
+def run_sampled(y, p, noise, ts, n_samples, t_end, sw, method, rtol, atol, step, mask, limit,
+                max_calls, n_cont, rec_y, rec_upd, rec_out, record, fail, t_stop):  # fmt: skip
+    """A sampled-data run (:mod:`wmr_control.engine.hybrid`) in place on ``y``.
+
+    At every sample ``t_k = k ts``, ``k = 0 .. n_samples``: ``update`` from
+    the loop state and row ``k`` of ``noise`` writes the held values and the
+    discrete states (``y[n_cont:]``); then the continuous part is advanced
+    to the next sample (after the last one, to ``t_end >= n_samples ts``,
+    the last values held). ``record`` 1: column ``k`` of ``rec_y`` (the state
+    before the update), ``rec_upd`` (what ``update`` wrote: held values,
+    next discrete states, discrete outputs) and ``rec_out`` (the continuous
+    outputs, with the new held values); 0: only column 0, overwritten.
+    Returns the status (0, or the failure's code with ``fail = [code,
+    sample, where]``, ``t_stop[0]`` the time); ``fail[3]`` the rhs calls.
+    """
+    n = len(y)
+    n_noise = len(noise[0])
+    arg = _buffer(n + n_noise)
+    upd = _buffer(rec_upd.shape[0])
+    obuf = _buffer(rec_out.shape[0])
+    work = _work(12, n)
+    calls = np.zeros(1, dtype=np.int64)
+    for k in range(n_samples + 1):
+        t = ts * k
+        col = k if record else 0
+        for i in range(n):
+            arg[i] = y[i]
+            rec_y[i, col] = y[i]
+        for j in range(n_noise):
+            arg[n + j] = noise[k, j]
+        st = update(t, arg, p, upd)
+        if st != 0:
+            fail[0], fail[1], fail[2], fail[3] = st, k, IN_UPDATE, calls[0]
+            t_stop[0] = t
+            return st
+        for i in range(n - n_cont):
+            y[n_cont + i] = upd[i]
+        for i in range(len(upd)):
+            rec_upd[i, col] = upd[i]
+        if record:
+            st = out(t, y, p, obuf)
+            if st != 0:
+                fail[0], fail[1], fail[2], fail[3] = st, k, IN_OUTPUTS, calls[0]
+                t_stop[0] = t
+                return st
+            for i in range(len(obuf)):
+                rec_out[i, col] = obuf[i]
+        t_next = ts * (k + 1)
+        if k == n_samples:
+            if t_end - t <= 1e-12 * ts:
+                break
+            t_next = t_end
+        st, tf = advance(t, t_next, y, p, sw, method, rtol, atol, step, mask, limit, calls,
+                         max_calls, work)  # fmt: skip
+        if st != 0:
+            fail[0], fail[1], fail[2], fail[3] = st, k, IN_CONTINUOUS, calls[0]
+            t_stop[0] = tf
+            return st
+    fail[3] = calls[0]
+    t_stop[0] = t_end
+    return 0
+
+
+def run_sampled_many(y, p, noise, ts, n_samples, t_end, sw, nsw, method, rtol, atol, step, mask,
+                     limit, max_calls, n_cont, n_upd, status, fail, t_stop):  # fmt: skip
+    """Every run of a sampled batch, spread over the cores (in place on ``y``;
+    one row per run, each with its own parameters, noise, sample time and
+    switching times)."""
+    for r in _parallel_range(y.shape[0]):
+        status[r] = NOT_FINISHED
+        rec_y = np.empty((y.shape[1], 1))
+        rec_upd = np.empty((n_upd, 1))
+        rec_out = np.empty((0, 1))
+        status[r] = run_sampled(
+            y[r], p[r], noise[r], ts[r], n_samples[r], t_end, sw[r, : nsw[r]], method, rtol,
+            atol, step, mask, limit, max_calls, n_cont, rec_y, rec_upd, rec_out, 0, fail[r],
+            t_stop[r : r + 1],
+        )  # fmt: skip
 
 
 def run_one(r, x0, params, breaks, nbreaks, method, rtol, atol, step, mask, limit, max_calls,
@@ -329,15 +456,25 @@ def run_many(x0, params, breaks, nbreaks, method, rtol, atol, step, mask, limit,
 JITTED = (
     "rhs",
     "out",
+    "update",
+    "initial",
+    "_buffer",
+    "_work",
     "_rms",
     "_bad_state",
     "_initial_step",
     "_rk45_segment",
     "_rk4_segment",
     "rk4_on_grid",
+    "_left_limit",
+    "_segment",
+    "advance",
     "_one_run",
     "run_one",
+    "run_sampled",
 )
+#: Compiled with ``parallel=True`` (one run per core).
+PARALLEL = ("run_many", "run_sampled_many")
 
 
 def jit(cache: bool = True, *, again: bool = False) -> None:
@@ -349,10 +486,11 @@ def jit(cache: bool = True, *, again: bool = False) -> None:
         return
     import numba
 
-    for name in (*JITTED, "run_many"):
+    for name in (*JITTED, *PARALLEL):
         g[name] = getattr(g[name], "py_func", g[name])
     for name in JITTED:
         g[name] = numba.njit(cache=cache, error_model="numpy")(g[name])
     g["_parallel_range"] = numba.prange
-    g["run_many"] = numba.njit(cache=cache, parallel=True, error_model="numpy")(g["run_many"])
+    for name in PARALLEL:
+        g[name] = numba.njit(cache=cache, parallel=True, error_model="numpy")(g[name])
     g["JIT_DONE"] = True

@@ -45,6 +45,7 @@ from wmr_control.engine.compiled import (
     _drop_numba_cache,
     _switching_time_keys,
     _validate,
+    blamed_state,
     compiled_batch_module,
 )
 from wmr_control.engine.compiled import describe_compiled_status as describe_status
@@ -102,29 +103,6 @@ class BatchResult:
     def metrics_dicts(self) -> list[dict]:
         """One ``{metric: value}`` per run."""
         return [dict(zip(METRIC_NAMES, map(float, row))) for row in self.metrics]
-
-
-def _blamed_state(status: int, t: float, y, p, module, labels, mask, atol, rtol) -> str | None:
-    """The state to name for an integrator's own status: the first non-finite
-    one, the largest monitored one (diverging), or the one with the largest
-    scaled rate at the stop (a step that collapsed)."""
-    y = np.asarray(y, dtype=float)
-    if status == NONFINITE_STATE:
-        bad = np.flatnonzero(~np.isfinite(y))
-        return labels[bad[0]] if bad.size else None
-    if status == DIVERGING:
-        return labels[int(np.argmax(np.where(mask, np.abs(y), -1.0)))]
-    if status in (STEP_TOO_SMALL, BUDGET_EXHAUSTED, INCOMPLETE):
-        f = np.zeros(y.size)
-        try:
-            module.rhs(float(t), y.copy(), np.asarray(p, dtype=float), f)
-        except Exception:  # only for the message
-            return None
-        with np.errstate(all="ignore"):
-            rate = np.abs(f) / (atol + np.abs(y) * rtol)
-        rate[~np.isfinite(rate)] = np.inf
-        return labels[int(np.argmax(rate))] if rate.size else None
-    return None
 
 
 def _message(status: int, t: float, module, labels, blamed: str | None = None) -> str:
@@ -304,7 +282,7 @@ def run_batch(
             final[i] = y[r]
             blamed = None
             if code in STATUS_TEXT:
-                blamed = _blamed_state(
+                blamed = blamed_state(
                     code, t_end, y[r], p[r], module, loop.state_labels, mask, atol, rtol
                 )
             messages[i] = _message(code, t_end, module, loop.state_labels, blamed)

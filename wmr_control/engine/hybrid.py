@@ -1,0 +1,409 @@
+"""Sampled-data loops: continuous parts, discrete parts and held outputs, as one program set.
+
+A robot's controller samples a continuous plant. :class:`HybridDefinition`
+composes, by signal names and with :func:`~wmr_control.engine.assemble.assemble`,
+
+- *continuous parts* (reference, posture error, actuator, plant, Table 3's
+  integrators …): declarations integrated between samples;
+- *discrete parts* (sensors, controllers): discrete declarations
+  (``Declaration.discrete``, or :func:`~wmr_control.engine.discrete.discretize`
+  of a continuous one), updated at every sample ``t_k = k Ts``;
+- *held outputs*: the discrete outputs the continuous parts read
+  (``tau_R_cmd, tau_L_cmd``), loop states whose rate is zero between
+  samples (a zero-order hold), as in Drake, where a discrete update is an
+  event of the one simulator, not a second loop.
+
+Connections. A continuous input reads the continuous output of its name,
+else the held output of a discrete block. A discrete input reads, in this
+order, the output of another discrete block of its name, the output
+``meas_<name>`` of a discrete block (a sensor; the sensor block itself reads
+the truth), a *noise channel* when its name starts with ``noise_`` (a
+standard normal number per sample, drawn from the loop's seed and the
+sample index), or the continuous output of its name, sampled at ``t_k``
+(with the held values of the previous sample). With ``delay=1`` the held
+outputs take the values computed one sample earlier (states
+``pending_<signal>``).
+
+The loop's state is ``[continuous states, hold_<signal>, discrete states,
+pending_<signal>]``. Four generated functions, all ``f(t, x, p, out) ->
+status`` (:mod:`symbolic.program`), do the work, printed for Python and for
+numba from the same stages:
+
+- ``rhs``: the continuous rates (zero for the held and discrete entries);
+- ``out``: the continuous outputs;
+- ``update``: at ``t_k``, from the loop state and the noise: the new held
+  values, the discrete states at ``t_(k+1)``, every discrete output and the
+  sampled continuous signals;
+- ``initial``: the discrete states at the first sample, from each block's
+  declared initial values (``Declaration.initial_exprs``: a controller
+  starts from what its sensors first report).
+
+The driver is :func:`wmr_control.engine.integrators.run_sampled`: the same
+RK45/RK4 segments, budgets, divergence checks and status codes as every
+other loop.
+"""
+
+from __future__ import annotations
+
+import threading
+import types
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+import sympy as sm
+
+from symbolic.program import Guard, Program, Stage, program_source
+from symbolic.staging import replace_symbols
+from wmr_control.engine.assemble import assemble
+from wmr_control.engine.declaration import SAMPLE_TIME_KEY, TIME, TS, Declaration
+
+__all__ = ["HybridDefinition", "noise_table"]
+
+FUNCTIONS = ("rhs", "out", "update", "initial")
+
+
+def noise_table(seed: int, n_samples: int, channels: int) -> np.ndarray:
+    """The standard normal numbers of the noise channels at samples ``0 ..
+    n_samples``: a function of ``(seed, k)`` alone (channel 0 of sample k
+    from ``numpy.random.default_rng([seed, k])``, channel j > 0 from
+    ``default_rng([seed, k, j])``), so every path and every run with the
+    same seed sees the same numbers."""
+    table = np.zeros((n_samples + 1, channels))
+    for k in range(n_samples + 1):
+        if channels:
+            table[k, 0] = np.random.default_rng([int(seed), k]).standard_normal()
+        for j in range(1, channels):
+            table[k, j] = np.random.default_rng([int(seed), k, j]).standard_normal()
+    return table
+
+
+def _renamed_inputs(decl: Declaration, mapping: dict) -> Declaration:
+    if not mapping:
+        return decl
+    symbols = {k: v for k, v in decl.symbols.items() if k not in mapping}
+    symbols.update({mapping[i]: decl.symbols[i] for i in mapping})
+    return replace(decl, inputs=tuple(mapping.get(i, i) for i in decl.inputs), symbols=symbols)
+
+
+def _initial_declaration(bname: str, decl: Declaration) -> Declaration:
+    """The block at its first sample: its states replaced by their declared
+    initial values (internals), which become outputs ``init_<block>_<state>``."""
+    states = [decl.symbols[s] for s in decl.states]
+    return Declaration(
+        decl.name,
+        inputs=decl.inputs,
+        outputs=(*decl.outputs, *(f"init_{bname}_{s}" for s in decl.states)),
+        output_exprs=(*decl.output_exprs, *states),
+        symbols={n: decl.symbols[n] for n in decl.inputs},
+        params=decl.params,
+        internals=(*zip(states, decl.initial_exprs), *decl.internals),
+        guards=decl.guards,
+        discrete=True,
+        equations=decl.equations,
+    )
+
+
+@dataclass(frozen=True)
+class _Part:
+    """An assembly's stages and signals with every symbol renamed apart."""
+
+    stages: tuple
+    states: tuple
+    inputs: tuple
+    rates: tuple
+    outputs: tuple
+
+
+def _apart(asm, prefix: str) -> _Part:
+    syms = [*asm.states, *asm.inputs]
+    for stage in asm.stages:
+        syms += stage.targets
+    mapping = {s: sm.Symbol(prefix + s.name, real=True) for s in syms}
+
+    def ren(e):
+        return replace_symbols(sm.S.Zero + e, mapping) if isinstance(e, sm.Basic) else e
+
+    stages = tuple(
+        Stage(
+            st.name,
+            tuple(mapping[t] for t in st.targets),
+            tuple(ren(e) for e in st.exprs),
+            tuple(
+                Guard(
+                    ren(g.value),
+                    g.message,
+                    g.signal,
+                    None if g.quantity is None else ren(g.quantity),
+                )
+                for g in st.guards
+            ),
+        )
+        for st in asm.stages
+    )
+    return _Part(
+        stages,
+        tuple(mapping[s] for s in asm.states),
+        tuple(mapping[s] for s in asm.inputs),
+        tuple(mapping.get(s, s) for s in asm.rates),
+        tuple(mapping.get(s, s) for s in asm.outputs),
+    )
+
+
+def _pruned(stages: Sequence, needed: set) -> tuple:
+    """The stages (and in them the targets) that ``needed`` symbols depend on."""
+    needed = set(needed)
+    kept = []
+    for st in reversed(stages):
+        if not needed & set(st.targets):
+            continue
+        for g in st.guards:
+            needed |= g.value.free_symbols
+            if g.quantity is not None:
+                needed |= g.quantity.free_symbols
+        pairs = [(t, e) for t, e in zip(st.targets, st.exprs) if t in needed]
+        for _, e in pairs:
+            needed |= e.free_symbols
+        kept.append(
+            Stage(st.name, tuple(t for t, _ in pairs), tuple(e for _, e in pairs), st.guards)
+        )
+    return tuple(reversed(kept))
+
+
+def _merge_slots(*assemblies) -> tuple[list, list]:
+    slots, params, seen = [], [], set()
+    for asm in assemblies:
+        for slot, sym in zip(asm.slots, asm.parameters):
+            if tuple(slot) not in seen:
+                seen.add(tuple(slot))
+                slots.append(tuple(slot))
+                params.append(sym)
+    if (SAMPLE_TIME_KEY, None) not in seen:
+        slots.append((SAMPLE_TIME_KEY, None))
+        params.append(TS)
+    return slots, params
+
+
+class HybridDefinition:
+    """A sampled-data loop of declarations (module doc).
+
+    Parameters
+    ----------
+    continuous, discrete : sequence of (name, Declaration)
+        Block names are unique across both. Discrete parts must be discrete
+        declarations (:func:`~wmr_control.engine.discrete.discretize`).
+    delay : {0, 1}
+        Samples between the update that computes a held output and the one
+        that applies it.
+
+    Attributes
+    ----------
+    state_labels : list of str
+        ``[continuous, hold_<signal>, discrete, pending_<signal>]``.
+    n_continuous, n_held, n_discrete : int
+    held : list of str
+        The held signals.
+    sampled : list of str
+        The continuous outputs the discrete parts read.
+    noise : list of str
+        The noise channels (``noise_*`` inputs), in table column order.
+    output_labels : list of str
+        The continuous outputs (``out``).
+    discrete_outputs : list of str
+        Every discrete output (``update``'s results after the states).
+    update_labels : list of str
+        What ``update`` writes.
+    roles : dict
+        ``{state label: role}`` of the discrete states.
+    switching_time_keys : tuple of str
+    """
+
+    def __init__(
+        self,
+        continuous: Sequence[tuple[str, Declaration]],
+        discrete: Sequence[tuple[str, Declaration]],
+        *,
+        delay: int = 0,
+        key=None,
+    ) -> None:
+        if delay not in (0, 1) or isinstance(delay, bool):
+            raise ValueError(f"delay = {delay!r} is invalid: allowed values are (0, 1) samples")
+        names = [n for n, _ in (*continuous, *discrete)]
+        if len(set(names)) != len(names):
+            raise ValueError(f"block names must be unique across the parts, got {names}")
+        for bname, decl in continuous:
+            if decl.discrete:
+                raise ValueError(f"block {bname!r} is discrete: put it among the discrete parts")
+        for bname, decl in discrete:
+            if not decl.discrete:
+                raise ValueError(
+                    f"block {bname!r} is continuous: discretize it (engine.discrete.discretize)"
+                )
+        self.delay = int(delay)
+        cont_out = {o: b for b, d in continuous for o in d.outputs}
+        disc_out = {o: b for b, d in discrete for o in d.outputs}
+        held: list = []
+        for bname, decl in continuous:
+            for i in decl.inputs:
+                if i in cont_out or i in held:
+                    continue
+                if i not in disc_out:
+                    raise ValueError(
+                        f"input {i!r} of block {bname!r} is not connected: no continuous block "
+                        f"outputs it, nor does a discrete one (held between samples); outputs: "
+                        f"{sorted({**cont_out, **disc_out})}"
+                    )
+                held.append(i)
+        renamed, sampled, noise = [], [], []
+        for bname, decl in discrete:
+            senses = any(o.startswith("meas_") for o in decl.outputs)
+            mapping = {}
+            for i in decl.inputs:
+                if disc_out.get(i, bname) != bname:
+                    continue
+                if not senses and f"meas_{i}" in disc_out:
+                    mapping[i] = f"meas_{i}"
+                elif i.startswith("noise_"):
+                    noise += [] if i in noise else [i]
+                elif i in cont_out:
+                    sampled += [] if i in sampled else [i]
+                else:
+                    raise ValueError(
+                        f"input {i!r} of the discrete block {bname!r} is not connected: no block "
+                        "of the loop outputs it (nor meas_" + i + ")"
+                    )
+            renamed.append((bname, _renamed_inputs(decl, mapping)))
+        self.continuous = list(continuous)
+        self.discrete = renamed
+        self.held, self.sampled, self.noise = held, sampled, noise
+        cont_states = [f"{b}_{s}" for b, d in continuous for s in d.states]
+        disc_states = [f"{b}_{s}" for b, d in discrete for s in d.states]
+        pending = [f"pending_{h}" for h in held] if self.delay else []
+        self.state_labels = [*cont_states, *(f"hold_{h}" for h in held), *disc_states, *pending]
+        self.n_continuous, self.n_held = len(cont_states), len(held)
+        self.n_discrete = len(disc_states) + len(pending)
+        self.output_labels = [o for _, d in continuous for o in d.outputs]
+        self.discrete_outputs = [o for _, d in discrete for o in d.outputs]
+        self.update_labels = [
+            *(f"hold_{h}" for h in held),
+            *(f"{s}[k+1]" for s in (*disc_states, *pending)),
+            *self.discrete_outputs,
+            *(f"sampled_{n}" for n in sampled),
+        ]
+        self.roles = {f"{b}_{s}": role for b, d in discrete for s, role in d.roles.items()}
+        self.switching_time_keys = tuple(
+            dict.fromkeys(k for _, d in continuous for k in d.switching_times)
+        )
+        self.key = key
+        self._programs = None
+        self._modules: dict = {}
+        self._lock = threading.Lock()
+
+    # -- the programs ------------------------------------------------------------------
+
+    def programs(self) -> tuple[dict, list]:
+        """``({function name: Program}, parameter slots)`` (built once)."""
+        with self._lock:
+            if self._programs is None:
+                self._programs = self._build()
+        return self._programs
+
+    def _build(self):
+        asm_c = assemble(self.continuous, external=self.held)
+        externals = [*self.sampled, *self.noise]
+        asm_d = assemble(self.discrete, external=externals)
+        asm_i = assemble(
+            [(b, _initial_declaration(b, d)) for b, d in self.discrete], external=externals
+        )
+        slots, params = _merge_slots(asm_c, asm_d, asm_i)
+        d, i = _apart(asm_d, "d_"), _apart(asm_i, "i_")
+        held_syms = tuple(asm_c.inputs)
+        pending = tuple(sm.Symbol(f"x_pending_{h}", real=True) for h in self.held)[
+            : len(self.held) * self.delay
+        ]
+        noise_syms = tuple(d.inputs[len(self.sampled) :])
+        y = (*asm_c.states, *held_syms, *d.states, *pending)
+        zeros = (sm.S.Zero,) * (len(y) - len(asm_c.states))
+        cont_out = dict(zip(asm_c.output_labels, asm_c.outputs))
+        sampled_syms = [cont_out[n] for n in self.sampled]
+
+        def bind(part: _Part, name: str) -> Stage:
+            targets = part.inputs
+            values = (*sampled_syms, *noise_syms)
+            return Stage(name, targets, values)
+
+        disc_out = dict(zip(self.discrete_outputs, d.outputs))
+        new_held = [disc_out[h] for h in self.held]
+        held_now = list(pending) if self.delay else new_held
+        init_labels = [o for b, dd in self.discrete for o in _initial_declaration(b, dd).outputs]
+        init_syms = dict(zip(init_labels, i.outputs))
+        first = [init_syms[f"init_{b}_{s}"] for b, dd in self.discrete for s in dd.states]
+        at_sample = _pruned(asm_c.stages, set(sampled_syms))
+
+        def program(name, args, stages, results):
+            return Program(name, TIME, tuple(args), tuple(params), tuple(stages), tuple(results))
+
+        programs = {
+            "rhs": program(
+                "rhs", y, _pruned(asm_c.stages, set(asm_c.rates)), (*asm_c.rates, *zeros)
+            ),
+            "out": program("out", y, _pruned(asm_c.stages, set(asm_c.outputs)), asm_c.outputs),
+            "update": program(
+                "update",
+                (*y, *noise_syms),
+                (*at_sample, bind(d, "the continuous signals at the sample"), *d.stages),
+                (*held_now, *d.rates, *(new_held if self.delay else ()), *d.outputs,
+                 *sampled_syms),  # fmt: skip
+            ),
+            "initial": program(
+                "initial",
+                (*y, *noise_syms),
+                (*at_sample, bind(i, "the continuous signals at the first sample"), *i.stages),
+                (*first, *((sm.S.Zero,) * len(pending))),
+            ),
+        }
+        return programs, slots
+
+    def module(self, choices: tuple = (), flavour: str = "python", extra_source: str = ""):
+        """The generated module (:meth:`source`), from the disk cache when the
+        definition has a ``key`` (nothing is generated then), else addressed
+        by its content; ``choices`` is unused (the parts' options are fixed
+        by the declarations), kept for :func:`~wmr_control.engine.compiled.compiled_batch_module`."""
+        from wmr_control.engine.generated import generated_module
+
+        cache_key = (flavour, extra_source)
+        found = self._modules.get(cache_key)
+        if found is None:
+            found = generated_module(
+                ("hybrid", self.key, flavour, extra_source),
+                lambda: self.source(flavour, extra_source),
+                keyed=self.key is not None,
+            )
+            self._modules[cache_key] = found
+        return found
+
+    def source(self, flavour: str = "numba", extra: str = "") -> str:
+        """The generated module: the four functions (module doc), their
+        guards and stage names (``GUARDS_<fn>``, ``STAGES_<fn>``),
+        ``PARAM_SLOTS`` and ``N_PARAMS``, then ``extra`` (the integrators)."""
+        programs, slots = self.programs()
+        python = flavour == "python"
+        parts, meta = [], []
+        for k, name in enumerate(FUNCTIONS):
+            src = program_source(programs[name], catch_zero_division=python)
+            parts.append(src if not k else src.split("import math\n", 1)[1])
+            meta.append(
+                f"GUARDS_{name} = {[(g.message, g.signal) for g in programs[name].guards]!r}"
+            )
+            meta.append(f"STAGES_{name} = {[s.name for s in programs[name].stages]!r}")
+        meta.append(f"PARAM_SLOTS = {[tuple(s) for s in slots]!r}")
+        meta.append(f"N_PARAMS = {len(slots)}")
+        return "\n\n".join(parts) + "\n" + "\n".join(meta) + "\n" + extra
+
+
+def function_view(module, name: str):
+    """What :func:`wmr_control.engine.status.describe_status` reads of one
+    of the module's functions (its guards and stages)."""
+    return types.SimpleNamespace(
+        GUARDS=getattr(module, f"GUARDS_{name}"), STAGES=getattr(module, f"STAGES_{name}")
+    )
