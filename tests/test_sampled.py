@@ -76,7 +76,7 @@ def test_outputs_are_held_and_the_delay_shifts_them_one_sample():
 def test_rk4_inside_a_sample_agrees_with_an_adaptive_solver():
     loop = sampled_loop("sim1", controller="oasmc", sample_time=0.01)
     a = loop.simulate(2.0).metrics
-    b = loop.simulate(2.0, method="DOP853", rtol=1e-10, atol=1e-12).metrics
+    b = loop.simulate(2.0, method="RK45", rtol=1e-10, atol=1e-12).metrics
     for k in a:
         assert a[k] == pytest.approx(b[k], rel=1e-6)
 
@@ -225,7 +225,7 @@ def test_compiled_sampled_loop_equals_python(controller):
 def test_compiled_loop_refuses_what_it_cannot_run():
 
     loop = sampled_loop("sim1", sample_time=0.01)
-    with pytest.raises(ValueError, match="method = 'LSODA' is invalid with compiled=True"):
+    with pytest.raises(ValueError, match="method = 'LSODA' is invalid for a sampled loop"):
         loop.simulate(0.1, method="LSODA", compiled=True)
     from wmr_control.engine.ccode import c_compiler
 

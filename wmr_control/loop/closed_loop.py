@@ -37,6 +37,8 @@ from wmr_control.blocks.metrics import cost_integrals
 from wmr_control.blocks.plant import wmr_plant
 from wmr_control.blocks.reference import is_symbolic_path, reference_generator
 from wmr_control.core.parameters import unknown_keys_error
+from wmr_control.engine.blocksystem import declared_block
+from wmr_control.engine.declaration import BlockSpec
 from wmr_control.loop.evaluate import check_algebraic_loops
 from wmr_control.loop.fused import fuse
 from wmr_control.loop.scenarios import SCENARIOS
@@ -53,6 +55,8 @@ def _description(variant, robot):
 def _dynamic_block(controller, *, params, description, tracking, sdot, switching):
     if isinstance(controller, ct.NonlinearIOSystem):
         return controller
+    if isinstance(controller, BlockSpec):
+        return declared_block(controller)
     if controller == "oasmc":
         return wmr_oasmc(params, robot=description, tracking=tracking, sdot=sdot)
     if controller == "asmc":
@@ -103,10 +107,10 @@ def closed_loop(
         A scenario's name (``"sim1"``, ``"sim2"``) also switches on that
         scenario's events (its ``Scenario.params``: the paper's mass
         uncertainty and friction); ``params`` override them.
-    controller : {"oasmc", "asmc"} or NonlinearIOSystem
+    controller : {"oasmc", "asmc"}, NonlinearIOSystem or BlockSpec
         The dynamic controller: a built-in one, or a block of your own with
         outputs ``tau_R_cmd, tau_L_cmd`` (a declared block keeps the loop
-        fusable).
+        fusable, and runs sampled with ``sample_time``).
     params : dict, optional
         Parameter overrides for every block, by prefixed key (``plant_*``,
         ``kin_*``, ``oasmc_*``, ``asmc_*``, ``nominal_*``, ``act_*``, or your
@@ -166,11 +170,6 @@ def closed_loop(
     if sample_time is not None:
         from wmr_control.loop.sampled import sampled_loop
 
-        if isinstance(controller, ct.NonlinearIOSystem):
-            raise ValueError(
-                "controller: a sampled loop runs the built-in controllers ('oasmc', 'asmc'); "
-                "a block of your own runs in the continuous loop (no sample_time)"
-            )
         if nominal_robot is None and robot is not None and controller_variant == WMRVariant():
             nominal_robot = robot
         if compiled not in ("auto", True, False):
@@ -212,7 +211,7 @@ def closed_loop(
             f"path = {path!r}: a fused loop needs 'sim1', 'sim2' or a pair of SymPy expressions "
             "of t (paths given as callables need the block loop: closed_loop(..., fused=False))"
         )
-    user_block = isinstance(controller, ct.NonlinearIOSystem)
+    user_block = isinstance(controller, (ct.NonlinearIOSystem, BlockSpec))
     dynamic = _dynamic_block(
         controller,
         params=None,
