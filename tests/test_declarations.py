@@ -304,59 +304,138 @@ def test_user_declared_controller_in_the_batch_engine(tmp_path, monkeypatch):
 
 
 def _import_graph():
-    mods = {}
+    """``{module: the project's modules it imports}``, from every import in the
+    file (lazy ones inside functions too: the whole syntax tree is walked).
+
+    ``from package import name`` imports the module ``package.name`` when there
+    is one (and the package itself): both are named, and each dotted name is
+    resolved to the longest module of the project it starts with (a function
+    or a constant of a module resolves to that module). Relative imports are
+    resolved against the importing module's package. Imports of other
+    distributions (numpy, control …) are left out.
+    """
+    files = {}
     for top in ("wmr_control", "symbolic"):
         for path in (ROOT / top).rglob("*.py"):
             name = ".".join(path.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__")
-            deps = set()
-            for node in ast.walk(ast.parse(path.read_text())):
-                if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-                    deps.add(node.module)
-                elif isinstance(node, ast.Import):
-                    deps.update(a.name for a in node.names)
-            mods[name] = deps
+            files[name] = path
+
+    def resolve(dotted):
+        while dotted and dotted not in files:
+            dotted = dotted.rpartition(".")[0]
+        return dotted
+
+    mods = {}
+    for name, path in files.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        deps = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                named = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    anchor = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
+                    base = f"{anchor}.{base}" if base else anchor
+                named = [base] + [f"{base}.{a.name}" for a in node.names if a.name != "*"]
+            else:
+                continue
+            deps.update(m for m in map(resolve, named) if m and m != name)
+        mods[name] = deps
     return mods
 
 
-def test_no_import_cycles():
+def test_import_graph_reads_from_package_import_module():
+    """The graph sees ``from wmr_control.output import plots`` (and lazy
+    imports) as importing the module ``wmr_control.output.plots``."""
     mods = _import_graph()
+    assert "wmr_control.output.plots" in mods["wmr_control.output.animate"]
+    assert "wmr_control.blocks.actuator" in mods["wmr_control.output.plots"]  # inside a function
+    assert "wmr_control.core.signals" in mods["wmr_control.output.plots"]  # a constant's module
 
-    def owner(dep):
-        while dep and dep not in mods:
-            dep = dep.rpartition(".")[0]
-        return dep
 
-    graph = {
-        m: {owner(d) for d in ds if owner(d) and owner(d) != m and not m.startswith(owner(d) + ".")}
-        for m, ds in mods.items()
-    }
-    for start in graph:
-        stack, seen = [(start, [start])], set()
-        while stack:
-            node, path = stack.pop()
-            for nxt in graph.get(node, ()):
-                assert nxt != start, "import cycle: " + " -> ".join(path + [nxt])
-                if nxt not in seen:
-                    seen.add(nxt)
-                    stack.append((nxt, path + [nxt]))
+def _import_cycles(mods) -> list[list[str]]:
+    """One cycle (``[a, b, …, a]``) through each group of modules that import
+    each other, directly or not (the strongly connected components).
+
+    A module's import of a package that contains it is left out: Python
+    initialises the package before any module in it, so that edge orders nothing.
+    """
+    graph = {m: {d for d in ds if not m.startswith(d + ".")} for m, ds in mods.items()}
+    index, low, stack, on_stack, groups = {}, {}, [], set(), []
+
+    def visit(v):  # Tarjan
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            group = set()
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                group.add(w)
+                if w == v:
+                    break
+            if len(group) > 1:
+                groups.append(group)
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+
+    cycles = []
+    for group in groups:
+        start = min(group)
+        paths, seen = [[start]], {start}
+        while paths:  # breadth first: a shortest way back to start, inside the group
+            path = paths.pop(0)
+            nxt = sorted(graph[path[-1]] & group)
+            if start in nxt:
+                cycles.append(path + [start])
+                break
+            for w in nxt:
+                if w not in seen:
+                    seen.add(w)
+                    paths.append(path + [w])
+    return sorted(cycles)
+
+
+def test_no_import_cycles():
+    cycles = _import_cycles(_import_graph())
+    assert not cycles, "import cycles:\n" + "\n".join(" -> ".join(c) for c in cycles)
+
+
+def test_the_cycle_finder_finds_a_cycle_through_a_from_import():
+    mods = {"p": set(), "p.a": {"p", "p.b"}, "p.b": {"p", "p.c"}, "p.c": {"p.a"}, "p.d": {"p.a"}}
+    assert _import_cycles(mods) == [["p.a", "p.b", "p.c", "p.a"]]
 
 
 LAYERS = ["core", "engine", "blocks", "output", "loop", "studies", "cli"]
 
 
 def test_layers_import_only_downwards():
-    mods = _import_graph()
-    for mod, deps in mods.items():
+    """docs/architecture.md, "Layers": ``symbolic`` imports nothing of
+    ``wmr_control``; a module of a layer imports only its own layer and the
+    ones below it."""
+    wrong = []
+    for mod, deps in sorted(_import_graph().items()):
         parts = mod.split(".")
         if parts[0] == "symbolic":
-            assert not any(d.startswith("wmr_control") for d in deps), mod
-        if parts[0] != "wmr_control" or len(parts) < 3:
+            wrong += [f"{mod} imports {d}" for d in sorted(deps) if d.startswith("wmr_control")]
+        if parts[0] != "wmr_control" or len(parts) < 2:
             continue
         mine = LAYERS.index(parts[1])
-        for dep in deps:
+        for dep in sorted(deps):
             dparts = dep.split(".")
-            if dparts[0] == "wmr_control" and len(dparts) > 1 and dparts[1] in LAYERS:
-                assert LAYERS.index(dparts[1]) <= mine, f"{mod} imports {dep} (a higher layer)"
+            if dparts[0] == "wmr_control" and len(dparts) > 1 and LAYERS.index(dparts[1]) > mine:
+                wrong.append(f"{mod} imports {dep} (a higher layer)")
+    assert not wrong, "\n".join(wrong)
 
 
 def test_architecture_doc_example_runs_as_written():

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from wmr_control.core.signals import SIGNAL_UNITS as _SIGNAL_UNITS
+from wmr_control.output.named import NamedTrace, response_parts
 
 __all__ = [
     "FIGURE_NUMBERS",
@@ -82,10 +83,11 @@ def controller_style(name: str) -> dict:
 
 
 def _runs(results) -> dict:
-    """``{name: SimulationResponse}`` from one response or a mapping (plain
-    python-control responses are converted, :meth:`SimulationResponse.from_response`)."""
-    from wmr_control.output.response import SimulationResponse
-
+    """``{name: run}`` from one response or a mapping: a
+    :class:`~wmr_control.output.response.SimulationResponse` as it is, a plain
+    python-control response as a :class:`~wmr_control.output.named.NamedTrace`
+    of the same parts (this module does not import ``response``: its
+    ``SimulationResponse.plot()`` imports this one)."""
     if isinstance(results, Mapping):
         if not results:
             raise ValueError("results is empty: nothing to plot")
@@ -93,7 +95,9 @@ def _runs(results) -> dict:
     else:
         label = getattr(results, "label", None) or getattr(results, "sysname", None) or "run"
         runs = {label: results}
-    return {k: SimulationResponse.from_response(v) for k, v in runs.items()}
+    return {
+        k: v if hasattr(v, "settings") else NamedTrace(*response_parts(v)) for k, v in runs.items()
+    }
 
 
 def _style(name, res) -> dict:

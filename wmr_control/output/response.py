@@ -32,6 +32,7 @@ import control as ct
 import numpy as np
 
 from wmr_control.blocks.metrics import METRIC_NAMES
+from wmr_control.output.named import response_parts
 
 __all__ = ["SignalMap", "SimulationResponse", "response", "save_signals", "signals_frame"]
 
@@ -179,18 +180,7 @@ class SimulationResponse(ct.TimeResponseData):
         """
         if isinstance(resp, cls) and settings is None:
             return resp
-        if getattr(resp, "ntraces", 0) not in (0, 1):
-            raise ValueError(f"one trace expected, the response has {resp.ntraces}")
-        y = np.asarray(resp.y).reshape(resp.noutputs, -1)
-        signals = dict(zip(resp.output_labels, y))
-        states = {}
-        if resp.x is not None and resp.nstates:
-            states = dict(zip(resp.state_labels, np.asarray(resp.x).reshape(resp.nstates, -1)))
-        if settings is None:
-            settings = {"params": dict(resp.params)} if getattr(resp, "params", None) else {}
-            if getattr(resp, "sysname", None):
-                settings["system"] = resp.sysname
-        return cls(resp.time, signals, states, settings)
+        return cls(*response_parts(resp, settings))
 
     # -- signals by name ------------------------------------------------------------------
     @property
