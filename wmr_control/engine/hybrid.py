@@ -352,8 +352,13 @@ class HybridDefinition:
                 "update",
                 (*y, *noise_syms),
                 (*at_sample, bind(d, "the continuous signals at the sample"), *d.stages),
-                (*held_now, *d.rates, *(new_held if self.delay else ()), *d.outputs,
-                 *sampled_syms),  # fmt: skip
+                (
+                    *held_now,
+                    *d.rates,
+                    *(new_held if self.delay else ()),
+                    *d.outputs,
+                    *sampled_syms,
+                ),  # fmt: skip
             ),
             "initial": program(
                 "initial",
@@ -367,8 +372,8 @@ class HybridDefinition:
     def module(self, choices: tuple = (), flavour: str = "python", extra_source: str = ""):
         """The generated module (:meth:`source`), from the disk cache when the
         definition has a ``key`` (nothing is generated then), else addressed
-        by its content; ``choices`` is unused (the parts' options are fixed
-        by the declarations), kept for :func:`~wmr_control.engine.compiled.compiled_batch_module`."""
+        by its content; ``choices`` is unused (the declarations fix the
+        options), kept for :func:`~wmr_control.engine.compiled.compiled_batch_module`."""
         from wmr_control.engine.generated import generated_module
 
         cache_key = (flavour, extra_source)

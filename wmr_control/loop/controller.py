@@ -260,7 +260,9 @@ def discrete_controller(
 
 def _init_rule(expr, dp: DiscreteProgram):
     """How ``<prefix>_init`` sets a state from its declared initial value."""
-    by_sym = {sym: key for (key, entry), sym in zip(dp.slots, dp.program.parameters) if entry is None}
+    by_sym = {
+        sym: key for (key, entry), sym in zip(dp.slots, dp.program.parameters) if entry is None
+    }
     inputs = dict(zip(dp.program.state[len(dp.state_labels) :], dp.input_labels))
     if expr in by_sym:
         return ("param", by_sym[expr])

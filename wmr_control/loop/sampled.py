@@ -34,7 +34,6 @@ import numpy as np
 
 from symbolic.wmr_model import WMRVariant
 from wmr_control.blocks.sensors import Sensors
-from wmr_control.core.errors import SimulationError
 from wmr_control.core.parameters import Param, ParamSet
 from wmr_control.engine.declaration import SAMPLE_PARAMS, SAMPLE_TIME_KEY
 from wmr_control.engine.generated import slot_values
@@ -42,7 +41,6 @@ from wmr_control.engine.values import check_values
 from wmr_control.loop import sampled_run as run
 from wmr_control.loop.controller import (
     CONTROLLERS,
-    MIN_SAMPLE_TIME,
     MEASUREMENTS,
     REFERENCE,
     SDOT_MODES,
@@ -78,9 +76,6 @@ __all__ = [
 ]
 
 IMPLEMENTATIONS = ("python", "c")
-#: Most samples of one run: recorded by ``simulate``, run by the batch engine.
-MAX_RECORDED_SAMPLES = 1_000_000
-MAX_BATCH_SAMPLES = 20_000_000
 #: The seed of the loop's noise channels (the gyro's), a parameter of the
 #: loop: a Monte Carlo study can draw it per run.
 NOISE_PARAMS = ParamSet(
@@ -97,18 +92,6 @@ def _check_seed(value) -> int:
             "of the gyro's noise)"
         )
     return int(value)
-
-
-def check_samples(sample_time: float, t_final: float, limit: int) -> int:
-    """The number of whole samples in ``t_final``; ValueError naming both
-    when a run would take more than ``limit`` samples."""
-    n = int(math.floor(t_final / sample_time + 1e-9))
-    if n > limit:
-        raise ValueError(
-            f"sample_time = {sample_time!r} is invalid with t_final = {t_final!r}: {n} samples, "
-            f"more than the {limit} one run may take (a larger sample time or a shorter run)"
-        )
-    return n
 
 
 @dataclass(frozen=True)
@@ -449,8 +432,7 @@ def sampled_loop(
                          f"{CONTROLLERS}, or a declared block")  # fmt: skip
     if implementation not in IMPLEMENTATIONS:
         raise ValueError(
-            f"implementation = {implementation!r} is invalid: allowed values are "
-            f"{IMPLEMENTATIONS}"
+            f"implementation = {implementation!r} is invalid: allowed values are {IMPLEMENTATIONS}"
         )
     if sdot not in SDOT_MODES:
         raise ValueError(f"sdot = {sdot!r} is invalid: allowed values are {SDOT_MODES}")

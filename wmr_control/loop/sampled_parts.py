@@ -57,27 +57,9 @@ def _path(path):
 
 
 def _sensors_spec(sensors: Sensors):
-    from wmr_control.blocks import sensors as module
+    from wmr_control.blocks.sensors import sensors_spec
 
-    if hasattr(module, "sensors_spec"):
-        return module.sensors_spec(sensors)
-    if not sensors.ideal:  # pragma: no cover - until the sensor declarations land
-        raise NotImplementedError("sensors: only ideal sensors in this build")
-    return _IDEAL
-
-
-def _ideal():
-    from wmr_control.core.parameters import ParamSet
-    from wmr_control.engine.declaration import BlockSpec, Declaration, signal_symbols
-
-    names = ("x", "y", "psi", "v", "psidot")
-    s = signal_symbols(names)
-    decl = Declaration("sensors", inputs=names, outputs=tuple(f"meas_{n}" for n in names),
-                       output_exprs=tuple(s[n] for n in names), symbols=s, discrete=True)  # fmt: skip
-    return BlockSpec("sensors", ParamSet("sensors", []), lambda: decl, key=("sensors", "ideal"))
-
-
-_IDEAL = _ideal()
+    return sensors_spec(sensors)
 
 
 def _ignored(controller, variant) -> tuple:

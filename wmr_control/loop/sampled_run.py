@@ -27,13 +27,26 @@ from wmr_control.engine.compiled import (
 )
 from wmr_control.engine.hybrid import function_view, noise_table
 from wmr_control.engine.status import describe_status
+from wmr_control.loop.budget import DIVERGENCE_LIMIT, default_budget, monitored
 
 __all__ = ["loop_state", "module", "run_many", "simulate", "state_labels"]
 
 METHODS = ("rk4", "RK45")
-#: A right-hand-side budget per simulated second (at least MIN_RHS_BUDGET).
-RHS_BUDGET_PER_SECOND = 50_000
-MIN_RHS_BUDGET = 200_000
+#: Most samples of one run: recorded by ``simulate``, run by the batch engine.
+MAX_RECORDED_SAMPLES = 1_000_000
+MAX_BATCH_SAMPLES = 20_000_000
+
+
+def check_samples(sample_time: float, t_final: float, limit: int) -> int:
+    """The number of whole samples in ``t_final``; ValueError naming both
+    when a run would take more than ``limit`` samples."""
+    n = int(math.floor(t_final / sample_time + 1e-9))
+    if n > limit:
+        raise ValueError(
+            f"sample_time = {sample_time!r} is invalid with t_final = {t_final!r}: {n} samples, "
+            f"more than the {limit} one run may take (a larger sample time or a shorter run)"
+        )
+    return n
 
 
 def state_labels(loop) -> list[str]:
@@ -96,8 +109,7 @@ def continuous_state(loop, plant_state) -> np.ndarray:
     plant_state = np.asarray(plant_state, dtype=float).reshape(-1)
     if plant_state.size != 5 or not np.all(np.isfinite(plant_state)):
         raise ValueError(
-            "plant_state: need 5 finite values (x, y, psi, v, psidot), got "
-            f"{plant_state.tolist()}"
+            f"plant_state: need 5 finite values (x, y, psi, v, psidot), got {plant_state.tolist()}"
         )
     d = loop.definition
     labels = d.state_labels[: d.n_continuous]
@@ -163,7 +175,7 @@ def _split_x0(loop, plant_state, values, gain0, s0):
 
 def _budget(max_rhs_calls, t_final: float, method: str, max_step: float) -> int:
     if max_rhs_calls is None:
-        max_rhs_calls = max(MIN_RHS_BUDGET, int(RHS_BUDGET_PER_SECOND * t_final))
+        max_rhs_calls = default_budget(t_final)
     if not (
         isinstance(max_rhs_calls, numbers.Integral)
         and not isinstance(max_rhs_calls, bool)
@@ -196,11 +208,9 @@ def _check_run(t_final, max_step, method, rtol, atol) -> None:
 
 
 def _mask(loop) -> np.ndarray:
-    from wmr_control.loop.simulate import _monitored
-
     d = loop.definition
     mask = np.zeros(len(d.state_labels), dtype=bool)
-    mask[: d.n_continuous] = _monitored(d.state_labels[: d.n_continuous])
+    mask[: d.n_continuous] = monitored(d.state_labels[: d.n_continuous])
     return mask
 
 
@@ -244,8 +254,6 @@ def simulate(loop, t_final, plant_state, *, method, max_step, rtol, atol, gain0,
             "compiled loop runs its own (numba) step; build the loop with implementation='python'"
         )
     _check_run(t_final, max_step, method, rtol, atol)
-    from wmr_control.loop.sampled import MAX_RECORDED_SAMPLES, check_samples
-
     ts = loop.sample_time
     n = t_final / ts
     if abs(n - round(n)) > 1e-6 * max(1.0, n):
@@ -275,8 +283,8 @@ def simulate(loop, t_final, plant_state, *, method, max_step, rtol, atol, gain0,
     try:
         status = fns.run_sampled(
             y, p, noise, float(ts), n, float(ts) * n, sw, 0 if method == "RK45" else 1,
-            float(rtol), float(atol), float(max_step), mask, 1e6, budget, d.n_continuous,
-            rec_y, rec_upd, rec_out, 1, fail, t_stop,
+            float(rtol), float(atol), float(max_step), mask, DIVERGENCE_LIMIT, budget,
+            d.n_continuous, rec_y, rec_upd, rec_out, 1, fail, t_stop,
         )  # fmt: skip
     except SimulationError as err:  # raised by a part run in Python (the C step)
         raised, status = err, -1
@@ -341,8 +349,6 @@ def _response(loop, times, rec_y, rec_upd, rec_out, calls, wall, method, max_ste
 
 def run_many(loop, x0, overrides, t_final, max_step, method) -> dict:
     """:meth:`SampledLoop.run_many` (its docstring)."""
-    from wmr_control.loop.sampled import MAX_BATCH_SAMPLES, check_samples
-
     _check_run(t_final, max_step, method, 1e-8, 1e-10)
     values = [loop.run_values(o) for o in overrides]
     d = loop.definition
@@ -377,8 +383,8 @@ def run_many(loop, x0, overrides, t_final, max_step, method) -> dict:
     t_stop = np.zeros((n_runs, 2))
     mod.run_sampled_many(
         y, p, noise, np.array([v.sample_time for v in values]), n_samples, float(t_final), sw,
-        nsw, 0 if method == "RK45" else 1, 1e-8, 1e-10, float(max_step), _mask(loop), 1e6,
-        budget, d.n_continuous, len(d.update_labels), status, fail, t_stop,
+        nsw, 0 if method == "RK45" else 1, 1e-8, 1e-10, float(max_step), _mask(loop),
+        DIVERGENCE_LIMIT, budget, d.n_continuous, len(d.update_labels), status, fail, t_stop,
     )  # fmt: skip
     messages, stops = [], np.full(n_runs, float(t_final))
     for r in range(n_runs):

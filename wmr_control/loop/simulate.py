@@ -35,6 +35,12 @@ from scipy.integrate import solve_ivp
 
 from wmr_control.core.errors import SimulationError
 from wmr_control.core.parameters import unknown_keys_error
+from wmr_control.loop.budget import (
+    DIVERGENCE_LIMIT,
+    MIN_RHS_BUDGET,
+    RHS_BUDGET_PER_SECOND,
+    monitored,
+)
 from wmr_control.loop.closed_loop import closed_loop, initial_state
 from wmr_control.loop.evaluate import BlockLoop
 from wmr_control.loop.scenarios import get_scenario
@@ -43,19 +49,8 @@ __all__ = ["SimulationResult", "simulate", "run_scenario", "DEFAULT_SOLVER"]
 
 #: Default solver settings: converged Table 3 values (docs/design.md).
 DEFAULT_SOLVER = {"method": "LSODA", "rtol": 1e-5, "atol": 1e-7}
-#: Largest magnitude accepted for a monitored state or a posture error
-#: (positions and headings are not monitored: map coordinates may be large).
-DIVERGENCE_LIMIT = 1e6
-#: States whose size says nothing about divergence (absolute pose, heading
-#: integrals, the Table 3 integrals).
-UNMONITORED_STATES = ("wmr_x", "wmr_y", "wmr_psi", "reference_psir_int")
-UNMONITORED_PREFIXES = ("metrics_",)
 #: Posture errors checked for divergence when the system outputs them.
 ERROR_SIGNALS = ("q1", "q2", "q3")
-#: Right-hand-side calls allowed per simulated second (and at least
-#: ``MIN_RHS_BUDGET``) when ``max_rhs_calls`` is not given.
-RHS_BUDGET_PER_SECOND = 50_000
-MIN_RHS_BUDGET = 200_000
 #: Solvers: those of ``scipy.integrate.solve_ivp`` and the fixed-step RK4.
 METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA", "rk4")
 #: Parameters holding the times at which the plant's right-hand side jumps.
@@ -70,14 +65,7 @@ def _is_number(value) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
 
-def _monitored(labels) -> np.ndarray:
-    return np.array(
-        [
-            lbl not in UNMONITORED_STATES and not lbl.startswith(UNMONITORED_PREFIXES)
-            for lbl in labels
-        ],
-        dtype=bool,
-    )
+_monitored = monitored
 
 
 def _check_state(system, times, states, limit: float = DIVERGENCE_LIMIT) -> None:

@@ -50,12 +50,8 @@ from wmr_control.engine.compiled import (
 )
 from wmr_control.engine.compiled import describe_compiled_status as describe_status
 from wmr_control.engine.integrators import (
-    BUDGET_EXHAUSTED,
-    DIVERGING,
     INTERNAL_ERROR,
-    NONFINITE_STATE,
     NOT_FINISHED,
-    STEP_TOO_SMALL,
 )
 from wmr_control.loop.fused import FusedLoop, slot_values
 from wmr_control.loop.simulate import (
