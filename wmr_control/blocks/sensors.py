@@ -46,8 +46,17 @@ from dataclasses import dataclass, fields
 
 import control as ct
 import numpy as np
+import sympy as sm
 
 from wmr_control.blocks.sensor_kernel import encoder_angle, sensor_step
+from wmr_control.core.parameters import Param, ParamSet
+from wmr_control.engine.declaration import (
+    TS,
+    BlockSpec,
+    Declaration,
+    cached_factory,
+    signal_symbols,
+)
 
 __all__ = [
     "POSE_SOURCES",
@@ -59,7 +68,10 @@ __all__ = [
     "sensor_config",
     "sensor_system",
     "sensor_initial_state",
+    "sensor_params",
     "sensor_states",
+    "sensor_structure",
+    "sensors_spec",
 ]
 
 POSE_SOURCES = ("truth", "odometry", "odometry_gyro")
@@ -344,3 +356,290 @@ def sensor_system(
     sys.sensors = sensors
     sys.model = model
     return sys
+
+
+# --------------------------------------------------------------------------
+# The sensors as a declaration (a discrete block like every other block)
+# --------------------------------------------------------------------------
+
+#: The input of the gyro's standard normal number of sample ``k`` (present
+#: when the gyro is used with noise): the loop fills it with
+#: ``gyro_noise(sensors, k)`` (the seed is the loop's, not the declaration's).
+NOISE_INPUT = "noise_gyro"
+#: The board's wheels when neither the loop nor the ``Sensors`` set them
+#: (the controller's nominal values, Table 2; as :func:`sensor_system`).
+DEFAULT_WHEEL_RADIUS = 0.08
+DEFAULT_HALF_TRACK = 0.145
+
+_STATE_UNITS = {
+    "started": "-",
+    "theta_R_prev": "rad",
+    "theta_L_prev": "rad",
+    "x_odo": "m",
+    "y_odo": "m",
+    "psi_odo": "rad",
+    "gyro_prev": "rad/s",
+    "seen": "samples",
+}
+_SIGNAL_UNITS = {
+    "x": "m",
+    "y": "m",
+    "psi": "rad",
+    "v": "m/s",
+    "psidot": "rad/s",
+    "theta_R": "rad",
+    "theta_L": "rad",
+    NOISE_INPUT: "-",
+}
+
+
+def sensor_structure(sensors: Sensors) -> tuple:
+    """What selects the sensors' declaration (its code), as a tuple:
+    ``(pose, yaw_rate, velocity_window, quantised, uses_gyro, noisy,
+    exact)``. ``quantised``: finite encoder counts; ``noisy``: the gyro is
+    used with a noise density > 0 (the declaration then has the input
+    ``noise_gyro``); ``exact``: exact encoders and the pose from truth, so
+    ``v, psidot`` are the exact samples. Numbers (counts, wheels, bias,
+    noise density) are parameters, not structure."""
+    quantised = sensors.encoder_counts is not None
+    noisy = sensors.uses_gyro and sensors.gyro_noise > 0.0
+    exact = not quantised and sensors.pose == "truth"
+    return (
+        sensors.pose,
+        sensors.yaw_rate,
+        int(sensors.velocity_window),
+        quantised,
+        sensors.uses_gyro,
+        noisy,
+        exact,
+    )
+
+
+def _sensor_paramset(sensors: Sensors, structure: tuple) -> ParamSet:
+    _, _, _, quantised, uses_gyro, noisy, _ = structure
+    params = []
+    if quantised:
+        params.append(
+            Param(
+                "encoder_step",
+                2.0 * math.pi / sensors.encoder_counts,
+                "rad",
+                "one encoder count, 2 pi / N (N counts per wheel revolution): "
+                "reported angle floor(theta / step) step",
+            )
+        )
+    params += [
+        Param(
+            "r_R",
+            float(sensors.wheel_radius or DEFAULT_WHEEL_RADIUS),
+            "m",
+            "right wheel radius the board's odometry and velocities use",
+        ),
+        Param(
+            "r_L",
+            float(sensors.wheel_radius or DEFAULT_WHEEL_RADIUS),
+            "m",
+            "left wheel radius the board's odometry and velocities use",
+        ),
+        Param(
+            "d",
+            float(sensors.half_track or DEFAULT_HALF_TRACK),
+            "m",
+            "half-track the board's odometry and yaw rate use (eq (33))",
+        ),
+    ]
+    if uses_gyro:
+        params.append(
+            Param("gyro_bias", float(sensors.gyro_bias), "rad/s", "constant gyro bias", "real")
+        )
+    if noisy:
+        params.append(
+            Param(
+                "gyro_noise",
+                float(sensors.gyro_noise),
+                "rad/s/sqrt(Hz)",
+                "gyro white-noise density; per sample sigma = gyro_noise / sqrt(Ts)",
+                "nonnegative",
+            )
+        )
+    return ParamSet("sensors", params)
+
+
+def _declare_sensors(structure: tuple, pset: ParamSet) -> Declaration:
+    """The equations of :func:`~wmr_control.blocks.sensor_kernel.sensor_step`
+    for one structure (:func:`sensor_structure`), as a discrete declaration."""
+    pose, yaw_rate, window, quantised, uses_gyro, noisy, exact = structure
+    inputs = (*TRUE_SIGNALS, *((NOISE_INPUT,) if noisy else ()))
+    states = tuple(sensor_states(Sensors(velocity_window=window)))
+    s = signal_symbols((*inputs, *states))
+    P = pset.symbol
+    r_R, r_L, d = P("r_R"), P("r_L"), P("d")
+    x, y, psi, v, psidot = (s[n] for n in TRUE_SIGNALS[:5])
+    started = s["started"]
+
+    def sym(name):
+        return sm.Symbol(name, real=True)
+
+    internals = []
+
+    def let(name, expr):
+        symbol = sym(name)
+        internals.append((symbol, expr))
+        return symbol
+
+    # Encoders: a whole number of counts (rad), or the exact angle.
+    if quantised:
+        step = P("encoder_step")
+        a_r = let("a_R", sm.floor(s["theta_R"] / step) * step)
+        a_l = let("a_L", sm.floor(s["theta_L"] / step) * step)
+    else:
+        a_r, a_l = s["theta_R"], s["theta_L"]
+    # Gyro: psidot + bias + sigma w[k], sigma = density / sqrt(Ts).
+    g = sm.S.Zero
+    if uses_gyro:
+        g = psidot + P("gyro_bias")
+        if noisy:
+            g = g + P("gyro_noise") / sm.sqrt(TS) * s[NOISE_INPUT]
+        g = let("gyro", g)
+    # Differences over the last sample (odometry) ...
+    d_r, d_l = a_r - s["theta_R_prev"], a_l - s["theta_L_prev"]
+    ds = let("ds", (r_R * d_r + r_L * d_l) / 2)
+    dpsi_enc = let("dpsi_enc", (r_R * d_r - r_L * d_l) / (2 * d))
+    # ... and over the last j = min(seen, M) samples (the velocities).
+    if window == 1:
+        v_diff, w_diff = ds / TS, dpsi_enc / TS
+    else:
+        v_pieces, w_pieces = [], []
+        for j in range(1, window + 1):
+            w_r = a_r - s[f"theta_R_{j}"]
+            w_l = a_l - s[f"theta_L_{j}"]
+            cond = sm.true if j == window else s["seen"] <= j
+            v_pieces.append(((r_R * w_r + r_L * w_l) / (2 * j * TS), cond))
+            w_pieces.append(((r_R * w_r - r_L * w_l) / (2 * d * j * TS), cond))
+        v_diff, w_diff = sm.Piecewise(*v_pieces), sm.Piecewise(*w_pieces)
+    if pose == "odometry_gyro":  # heading: the trapezoid of the gyro
+        dpsi = TS * (s["gyro_prev"] + g) / 2
+    else:
+        dpsi = dpsi_enc
+    heading = s["psi_odo"] + dpsi / 2
+    on = sm.Ne(started, 0)  # the first sample (started = 0): the truth
+
+    def after_first(later, first):
+        return sm.Piecewise((later, on), (first, True))
+
+    x_n = let("x_next", after_first(s["x_odo"] + ds * sm.cos(heading), x))
+    y_n = let("y_next", after_first(s["y_odo"] + ds * sm.sin(heading), y))
+    psi_n = let("psi_next", after_first(s["psi_odo"] + dpsi, psi))
+    if exact:  # exact samples, no differencing
+        v_enc, psidot_enc = v, psidot
+    else:
+        v_enc = let("v_enc", after_first(v_diff, v))
+        psidot_enc = let("psidot_enc", after_first(w_diff, psidot))
+    meas_pose = (x, y, psi) if pose == "truth" else (x_n, y_n, psi_n)
+    outputs = (*meas_pose, v_enc, g if yaw_rate == "gyro" else psidot_enc)
+
+    nxt = [sm.S.One, a_r, a_l, x_n, y_n, psi_n, g]
+    initial = [sm.S.Zero, s["theta_R"], s["theta_L"], x, y, psi, sm.S.Zero]
+    if window > 1:
+        nxt.append(sm.Min(s["seen"] + 1, window))
+        nxt += [a_r, *(s[f"theta_R_{j}"] for j in range(1, window))]
+        nxt += [a_l, *(s[f"theta_L_{j}"] for j in range(1, window))]
+        initial += [sm.S.Zero, *([s["theta_R"]] * window), *([s["theta_L"]] * window)]
+    units = {n: _SIGNAL_UNITS[n] for n in inputs}
+    units.update({f"meas_{n}": _SIGNAL_UNITS[n] for n in MEASURED_SIGNALS})
+    for name in states:
+        units[name] = _STATE_UNITS.get(name, "rad")
+    return Declaration(
+        "sensors",
+        inputs=inputs,
+        states=states,
+        outputs=tuple(f"meas_{n}" for n in MEASURED_SIGNALS),
+        output_exprs=outputs,
+        rate_exprs=tuple(nxt),
+        symbols=s,
+        params=pset,
+        internals=tuple(internals),
+        discrete=True,
+        initial_exprs=tuple(initial),
+        units=units,
+        equations="encoders, gyro, odometry",
+    )
+
+
+def sensors_spec(sensors: Sensors | None = None) -> BlockSpec:
+    """The sensors as a discrete declaration (``discrete=True``): the
+    equations of :func:`~wmr_control.blocks.sensor_kernel.sensor_step`.
+
+    Parameters
+    ----------
+    sensors : Sensors or None
+        ``None``: ideal.
+
+    Returns
+    -------
+    BlockSpec
+        Name ``"sensors"``; key ``("sensors", sensor_structure(sensors))``
+        (the code is the same for every ``Sensors`` of one structure); no
+        options. Its declaration has
+
+        - inputs :data:`TRUE_SIGNALS` (the true ``x, y, psi, v, psidot``
+          and the wheel angles ``theta_R, theta_L``), then ``noise_gyro``
+          when the gyro is used with noise: the standard normal number of
+          sample ``k``, :func:`gyro_noise` ``(sensors, k)``;
+        - outputs ``meas_x, meas_y, meas_psi, meas_v, meas_psidot``;
+        - states :func:`sensor_states` (the next values ``x[k+1]``), their
+          initial values those of :func:`sensor_initial_state` from the
+          inputs at the first sample (``started = 0``);
+        - parameters (prefix ``sensors``, defaults from ``sensors``):
+          ``sensors_encoder_step`` (rad, ``2 pi / N``, with finite counts),
+          ``sensors_r_R``, ``sensors_r_L``, ``sensors_d`` (m, the board's
+          wheels: set them with :func:`sensor_params`),
+          ``sensors_gyro_bias`` (rad/s, when the gyro is used),
+          ``sensors_gyro_noise`` (rad/s/sqrt(Hz), when it is used with
+          noise), and the sample time ``sample_time``.
+
+        Ideal sensors (``Sensors()``) give a full declaration whose outputs
+        are the inputs (bit for bit); a loop may omit the block for them,
+        as the sampled loop does.
+
+    Examples
+    --------
+    >>> spec = sensors_spec(Sensors(encoder_counts=1024, pose="odometry"))
+    >>> spec.key
+    ('sensors', ('odometry', 'encoder', 1, True, False, False, False))
+    >>> spec.params.keys()
+    ('sensors_encoder_step', 'sensors_r_R', 'sensors_r_L', 'sensors_d')
+    """
+    sensors = Sensors() if sensors is None else sensors
+    if not isinstance(sensors, Sensors):
+        raise TypeError(f"sensors must be a Sensors or None, got {type(sensors).__name__}")
+    return _sensors_spec(sensors)
+
+
+@cached_factory
+def _sensors_spec(sensors: Sensors) -> BlockSpec:
+    structure = sensor_structure(sensors)
+    pset = _sensor_paramset(sensors, structure)
+    return BlockSpec(
+        "sensors",
+        pset,
+        lambda: _declare_sensors(structure, pset),
+        key=("sensors", structure),
+        doc=f"sensors: {sensors.describe()}",
+    )
+
+
+def sensor_params(sensors: Sensors | None, wheel_radius=DEFAULT_WHEEL_RADIUS, half_track=None):
+    """The values of :func:`sensors_spec` ``(sensors)``'s parameters by full
+    key, as :func:`sensor_config` chooses them: ``wheel_radius`` one radius
+    or the right and left wheels' ``(r_R, r_L)`` and ``half_track`` the
+    board's ``d`` (m; the controller's model), unless ``sensors`` sets
+    them."""
+    sensors = Sensors() if sensors is None else sensors
+    r = DEFAULT_WHEEL_RADIUS if wheel_radius is None else wheel_radius
+    cfg = sensor_config(sensors, 1.0, r, DEFAULT_HALF_TRACK if half_track is None else half_track)
+    spec = sensors_spec(sensors)
+    values = {"encoder_step": cfg[0], "r_R": cfg[1], "r_L": cfg[2], "d": cfg[3]}
+    values["gyro_bias"], values["gyro_noise"] = float(sensors.gyro_bias), float(sensors.gyro_noise)
+    keys = spec.params.keys()
+    return {spec.params.key(n): v for n, v in values.items() if spec.params.key(n) in keys}
