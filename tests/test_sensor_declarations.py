@@ -357,6 +357,9 @@ def _random_cases(ev, rng, n=N_CASES):
             rng.uniform(-40, 40),
             rng.uniform(-40, 40),
         ]
+        if ev.cfg[0] > 0.0 and i % 3 == 0:  # wheels exactly on a count (fl(k step))
+            true[5] = int(rng.integers(-6000, 6000)) * ev.cfg[0]
+            true[6] = int(rng.integers(-6000, 6000)) * ev.cfg[0]
         noise = float(rng.standard_normal())
         if i % 4 == 0:
             state = _oracle_initial(true[:3], true[5:7], window)
@@ -591,3 +594,41 @@ def test_sensor_params_follow_sensor_config():
         "sensors_r_L": 0.07,
         "sensors_d": 0.2,
     }
+
+
+@pytest.mark.parametrize("config_id", ["window-4-odometry-gyro", "1024-counts", "unequal-wheels"])
+def test_the_c_library_gives_the_same_measurements(config_id, tmp_path):
+    """The C printer (:mod:`wmr_control.engine.ccode`) of the same program:
+    its outputs equal the oracle's; its next states equal the Python
+    program's (both ``x + Ts * x[k+1]`` today, see the xfail above)."""
+    from wmr_control.engine import ccode
+
+    if ccode.c_compiler() is None:
+        pytest.skip("no C compiler")
+    ev = _evaluated(config_id)
+    inputs = list(ev.decl.inputs)
+    # c_library needs a non-empty reference struct: the last input goes there.
+    header, source = ccode.c_library(
+        ev.dp,
+        prefix="wmr_sensors",
+        measurements=inputs[:-1],
+        reference=inputs[-1:],
+        torques=("meas_v", "meas_psidot"),
+    )
+    assert "floor(" in source
+    (tmp_path / "wmr_sensors.h").write_text(header)
+    (tmp_path / "wmr_sensors.c").write_text(source)
+    lib = ccode.compile_library(tmp_path / "wmr_sensors.c", tmp_path / "libwmr_sensors.so")
+    ctrl = ccode.CController(lib, ev.dp, "wmr_sensors", inputs[:-1], inputs[-1:])
+    params = ctrl.params(ev.dp.defaults(ev.values))
+    rng = np.random.default_rng(21)
+    worst_out = worst_next = 0.0
+    for state, true, noise in _random_cases(ev, rng, 200):
+        status, out, nxt = ctrl.evaluate(params, state, ev.true_inputs(true, noise))
+        assert status == 0
+        want_m, _ = _oracle(state, true, ev.cfg, noise)
+        _, py_next = ev.discrete(state, true, noise)
+        worst_out = max(worst_out, np.abs(out[:5] - want_m).max())
+        worst_next = max(worst_next, np.abs(nxt - py_next).max())
+    print(config_id, "C", worst_out, worst_next)
+    assert worst_out <= TOL and worst_next <= TOL

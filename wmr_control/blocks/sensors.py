@@ -59,6 +59,8 @@ from wmr_control.engine.declaration import (
 )
 
 __all__ = [
+    "EncoderAngle",
+    "NOISE_INPUT",
     "POSE_SOURCES",
     "YAW_RATE_SOURCES",
     "TRUE_SIGNALS",
@@ -393,6 +395,51 @@ _SIGNAL_UNITS = {
 }
 
 
+class EncoderAngle(sm.Function):
+    """``EncoderAngle(theta, step) = floor(theta / step) step``: the angle an
+    encoder reports, a whole number of counts (rad).
+
+    It is ``sympy.floor`` (``.rewrite(sm.floor)``; numbers evaluate to it)
+    printed as one division, ``math.floor(theta / step) * step`` (Python,
+    numba, lambdify), ``numpy.floor(...)`` and ``floor(theta / step) * step``
+    (C): written as ``sm.floor(theta / step) * step`` the quotient is
+    ``theta * step**-1``, and common-subexpression elimination computes
+    ``theta * (1 / step)``, whose floor differs from ``floor(theta / step)``
+    by one count for about 7.5 % of the angles that are exactly on a count
+    (a wheel at rest on a count: the previous sample's reported angle).
+    """
+
+    nargs = 2
+    is_real = True
+
+    @classmethod
+    def eval(cls, theta, step):
+        if theta.is_Number and step.is_Number:
+            return sm.floor(theta / step) * step
+        return None
+
+    def fdiff(self, argindex=1):
+        return sm.S.Zero  # piecewise constant (the jumps are not differentiated)
+
+    def _eval_rewrite_as_floor(self, theta, step, **kwargs):
+        return sm.floor(theta / step) * step
+
+    def _code(self, printer, floor: str) -> str:
+        theta, step = (printer._print(a) for a in self.args)
+        return f"({floor}(({theta}) / ({step})) * ({step}))"
+
+    def _pythoncode(self, printer):
+        return self._code(printer, printer._module_format("math.floor"))
+
+    _lambdacode = _pythoncode
+
+    def _numpycode(self, printer):
+        return self._code(printer, printer._module_format("numpy.floor"))
+
+    def _ccode(self, printer):
+        return self._code(printer, "floor")
+
+
 def sensor_structure(sensors: Sensors) -> tuple:
     """What selects the sensors' declaration (its code), as a tuple:
     ``(pose, yaw_rate, velocity_window, quantised, uses_gyro, noisy,
@@ -490,8 +537,8 @@ def _declare_sensors(structure: tuple, pset: ParamSet) -> Declaration:
     # Encoders: a whole number of counts (rad), or the exact angle.
     if quantised:
         step = P("encoder_step")
-        a_r = let("a_R", sm.floor(s["theta_R"] / step) * step)
-        a_l = let("a_L", sm.floor(s["theta_L"] / step) * step)
+        a_r = let("a_R", EncoderAngle(s["theta_R"], step))
+        a_l = let("a_L", EncoderAngle(s["theta_L"], step))
     else:
         a_r, a_l = s["theta_R"], s["theta_L"]
     # Gyro: psidot + bias + sigma w[k], sigma = density / sqrt(Ts).
