@@ -36,6 +36,15 @@ wheel angles ``theta_R, theta_L``; outputs the measured ``x, y, psi, v,
 psidot`` (named ``meas_<signal>``). The one-sample computation delay is a
 property of the loop (:func:`wmr_control.loop.sampled.sampled_loop`,
 ``delay=1``).
+
+:func:`sensors_spec` is the same block as a discrete declaration
+(``discrete=True``, :mod:`wmr_control.engine.declaration`): the equations of
+:func:`~wmr_control.blocks.sensor_kernel.sensor_step` in SymPy, one
+declaration per structure (:func:`sensor_structure`: the pose and yaw-rate
+sources, the velocity window, quantised or exact encoders, the gyro and its
+noise), the numbers (encoder step, the board's wheels, the gyro's bias and
+noise density) as parameters ``sensors_*`` (:func:`sensor_params`), and an
+input ``noise_gyro`` that the loop fills with :func:`gyro_noise`.
 """
 
 from __future__ import annotations
