@@ -481,11 +481,6 @@ def test_a_run_of_200_samples_equals_iterating_the_sensor_equations(config_id):
     assert state[0] == 1.0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="discrete_program forward-Euler-steps every state (x + Ts * rate) and does not "
-    "yet honour Declaration.discrete; drop this marker once it does",
-)
 def test_discrete_program_honours_discrete_declarations():
     ev = _evaluated("window-4-odometry-gyro")
     rng = np.random.default_rng(5)
@@ -599,8 +594,7 @@ def test_sensor_params_follow_sensor_config():
 @pytest.mark.parametrize("config_id", ["window-4-odometry-gyro", "1024-counts", "unequal-wheels"])
 def test_the_c_library_gives_the_same_measurements(config_id, tmp_path):
     """The C printer (:mod:`wmr_control.engine.ccode`) of the same program:
-    its outputs equal the oracle's; its next states equal the Python
-    program's (both ``x + Ts * x[k+1]`` today, see the xfail above)."""
+    its outputs and next states equal the oracle's and the Python program's."""
     from wmr_control.engine import ccode
 
     if ccode.c_compiler() is None:
@@ -626,9 +620,9 @@ def test_the_c_library_gives_the_same_measurements(config_id, tmp_path):
     for state, true, noise in _random_cases(ev, rng, 200):
         status, out, nxt = ctrl.evaluate(params, state, ev.true_inputs(true, noise))
         assert status == 0
-        want_m, _ = _oracle(state, true, ev.cfg, noise)
+        want_m, want_n = _oracle(state, true, ev.cfg, noise)
         _, py_next = ev.discrete(state, true, noise)
         worst_out = max(worst_out, np.abs(out[:5] - want_m).max())
-        worst_next = max(worst_next, np.abs(nxt - py_next).max())
+        worst_next = max(worst_next, np.abs(nxt - py_next).max(), np.abs(nxt - want_n).max())
     print(config_id, "C", worst_out, worst_next)
     assert worst_out <= TOL and worst_next <= TOL

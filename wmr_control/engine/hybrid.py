@@ -225,6 +225,7 @@ class HybridDefinition:
         *,
         delay: int = 0,
         key=None,
+        plant_outputs: Sequence[str] = (),
     ) -> None:
         if delay not in (0, 1) or isinstance(delay, bool):
             raise ValueError(f"delay = {delay!r} is invalid: allowed values are (0, 1) samples")
@@ -243,9 +244,10 @@ class HybridDefinition:
         cont_out = {o: b for b, d in continuous for o in d.outputs}
         disc_out = {o: b for b, d in discrete for o in d.outputs}
         held: list = []
+        plant_outputs = list(plant_outputs)
         for bname, decl in continuous:
             for i in decl.inputs:
-                if i in cont_out or i in held:
+                if i in cont_out or i in held or i in plant_outputs:
                     continue
                 if i not in disc_out:
                     raise ValueError(
@@ -265,7 +267,7 @@ class HybridDefinition:
                     mapping[i] = f"meas_{i}"
                 elif i.startswith("noise_"):
                     noise += [] if i in noise else [i]
-                elif i in cont_out:
+                elif i in cont_out or i in plant_outputs:
                     sampled += [] if i in sampled else [i]
                 else:
                     raise ValueError(
@@ -276,16 +278,30 @@ class HybridDefinition:
         self.continuous = list(continuous)
         self.discrete = renamed
         self.held, self.sampled, self.noise = held, sampled, noise
+        self.plant_outputs = plant_outputs
         cont_states = [f"{b}_{s}" for b, d in continuous for s in d.states]
         disc_states = [f"{b}_{s}" for b, d in discrete for s in d.states]
         pending = [f"pending_{h}" for h in held] if self.delay else []
-        self.state_labels = [*cont_states, *(f"hold_{h}" for h in held), *disc_states, *pending]
+        plant = [f"plant_{n}" for n in plant_outputs]
+        self.state_labels = [
+            *cont_states,
+            *(f"hold_{h}" for h in held),
+            *plant,
+            *disc_states,
+            *pending,
+        ]
         self.n_continuous, self.n_held = len(cont_states), len(held)
+        self.n_plant = len(plant)
         self.n_discrete = len(disc_states) + len(pending)
-        self.output_labels = [o for _, d in continuous for o in d.outputs]
+        #: Where the discrete states start in the loop state, and the discrete
+        #: outputs in what ``update`` writes.
+        self.discrete_start = self.n_continuous + self.n_held + self.n_plant
+        self.outputs_start = self.n_held + self.n_plant + self.n_discrete
+        self.output_labels = [o for _, d in continuous for o in d.outputs] + plant_outputs
         self.discrete_outputs = [o for _, d in discrete for o in d.outputs]
         self.update_labels = [
             *(f"hold_{h}" for h in held),
+            *plant,
             *(f"{s}[k+1]" for s in (*disc_states, *pending)),
             *self.discrete_outputs,
             *(f"sampled_{n}" for n in sampled),
@@ -309,7 +325,7 @@ class HybridDefinition:
         return self._programs
 
     def _build(self):
-        asm_c = assemble(self.continuous, external=self.held)
+        asm_c = assemble(self.continuous, external=[*self.held, *self.plant_outputs])
         externals = [*self.sampled, *self.noise]
         asm_d = assemble(self.discrete, external=externals)
         asm_i = assemble(
@@ -317,7 +333,7 @@ class HybridDefinition:
         )
         slots, params = _merge_slots(asm_c, asm_d, asm_i)
         d, i = _apart(asm_d, "d_"), _apart(asm_i, "i_")
-        held_syms = tuple(asm_c.inputs)
+        held_syms = tuple(asm_c.inputs)  # the held values, then the plant's outputs
         pending = tuple(sm.Symbol(f"x_pending_{h}", real=True) for h in self.held)[
             : len(self.held) * self.delay
         ]
@@ -325,6 +341,8 @@ class HybridDefinition:
         y = (*asm_c.states, *held_syms, *d.states, *pending)
         zeros = (sm.S.Zero,) * (len(y) - len(asm_c.states))
         cont_out = dict(zip(asm_c.output_labels, asm_c.outputs))
+        plant_syms = held_syms[len(self.held) :]
+        cont_out.update(zip(self.plant_outputs, plant_syms))
         sampled_syms = [cont_out[n] for n in self.sampled]
 
         def bind(part: _Part, name: str) -> Stage:
@@ -347,18 +365,21 @@ class HybridDefinition:
             "rhs": program(
                 "rhs", y, _pruned(asm_c.stages, set(asm_c.rates)), (*asm_c.rates, *zeros)
             ),
-            "out": program("out", y, _pruned(asm_c.stages, set(asm_c.outputs)), asm_c.outputs),
+            "out": program(
+                "out", y, _pruned(asm_c.stages, set(asm_c.outputs)), (*asm_c.outputs, *plant_syms)
+            ),
             "update": program(
                 "update",
                 (*y, *noise_syms),
                 (*at_sample, bind(d, "the continuous signals at the sample"), *d.stages),
                 (
                     *held_now,
+                    *plant_syms,  # unchanged: the plant steps them
                     *d.rates,
                     *(new_held if self.delay else ()),
                     *d.outputs,
                     *sampled_syms,
-                ),  # fmt: skip
+                ),
             ),
             "initial": program(
                 "initial",

@@ -78,10 +78,10 @@ _DEFINITIONS: dict = {}
 _LOCK = threading.Lock()
 
 
-def _definition(cont, disc, choices, delay) -> HybridDefinition:
+def _definition(cont, disc, choices, delay, plant_outputs=()) -> HybridDefinition:
     """One definition per composition (its programs and code are reused)."""
     parts = (*cont, *disc)
-    ident = (tuple((n, id(s), c) for (n, s), c in zip(parts, choices)), delay)
+    ident = (tuple((n, id(s), c) for (n, s), c in zip(parts, choices)), delay, plant_outputs)
     with _LOCK:
         found = _DEFINITIONS.get(ident)
         if found is not None:
@@ -89,10 +89,17 @@ def _definition(cont, disc, choices, delay) -> HybridDefinition:
         keys = [s.key for _, s in parts]
         key = None
         if all(k is not None for k in keys):
-            key = ("sampled", tuple((n, k, c) for (n, _), k, c in zip(parts, keys, choices)), delay)
+            key = (
+                "sampled",
+                tuple((n, k, c) for (n, _), k, c in zip(parts, keys, choices)),
+                delay,
+                plant_outputs,
+            )
         n = len(cont)
         decls = [(name, spec.declaration(c)) for (name, spec), c in zip(parts, choices)]
-        definition = HybridDefinition(decls[:n], decls[n:], delay=delay, key=key)
+        definition = HybridDefinition(
+            decls[:n], decls[n:], delay=delay, key=key, plant_outputs=plant_outputs
+        )
         _DEFINITIONS[ident] = (parts, definition)  # the specs kept alive with their ids
         return definition
 
@@ -120,7 +127,9 @@ def loop_parts(
     from wmr_control.blocks.wheels import wheels_spec
 
     if plant is not None:
-        raise NotImplementedError("plant: an external plant runs through wmr_control.loop.external")
+        from wmr_control.loop.external import check_plant
+
+        check_plant(plant)
     ctrl = controller_parts(
         controller, variant=controller_variant, tracking=tracking, sdot=sdot, switching=switching
     )
@@ -137,6 +146,11 @@ def loop_parts(
         ("metrics", metrics_spec()),
         ("wheels", wheels_spec(plant_variant)),
     ]
+    outputs = ()
+    if plant is not None:  # it replaces the declared plant (and its wheels, if it has them)
+        outputs = tuple(plant.outputs)
+        drop = {"wmr", *(("wheels",) if {"theta_R", "theta_L"} <= set(outputs) else ())}
+        cont = [(n, s) for n, s in cont if n not in drop]
     specs = [*cont, *disc]
     values = dict(params)
     choices = []
@@ -145,7 +159,7 @@ def loop_parts(
         chosen = spec.choices(values)  # checked by spec.declaration, naming the key
         choices.append(chosen)
         fixed.update(zip(spec.option_keys, chosen))
-    definition = _definition(cont, disc, choices, delay)
+    definition = _definition(cont, disc, choices, delay, outputs)
     dyn = ctrl[-2][0] if ctrl[-1][0] == "diff" else ctrl[-1][0]
     return Parts(specs, definition, _ignored(controller, controller_variant), dyn, fixed)
 

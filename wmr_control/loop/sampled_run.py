@@ -69,16 +69,22 @@ def module(loop, compiled: bool = False):
     return loop.definition.module((), "python", integrators_source())
 
 
-def _namespace(mod, **overrides) -> types.SimpleNamespace:
+class _Namespace(dict):
+    """Globals of the module's functions, read as attributes."""
+
+    __getattr__ = dict.__getitem__
+
+
+def _namespace(mod, **overrides) -> _Namespace:
     """The module's functions bound to globals of their own with some of
     them replaced (the C controller's update, an external plant's advance),
     so one loop's bindings never reach another's."""
-    g = dict(mod.__dict__)
+    g = _Namespace(mod.__dict__)
     for name, value in list(g.items()):
         if isinstance(value, types.FunctionType) and value.__globals__ is mod.__dict__:
             g[name] = types.FunctionType(value.__code__, g, name, value.__defaults__)
     g.update(overrides)
-    return types.SimpleNamespace(**g)
+    return g
 
 
 def _list_work(rows, n):
@@ -100,7 +106,21 @@ def _functions(loop, compiled: bool, values):
         from wmr_control.loop.sampled_c import c_update
 
         overrides["update"] = c_update(loop, mod.update, values)
-    return mod, _namespace(mod, **overrides)
+    ns = _namespace(mod, **overrides)
+    plant = loop._build.get("plant")
+    if plant is not None:
+        from wmr_control.loop.external import external_advance
+
+        d = loop.definition
+        ns["advance"] = external_advance(
+            plant,
+            ns.advance,
+            ns.out,
+            [d.output_labels.index(n) for n in plant.inputs],
+            list(range(d.n_continuous + d.n_held, d.discrete_start)),
+            len(d.output_labels),
+        )
+    return mod, ns
 
 
 def continuous_state(loop, plant_state) -> np.ndarray:
@@ -116,7 +136,8 @@ def continuous_state(loop, plant_state) -> np.ndarray:
     x0 = np.zeros(d.n_continuous)
     index = {lbl: i for i, lbl in enumerate(labels)}
     for name, value in zip(("x", "y", "psi", "v", "psidot"), plant_state):
-        x0[index[f"wmr_{name}"]] = value
+        if f"wmr_{name}" in index:  # an external plant keeps its own state
+            x0[index[f"wmr_{name}"]] = value
     if "reference_psir_int" in index:
         # psir_int = 0 picks the branch of atan2 nearest 0: the heading the
         # continuous loop starts from.
@@ -142,15 +163,19 @@ def loop_state(loop, plant_state, values, gain0=None, s0: str = "zero") -> np.nd
     xc = given.copy() if given.size == d.n_continuous else continuous_state(loop, plant_state)
     y = np.zeros(len(d.state_labels))
     y[: d.n_continuous] = xc
+    plant = loop._build.get("plant")
+    if plant is not None:
+        plant.reset(dict(zip(("x", "y", "psi", "v", "psidot"), map(float, plant_state[:5]))))
+        y[d.n_continuous + d.n_held : d.discrete_start] = [float(v) for v in plant.output()]
     mod = _functions(loop, False, values)[0]
     arg = np.concatenate([y, noise_table(values.seed, 0, len(d.noise))[0]])
     first = np.zeros(d.n_discrete)
     status = mod.initial(0.0, arg, np.asarray(values.vector, dtype=float), first)
     if status:
-        labels = d.state_labels[d.n_continuous + d.n_held :]
+        labels = d.state_labels[d.discrete_start :]
         message, signal = describe_status(int(status), function_view(mod, "initial"), labels)
         raise SimulationError(f"initial state: {message}", time=0.0, signal=signal)
-    start = d.n_continuous + d.n_held
+    start = d.discrete_start
     for i, label in enumerate(d.state_labels[start:]):
         role = d.roles.get(label)
         if role == "gain" and gain0 is not None:
@@ -248,6 +273,10 @@ def simulate(loop, t_final, plant_state, *, method, max_step, rtol, atol, gain0,
             raise ValueError("t_final, plant_state: give them (the path is not a scenario)")
         t_final = sc.t_final if t_final is None else t_final
         plant_state = sc.plant_state if plant_state is None else plant_state
+    if compiled and loop._build.get("plant") is not None:
+        raise ValueError(
+            "compiled = True is invalid with an external plant: it steps itself in Python"
+        )
     if compiled and loop.implementation != "python":
         raise ValueError(
             f"implementation = {loop.implementation!r} is invalid with compiled=True: the "
@@ -319,8 +348,7 @@ def _response(loop, times, rec_y, rec_upd, rec_out, calls, wall, method, max_ste
     signals = dict(zip(d.output_labels, rec_out))
     for i, h in enumerate(d.held):
         signals[h] = rec_upd[i]
-    first = d.n_held + d.n_discrete
-    for name, row in zip(d.discrete_outputs, rec_upd[first:]):
+    for name, row in zip(d.discrete_outputs, rec_upd[d.outputs_start :]):
         signals[f"ctrl_{name}" if name in signals else name] = row
     states = dict(zip(state_labels(loop), rec_y))
     plant = np.asarray(plant_state, dtype=float).reshape(-1)
@@ -350,6 +378,11 @@ def _response(loop, times, rec_y, rec_upd, rec_out, calls, wall, method, max_ste
 def run_many(loop, x0, overrides, t_final, max_step, method) -> dict:
     """:meth:`SampledLoop.run_many` (its docstring)."""
     _check_run(t_final, max_step, method, 1e-8, 1e-10)
+    if loop._build.get("plant") is not None:
+        raise ValueError(
+            "loop: an external plant steps itself in Python; the batch engine runs machine "
+            "code only (run the loop's simulate per run, or a process pool)"
+        )
     values = [loop.run_values(o) for o in overrides]
     d = loop.definition
     x0 = np.array(np.atleast_2d(np.asarray(x0, dtype=float)))
