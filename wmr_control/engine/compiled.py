@@ -22,6 +22,7 @@ __all__ = [
     "INCOMPLETE",
     "STATUS_TEXT",
     "blamed_state",
+    "bound",
     "integrators_source",
     "compiled_batch_module",
     "compiled_on_disk",
@@ -52,6 +53,38 @@ def describe_compiled_status(status: int, module, labels) -> tuple[str, str | No
     if status < 0:
         message = "non-finite right-hand side"
     return message, signal
+
+
+class Bound(dict):
+    """Globals of a module's functions, read as attributes (:func:`bound`)."""
+
+    __getattr__ = dict.__getitem__
+
+
+def _list_work(rows, n):
+    return [[0.0] * n for _ in range(rows)]
+
+
+def _list_buffer(n):
+    return [0.0] * n
+
+
+def bound(module, **overrides) -> Bound:
+    """The functions of ``module`` (the integrators, or a generated module
+    that holds them) bound to globals of their own, with ``overrides``
+    replacing some (a Python ``rhs``, the C controller's ``update``, an
+    external plant's ``advance``): the integrators then run as Python, on
+    lists (element access on lists is several times faster than on arrays),
+    and one caller's bindings never reach another's."""
+    import types
+
+    g = Bound(module.__dict__)
+    for name, value in list(g.items()):
+        if isinstance(value, types.FunctionType) and value.__globals__ is module.__dict__:
+            g[name] = types.FunctionType(value.__code__, g, name, value.__defaults__)
+    g.update({"_work": _list_work, "_buffer": _list_buffer})
+    g.update(overrides)
+    return g
 
 
 def blamed_state(status: int, t: float, y, p, module, labels, mask, atol, rtol) -> str | None:

@@ -346,9 +346,14 @@ class HybridDefinition:
         sampled_syms = [cont_out[n] for n in self.sampled]
 
         def bind(part: _Part, name: str) -> Stage:
-            targets = part.inputs
-            values = (*sampled_syms, *noise_syms)
-            return Stage(name, targets, values)
+            # the part's inputs: the sampled signals, and the noise (the
+            # update's own noise inputs are the arguments themselves)
+            pairs = [
+                (a, b)
+                for a, b in zip(part.inputs, (*sampled_syms, *noise_syms))
+                if a is not b and a != b
+            ]
+            return Stage(name, tuple(a for a, _ in pairs), tuple(b for _, b in pairs))
 
         disc_out = dict(zip(self.discrete_outputs, d.outputs))
         new_held = [disc_out[h] for h in self.held]

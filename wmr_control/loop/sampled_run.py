@@ -13,7 +13,6 @@ from __future__ import annotations
 import math
 import numbers
 import time as _time
-import types
 
 import numpy as np
 
@@ -22,6 +21,7 @@ from wmr_control.engine import integrators
 from wmr_control.engine.compiled import (
     STATUS_TEXT,
     blamed_state,
+    bound,
     compiled_batch_module,
     integrators_source,
 )
@@ -69,44 +69,18 @@ def module(loop, compiled: bool = False):
     return loop.definition.module((), "python", integrators_source())
 
 
-class _Namespace(dict):
-    """Globals of the module's functions, read as attributes."""
-
-    __getattr__ = dict.__getitem__
-
-
-def _namespace(mod, **overrides) -> _Namespace:
-    """The module's functions bound to globals of their own with some of
-    them replaced (the C controller's update, an external plant's advance),
-    so one loop's bindings never reach another's."""
-    g = _Namespace(mod.__dict__)
-    for name, value in list(g.items()):
-        if isinstance(value, types.FunctionType) and value.__globals__ is mod.__dict__:
-            g[name] = types.FunctionType(value.__code__, g, name, value.__defaults__)
-    g.update(overrides)
-    return g
-
-
-def _list_work(rows, n):
-    return [[0.0] * n for _ in range(rows)]
-
-
-def _list_buffer(n):
-    return [0.0] * n
-
-
 def _functions(loop, compiled: bool, values):
     """``(module, functions)``: the functions the driver runs, the module's
     own when compiled; as Python, on lists, with the C step where it applies."""
     mod = module(loop, compiled)
     if compiled:
         return mod, mod
-    overrides = {"_work": _list_work, "_buffer": _list_buffer}
+    overrides = {}
     if loop._c is not None:
         from wmr_control.loop.sampled_c import c_update
 
         overrides["update"] = c_update(loop, mod.update, values)
-    ns = _namespace(mod, **overrides)
+    ns = bound(mod, **overrides)
     plant = loop._build.get("plant")
     if plant is not None:
         from wmr_control.loop.external import external_advance

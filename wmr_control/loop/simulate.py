@@ -127,38 +127,27 @@ def _breaks(system, t_final: float, params: Mapping, extra=()) -> list:
     return sorted(set(points)) + [t_final]
 
 
-def _rk4(fun, t0, t1, x0, step, t_out):
-    """Classical RK4 (Simulink's ``ode4``) from ``t0`` to ``t1``.
+def _rk4(fun, x0, step, t_out, limit, t_lim):
+    """Classical RK4 (Simulink's ``ode4``) through the times ``t_out``: the
+    integrators' :func:`~wmr_control.engine.integrators.rk4_on_grid` run as
+    Python with ``fun(t, x)`` as the right-hand side (steps of ``step`` s,
+    each shortened to land exactly on the next output time). Returns
+    ``(states, t, x)``: ``x`` the state where a state diverged or became
+    non-finite, else None."""
+    from wmr_control.engine import integrators
+    from wmr_control.engine.compiled import bound
 
-    Steps of ``step`` s, each shortened where needed to land exactly on the
-    next output time of ``t_out`` or on ``t1``: the states are returned at
-    exactly those times (no rounding of a time to the nearest step).
-    """
-    x = np.array(x0, dtype=float)
-    states = np.empty((x.size, len(t_out)))
-    t = t0
-    k = 0
-    tol = 1e-9 * step
-    while k < len(t_out) and t_out[k] <= t + tol:
-        states[:, k] = x
-        k += 1
-    while t < t1 - tol:
-        target = t_out[k] if k < len(t_out) else t1
-        h = min(step, target - t)
-        if target - (t + h) < tol:
-            h = target - t
-        k1 = fun(t, x)
-        k2 = fun(t + h / 2, x + h / 2 * k1)
-        k3 = fun(t + h / 2, x + h / 2 * k2)
-        k4 = fun(t + h, x + h * k3)
-        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        t = target if abs(target - (t + h)) < tol else t + h
-        if not np.all(np.isfinite(x)):
-            return states, t, x
-        while k < len(t_out) and t_out[k] <= t + tol:
-            states[:, k] = x
-            k += 1
-    return states, t, None
+    def rhs(t, x, p, out):
+        out[:] = fun(t, x).tolist()
+        return 0
+
+    ns = bound(integrators, rhs=rhs)
+    y = np.array(x0, dtype=float).tolist()
+    states = np.empty((len(y), len(t_out)))
+    mask = np.ones(len(y), dtype=bool).tolist()
+    calls = np.zeros(1, dtype=np.int64)
+    status, t = ns.rk4_on_grid(y, [], list(t_out), step, mask, limit, 2**62, states, calls, t_lim)
+    return states, t, (np.array(y) if status else None)
 
 
 def _validate_numbers(**values) -> None:
@@ -326,20 +315,17 @@ def simulate(
         non-finite or diverging state, a solver failure or an exhausted budget.
     """
     if hasattr(system, "sample_time") and hasattr(system, "simulate"):  # a sampled loop
-        given = [n for n, v in (("ignore_errors", ignore_errors), ("breaks", breaks),
-                                 ("dt", dt is not None)) if v]  # fmt: skip
-        if given:
+        if dt is not None and abs(dt - system.sample_time) > 1e-12 * system.sample_time:
             raise ValueError(
-                f"{', '.join(given)}: not available for a sampled loop (its outputs are at its "
-                "samples, its switching times its blocks'; a failure raises SimulationError with "
-                "the time and the signal)"
+                f"dt = {dt!r} is invalid for a sampled loop: its outputs are at its samples, "
+                f"dt = sample_time = {system.sample_time!r} s (or leave dt out)"
             )
-        # Its own integrator: RK4 of at most fixed_step inside each sample
-        # (or a solve_ivp method given explicitly, restarted every sample).
+        # One driver: RK4 of at most fixed_step inside each sample, or RK45.
         solver = {} if method is None else {"method": method}
         return system.simulate(
-            t_final, x0, params=params, max_step=fixed_step, rtol=rtol, atol=atol, **solver
-        )
+            t_final, x0, params=params, max_step=fixed_step, rtol=rtol, atol=atol,
+            max_rhs_calls=max_rhs_calls, breaks=breaks, ignore_errors=ignore_errors, **solver,
+        )  # fmt: skip
     dt = 0.01 if dt is None else dt
     method = DEFAULT_SOLVER["method"] if method is None else method
     _validate_numbers(
@@ -419,7 +405,9 @@ def simulate(
                     t_seg, x_seg, fixed_step, divergence_limit, max_rhs_calls, calls, segment_end[0]
                 )
             elif method == "rk4":
-                seg_states, t_stop, x_bad = _rk4(counted, ta, tb, x_seg, fixed_step, t_seg)
+                seg_states, t_stop, x_bad = _rk4(
+                    counted, x_seg, fixed_step, t_seg, math.inf, segment_end[0]
+                )
                 if x_bad is not None:
                     _check_state(system, [t_stop], x_bad[:, None], divergence_limit)
             else:
