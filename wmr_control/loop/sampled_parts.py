@@ -168,9 +168,14 @@ def odometry(loop, values: Mapping) -> tuple[float, float, float]:
     """``(r_R, r_L, d)`` (m) of the wheels the board believes in: the
     controller model's (:func:`~wmr_control.blocks.wheels.odometry_geometry`
     of its nominal values), unless :class:`Sensors` sets them."""
+    from wmr_control.blocks.composite import nominal_parameters
     from wmr_control.blocks.wheels import odometry_geometry
 
-    r_R, r_L, d = odometry_geometry(loop._build["controller_variant"], values)
+    variant = loop._build["controller_variant"]
+    # A controller without a nominal model (a PD of your own): the board's
+    # wheels are still the nominal robot's.
+    values = {**nominal_parameters(variant).defaults(), **values}
+    r_R, r_L, d = odometry_geometry(variant, values)
     sensors = loop.sensors
     if sensors.wheel_radius:
         r_R = r_L = float(sensors.wheel_radius)
