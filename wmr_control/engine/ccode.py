@@ -51,6 +51,7 @@ import ctypes
 import inspect
 import os
 import re
+import shlex
 import shutil
 import subprocess
 import tempfile
@@ -72,12 +73,14 @@ __all__ = [
     "RULE_CODE_BASE",
     "CController",
     "CParameterError",
+    "CompilerError",
     "CompilerNotFound",
     "ParamChecks",
     "ParamRule",
     "c_compiler",
     "c_library",
     "compile_library",
+    "compiler_command",
     "param_codes",
     "param_rules",
     "write_c_library",
@@ -88,7 +91,22 @@ CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic")
 
 
 class CompilerNotFound(RuntimeError):
-    """No C compiler on this machine (``$CC``, ``cc``, ``gcc`` or ``clang``)."""
+    """No C compiler on this machine (``$CC``, ``cc``, ``gcc`` or ``clang``), or
+    ``$CC`` names a program that is not there (one line, naming it)."""
+
+
+class CompilerError(RuntimeError):
+    """The C compiler failed (or timed out). The message is one line: the
+    compiler command and the first line of its messages that says ``error``
+    (else its first line); :attr:`output` holds all of them."""
+
+    def __init__(self, command: Sequence[str], returncode, output: str, status: str = "") -> None:
+        lines = [line.strip() for line in output.splitlines() if line.strip()]
+        first = next((line for line in lines if "error" in line.lower()), None)
+        first = first or (lines[0] if lines else "no message")
+        status = status or f"exit status {returncode}"
+        super().__init__(f"C compiler {shlex.join(command)!r} failed ({status}): {first}")
+        self.command, self.returncode, self.output = list(command), returncode, output
 
 
 class _Printer(C99CodePrinter):
@@ -160,22 +178,78 @@ class _Printer(C99CodePrinter):
         return f"(({z}) == 0 ? 0.0 : copysign(1.0, {z}))"
 
 
-_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+#: C99's keywords (6.4.1): never a name in generated C.
+C_KEYWORDS = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto "
+    "if inline int long register restrict return short signed sizeof static struct switch "
+    "typedef union unsigned void volatile while _Bool _Complex _Imaginary".split()
+)
+#: Object-like macros of ``<math.h>`` (C99 7.12): a field of that name would
+#: be replaced by the preprocessor.
+MATH_MACROS = frozenset(
+    "HUGE_VAL HUGE_VALF HUGE_VALL INFINITY NAN FP_INFINITE FP_NAN FP_NORMAL FP_SUBNORMAL "
+    "FP_ZERO FP_FAST_FMA FP_FAST_FMAF FP_FAST_FMAL FP_ILOGB0 FP_ILOGBNAN MATH_ERRNO "
+    "MATH_ERREXCEPT math_errhandling".split()
+)
 
 
-def _ident(name: str, what: str) -> str:
-    if not _IDENT.match(name):
-        raise ValueError(f"{what} {name!r} is not a C identifier")
+def _ident(name, what: str) -> str:
+    """``name`` when it may be a C name: ``[A-Za-z_][A-Za-z0-9_]*``, not a C99
+    keyword, not a macro of ``<math.h>``, not reserved to the implementation
+    (``__x``, ``_X``, C99 7.1.3); else ValueError naming it. Every name of a
+    generated library that comes from a user (robot, block, signal, state,
+    parameter, prefix) passes here before it is printed as code."""
+    if not isinstance(name, str) or not _IDENT.fullmatch(name):
+        raise ValueError(
+            f"{what} {name!r} is not a C identifier (letters, digits and _, not starting "
+            "with a digit)"
+        )
+    if name in C_KEYWORDS or name in MATH_MACROS:
+        raise ValueError(f"{what} {name!r} is a C keyword or a macro of <math.h>")
+    if name.startswith("__") or re.match(r"_[A-Z]", name):
+        raise ValueError(f"{what} {name!r} is reserved in C (starts with __ or _ and a capital)")
     return name
 
 
+def _escape_char(ch: str) -> str:
+    return f"<U+{ord(ch):04X}>"
+
+
+def _plain(text) -> str:
+    """``text`` as printable ASCII on one line: white space (newlines, tabs)
+    as one space, every other character outside ``' '..'~'`` and the
+    backslash as ``<U+XXXX>``."""
+    text = re.sub(r"\s+", " ", str(text))
+    return "".join(ch if " " <= ch <= "~" and ch != "\\" else _escape_char(ch) for ch in text)
+
+
 def _c_string(text: str) -> str:
-    text = re.sub(r"\{[^}]*\}", "?", text)
-    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    """A C string literal of ``text`` (``{...}`` placeholders as ``?``): one
+    line, printable ASCII, ``\\`` and ``"`` escaped, the second ``?`` of ``??`` as
+    ``\\?`` (no trigraph can form), other characters as octal escapes of UTF-8."""
+    text = re.sub(r"\{[^}]*\}", "?", str(text))
+    text = re.sub(r"\s+", " ", text)
+    out = []
+    for k, ch in enumerate(text):
+        if ch in '\\"' or (ch == "?" and k and text[k - 1] == "?"):
+            out.append("\\" + ch)
+        elif " " <= ch <= "~":
+            out.append(ch)
+        else:
+            out.extend(f"\\{b:03o}" for b in ch.encode("utf-8"))
+    return '"' + "".join(out) + '"'
 
 
-def _comment(text: str) -> str:
-    return text.replace("*/", "* /")
+def _comment(text) -> str:
+    """``text`` safe inside a C comment ``/* ... */``: one line of printable
+    ASCII (:func:`_plain`), no ``*/`` or ``/*`` (split by a space), no
+    trigraph (``??x`` as ``? ?x``)."""
+    text = _plain(text)
+    while "*/" in text or "/*" in text or "??" in text:
+        text = text.replace("*/", "* /").replace("/*", "/ *").replace("??", "? ?")
+    return text
 
 
 def _wrap(text: str, indent: str, width: int = 96) -> list[str]:
@@ -460,15 +534,26 @@ def c_library(
         Names of the files, types and functions (``"wmr_oasmc"``).
     measurements, reference : sequence of str
         ``dp.input_labels`` split into the two input structs (every input in
-        exactly one).
+        exactly one). Either may be empty: C99 has no empty struct, so that
+        struct is not declared and no function takes its pointer (``_init(&p,
+        &s)`` without measurements, ``_step(&p, &s, &m, torques)`` without a
+        reference).
     torques : pair of str
         The outputs ``step`` writes to ``torques_out[0]`` and ``[1]``.
     defaults : dict, optional
         Values by full key (``dp.defaults()`` by default): the documented
         defaults and ``<prefix>_default_params``.
     init : dict, optional
-        ``{state label: ("param", key) | ("input", name) | ("value", x)}``:
-        how ``<prefix>_init`` sets each state (unlisted states start at 0).
+        ``{state label: ("param", key) | ("input", name) | ("value", x) |
+        ("expr", e)}``: how ``<prefix>_init`` sets each state (unlisted states
+        start at 0): a scalar parameter, a measurement, a number, or a SymPy
+        expression ``e`` whose free symbols are among ``dp.program.parameters``
+        and the external inputs' symbols (``dp.program.state`` after the
+        states), printed with the library's printer (inputs read from ``*m``
+        and ``*r``). When an expression reads a reference input, ``_init``
+        takes ``r`` too (``_init(&p, &s, &m, &r)``) and the library has
+        ``int <prefix>_init_reads_reference(void)`` (returns 1), which
+        :class:`CController` looks for.
     units : dict, optional
         Units of measurements, reference signals and states (for comments).
     title : str
@@ -500,6 +585,8 @@ def c_library(
             f"measurements + reference must be the inputs {dp.input_labels}: missing {missing}, "
             f"not inputs {extra}"
         )
+    for label in dp.output_labels:
+        _ident(label, "output")
     for t in torques:
         if t not in dp.output_labels:
             raise ValueError(f"torques: {t!r} is not an output of {dp.output_labels}")
@@ -517,6 +604,10 @@ def c_library(
         names[sym] = _field(_ident(key, "parameter"), entry)
     shapes = _param_shapes(dp)
     printer = _Printer(names)
+    init_c = _init_lines(dp, init, names, printer, shapes, measurements)
+    init_reads_reference = any(init_c[label][1] for label in dp.state_labels)
+    has_m, has_r = bool(measurements), bool(reference)
+    init_r = init_reads_reference and has_r
     checks = param_rules(dp) if checks is None else checks
     codes = param_codes(dp)
     kind_checks = {key: _kind_check(key, dp.param(key), shape) for key, shape in shapes.items()}
@@ -641,6 +732,7 @@ def c_library(
             "param": lambda v: f"starts at p->{v}",
             "input": lambda v: f"starts at the measured {v}",
             "value": lambda v: f"starts at {_number(v)}",
+            "expr": lambda v, label=label: f"starts at {init_c[label][0]}",
         }[how[0]](how[1])
         what = units.get(label, "")
         h += _wrap(f"/* {_comment(what)}; {start} */", "        ")
@@ -649,25 +741,41 @@ def c_library(
         ("measurements", measurements, "What the robot measures at each sample."),
         ("reference", reference, "The reference at the sample time."),
     ):
+        if not fields:
+            h += [
+                f"/* No {struct}: C99 has no empty struct, so there is no {prefix}_{struct}",
+                f"   type and no function takes a {struct} argument. */",
+                "",
+            ]
+            continue
         h += [f"/* {what} */", "typedef struct {"]
         for name in fields:
             h.append(
                 f"    double {name};" + (f" /* {_comment(units[name])} */" if name in units else "")
             )
         h += ["}" + f" {prefix}_{struct};", ""]
+    m_arg = f"const {prefix}_measurements *m" if has_m else ""
+    r_arg = f"const {prefix}_reference *r" if has_r else ""
+    inputs_arg = ", ".join(a for a in (m_arg, r_arg) if a)
     sig_eval = (
         f"int {prefix}_evaluate(const {prefix}_params *p, const {prefix}_state *s,\n"
-        f"    const {prefix}_measurements *m, const {prefix}_reference *r,\n"
-        f"    double out[{up}_N_OUTPUTS], {prefix}_state *next)"
+        + (f"    {inputs_arg},\n" if inputs_arg else "")
+        + f"    double out[{up}_N_OUTPUTS], {prefix}_state *next)"
     )
-    sig_step = (
-        f"int {prefix}_step(const {prefix}_params *p, {prefix}_state *s,\n"
-        f"    const {prefix}_measurements *m, const {prefix}_reference *r, double torques_out[2])"
-    )
-    sig_init = (
-        f"int {prefix}_init(const {prefix}_params *p, {prefix}_state *s,\n"
-        f"    const {prefix}_measurements *m)"
-    )
+    if has_m and has_r:  # the paper's controllers: their text as it always was
+        sig_step = (
+            f"int {prefix}_step(const {prefix}_params *p, {prefix}_state *s,\n"
+            f"    {inputs_arg}, double torques_out[2])"
+        )
+    else:
+        sig_step = (
+            f"int {prefix}_step(const {prefix}_params *p, {prefix}_state *s,\n"
+            f"    {inputs_arg + ', ' if inputs_arg else ''}double torques_out[2])"
+        )
+    init_args = ", ".join(a for a in (m_arg, r_arg if init_r else "") if a)
+    sig_init = f"int {prefix}_init(const {prefix}_params *p, {prefix}_state *s"
+    sig_init += f",\n    {init_args})" if init_args else ")"
+    call_inputs = "".join(f"{v}, " for v, ok in (("m", has_m), ("r", has_r)) if ok)
     sig_check = f"int {prefix}_check_params(const {prefix}_params *p)"
     h += [
         "/* The default parameters (the values documented above). */",
@@ -697,6 +805,15 @@ def c_library(
         "/* What a return code means (a string literal). */",
         f"const char *{prefix}_status_message(int code);",
         "",
+        *(
+            [
+                "/* 1: _init reads the reference (its initial states need it). */",
+                f"int {prefix}_init_reads_reference(void);",
+                "",
+            ]
+            if init_r
+            else []
+        ),
         f"#endif /* {up}_H */",
         "",
     ]
@@ -730,23 +847,12 @@ def c_library(
     c += ["    return 0;", "}", "", sig_init, "{"]
     c += [
         f"    const int status = {prefix}_check_params(p);",
-        "    (void)m;",
+        *(["    (void)m;"] if has_m else []),
+        *(["    (void)r;"] if init_r else []),
         "    if (status != 0) return status;",
     ]
     for label in dp.state_labels:
-        kind, what = init.get(label, ("value", 0.0))
-        if kind == "param":
-            if what not in shapes or shapes[what] is not None:
-                raise ValueError(f"init: {label!r} starts at {what!r}, not a scalar parameter")
-            c.append(f"    s->{label} = p->{what};")
-        elif kind == "input":
-            if what not in measurements:
-                raise ValueError(f"init: {label!r} starts at {what!r}, not a measurement")
-            c.append(f"    s->{label} = m->{what};")
-        elif kind == "value":
-            c.append(f"    s->{label} = {_number(what)};")
-        else:
-            raise ValueError(f"init: {label!r}: unknown kind {kind!r}")
+        c.append(f"    s->{label} = {init_c[label][0]};")
     c += [
         "    return 0;",
         "}",
@@ -755,8 +861,8 @@ def c_library(
         "{",
         "    (void)p;",
         "    (void)s;",
-        "    (void)m;",
-        "    (void)r;",
+        *(["    (void)m;"] if has_m else []),
+        *(["    (void)r;"] if has_r else []),
     ]
     c += body
     idx = [dp.output_labels.index(t) for t in torques]
@@ -767,7 +873,7 @@ def c_library(
         "{",
         f"    double out[{up}_N_OUTPUTS];",
         f"    {prefix}_state next;",
-        f"    const int status = {prefix}_evaluate(p, s, m, r, out, &next);",
+        f"    const int status = {prefix}_evaluate(p, s, {call_inputs}out, &next);",
         "    if (status != 0) return status;",
         "    *s = next;",
         f"    torques_out[0] = out[{idx[0]}];",
@@ -795,7 +901,53 @@ def c_library(
         "}",
         "",
     ]
+    if init_r:
+        c += [f"int {prefix}_init_reads_reference(void)", "{", "    return 1;", "}", ""]
     return "\n".join(h), "\n".join(c)
+
+
+def _init_lines(dp: DiscreteProgram, init: Mapping, names: Mapping, printer, shapes, measurements):
+    """``{state label: (C expression, reads the reference)}``: the initial
+    value ``<prefix>_init`` gives each state (``init`` of :func:`c_library`)."""
+    unknown = [label for label in init if label not in dp.state_labels]
+    if unknown:
+        raise ValueError(f"init: {unknown} are not states of {dp.state_labels}")
+    n_states = len(dp.state_labels)
+    inputs = set(dp.program.state[n_states:])
+    allowed = inputs | set(dp.program.parameters)
+    out = {}
+    for label in dp.state_labels:
+        how = init.get(label, ("value", 0.0))
+        if not (isinstance(how, tuple) and len(how) == 2):
+            raise ValueError(f"init: {label!r}: {how!r} is not a pair (kind, what)")
+        kind, what = how
+        if kind == "param":
+            if what not in shapes or shapes[what] is not None:
+                raise ValueError(f"init: {label!r} starts at {what!r}, not a scalar parameter")
+            out[label] = (f"p->{what}", False)
+        elif kind == "input":
+            if what not in measurements:
+                raise ValueError(f"init: {label!r} starts at {what!r}, not a measurement")
+            out[label] = (f"m->{what}", False)
+        elif kind == "value":
+            out[label] = (_number(what), False)
+        elif kind == "expr":
+            if not isinstance(what, sm.Basic):
+                raise ValueError(
+                    f"init: {label!r}: ('expr', e) needs a SymPy expression, not {what!r}"
+                )
+            expr = sm.S.Zero + what
+            stray = sorted(str(x) for x in expr.free_symbols - allowed)
+            if stray:
+                raise ValueError(
+                    f"init: {label!r} starts at {expr}, which reads {stray}: only the "
+                    "parameters and the external inputs are known at the first sample"
+                )
+            reads_r = any(names[x].startswith("r->") for x in expr.free_symbols if x in inputs)
+            out[label] = (printer.doprint(expr), reads_r)
+        else:
+            raise ValueError(f"init: {label!r}: unknown kind {kind!r}")
+    return out
 
 
 def _test_lines(test: str, code: str, indent: str, width: int = 96) -> list[str]:
@@ -895,26 +1047,115 @@ def _header_start(prefix: str, title: str, notes, up: str, generated: list[str])
 def write_c_library(
     folder: str | os.PathLike, prefix: str, header: str, source: str
 ) -> tuple[Path, Path]:
-    """Write ``<prefix>.h`` and ``<prefix>.c`` into ``folder`` atomically."""
-    from wmr_control.core.atomic import atomic_write_text
+    """Write ``<prefix>.h`` and ``<prefix>.c`` into ``folder`` as a pair.
 
+    Both are written (and ``fsync``-ed) into a private staging folder inside
+    ``folder`` first, then renamed into place, the header first: a failure
+    while writing leaves the previous pair (or none) and no staging folder,
+    never a new header beside an old or missing source."""
+    from wmr_control.core.atomic import _fsync_dir
+
+    prefix = _ident(prefix, "prefix")
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    h = atomic_write_text(folder / f"{prefix}.h", header)
-    c = atomic_write_text(folder / f"{prefix}.c", source)
-    return h, c
+    stage = Path(tempfile.mkdtemp(prefix=f".{prefix}.stage-", dir=folder))
+    try:
+        staged = []
+        for name, text in ((f"{prefix}.h", header), (f"{prefix}.c", source)):
+            path = stage / name
+            _write_synced(path, text)
+            staged.append(path)
+        done = []
+        for path in staged:
+            target = folder / path.name
+            os.replace(path, target)
+            done.append(target)
+        _fsync_dir(folder)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    return done[0], done[1]
 
 
-def c_compiler() -> str | None:
-    """The C compiler: ``$CC``, else ``cc``, ``gcc`` or ``clang`` on the PATH."""
-    cc = os.environ.get("CC")
-    if cc and shutil.which(cc):
-        return shutil.which(cc)
+def _write_synced(path: Path, text: str) -> None:
+    """Write ``text`` to a new file ``path`` (mode 0o644 less the umask) and ``fsync`` it."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644)
+    with os.fdopen(fd, "wb") as fh:
+        fh.write(text.encode())
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def compiler_command() -> list[str]:
+    """The C compiler as a command: ``$CC`` split as a shell would
+    (``shlex.split``: ``CC='gcc -m32'`` gives ``[/usr/bin/gcc, -m32]``, its
+    program found on the PATH), else ``cc``, ``gcc`` or ``clang``.
+
+    Raises
+    ------
+    CompilerNotFound
+        When ``$CC`` cannot be parsed or names no program, or there is no
+        compiler (one line, naming ``$CC``).
+    """
+    cc = os.environ.get("CC", "")
+    if cc.strip():
+        try:
+            words = shlex.split(cc)
+        except ValueError as exc:
+            raise CompilerNotFound(f"$CC = {cc!r} cannot be parsed: {exc}") from None
+        found = shutil.which(words[0])
+        if found is None:
+            raise CompilerNotFound(f"$CC = {cc!r}: {words[0]!r} is not a program on the PATH")
+        return [os.path.abspath(found), *words[1:]]
     for name in ("cc", "gcc", "clang"):
         found = shutil.which(name)
         if found:
-            return found
-    return None
+            return [os.path.abspath(found)]
+    raise CompilerNotFound("no C compiler found ($CC, cc, gcc or clang)")
+
+
+def c_compiler() -> str | None:
+    """The C compiler's program (:func:`compiler_command`'s first word), or
+    None when there is none (or ``$CC`` names none)."""
+    try:
+        return compiler_command()[0]
+    except CompilerNotFound:
+        return None
+
+
+#: How long one compilation may take (s) before it is a :class:`CompilerError`.
+COMPILE_TIMEOUT = 300.0
+
+
+def run_compiler(command: Sequence[str], *, cwd=None) -> None:
+    """Run a compiler command; :class:`CompilerError` (one line: the command
+    and its first error) when it fails, cannot start or times out."""
+    try:
+        done = subprocess.run(
+            list(command),
+            capture_output=True,
+            text=True,
+            errors="replace",
+            check=False,
+            cwd=cwd,
+            timeout=COMPILE_TIMEOUT,
+        )
+    except subprocess.TimeoutExpired as exc:
+        stderr = exc.stderr.decode(errors="replace") if isinstance(exc.stderr, bytes) else ""
+        raise CompilerError(
+            command, None, stderr, f"timed out after {COMPILE_TIMEOUT:g} s"
+        ) from None
+    except OSError as exc:
+        raise CompilerError(command, None, str(exc), "could not start") from None
+    if done.returncode != 0:
+        raise CompilerError(command, done.returncode, f"{done.stderr}\n{done.stdout}")
+
+
+def shared_library_command(
+    cc: Sequence[str], source: str | os.PathLike, out: str | os.PathLike, flags: Sequence[str] = ()
+) -> list[str]:
+    """The command that builds ``out`` from ``source``: ``cc`` :data:`CFLAGS`
+    ``flags -shared -fPIC -o out source -lm``."""
+    return [*cc, *CFLAGS, *flags, "-shared", "-fPIC", "-o", str(out), str(source), "-lm"]
 
 
 def compile_library(
@@ -923,24 +1164,24 @@ def compile_library(
     """Build a shared object from ``<prefix>.c`` with :data:`CFLAGS` (plus
     ``-shared -fPIC -lm``); warnings are errors. Returns its path.
 
+    This builds whatever file it is given, where it is told: to load a
+    generated library, use :func:`wmr_control.engine.c_build.build_c_library`
+    (built from the text in memory, cached and verified).
+
     Raises
     ------
     CompilerNotFound
-        When no C compiler exists.
-    RuntimeError
-        With the compiler's messages, when it fails.
+        When no C compiler exists (or ``$CC`` names none).
+    CompilerError
+        A ``RuntimeError`` naming the command and its first error (all of
+        the compiler's messages in ``.output``), when it fails.
     """
-    cc = c_compiler()
-    if cc is None:
-        raise CompilerNotFound("no C compiler found ($CC, cc, gcc or clang)")
+    cc = compiler_command()
     source = Path(source)
     if out is None:
         out = Path(tempfile.mkdtemp(prefix="wmr-c-")) / f"lib{source.stem}.so"
     out = Path(out)
-    cmd = [cc, *CFLAGS, *flags, "-shared", "-fPIC", "-o", str(out), str(source), "-lm"]
-    done = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if done.returncode != 0:
-        raise RuntimeError(f"{' '.join(cmd)} failed:\n{done.stdout}{done.stderr}")
+    run_compiler(shared_library_command(cc, source, out, flags))
     return out
 
 
@@ -950,16 +1191,19 @@ class CController:
     Parameters
     ----------
     library : path
-        The shared object (:func:`compile_library`).
+        The shared object: :func:`wmr_control.engine.c_build.build_c_library`
+        (cached and verified; the path to use) or :func:`compile_library`.
+        It is loaded as it is: give only a library you built.
     dp : DiscreteProgram
         The program it was generated from (for the struct layouts).
     prefix : str
     measurements, reference : sequence of str
-        As given to :func:`c_library`.
+        As given to :func:`c_library`; either may be empty (its struct and
+        argument are then absent: :meth:`inputs` gives None for it).
     """
 
     def __init__(self, library, dp: DiscreteProgram, prefix: str, measurements, reference) -> None:
-        self.dp, self.prefix = dp, prefix
+        self.dp, self.prefix = dp, _ident(prefix, "prefix")
         self.lib = ctypes.CDLL(str(library))
         self.shapes = shapes = _param_shapes(dp)
         #: ``{key: code}`` of a parameter out of its range (:func:`param_codes`).
@@ -982,14 +1226,20 @@ class CController:
             ctypes.POINTER(t) for t in (self.Params, self.State, self.Measurements, self.Reference)
         )
         lib = self.lib
+        # C99 has no empty struct: an empty group has no argument (c_library).
+        io = [t for t, fields in ((M, self.measurements), (R, self.reference)) if fields]
+        marker = getattr(lib, f"{prefix}_init_reads_reference", None) if self.reference else None
+        #: Whether ``<prefix>_init`` takes the reference (an initial state reads it).
+        self.init_reads_reference = marker is not None
         self._evaluate = getattr(lib, f"{prefix}_evaluate")
-        self._evaluate.argtypes = [P, S, M, R, ctypes.POINTER(d), S]
+        self._evaluate.argtypes = [P, S, *io, ctypes.POINTER(d), S]
         self._evaluate.restype = ctypes.c_int
         self._step = getattr(lib, f"{prefix}_step")
-        self._step.argtypes = [P, S, M, R, ctypes.POINTER(d)]
+        self._step.argtypes = [P, S, *io, ctypes.POINTER(d)]
         self._step.restype = ctypes.c_int
         self._init = getattr(lib, f"{prefix}_init")
-        self._init.argtypes = [P, S, M]
+        self._init.argtypes = [P, S, *([M] if self.measurements else [])]
+        self._init.argtypes += [R] if self.init_reads_reference else []
         self._init.restype = ctypes.c_int
         self._check = getattr(lib, f"{prefix}_check_params")
         self._check.argtypes = [P]
@@ -1028,11 +1278,20 @@ class CController:
         return self.State(*[float(v) for v in x])
 
     def inputs(self, u):
-        """(measurements, reference) structs from values in ``dp.input_labels`` order."""
+        """(measurements, reference) structs from values in ``dp.input_labels``
+        order; None for an empty group."""
         u = [float(v) for v in u]
         ordered = [u[i] for i in self._in_index]
         k = len(self.measurements)
-        return self.Measurements(*ordered[:k]), self.Reference(*ordered[k:])
+        m = self.Measurements(*ordered[:k]) if self.measurements else None
+        r = self.Reference(*ordered[k:]) if self.reference else None
+        return m, r
+
+    def _io(self, m, r) -> list:
+        """The input arguments of evaluate and step (only the groups that exist)."""
+        return [
+            ctypes.byref(v) for v, fields in ((m, self.measurements), (r, self.reference)) if fields
+        ]
 
     def evaluate(self, params, x, u) -> tuple[int, np.ndarray, np.ndarray]:
         """``(status, outputs, next state)`` of one sample (nothing changes)."""
@@ -1040,12 +1299,7 @@ class CController:
         m, r = self.inputs(u)
         nxt = self.State()
         status = self._evaluate(
-            ctypes.byref(params),
-            ctypes.byref(s),
-            ctypes.byref(m),
-            ctypes.byref(r),
-            self._out,
-            ctypes.byref(nxt),
+            ctypes.byref(params), ctypes.byref(s), *self._io(m, r), self._out, ctypes.byref(nxt)
         )
         out = np.frombuffer(self._out, dtype=float).copy()
         return int(status), out, np.array([getattr(nxt, n) for n in self.dp.state_labels])
@@ -1074,11 +1328,22 @@ class CController:
             code,
         )
 
-    def init(self, params, m):
-        """The state ``<prefix>_init`` sets; :class:`CParameterError` (naming
-        the parameter and its range) when it refuses the parameters."""
+    def init(self, params, m=None, r=None):
+        """The state ``<prefix>_init`` sets from the first measurements ``m``
+        (and reference ``r`` when :attr:`init_reads_reference`; None for an
+        empty group); :class:`CParameterError` (naming the parameter and its
+        range) when it refuses the parameters."""
         s = self.State()
-        code = int(self._init(ctypes.byref(params), ctypes.byref(s), ctypes.byref(m)))
+        args = [ctypes.byref(params), ctypes.byref(s)]
+        if self.measurements:
+            if m is None:
+                raise ValueError(f"{self.prefix}_init needs the measurements m")
+            args.append(ctypes.byref(m))
+        if self.init_reads_reference:
+            if r is None:
+                raise ValueError(f"{self.prefix}_init reads the reference: give r")
+            args.append(ctypes.byref(r))
+        code = int(self._init(*args))
         if code:
             raise self._refused("init", code)
         return np.array([getattr(s, n) for n in self.dp.state_labels])
@@ -1117,6 +1382,15 @@ def c_time_functions(
     prefix = _ident(prefix, "prefix")
     up = prefix.upper()
     continuous = dict(continuous or {})
+    fields = [_ident(name, "output") for name, _, _ in outputs]
+    clash = [n for n in fields if n in ("t", "prev", "out") or re.fullmatch(r"c[0-9]+", n)]
+    if clash or len(set(fields)) != len(fields):
+        raise ValueError(f"outputs {fields}: t, prev, out, c<k> and repeated names are taken")
+    for name, _, _ in guards:
+        _ident(name, "guard")
+    stray = [n for n in continuous if n not in fields]
+    if stray:
+        raise ValueError(f"continuous: {stray} are not outputs {fields}")
     names = {time: "t"}
     printer = _Printer(names)
     exprs = [sm.S.Zero + e for _, e, _ in outputs]
