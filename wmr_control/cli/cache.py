@@ -3,16 +3,20 @@
 ``info`` prints the folder (``$WMR_CONTROL_CACHE``, else
 ``~/.cache/wmr-control``), whether it is trusted (owned by you, writable by
 no one else), its entries, files and size, and the entries a current run
-would not use (edited, or of another code version). ``clear`` removes every
-entry; ``prune`` removes those a current run would not use and, with
-``--older-than DAYS``, those not used for that long. Everything removed is
-regenerated (and compiled again) when needed.
+would not use (edited, or of another code version); the compiled C
+libraries (``c/``) among them. ``clear`` removes every entry; ``prune``
+removes those a current run would not use and, with ``--older-than DAYS``,
+those not used for that long. Everything removed is regenerated (and
+compiled again) when needed. No command follows a symbolic link out of the
+folder (a link is removed, not what it points to); a cache path that is a
+file is one line, exit 2.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 
 __all__ = ["add_parser", "run"]
 
@@ -48,6 +52,11 @@ def run(args: argparse.Namespace) -> int:
     if days is not None and not (math.isfinite(days) and days >= 0):
         raise UsageError(f"--older-than {days:g}: must be a finite number of days >= 0")
     folder = cache.cache_dir()
+    if os.path.lexists(folder) and not os.path.isdir(folder):
+        raise UsageError(
+            f"the cache folder {folder} ($WMR_CONTROL_CACHE or ~/.cache/wmr-control) is not a "
+            "folder"
+        )
     if args.action == "info":
         info = cache.cache_info(folder)
         trust = "trusted" if info["trusted"] else f"NOT trusted: {info['problem']}"

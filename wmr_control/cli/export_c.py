@@ -5,8 +5,10 @@ kinematic law and the dynamic one (OASMC or ASMC) generated from the same
 SymPy expressions as the Python blocks, one sample per call of
 ``wmr_<controller>_step``; no malloc, no globals, only ``<math.h>``; the
 guards (eq (60)'s denominator, a h) as return codes. ``--sample-time`` sets
-the default of ``p->sample_time`` (s). ``--check`` compiles the files with
-``cc -std=c99 -O2 -Wall -Wextra -Werror -pedantic``. ``--reference sim1``
+the default of ``p->sample_time`` (s), from 1e-6 s (the sampled loop's
+bound, 1 MHz) to 1 s. ``--check`` compiles the files with ``$CC`` (else
+``cc``) ``-std=c99 -O2 -Wall -Wextra -Werror -pedantic`` before writing
+them: a missing or failing compiler is one line, exit 2, nothing written. ``--reference sim1``
 also writes the reference signals of eq (71) for that path as C. How to
 call them on a board: docs/embedded.md.
 """
@@ -16,7 +18,12 @@ from __future__ import annotations
 import argparse
 import math
 
-__all__ = ["add_parser", "run"]
+__all__ = ["MAX_SAMPLE_TIME", "add_parser", "run"]
+
+#: The longest default sample time ``export-c`` writes (s): a controller of
+#: a wheeled robot sampled slower than once a second is a mistake (a unit
+#: slip, ms for s); the shortest is the sampled loop's ``MIN_SAMPLE_TIME``.
+MAX_SAMPLE_TIME = 1.0
 
 
 def add_parser(subparsers) -> None:
@@ -55,8 +62,13 @@ def run(args: argparse.Namespace) -> int:
         ts = float(args.sample_time)
     except ValueError:
         raise UsageError(f"--sample-time {args.sample_time}: not a number (s)") from None
-    if not (math.isfinite(ts) and ts > 0):
-        raise UsageError(f"--sample-time {args.sample_time}: must be a finite time > 0 (s)")
+    from wmr_control.loop.sampled import MIN_SAMPLE_TIME
+
+    if not (math.isfinite(ts) and MIN_SAMPLE_TIME <= ts <= MAX_SAMPLE_TIME):
+        raise UsageError(
+            f"--sample-time {args.sample_time}: must be a time from {MIN_SAMPLE_TIME:g} s "
+            f"(1 MHz) to {MAX_SAMPLE_TIME:g} s"
+        )
     if args.sdot not in ("difference", "filter"):
         raise UsageError(f"--sdot {args.sdot}: allowed values are difference, filter")
     if args.sdot == "filter" and args.controller != "oasmc":
@@ -75,31 +87,50 @@ def run(args: argparse.Namespace) -> int:
     if args.reference is not None and args.reference not in ("sim1", "sim2"):
         raise UsageError(f"--reference {args.reference}: allowed paths are sim1, sim2")
     out = check_output_path(args.out, kind="folder", option="--out")
+    from wmr_control.engine.ccode import CompilerError, CompilerNotFound
+
     if args.check:
-        from wmr_control.engine.ccode import c_compiler
+        from wmr_control.engine.ccode import compiler_command
 
-        if c_compiler() is None:
-            raise UsageError("--check: no C compiler found ($CC, cc, gcc or clang)")
+        try:
+            compiler_command()
+        except CompilerNotFound as exc:
+            raise UsageError(f"--check: {exc}") from None
 
-    from wmr_control.loop.sampled import export_c
+    from wmr_control.engine.ccode import write_c_library
+    from wmr_control.loop.sampled import c_source
 
     options = {"sdot": args.sdot} if args.controller == "oasmc" else {}
-    h, c = export_c(args.controller, out, sample_time=ts, **options)
-    written = [(h, c)]
+    header, source, _, prefix = c_source(args.controller, sample_time=ts, **options)
+    libraries = [(prefix, header, source)]
     if args.reference is not None:
-        from wmr_control.loop.sampled import export_reference_c
+        from wmr_control.loop.sampled import reference_c_source
 
-        written.append(export_reference_c(args.reference, out))
-    for h, c in written:
+        h, c, ref_prefix = reference_c_source(args.reference)
+        libraries.append((ref_prefix, h, c))
+    checked = []
+    if args.check:  # before anything is written: a failed check leaves --out as it was
+        try:
+            checked = [_compiled_size(*lib) for lib in libraries]
+        except (CompilerError, CompilerNotFound) as exc:
+            raise UsageError(f"--check: {exc}") from None
+    for prefix, header, source in libraries:
+        h, c = write_c_library(out, prefix, header, source)
         print(f"written {h} ({h.stat().st_size} bytes) and {c} ({c.stat().st_size} bytes)")
-    if args.check:
-        import tempfile
-        from pathlib import Path
+    from wmr_control.engine.ccode import CFLAGS
 
-        from wmr_control.engine.ccode import CFLAGS, compile_library
-
-        for _, c in written:
-            with tempfile.TemporaryDirectory() as tmp:
-                so = compile_library(c, Path(tmp) / f"lib{c.stem}.so")
-                print(f"{c.name} compiled with {' '.join(CFLAGS)}: {so.stat().st_size} bytes")
+    for (prefix, _, _), size in zip(libraries, checked):
+        print(f"{prefix}.c compiled with {' '.join(CFLAGS)}: {size} bytes")
     return 0
+
+
+def _compiled_size(prefix: str, header: str, source: str) -> int:
+    """Compile the library in a private temporary folder; its size (bytes)."""
+    import tempfile
+    from pathlib import Path
+
+    from wmr_control.engine.ccode import compile_library, write_c_library
+
+    with tempfile.TemporaryDirectory(prefix="wmr-check-") as tmp:
+        _, c = write_c_library(tmp, prefix, header, source)
+        return compile_library(c, Path(tmp) / f"lib{prefix}.so").stat().st_size

@@ -26,7 +26,9 @@ The cache only ever runs code this process would have generated:
   is removed so that the next run regenerates it.
 
 ``wmr-control cache info|clear|prune`` shows and manages the folder
-(:func:`cache_info`, :func:`clear_cache`, :func:`prune_cache`).
+(:func:`cache_info`, :func:`clear_cache`, :func:`prune_cache`), the compiled
+C libraries of :mod:`wmr_control.engine.c_build` (``c/``) too; none of them
+follows a symbolic link out of the folder.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ import hashlib
 import importlib.abc
 import importlib.util
 import os
+import shutil
 import stat
 import sys
 import time
@@ -396,21 +399,66 @@ def load_module(stem: str, make_source):
 # --------------------------------------------------------------------------
 
 
+def _real_dir(path: Path) -> bool:
+    """Whether ``path`` is a folder itself (not a symbolic link to one)."""
+    try:
+        return stat.S_ISDIR(os.lstat(path).st_mode)
+    except OSError:
+        return False
+
+
+def _files_named(folder: Path, prefix: str = "wmr_"):
+    """The entries of ``folder`` whose name starts with ``prefix`` that are
+    files or symbolic links (a link is listed, never followed)."""
+    for item in os.scandir(folder):
+        if item.name.startswith(prefix) and not item.is_dir(follow_symlinks=False):
+            yield Path(item.path)
+
+
 def _entries(folder: Path) -> dict:
-    """``{stem: [paths]}`` of every file of the cache folder."""
+    """``{stem: [paths]}`` of every file of the cache folder, never following
+    a symbolic link out of it: the modules, numba's machine code
+    (``__pycache__``; a ``__pycache__`` that is a link is itself an entry,
+    its target untouched) and the compiled C libraries (``c/<name>``,
+    :mod:`wmr_control.engine.c_build`)."""
+    from wmr_control.engine.c_build import c_entries
+
     entries: dict = {}
-    if not folder.is_dir():
+    if not _real_dir(folder):
         return entries
-    for path in folder.iterdir():
-        if path.is_file() and path.name.startswith("wmr_"):
-            stem = path.name.split(".", 1)[0]
-            entries.setdefault(stem, []).append(path)
+    for path in _files_named(folder):
+        entries.setdefault(path.name.split(".", 1)[0], []).append(path)
     nb = numba_cache_folder(folder)
-    if nb.is_dir():
-        for path in nb.iterdir():
-            if path.name.startswith("wmr_"):
-                entries.setdefault(path.name.split(".", 1)[0], []).append(path)
+    inside = nb == Path(folder) / "__pycache__"
+    if _real_dir(nb):
+        for path in _files_named(nb):
+            entries.setdefault(path.name.split(".", 1)[0], []).append(path)
+    elif inside and nb.is_symlink():
+        entries[nb.name] = [nb]
+    entries.update(c_entries(folder))
     return entries
+
+
+def _unlink(path: Path) -> int:
+    """Remove a file or a symbolic link (never what a link points to); a
+    C library's entry folder as a whole. The number of files removed."""
+    try:
+        if _real_dir(path):
+            n = sum(len(files) for _, _, files in os.walk(path))
+            shutil.rmtree(path)
+            return n
+        path.unlink()
+        return 1
+    except OSError:
+        return 0
+
+
+def _remove_entry(folder: Path, stem: str, paths) -> int:
+    if stem.startswith("c/") or stem == "c":
+        from wmr_control.engine.c_build import remove_c_entry
+
+        return remove_c_entry(folder, stem)
+    return sum(_unlink(path) for path in paths)
 
 
 def _entry_current(folder: Path, stem: str, paths) -> bool:
@@ -420,6 +468,12 @@ def _entry_current(folder: Path, stem: str, paths) -> bool:
     file (``.json``). Machine code or a sidecar without its module is not."""
     from symbolic.program import source_digest
 
+    if stem == "c" or stem.startswith("c/"):
+        from wmr_control.engine.c_build import c_entry_current
+
+        return c_entry_current(folder, stem)
+    if any(p.is_symlink() for p in paths):
+        return False  # a link in the cache is never used (nor followed)
     module = folder / f"{stem}.py"
     if not module.exists():
         return all(p.suffix == ".json" and p.parent == folder for p in paths)
@@ -449,23 +503,34 @@ def cache_info(folder: Path | None = None) -> dict:
     info.update(
         entries=len(entries),
         files=sum(len(p) for p in entries.values()),
-        bytes=sum(p.stat().st_size for ps in entries.values() for p in ps if p.exists()),
+        bytes=sum(_size(p) for ps in entries.values() for p in ps),
         stale=sorted(stale),
         code_key=code_key(),
     )
     return info
 
 
+def _size(path: Path) -> int:
+    try:
+        return os.lstat(path).st_size
+    except OSError:
+        return 0
+
+
+def _last_use(path: Path) -> float:
+    try:
+        st = os.lstat(path)
+    except OSError:
+        return 0.0
+    return max(st.st_atime, st.st_mtime)
+
+
 def clear_cache(folder: Path | None = None) -> int:
-    """Remove every entry of the cache folder; the number of files removed."""
+    """Remove every entry of the cache folder (modules, numba's machine code,
+    compiled C libraries; a symbolic link is removed, never followed); the
+    number of files removed."""
     folder = Path(cache_dir() if folder is None else folder)
-    n = 0
-    for paths in _entries(folder).values():
-        for path in paths:
-            with contextlib.suppress(OSError):
-                path.unlink()
-                n += 1
-    return n
+    return sum(_remove_entry(folder, stem, paths) for stem, paths in _entries(folder).items())
 
 
 def prune_cache(folder: Path | None = None, *, older_than_days: float | None = None) -> int:
@@ -478,16 +543,13 @@ def prune_cache(folder: Path | None = None, *, older_than_days: float | None = N
     if older_than_days is not None:
         limit = time.time() - older_than_days * 86400.0
         for stem, paths in _entries(folder).items():
-            if all(max(p.stat().st_atime, p.stat().st_mtime) < limit for p in paths):
+            if all(_last_use(p) < limit for p in paths):
                 doomed.add(stem)
-    n = 0
-    for stem, paths in _entries(folder).items():
-        if stem in doomed:
-            for path in paths:
-                with contextlib.suppress(OSError):
-                    path.unlink()
-                    n += 1
-    return n
+    return sum(
+        _remove_entry(folder, stem, paths)
+        for stem, paths in _entries(folder).items()
+        if stem in doomed
+    )
 
 
 # --------------------------------------------------------------------------

@@ -95,6 +95,10 @@ class CompilerNotFound(RuntimeError):
     ``$CC`` names a program that is not there (one line, naming it)."""
 
 
+#: A compiler's line that reports an error (``x.c:1:2: error: ...``, ``ld: fatal error:``).
+_ERROR_LINE = re.compile(r"\berror\b\s*:", re.IGNORECASE)
+
+
 class CompilerError(RuntimeError):
     """The C compiler failed (or timed out). The message is one line: the
     compiler command and the first line of its messages that says ``error``
@@ -102,7 +106,7 @@ class CompilerError(RuntimeError):
 
     def __init__(self, command: Sequence[str], returncode, output: str, status: str = "") -> None:
         lines = [line.strip() for line in output.splitlines() if line.strip()]
-        first = next((line for line in lines if "error" in line.lower()), None)
+        first = next((line for line in lines if _ERROR_LINE.search(line)), None)
         first = first or (lines[0] if lines else "no message")
         status = status or f"exit status {returncode}"
         super().__init__(f"C compiler {shlex.join(command)!r} failed ({status}): {first}")
