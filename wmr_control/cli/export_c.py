@@ -66,8 +66,8 @@ def run(args: argparse.Namespace) -> int:
 
     if not (math.isfinite(ts) and MIN_SAMPLE_TIME <= ts <= MAX_SAMPLE_TIME):
         raise UsageError(
-            f"--sample-time {args.sample_time}: must be a time from {MIN_SAMPLE_TIME:g} s "
-            f"(1 MHz) to {MAX_SAMPLE_TIME:g} s"
+            f"--sample-time {args.sample_time}: must be a finite time from "
+            f"{MIN_SAMPLE_TIME:g} s (1 MHz) to {MAX_SAMPLE_TIME:g} s"
         )
     if args.sdot not in ("difference", "filter"):
         raise UsageError(f"--sdot {args.sdot}: allowed values are difference, filter")

@@ -47,6 +47,7 @@ calls it through ``ctypes``.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import inspect
 import os
@@ -726,7 +727,7 @@ def c_library(
         else:
             h.append(f"    double {key}[{shape[0]}][{shape[1]}];")
             shown = np.asarray(value, dtype=float).tolist()
-        h += _wrap(f"/* {param.unit}: {_comment(param.doc)}; default {shown} */", "        ")
+        h += _wrap(f"/* {_comment(f'{param.unit}: {param.doc}; default {shown}')} */", "        ")
     h += ["}" + f" {prefix}_params;", ""]
     h += ["/* The controller's state (set by _init, advanced by _step). */", "typedef struct {"]
     for label in dp.state_labels:
@@ -739,7 +740,7 @@ def c_library(
             "expr": lambda v, label=label: f"starts at {init_c[label][0]}",
         }[how[0]](how[1])
         what = units.get(label, "")
-        h += _wrap(f"/* {_comment(what)}; {start} */", "        ")
+        h += _wrap(f"/* {_comment(f'{what}; {start}')} */", "        ")
     h += ["}" + f" {prefix}_state;", ""]
     for struct, fields, what in (
         ("measurements", measurements, "What the robot measures at each sample."),
@@ -1054,30 +1055,47 @@ def write_c_library(
     """Write ``<prefix>.h`` and ``<prefix>.c`` into ``folder`` as a pair.
 
     Both are written (and ``fsync``-ed) into a private staging folder inside
-    ``folder`` first, then renamed into place, the header first: a failure
-    while writing leaves the previous pair (or none) and no staging folder,
-    never a new header beside an old or missing source."""
+    ``folder`` first, then renamed into place, the header first; should the
+    source's rename fail, the previous header is put back (a hard link kept
+    in the stage). A failure leaves the previous pair (or none) and no
+    staging folder, never a new header beside an old or missing source."""
     from wmr_control.core.atomic import _fsync_dir
 
     prefix = _ident(prefix, "prefix")
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(prefix=f".{prefix}.stage-", dir=folder))
+    names = (f"{prefix}.h", f"{prefix}.c")
     try:
-        staged = []
-        for name, text in ((f"{prefix}.h", header), (f"{prefix}.c", source)):
-            path = stage / name
-            _write_synced(path, text)
-            staged.append(path)
-        done = []
-        for path in staged:
-            target = folder / path.name
-            os.replace(path, target)
-            done.append(target)
+        for name, text in zip(names, (header, source)):
+            _write_synced(stage / name, text)
+        backups = {}
+        for name in names:
+            backup = stage / f"previous-{name}"
+            try:
+                os.link(folder / name, backup, follow_symlinks=False)
+            except FileNotFoundError:
+                continue
+            except OSError:  # no hard links here: a copy
+                shutil.copy2(folder / name, backup, follow_symlinks=False)
+            backups[name] = backup
+        done: list[str] = []
+        try:
+            for name in names:
+                os.replace(stage / name, folder / name)
+                done.append(name)
+        except BaseException:
+            for name in done:  # undo: the previous file, or none
+                with contextlib.suppress(OSError):
+                    if name in backups:
+                        os.replace(backups[name], folder / name)
+                    else:
+                        os.unlink(folder / name)
+            raise
         _fsync_dir(folder)
     finally:
         shutil.rmtree(stage, ignore_errors=True)
-    return done[0], done[1]
+    return folder / names[0], folder / names[1]
 
 
 def _write_synced(path: Path, text: str) -> None:
