@@ -108,7 +108,7 @@ class CompilerError(RuntimeError):
     def __init__(self, command: Sequence[str], returncode, output: str, status: str = "") -> None:
         lines = [line.strip() for line in output.splitlines() if line.strip()]
         first = next((line for line in lines if _ERROR_LINE.search(line)), None)
-        first = first or (lines[0] if lines else "no message")
+        first = first or (lines[0] if lines else "it printed nothing")
         status = status or f"exit status {returncode}"
         super().__init__(f"C compiler {shlex.join(command)!r} failed ({status}): {first}")
         self.command, self.returncode, self.output = list(command), returncode, output
