@@ -41,8 +41,18 @@ a non-finite output or next state, :data:`PARAM_CODE_BASE` ``+ i`` the
 a macro (``<PREFIX>_BAD_PARAM_<KEY>``, ``<PREFIX>_BAD_RULE_<NAME>``).
 
 :func:`compile_library` builds a shared object with the system compiler
-(``cc -std=c99 -O2 -Wall -Wextra -Werror -pedantic``) and :class:`CController`
-calls it through ``ctypes``.
+(``$CC`` split with ``shlex``, else ``cc``; ``-std=c99 -O2 -Wall -Wextra
+-Werror -pedantic``) and :class:`CController` calls it through ``ctypes``.
+To load a generated library, build it with
+:func:`wmr_control.engine.c_build.build_c_library` (once per content, in the
+trusted cache, verified before every load) and give that path to
+:class:`CController`.
+
+No user text reaches the C as code: every name (prefix, states, inputs,
+outputs, parameters, guards) must be a C identifier that is no keyword,
+``<math.h>`` macro or reserved name (:func:`_ident`, a ValueError naming
+it); titles, notes, units, docs and messages are escaped into one-line ASCII
+comments (no ``*/``, ``/*`` or trigraph) or string literals.
 """
 
 from __future__ import annotations
