@@ -5,6 +5,7 @@ plant that steps itself; and no loop code names a controller's state."""
 
 from __future__ import annotations
 
+import ast
 import math
 import re
 import subprocess
@@ -254,14 +255,23 @@ def test_an_external_plant_steps_itself_in_the_sampled_loop():
         loop.simulate(0.1, PLANT, compiled=True)
 
 
+def _code_without_docstrings(path: Path) -> str:
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if isinstance(body, list) and body and isinstance(body[0], ast.Expr):
+            if isinstance(getattr(body[0], "value", None), ast.Constant):
+                body[0] = ast.Pass()
+    return ast.unparse(tree)
+
+
 def test_no_loop_code_names_a_controllers_state():
     # Every loop starts its states from the declarations (initial values and
     # roles), so the loop layers name no controller's state.
     for folder in ("loop", "studies", "engine"):
         for path in (ROOT / "wmr_control" / folder).glob("*.py"):
-            text = path.read_text(encoding="utf-8")
-            found = re.findall(r"kinematic_K1|oasmc_mu|asmc_K_v", text)
-            assert not found or path.name == "closed_loop.py", (path, found)
+            found = re.findall(r"kinematic_K1|oasmc_mu|asmc_K_v", _code_without_docstrings(path))
+            assert not found, (path, found)
 
 
 def test_discretize_is_forward_euler_of_any_declaration():

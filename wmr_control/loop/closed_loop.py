@@ -97,6 +97,7 @@ def closed_loop(
     delay: int = 0,
     sensors=None,
     implementation: str = "python",
+    plant=None,
 ) -> ct.NonlinearIOSystem:
     """Build the closed loop of Fig. 5.
 
@@ -153,6 +154,9 @@ def closed_loop(
         Encoders, gyro and pose source (sampled loop only; ideal by default).
     implementation : {"python", "c"}
         The sampled controller in Python or as the generated C library.
+    plant : wmr_control.loop.external.ExternalPlant, optional
+        A plant that steps itself (a physics engine) instead of the derived
+        one (sampled loop only).
 
     Returns
     -------
@@ -190,11 +194,13 @@ def closed_loop(
             sdot={"measured": "difference"}.get(sdot, sdot),
             switching=switching,
             compiled=bool(fused) and compiled is not False and implementation == "python",
+            plant=plant,
         )
     given = {
         "delay": delay != 0,
         "sensors": sensors is not None,
         "implementation": implementation != "python",
+        "plant": plant is not None,
     }
     if any(given.values()):
         names = ", ".join(k for k, v in given.items() if v)
@@ -341,28 +347,53 @@ def initial_state(
     index = {lbl: i for i, lbl in enumerate(system.state_labels)}
     if hasattr(system, "initial_heading"):  # a fused loop
         heading = system.initial_heading
-        names = {lbl.split("_", 1)[0] for lbl in system.state_labels}
+        parts = list(system.definition.parts)
     else:
         blocks = {blk.name: blk for blk in getattr(system, "syslist", ())}
-        for needed in ("wmr", "reference", "kinematic"):
+        for needed in ("wmr", "reference"):
             if needed not in blocks:
                 raise ValueError(
                     f"system: no block named {needed!r}; initial_state expects the block "
                     "names of closed_loop (wmr, reference, kinematic, oasmc or asmc)"
                 )
         heading = blocks["reference"].initial_heading
-        names = set(blocks)
-    for lbl, val in zip(("x", "y", "psi", "v", "psidot"), plant_state):
+        parts = [(b.name, b.spec) for b in blocks.values() if getattr(b, "spec", None)]
+    robot = dict(zip(("x", "y", "psi", "v", "psidot"), map(float, plant_state)))
+    for lbl, val in robot.items():
         x0[index[f"wmr_{lbl}"]] = val
     x0[index["reference_psir_int"]] = heading
-    for k in ("K1", "K2"):
-        x0[index[f"kinematic_{k}"]] = gain0 or values["kin_sigma"]
-    if "oasmc" in names:
-        x0[index["oasmc_mu"]] = gain0 or values["oasmc_sigma"]
-        if s0 == "zero":
-            x0[index["oasmc_z_v"]] = plant_state[3]
-            x0[index["oasmc_z_psidot"]] = plant_state[4]
-    if "asmc" in names:
-        for k in ("K_v", "K_psidot"):
-            x0[index[f"asmc_{k}"]] = gain0 or values["asmc_sigma"]
+    for bname, spec in parts:
+        if bname in ("wmr", "reference"):
+            continue
+        for state, value in _declared_start(bname, spec, values, robot, gain0, s0).items():
+            x0[index[f"{bname}_{state}"]] = value
     return x0
+
+
+def _declared_start(bname, spec, values, robot, gain0, s0) -> dict:
+    """Each state's declared initial value (``Declaration.initial_exprs``)
+    at the robot's state and the parameters; ``gain0`` for every adaptive
+    gain, 0 for the integrals of sliding variables with ``s0="paper"``."""
+    full = spec.params.defaults({k: v for k, v in values.items() if k in spec.params.keys()})
+    decl = spec.declaration(spec.choices(full))
+    subs = {sym: float(full[key]) for key, entry, sym in spec.params.slots() if entry is None
+            and not isinstance(full[key], str)}  # fmt: skip
+    subs.update({decl.symbols[n]: robot[n] for n in decl.inputs if n in robot})
+    out = {}
+    for state, expr in zip(decl.states, decl.initial_exprs):
+        role = decl.roles.get(state)
+        if role == "gain" and gain0 is not None:
+            out[state] = float(gain0)
+        elif role == "integral" and s0 == "paper":
+            out[state] = 0.0
+        else:
+            value = expr.xreplace(subs)
+            if not value.is_number:
+                raise ValueError(
+                    f"initial_state: the initial value of {bname}_{state} = {expr} reads "
+                    f"{sorted(map(str, value.free_symbols))}, which are not the robot's state: "
+                    "give the loop's initial state yourself"
+                )
+            out[state] = float(value)
+    return out
+

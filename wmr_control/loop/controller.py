@@ -231,7 +231,7 @@ def discrete_controller(
     overrides any of its parameters by full key (options such as
     ``kin_saturation`` select the program). Inputs the program's; outputs
     every output of its blocks (``tau_R_cmd, tau_L_cmd`` among them); states
-    ``kinematic_K1 …``.
+    ``<block>_<state>``.
 
     Examples
     --------
@@ -404,12 +404,13 @@ def export_reference_c(path="sim1", out: str | Path = ".", **kwargs) -> tuple[Pa
 def c_controller(controller="oasmc", *, sample_time: float = 0.005, params=None, **options):
     """The C library of a controller compiled (once per content, verified,
     in the cache folder) and loaded: a :class:`wmr_control.engine.ccode.CController`."""
+    from wmr_control.engine.c_build import build_c_library
     from wmr_control.engine.ccode import CController
 
     header, source, dp, prefix = c_source(
         controller, sample_time=sample_time, params=params, **options
     )
-    library = _build_library(prefix, header, source)
+    library = build_c_library(prefix, header, source)
     return CController(
         library,
         dp,
@@ -417,28 +418,6 @@ def c_controller(controller="oasmc", *, sample_time: float = 0.005, params=None,
         [n for n in dp.input_labels if n in MEASUREMENTS],
         [n for n in dp.input_labels if n not in MEASUREMENTS],
     )
-
-
-def _build_library(prefix: str, header: str, source: str) -> Path:
-    try:
-        from wmr_control.engine.c_build import build_c_library
-    except ImportError:  # before the verified build lands: the plain compile
-        import hashlib
-        import threading
-
-        from wmr_control.engine.cache import cache_dir
-        from wmr_control.engine.ccode import compile_library, write_c_library
-
-        digest = hashlib.sha256((header + source).encode()).hexdigest()[:20]
-        folder = cache_dir() / "c" / f"{prefix}_{digest}"
-        so = folder / f"lib{prefix}.so"
-        if not so.exists():
-            _, c_path = write_c_library(folder, prefix, header, source)
-            tmp = folder / f".lib{prefix}.{threading.get_ident()}.so"
-            compile_library(c_path, tmp)
-            tmp.replace(so)
-        return so
-    return build_c_library(prefix, header, source)
 
 
 def describe_c_status(dp: DiscreteProgram, status: int) -> tuple[str, str | None]:

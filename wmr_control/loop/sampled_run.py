@@ -51,7 +51,7 @@ def check_samples(sample_time: float, t_final: float, limit: int) -> int:
 
 def state_labels(loop) -> list[str]:
     """The loop's state labels: the definition's, the controller blocks'
-    states prefixed ``controller_`` (``controller_kinematic_K1``)."""
+    states prefixed ``controller_``."""
     d = loop.definition
     ctrl = {name for name, decl in d.discrete if name != "sensors"}
     out = []
