@@ -27,6 +27,7 @@ from collections.abc import Mapping
 
 import control as ct
 import numpy as np
+import sympy as sm
 
 from symbolic.wmr_model import WMRVariant
 from wmr_control.blocks.actuator import actuator_saturation
@@ -376,9 +377,9 @@ def _declared_start(bname, spec, values, robot, gain0, s0) -> dict:
     gain, 0 for the integrals of sliding variables with ``s0="paper"``."""
     full = spec.params.defaults({k: v for k, v in values.items() if k in spec.params.keys()})
     decl = spec.declaration(spec.choices(full))
-    subs = {sym: float(full[key]) for key, entry, sym in spec.params.slots() if entry is None
+    subs = {sym: sm.Float(full[key]) for key, entry, sym in spec.params.slots() if entry is None
             and not isinstance(full[key], str)}  # fmt: skip
-    subs.update({decl.symbols[n]: robot[n] for n in decl.inputs if n in robot})
+    subs.update({decl.symbols[n]: sm.Float(robot[n]) for n in decl.inputs if n in robot})
     out = {}
     for state, expr in zip(decl.states, decl.initial_exprs):
         role = decl.roles.get(state)
