@@ -251,7 +251,7 @@ def test_an_external_plant_steps_itself_in_the_sampled_loop():
         errors.append(max(abs(res.metrics[m] / declared.metrics[m] - 1) for m in METRIC_NAMES))
     # Table 3's integrals see the plant's outputs held over its step: first order.
     assert errors[1] < errors[0] / 3 and errors[1] < 2e-3
-    with pytest.raises(ValueError, match="external plant"):
+    with pytest.raises(ValueError, match="an external plant is invalid with compiled=True"):
         loop.simulate(0.1, PLANT, compiled=True)
 
 

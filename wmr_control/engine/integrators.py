@@ -378,7 +378,7 @@ def run_sampled(y, p, noise, ts, n_samples, t_end, sw, method, rtol, atol, step,
             arg[i] = y[i]
             rec_y[i, col] = y[i]
         for j in range(n_noise):
-            arg[n + j] = noise[k, j]
+            arg[n + j] = noise[k][j]
         st = update(t, arg, p, upd)
         if st != 0:
             fail[0], fail[1], fail[2], fail[3] = st, k, IN_UPDATE, calls[0]

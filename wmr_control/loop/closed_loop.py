@@ -397,4 +397,3 @@ def _declared_start(bname, spec, values, robot, gain0, s0) -> dict:
                 )
             out[state] = float(value)
     return out
-

@@ -29,7 +29,15 @@ from wmr_control.engine.hybrid import function_view, noise_table
 from wmr_control.engine.status import describe_status
 from wmr_control.loop.budget import DIVERGENCE_LIMIT, default_budget, monitored
 
-__all__ = ["loop_state", "module", "run_many", "simulate", "state_labels"]
+__all__ = [
+    "check_machine_code",
+    "check_samples",
+    "loop_state",
+    "module",
+    "run_many",
+    "simulate",
+    "state_labels",
+]
 
 METHODS = ("rk4", "RK45")
 #: Most samples of one run: recorded by ``simulate``, run by the batch engine.
@@ -192,6 +200,29 @@ def _budget(max_rhs_calls, t_final: float, method: str, max_step: float) -> int:
     return int(max_rhs_calls)
 
 
+def check_machine_code(loop, method: str, batch: bool = False) -> None:
+    """What the machine-code loop runs, checked before any work: the
+    integrators' methods, the generated (numba) controller step (the C
+    library equals it to rounding, so the batch engine runs a C loop's
+    program), and no external plant (it steps itself in Python)."""
+    where = "in the batch engine" if batch else "with compiled=True"
+    if method not in METHODS:
+        raise ValueError(
+            f"method = {method!r} is invalid for a sampled loop: allowed values are {METHODS} "
+            "(the batch engine's integrators, restarted at every sample)"
+        )
+    if loop._build.get("plant") is not None:
+        raise ValueError(
+            f"an external plant is invalid {where}: it steps itself in Python (run the loop's "
+            "simulate(compiled=False), one run per process)"
+        )
+    if loop.implementation != "python" and not batch:
+        raise ValueError(
+            f"implementation = {loop.implementation!r} is invalid with compiled=True: the "
+            "compiled loop runs its own (numba) step; build the loop with implementation='python'"
+        )
+
+
 def _check_run(t_final, max_step, method, rtol, atol) -> None:
     if method not in METHODS:
         raise ValueError(
@@ -247,15 +278,8 @@ def simulate(loop, t_final, plant_state, *, method, max_step, rtol, atol, gain0,
             raise ValueError("t_final, plant_state: give them (the path is not a scenario)")
         t_final = sc.t_final if t_final is None else t_final
         plant_state = sc.plant_state if plant_state is None else plant_state
-    if compiled and loop._build.get("plant") is not None:
-        raise ValueError(
-            "compiled = True is invalid with an external plant: it steps itself in Python"
-        )
-    if compiled and loop.implementation != "python":
-        raise ValueError(
-            f"implementation = {loop.implementation!r} is invalid with compiled=True: the "
-            "compiled loop runs its own (numba) step; build the loop with implementation='python'"
-        )
+    if compiled:
+        check_machine_code(loop, method)
     _check_run(t_final, max_step, method, rtol, atol)
     ts = loop.sample_time
     n = t_final / ts
@@ -351,12 +375,8 @@ def _response(loop, times, rec_y, rec_upd, rec_out, calls, wall, method, max_ste
 
 def run_many(loop, x0, overrides, t_final, max_step, method) -> dict:
     """:meth:`SampledLoop.run_many` (its docstring)."""
+    check_machine_code(loop, method, batch=True)
     _check_run(t_final, max_step, method, 1e-8, 1e-10)
-    if loop._build.get("plant") is not None:
-        raise ValueError(
-            "loop: an external plant steps itself in Python; the batch engine runs machine "
-            "code only (run the loop's simulate per run, or a process pool)"
-        )
     values = [loop.run_values(o) for o in overrides]
     d = loop.definition
     x0 = np.array(np.atleast_2d(np.asarray(x0, dtype=float)))
