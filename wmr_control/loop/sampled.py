@@ -39,6 +39,12 @@ from wmr_control.engine.declaration import SAMPLE_PARAMS, SAMPLE_TIME_KEY
 from wmr_control.engine.generated import slot_values
 from wmr_control.engine.values import check_values
 from wmr_control.loop import sampled_run as run
+from wmr_control.loop.sampled_run import (
+    MAX_BATCH_SAMPLES,
+    MAX_RECORDED_SAMPLES,
+    check_machine_code,
+    check_samples,
+)
 from wmr_control.loop.controller import (
     CONTROLLERS,
     MEASUREMENTS,
@@ -57,6 +63,11 @@ from wmr_control.loop.controller import (
 
 __all__ = [
     "CONTROLLERS",
+    "MAX_BATCH_SAMPLES",
+    "MAX_RECORDED_SAMPLES",
+    "MIN_SAMPLE_TIME",
+    "check_machine_code",
+    "check_samples",
     "IMPLEMENTATIONS",
     "MEASUREMENTS",
     "REFERENCE",
