@@ -43,6 +43,7 @@ _PUBLIC = {
     "ParamSet": "wmr_control.core.parameters",
     "SimulationError": "wmr_control.core.errors",
     # loops and simulation
+    "Block": "wmr_control.engine.builder",
     "closed_loop": "wmr_control.loop.closed_loop",
     "initial_state": "wmr_control.loop.closed_loop",
     "fused_loop": "wmr_control.loop.closed_loop",

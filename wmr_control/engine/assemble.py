@@ -112,6 +112,7 @@ def assemble(
     names = [n for n, _ in blocks]
     if len(set(names)) != len(names):
         raise ValueError(f"block names must be unique, got {names}")
+    external = list(external)
     source: dict[str, str] = {}
     for bname, decl in blocks:
         for out in decl.outputs:
@@ -121,7 +122,14 @@ def assemble(
                     f"{source[out]!r}: a signal has one source"
                 )
             source[out] = bname
-    external = list(external)
+    for name in external:
+        if name in source:
+            raise ValueError(
+                f"output {name!r} of block {source[name]!r} is also an external input of "
+                "this program: a signal has one source"
+            )
+    _check_state_labels(blocks, source)
+    _check_parameter_keys(blocks)
     ext_sym = {name: _sym(f"u_{name}") for name in external}
     out_sym = {out: _sym(f"s_{out}") for out in source}
 
@@ -250,6 +258,81 @@ def assemble(
         parameters=tuple(param_syms),
         signals={node[0]: node[1] for node in nodes},
     )
+
+
+def _check_state_labels(blocks, source: dict) -> None:
+    """A state is ``<block>_<state>`` in a loop: refuse two states with one
+    label (block ``a`` state ``b_x`` and block ``a_b`` state ``x``) and a
+    state label that is another block's output (one name, two signals in
+    the loop's results)."""
+    owner: dict[str, str] = {}
+    for bname, decl in blocks:
+        for s in decl.states:
+            label = f"{bname}_{s}"
+            if label in owner:
+                raise ValueError(
+                    f"state {s!r} of block {bname!r} is labelled {label!r}, the label of a "
+                    f"state of block {owner[label]!r}: rename the state or the block"
+                )
+            if label in source and source[label] != bname:
+                raise ValueError(
+                    f"state {s!r} of block {bname!r} is labelled {label!r}, which is an "
+                    f"output of block {source[label]!r}: rename the state or the output"
+                )
+            owner[label] = bname
+
+
+def _same_param(a, b) -> bool:
+    """Two parameter entries that mean the same (one set shared by two
+    blocks, or a union holding another block's set): same type, default,
+    unit, kind and choices (and bounds, for a subclass with more fields);
+    the name (bare or full key) and the doc may differ."""
+    if a is b:
+        return True
+    if type(a) is not type(b):
+        return False
+    import dataclasses
+
+    import numpy as np
+
+    for f in dataclasses.fields(a):
+        if f.name in ("name", "doc"):
+            continue
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray) or a.kind == "matrix":
+            try:
+                if not np.array_equal(np.asarray(x), np.asarray(y)):
+                    return False
+            except (TypeError, ValueError):
+                return False
+        elif x != y:
+            return False
+    return True
+
+
+def _check_parameter_keys(blocks) -> None:
+    """A parameter key names one parameter in a loop: two blocks may share a
+    key only for the same parameter (their ParamSet, or a union holding it).
+    A user's block with prefix ``plant`` or a key ``kin_phi`` of its own
+    would otherwise silently take (or give) the other block's value."""
+    seen: dict = {}  # key -> (block, Param)
+    done: set = set()
+    for bname, decl in blocks:
+        pset = decl.params
+        if id(pset) in done:
+            continue
+        done.add(id(pset))
+        for p in pset.params:
+            key = pset.key(p.name)
+            found = seen.get(key)
+            if found is None:
+                seen[key] = (bname, p)
+            elif not _same_param(found[1], p):
+                raise ValueError(
+                    f"parameter {key!r} of block {bname!r} is another parameter than "
+                    f"{key!r} of block {found[0]!r} (one key, two meanings): give block "
+                    f"{bname!r} a prefix of its own"
+                )
 
 
 def _block_levels(groups, b) -> int:

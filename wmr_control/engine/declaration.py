@@ -63,6 +63,7 @@ __all__ = [
     "Declaration",
     "Guard",
     "cached_factory",
+    "checked_guard",
     "signal_symbols",
 ]
 
@@ -125,6 +126,54 @@ def _expr(value, what: str) -> sm.Expr:
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         return sm.Integer(value) if isinstance(value, int) else sm.Float(value)
     raise TypeError(f"{what} must be a SymPy expression or a number, got {value!r}")
+
+
+def _is_condition(expr) -> bool:
+    """A relational or a boolean (``v > 1``, ``And(...)``, ``true``): a truth
+    value, not a number (a Symbol is a SymPy Boolean too, and is not one)."""
+    from sympy.logic.boolalg import BooleanAtom, BooleanFunction
+
+    return isinstance(expr, (sm.core.relational.Relational, BooleanFunction, BooleanAtom))
+
+
+def checked_guard(guard: Guard, where: str) -> Guard | None:
+    """A guard checked on entry: a boolean value (``v > 1``: a guard holds
+    while its value is ``>= 0``, it is no condition) is refused; a constant
+    value (no free symbols) is decided now: ``>= 0`` always holds, so the
+    guard is dropped with no effect (None); ``< 0`` (or NaN, or complex)
+    would fail at every call, so it is a ``ValueError`` naming ``where``."""
+    value = sm.sympify(guard.value)
+    if _is_condition(value):
+        raise ValueError(
+            f"{where}: guard {guard.message!r} has the boolean value {value}: a guard's "
+            "value is a number that must stay >= 0 (write v - 1, not v > 1)"
+        )
+    if value.free_symbols:
+        return guard
+    try:
+        number = complex(sm.N(value))
+    except (TypeError, ValueError):  # zoo, an undefined value
+        number = complex(float("nan"))
+    if number.imag == 0 and number.real >= 0:
+        return None
+    raise ValueError(
+        f"{where}: guard {guard.message!r} has the constant value {value}, not >= 0: it "
+        "would fail at every call"
+    )
+
+
+def _time_jump(expr, timed: set):
+    """A condition of ``expr`` that switches at a time (a ``Piecewise``
+    condition or a ``Heaviside`` argument in the time and parameters only,
+    the time among them), or None. Conditions that read a signal too are
+    state events, not time events, and pass."""
+    for node in expr.atoms(sm.Piecewise, sm.Heaviside):
+        tests = [c for _, c in node.args] if isinstance(node, sm.Piecewise) else [node.args[0]]
+        for test in tests:
+            free = getattr(test, "free_symbols", set())
+            if TIME in free and free <= timed:
+                return test
+    return None
 
 
 def _as_tuple(items) -> tuple:
@@ -325,7 +374,15 @@ class Declaration:
         set_(self, "initial_exprs", tuple(_expr(e, f"{where}: initial value") for e in initial))
         set_(self, "units", dict(self.units))
         set_(self, "roles", dict(self.roles))
+        set_(self, "guards", tuple(self._checked_guards()))
         self._check()
+
+    def _checked_guards(self):
+        """The guards, each checked on entry (:func:`checked_guard`)."""
+        for guard in self.guards:
+            kept = checked_guard(guard, f"declaration {self.name!r}")
+            if kept is not None:
+                yield kept
 
     def _check(self) -> None:
         where = f"declaration {self.name!r}"
@@ -358,9 +415,39 @@ class Declaration:
         both = set(self.inputs) & set(self.states)
         if both:
             raise ValueError(f"{where}: {sorted(both)} are both inputs and states")
+        for name in self.outputs:
+            if name in self.inputs:
+                raise ValueError(
+                    f"{where}: output {name!r} is also one of its inputs: a signal has one "
+                    "source (give the output another name)"
+                )
         missing = [n for n in (*self.inputs, *self.states) if n not in self.symbols]
         if missing:
             raise ValueError(f"{where}: no symbol for {missing} (see signal_symbols)")
+        params = set(self.params.all_symbols())
+        signal_of: dict = {}
+        for kind, names in (("input", self.inputs), ("state", self.states)):
+            for name in names:
+                sym = self.symbols[name]
+                if sym == TIME or sym == TS or sym in params:
+                    what = "the time t" if sym == TIME else f"the parameter symbol {sym}"
+                    raise ValueError(f"{where}: the symbol of {kind} {name!r} is {what}")
+                if sym in signal_of:
+                    raise ValueError(
+                        f"{where}: {kind} {name!r} has the symbol {sym} of "
+                        f"{signal_of[sym]}: give each signal its own symbol"
+                    )
+                signal_of[sym] = f"{kind} {name!r}"
+        for sym, _ in self.internals:
+            if sym in signal_of:
+                raise ValueError(
+                    f"{where}: internal {sym} would redefine its {signal_of[sym]}: "
+                    "give the internal another name"
+                )
+            if sym == TIME or sym == TS or sym in params:
+                what = "the time t" if sym == TIME else f"the parameter symbol {sym}"
+                raise ValueError(f"{where}: internal {sym} would redefine {what}")
+            signal_of[sym] = f"internal {sym}"
         for key in self.switching_times:
             if key not in self.params.keys():
                 raise ValueError(f"{where}: switching time {key!r} is not one of its parameters")
@@ -370,6 +457,11 @@ class Declaration:
             allowed.add(TS)
         start = {*(self.symbols[n] for n in self.inputs), *self.params.all_symbols()}
         for name, expr in zip(self.states, self.initial_exprs):
+            if _is_condition(expr):
+                raise ValueError(
+                    f"declaration {self.name!r}: the initial value of state {name!r} is the "
+                    f"condition {expr}, not a number"
+                )
             strangers = expr.free_symbols - start - ({TS} if self.discrete else set())
             if strangers:
                 raise ValueError(
@@ -377,24 +469,45 @@ class Declaration:
                     f"{sorted(map(str, strangers))}: it may use the block's inputs (at the "
                     "first instant) and its parameters only"
                 )
+        timed = params | {TIME, TS}
+        rate = "the update of state" if self.discrete else "the rate of state"
         for sym, expr in self.internals:
-            self._refuse_strangers(expr, allowed, f"internal {sym}")
+            self._refuse_strangers(expr, allowed, f"internal {sym}", timed)
             allowed.add(sym)
         for name, expr in zip(self.outputs, self.output_exprs):
-            self._refuse_strangers(expr, allowed, f"output {name!r}")
+            self._refuse_strangers(expr, allowed, f"output {name!r}", timed)
         for name, expr in zip(self.states, self.rate_exprs):
-            self._refuse_strangers(expr, allowed, f"the rate of state {name!r}")
+            self._refuse_strangers(expr, allowed, f"{rate} {name!r}", timed)
         for guard in self.guards:
             self._refuse_strangers(sm.S.Zero + guard.value, allowed, f"guard {guard.message!r}")
 
-    def _refuse_strangers(self, expr, allowed: set, what: str) -> None:
-        strangers = expr.free_symbols - allowed
+    def _refuse_strangers(self, expr, allowed: set, what: str, timed: set | None = None) -> None:
+        """Refuse a symbol the declaration does not define; with ``timed``
+        (the symbols of time events: the time and the parameters), also a
+        boolean value and a jump in time the integrator would not see."""
+        free = expr.free_symbols
+        strangers = free - allowed
         if strangers:
             names = sorted(map(str, strangers))
             raise ValueError(
                 f"declaration {self.name!r}: {what} uses {names}, which are neither its "
                 "inputs, states, internals, parameters (ParamSet.symbol) nor the time t"
             )
+        if timed is None:
+            return
+        if _is_condition(expr):
+            raise ValueError(
+                f"declaration {self.name!r}: {what} is the condition {expr}, not a number "
+                "(use sm.Piecewise((1, cond), (0, True)) for a 0/1 signal)"
+            )
+        if TIME in free and not self.switching_times:
+            jump = _time_jump(expr, timed)
+            if jump is not None:
+                raise ValueError(
+                    f"declaration {self.name!r}: {what} jumps in time at {jump} but the "
+                    "declaration has no switching_times: the integrator would step across "
+                    "the jump; give the time as a parameter and name it in switching_times"
+                )
 
     def feedthrough(self) -> dict[str, tuple[str, ...]]:
         """The inputs each output depends on directly (through internals,
