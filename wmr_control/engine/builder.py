@@ -72,6 +72,10 @@ class BoundedParam(Param):
         return value
 
 
+def _a(kind: str) -> str:
+    return f"an {kind}" if kind[0] in "aeiou" else f"a {kind}"
+
+
 class Block(BlockSpec):
     """A block declared call by call; every call returns its symbol.
 
@@ -342,16 +346,18 @@ class Block(BlockSpec):
         A constant ``value >= 0`` always holds and is dropped; a constant
         ``< 0`` is an error now."""
         self._open()
-        value = self._checked(value, f"guard {message!r}")
-        if quantity is not None:
-            quantity = self._checked(quantity, f"guard {message!r}: its quantity")
+        where = f"block {self.name!r}"
         if isinstance(signal, sm.Symbol):
             signal = signal.name
         if not isinstance(signal, str):
-            raise TypeError(f"block {self.name!r}: guard {message!r}: signal must be a name")
-        kept = checked_guard(Guard(value, str(message), signal, quantity), f"block {self.name!r}")
-        if kept is not None:
-            self._guards.append(kept)
+            raise TypeError(f"{where}: guard {message!r}: signal must be a name, got {signal!r}")
+        guard = Guard(_expr(value, f"{where}: guard {message!r}"), str(message), signal)
+        if checked_guard(guard, where) is None:  # a constant >= 0: always holds
+            return
+        value = self._checked(value, f"guard {message!r}")
+        if quantity is not None:
+            quantity = self._checked(quantity, f"guard {message!r}: its quantity")
+        self._guards.append(Guard(value, str(message), signal, quantity))
 
     def outputs(self, *signals, units: Mapping | None = None, **named) -> None:
         """Declare outputs: ``name=expr`` keywords, or a state's or an
@@ -383,7 +389,7 @@ class Block(BlockSpec):
                 kind in ("state", "internal") and value == self._symbols[name]
             ):
                 raise ValueError(
-                    f"block {self.name!r}: output {name!r} is already a {kind} "
+                    f"block {self.name!r}: output {name!r} is already {_a(kind)} "
                     f"(an output may take a state's or an internal's name only to output it)"
                 )
             self._outputs[name] = value
@@ -413,7 +419,7 @@ class Block(BlockSpec):
         self._check_name(name, what)
         if name in self._kind_of:
             raise ValueError(
-                f"block {self.name!r}: {what} name {name!r} is already a {self._kind_of[name]}"
+                f"block {self.name!r}: {what} name {name!r} is already {_a(self._kind_of[name])}"
             )
         if name in self._outputs:
             raise ValueError(f"block {self.name!r}: {what} name {name!r} is already an output")
