@@ -371,3 +371,16 @@ def test_constant_guards():
         b.guard(v > 1, "bool", "v")
     b.outputs(y=v)
     assert b.build().guards == ()
+
+
+def test_the_architecture_docs_block_is_the_long_forms_declaration():
+    import pathlib
+    import re
+
+    text = (pathlib.Path(__file__).parent.parent / "docs" / "architecture.md").read_text()
+    section = text[text.index("### Declaring your own block") :]
+    code = re.findall(r"```python\n(.*?)```", section, flags=re.S)[0]
+    assert len(code.strip().splitlines()) <= 12
+    namespace: dict = {}
+    exec(compile(code, "architecture.md", "exec"), namespace)  # noqa: S102 - our own docs
+    assert _content(namespace["pd"].build()) == _content(long_pd().default)

@@ -128,12 +128,17 @@ def _expr(value, what: str) -> sm.Expr:
     raise TypeError(f"{what} must be a SymPy expression or a number, got {value!r}")
 
 
+_CONDITIONS = (
+    sm.core.relational.Relational,
+    sm.logic.boolalg.BooleanFunction,
+    sm.logic.boolalg.BooleanAtom,
+)
+
+
 def _is_condition(expr) -> bool:
     """A relational or a boolean (``v > 1``, ``And(...)``, ``true``): a truth
     value, not a number (a Symbol is a SymPy Boolean too, and is not one)."""
-    from sympy.logic.boolalg import BooleanAtom, BooleanFunction
-
-    return isinstance(expr, (sm.core.relational.Relational, BooleanFunction, BooleanAtom))
+    return isinstance(expr, _CONDITIONS)
 
 
 def checked_guard(guard: Guard, where: str) -> Guard | None:
@@ -452,10 +457,10 @@ class Declaration:
             if key not in self.params.keys():
                 raise ValueError(f"{where}: switching time {key!r} is not one of its parameters")
         allowed = {TIME, *(self.symbols[n] for n in (*self.inputs, *self.states))}
-        allowed |= set(self.params.all_symbols())
+        allowed |= params
         if self.discrete:
             allowed.add(TS)
-        start = {*(self.symbols[n] for n in self.inputs), *self.params.all_symbols()}
+        start = {*(self.symbols[n] for n in self.inputs), *params}
         for name, expr in zip(self.states, self.initial_exprs):
             if _is_condition(expr):
                 raise ValueError(
