@@ -105,7 +105,12 @@ def assemble(
     Raises
     ------
     ValueError
-        An unconnected input or a repeated output, naming it and its blocks.
+        An unconnected input; an output of two blocks, or an output that is
+        also an external input; two states with one label
+        ``<block>_<state>``, or a state label that is another block's
+        output; one parameter key for two different parameters of two
+        blocks (a user's block with prefix ``plant`` or a key ``kin_phi``
+        of its own): each naming the signal or key and its blocks.
     AlgebraicLoopError
         A cycle of signals, naming them.
     """

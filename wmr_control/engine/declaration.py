@@ -38,6 +38,21 @@ A user's own block written this way reaches all of them::
 Symbols: an input or a state ``v`` is the real symbol named ``v`` (the
 :func:`signal_symbols` helper); a parameter is :meth:`ParamSet.symbol`
 (a symbol named ``P_<key>``, or a matrix of them); time is :data:`TIME`.
+The short form, :class:`wmr_control.engine.builder.Block` (``wc.Block``),
+declares the same in one call per signal, each returning its symbol.
+
+A declaration is checked on entry (as ``sympy.physics.mechanics``'
+``System.add_*``): each mistake is a one-line ``ValueError`` naming the
+declaration and the symbol, at construction --- a symbol it does not
+define; an input, state or internal whose symbol is another's (an internal
+``v`` would silently redefine the input ``v``), the time's or a
+parameter's; an output that is also an input; a condition (``v > 1``,
+``And(...)``) as an output, rate, internal, initial value or guard value;
+a guard whose value is a constant: ``>= 0`` always holds and the guard is
+dropped, ``< 0`` (or NaN) would fail at every call and is an error; a jump
+in time (a ``Piecewise`` condition or a ``Heaviside`` in the time and the
+parameters only) in a declaration without ``switching_times``, which the
+integrator would step across without a restart.
 """
 
 from __future__ import annotations
