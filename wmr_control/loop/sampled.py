@@ -39,15 +39,10 @@ from wmr_control.engine.declaration import SAMPLE_PARAMS, SAMPLE_TIME_KEY
 from wmr_control.engine.generated import slot_values
 from wmr_control.engine.values import check_values
 from wmr_control.loop import sampled_run as run
-from wmr_control.loop.sampled_run import (
-    MAX_BATCH_SAMPLES,
-    MAX_RECORDED_SAMPLES,
-    check_machine_code,
-    check_samples,
-)
 from wmr_control.loop.controller import (
     CONTROLLERS,
     MEASUREMENTS,
+    MIN_SAMPLE_TIME,
     REFERENCE,
     SDOT_MODES,
     TORQUES,
@@ -59,6 +54,12 @@ from wmr_control.loop.controller import (
     export_c,
     export_reference_c,
     reference_c_source,
+)
+from wmr_control.loop.sampled_run import (
+    MAX_BATCH_SAMPLES,
+    MAX_RECORDED_SAMPLES,
+    check_machine_code,
+    check_samples,
 )
 
 __all__ = [
