@@ -153,7 +153,7 @@ def test_monte_carlo_log_uniform_sample_time_with_encoders():
 @pytest.mark.parametrize(
     "kwargs, message",
     [
-        ({"method": "RK45"}, r"method = 'RK45' is invalid for a sampled loop"),
+        ({"method": "LSODA"}, r"method = 'LSODA' is invalid for a sampled loop"),
         ({"params": {"kin_phy": 0.1}}, r"unknown parameter 'kin_phy'.*did you mean 'kin_phi'"),
         ({"distributions": {"sample_time": ("uniform", -0.01, 0.01)}}, r"sample_time = -0"),
         ({"distributions": {"sample_time": ("loguniform", 0.0, 0.01)}}, r"needs 0 < low < high"),
@@ -176,10 +176,11 @@ def test_batch_refuses_bad_runs_naming_them():
         run_batch(loop, x0, [{"plant_friction_mode": "force"}], t_final=0.1)
     with pytest.raises(ValueError, match=r"oasmc_sigma = -1"):
         run_batch(loop, x0, [{"oasmc_sigma": -1.0}], t_final=0.1)
-    with pytest.raises(ValueError, match=r"x0: need 1 row\(s\) of 22 states"):
+    n = len(loop.state_labels)
+    with pytest.raises(ValueError, match=rf"x0: need 1 row\(s\) of {n} states"):
         run_batch(loop, x0[:-2], [{}], t_final=0.1)
-    with pytest.raises(ValueError, match=r"method = 'RK45' is invalid in the batch engine"):
-        run_batch(loop, x0, [{}], t_final=0.1, method="RK45")
+    with pytest.raises(ValueError, match=r"method = 'LSODA' is invalid for a sampled loop"):
+        run_batch(loop, x0, [{}], t_final=0.1, method="LSODA")
 
 
 def test_a_failing_run_reports_its_time_and_signal_the_others_finish():
@@ -252,8 +253,7 @@ def test_simulate_takes_params_and_the_fused_flag():
     res = fused.simulate(0.5)
     assert res.settings["implementation"] == "compiled"
     assert res.metrics["int_q1_sq"] == pytest.approx(base["int_q1_sq"], rel=1e-9)
-    with pytest.raises(ValueError, match="ignore_errors: not available"):
-        simulate(loop, x0, 0.5, ignore_errors=True)
+    assert simulate(loop, x0, 0.5, ignore_errors=True).success is True  # one error model
     with pytest.raises(ValueError, match="sensors: options of a sampled loop"):
         closed_loop("sim1", sensors=Sensors(encoder_counts=100))
 
@@ -358,9 +358,10 @@ def test_simulate_passes_the_method_and_refuses_dt_for_a_sampled_loop():
 
     loop = closed_loop("sim1", controller="asmc", sample_time=0.01)
     x0 = initial_state(loop, PLANT)
-    assert simulate(loop, x0, 0.2, method="LSODA").settings["method"] == "LSODA"
+    assert simulate(loop, x0, 0.2, method="RK45").settings["method"] == "RK45"
     assert simulate(loop, x0, 0.2).settings["method"] == "rk4"
-    with pytest.raises(ValueError, match="dt: not available for a sampled loop"):
+    assert simulate(loop, x0, 0.2, dt=0.01).time[1] == pytest.approx(0.01)
+    with pytest.raises(ValueError, match="dt = 0.05 is invalid for a sampled loop"):
         simulate(loop, x0, 0.2, dt=0.05)
 
 

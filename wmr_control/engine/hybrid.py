@@ -98,7 +98,8 @@ def _initial_declaration(bname: str, decl: Declaration) -> Declaration:
         symbols={n: decl.symbols[n] for n in decl.inputs},
         params=decl.params,
         internals=(*zip(states, decl.initial_exprs), *decl.internals),
-        guards=decl.guards,
+        # no guards: a law that fails at the first sample fails in its first
+        # update, with the time and the signal (and a batch run alone)
         discrete=True,
         equations=decl.equations,
     )

@@ -156,6 +156,8 @@ def loop_state(loop, plant_state, values, gain0=None, s0: str = "zero") -> np.nd
     if status:
         labels = d.state_labels[d.discrete_start :]
         message, signal = describe_status(int(status), function_view(mod, "initial"), labels)
+        if "{value" in message:
+            message = message.format(value=first[0])
         raise SimulationError(f"initial state: {message}", time=0.0, signal=signal)
     start = d.discrete_start
     for i, label in enumerate(d.state_labels[start:]):
