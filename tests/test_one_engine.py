@@ -20,6 +20,7 @@ from wmr_control.blocks.reference import PATHS
 from wmr_control.blocks.sensors import Sensors
 from wmr_control.core.errors import SimulationError
 from wmr_control.core.parameters import Param, ParamSet
+from wmr_control.engine.builder import Block
 from wmr_control.engine.declaration import BlockSpec, Declaration, signal_symbols
 from wmr_control.loop.closed_loop import closed_loop, initial_state
 from wmr_control.loop.scenarios import SCENARIOS
@@ -28,32 +29,20 @@ from wmr_control.loop.simulate import simulate
 PLANT = SCENARIOS["sim1"].plant_state
 ROOT = Path(__file__).resolve().parents[1]
 
+
 # A controller of a user's, declared as docs/architecture.md shows: a PD on
 # the wheel speeds (not the paper's), reading the kinematic law's v_d.
-PD = ParamSet(
-    "pd",
-    [
-        Param("kv", 30.0, "N s", "gain on the speed error"),
-        Param("kw", 2.0, "N m s", "gain on the yaw-rate error"),
-    ],
-)
+def _pd() -> Block:
+    pd = Block("pd", doc="PD on the wheel speeds")
+    v, w, v_d, w_d = pd.inputs("v", "psidot", "v_d", "psidot_d")
+    kv = pd.param("kv", 30.0, "N s", "gain on the speed error")
+    kw = pd.param("kw", 2.0, "N m s", "gain on the yaw-rate error")
+    U1, U2 = kv * (v_d - v), kw * (w_d - w)
+    pd.outputs(tau_R_cmd=(U1 + U2) / 2, tau_L_cmd=(U1 - U2) / 2)
+    return pd
 
 
-def _pd_law():
-    s = signal_symbols(["v", "psidot", "v_d", "psidot_d"])
-    U1 = PD.symbol("kv") * (s["v_d"] - s["v"])
-    U2 = PD.symbol("kw") * (s["psidot_d"] - s["psidot"])
-    return Declaration(
-        "pd",
-        inputs=("v", "psidot", "v_d", "psidot_d"),
-        outputs=("tau_R_cmd", "tau_L_cmd"),
-        output_exprs=((U1 + U2) / 2, (U1 - U2) / 2),
-        symbols=s,
-        params=PD,
-    )
-
-
-PD_SPEC = BlockSpec("pd", PD, _pd_law)
+PD_SPEC = _pd()
 
 # A law that pushes the robot away from its reference (positive feedback on
 # the speed): with the actuator limit lifted the speed grows without bound.
@@ -284,3 +273,38 @@ def test_discretize_is_forward_euler_of_any_declaration():
     rate = closed_loop("sim1").blocks["kinematic"].spec.default.rate_exprs[0]
     k1 = kin.symbols["K1"]
     assert kin.discrete and sm.simplify(kin.rate_exprs[0] - (k1 + TS * rate)) == 0
+
+
+PD_FILE = """
+import wmr_control as wc
+
+pd = wc.Block("pd", doc="PD on the wheel speeds")
+v, w, v_d, w_d = pd.inputs("v", "psidot", "v_d", "psidot_d")
+kv = pd.param("kv", 30.0, "N s", "gain on the speed error")
+kw = pd.param("kw", 2.0, "N m s", "gain on the yaw-rate error")
+U1, U2 = kv * (v_d - v), kw * (w_d - w)
+pd.outputs(tau_R_cmd=(U1 + U2) / 2, tau_L_cmd=(U1 - U2) / 2)
+"""
+
+
+def test_export_c_takes_a_block_from_your_file(cli, tmp_path):
+    _cc()
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    (folder / "my_pd.py").write_text(PD_FILE)
+    out = tmp_path / "c"
+    argv = ["export-c", "--controller", f"{folder / 'my_pd.py'}:pd", "--out", str(out)]
+    status, stdout, stderr = cli([*argv, "--sample-time", "0.001", "--check"])
+    assert status == 0, stderr
+    assert (out / "wmr_pd.h").exists() and "compiled with" in stdout
+    assert "pd_kv" in (out / "wmr_pd.h").read_text()
+    for bad, message in [
+        (f"{folder / 'nope.py'}:pd", "No such file"),
+        (f"{folder / 'my_pd.py'}:pid", "defines no 'pid'"),
+        (f"{folder / 'my_pd.py'}:wc", "not a declared block"),
+    ]:
+        status, _, stderr = cli(["export-c", "--controller", bad, "--out", str(out)])
+        assert status == 2 and stderr.strip().count("\n") == 0 and message in stderr, stderr
+    (folder / "my_pd.py").chmod(0o666)  # another user could have planted code in it
+    status, _, stderr = cli(["export-c", "--controller", argv[2], "--out", str(out)])
+    assert status == 2 and "can be changed by another user" in stderr

@@ -1,8 +1,9 @@
 """``wmr-control export-c``: the controller as a self-contained C99 library.
 
 Writes ``wmr_<controller>.h`` and ``wmr_<controller>.c`` into ``--out``: the
-kinematic law and the dynamic one (OASMC or ASMC) generated from the same
-SymPy expressions as the Python blocks, one sample per call of
+kinematic law and the dynamic one (OASMC, ASMC, or a declared block of your
+own, ``--controller FILE.py:NAME``) generated from the same SymPy
+expressions as the Python blocks, one sample per call of
 ``wmr_<controller>_step``; no malloc, no globals, only ``<math.h>``; the
 guards (eq (60)'s denominator, a h) as return codes. ``--sample-time`` sets
 the default of ``p->sample_time`` (s), from 1e-6 s (the sampled loop's
@@ -18,7 +19,7 @@ from __future__ import annotations
 import argparse
 import math
 
-__all__ = ["MAX_SAMPLE_TIME", "add_parser", "run"]
+__all__ = ["MAX_SAMPLE_TIME", "add_parser", "run", "user_controller"]
 
 #: The longest default sample time ``export-c`` writes (s): a controller of
 #: a wheeled robot sampled slower than once a second is a mistake (a unit
@@ -32,7 +33,12 @@ def add_parser(subparsers) -> None:
         help="write the controller as a C99 library (wmr_<controller>.h/.c)",
         description=__doc__.split("\n\n")[1] if __doc__ else None,
     )
-    p.add_argument("--controller", required=True, metavar="NAME", help="oasmc or asmc")
+    p.add_argument(
+        "--controller",
+        required=True,
+        metavar="NAME",
+        help="oasmc, asmc, or FILE.py:NAME, a declared block of your own (wmr_control.Block)",
+    )
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument(
         "--sample-time", default="0.005", metavar="S", help="default sample time (s), 0.005"
@@ -56,8 +62,14 @@ def add_parser(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from wmr_control.core.atomic import UsageError, check_output_path
 
-    if args.controller not in ("oasmc", "asmc"):
-        raise UsageError(f"--controller {args.controller}: allowed names are oasmc, asmc")
+    controller = args.controller
+    if ":" in controller and controller.split(":", 1)[0].endswith(".py"):
+        controller = user_controller(controller)
+    elif controller not in ("oasmc", "asmc"):
+        raise UsageError(
+            f"--controller {args.controller}: allowed names are oasmc, asmc, or FILE.py:NAME "
+            "(a declared block of your own)"
+        )
     try:
         ts = float(args.sample_time)
     except ValueError:
@@ -71,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
         )
     if args.sdot not in ("difference", "filter"):
         raise UsageError(f"--sdot {args.sdot}: allowed values are difference, filter")
-    if args.sdot == "filter" and args.controller != "oasmc":
+    if args.sdot == "filter" and controller != "oasmc":
         raise UsageError("--sdot filter: only the OASMC has an s' filter")
     if args.sdot == "filter":
         # the program's own rules (its declarations' constraints), not a copy
@@ -79,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
         from wmr_control.loop.sampled import controller_program
 
         try:
-            controller_program(args.controller, sdot="filter").defaults({SAMPLE_TIME_KEY: ts})
+            controller_program(controller, sdot="filter").defaults({SAMPLE_TIME_KEY: ts})
         except ValueError as exc:
             raise UsageError(
                 f"--sample-time {args.sample_time} with --sdot filter: {exc}"
@@ -100,8 +112,11 @@ def run(args: argparse.Namespace) -> int:
     from wmr_control.engine.ccode import write_c_library
     from wmr_control.loop.sampled import c_source
 
-    options = {"sdot": args.sdot} if args.controller == "oasmc" else {}
-    header, source, _, prefix = c_source(args.controller, sample_time=ts, **options)
+    options = {"sdot": args.sdot} if controller == "oasmc" else {}
+    try:
+        header, source, _, prefix = c_source(controller, sample_time=ts, **options)
+    except (TypeError, ValueError) as exc:  # a block of your own that is no controller
+        raise UsageError(f"--controller {args.controller}: {exc}") from None
     libraries = [(prefix, header, source)]
     if args.reference is not None:
         from wmr_control.loop.sampled import reference_c_source
@@ -122,6 +137,58 @@ def run(args: argparse.Namespace) -> int:
     for (prefix, _, _), size in zip(libraries, checked):
         print(f"{prefix}.c compiled with {' '.join(CFLAGS)}: {size} bytes")
     return 0
+
+
+def user_controller(text: str):
+    """The declared block ``NAME`` of the user's file ``FILE.py`` (``--controller
+    FILE.py:NAME``): the file is the user's own (owned by them or root, not
+    writable by others, nor is its folder), run as Python once, as
+    ``python FILE.py`` would; any problem is one line (a UsageError)."""
+    import importlib.util
+    import os
+    import stat
+    from pathlib import Path
+
+    from wmr_control.core.atomic import UsageError
+    from wmr_control.engine.declaration import BlockSpec
+
+    file, name = text.rsplit(":", 1)
+    path = Path(file).expanduser()
+    where = f"--controller {text}"
+    if not name.isidentifier():
+        raise UsageError(f"{where}: {name!r} is not a Python name")
+    try:
+        info = path.stat()
+        folder = path.resolve().parent.stat()
+    except OSError as exc:
+        raise UsageError(f"{where}: {exc.strerror or exc}") from None
+    if not stat.S_ISREG(info.st_mode):
+        raise UsageError(f"{where}: {file} is not a file")
+    for what, st in (("the file", info), ("its folder", folder)):
+        foreign = st.st_uid not in (os.getuid(), 0)
+        sticky = what == "its folder" and st.st_mode & stat.S_ISVTX
+        if foreign or (st.st_mode & (stat.S_IWGRP | stat.S_IWOTH) and not sticky):
+            raise UsageError(
+                f"{where}: {what} can be changed by another user (owner uid {st.st_uid}, mode "
+                f"{stat.S_IMODE(st.st_mode):o}); code is run only from your own files"
+            )
+    spec = importlib.util.spec_from_file_location(f"wmr_user_{path.stem}", path)
+    if spec is None or spec.loader is None:
+        raise UsageError(f"{where}: {file} cannot be imported as Python")
+    module = importlib.util.module_from_spec(spec)
+    try:
+        spec.loader.exec_module(module)
+    except Exception as exc:  # the user's own code: its error, in one line
+        raise UsageError(f"{where}: running {file} raised {type(exc).__name__}: {exc}") from None
+    if not hasattr(module, name):
+        raise UsageError(f"{where}: {file} defines no {name!r}")
+    block = getattr(module, name)
+    if not isinstance(block, BlockSpec) and not isinstance(getattr(block, "spec", None), BlockSpec):
+        raise UsageError(
+            f"{where}: {name} is a {type(block).__name__}, not a declared block "
+            "(wmr_control.Block, a BlockSpec or declared_block(...))"
+        )
+    return block
 
 
 def _compiled_size(prefix: str, header: str, source: str) -> int:
