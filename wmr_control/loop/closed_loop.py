@@ -363,18 +363,34 @@ def initial_state(
     for lbl, val in robot.items():
         x0[index[f"wmr_{lbl}"]] = val
     x0[index["reference_psir_int"]] = heading
+    parts = [(b, s) for b, s in parts if b not in ("wmr", "reference")]
+    deferred = []
     for bname, spec in parts:
-        if bname in ("wmr", "reference"):
-            continue
         for state, value in _declared_start(bname, spec, values, robot, gain0, s0).items():
-            x0[index[f"{bname}_{state}"]] = value
+            if value is None:
+                deferred.append((bname, spec))
+            else:
+                x0[index[f"{bname}_{state}"]] = value
+    if deferred:  # initial values that read other signals: the loop's outputs at t = 0
+        signals = dict(zip(system.output_labels, np.asarray(system.output(0.0, x0, []))))
+        for bname, spec in dict.fromkeys(deferred):
+            start = _declared_start(bname, spec, values, {**signals, **robot}, gain0, s0)
+            for state, value in start.items():
+                if value is None:
+                    raise ValueError(
+                        f"initial_state: the initial value of {bname}_{state} reads signals "
+                        "the loop does not output: give the loop's initial state yourself"
+                    )
+                x0[index[f"{bname}_{state}"]] = value
     return x0
 
 
 def _declared_start(bname, spec, values, robot, gain0, s0) -> dict:
     """Each state's declared initial value (``Declaration.initial_exprs``)
-    at the robot's state and the parameters; ``gain0`` for every adaptive
-    gain, 0 for the integrals of sliding variables with ``s0="paper"``."""
+    at the signals given (the robot's state, or the loop's outputs at t = 0)
+    and the parameters, None where it reads a signal not given; ``gain0``
+    for every adaptive gain, 0 for the integrals of sliding variables with
+    ``s0="paper"``."""
     full = spec.params.defaults({k: v for k, v in values.items() if k in spec.params.keys()})
     decl = spec.declaration(spec.choices(full))
     subs = {sym: sm.Float(full[key]) for key, entry, sym in spec.params.slots() if entry is None
@@ -389,11 +405,5 @@ def _declared_start(bname, spec, values, robot, gain0, s0) -> dict:
             out[state] = 0.0
         else:
             value = expr.xreplace(subs)
-            if not value.is_number:
-                raise ValueError(
-                    f"initial_state: the initial value of {bname}_{state} = {expr} reads "
-                    f"{sorted(map(str, value.free_symbols))}, which are not the robot's state: "
-                    "give the loop's initial state yourself"
-                )
-            out[state] = float(value)
+            out[state] = float(value) if value.is_number else None
     return out
