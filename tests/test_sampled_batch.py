@@ -65,7 +65,7 @@ SENSOR_MODELS = {
 
 @pytest.mark.parametrize("model", sorted(SENSOR_MODELS))
 def test_every_sensor_model_runs_as_machine_code_and_in_the_batch(model):
-    # One definition of the sensor equations (blocks/sensor_kernel.py): the
+    # One definition of the sensor equations (blocks.sensors.sensors_spec): the
     # Python block runs it as Python, the compiled loop as machine code, with
     # the same gyro numbers (a function of the seed and the sample index).
     # The controller starts from the first measurement in all three.

@@ -37,10 +37,10 @@ psidot`` (named ``meas_<signal>``). The one-sample computation delay is a
 property of the loop (:func:`wmr_control.loop.sampled.sampled_loop`,
 ``delay=1``).
 
-:func:`sensors_spec` is the same block as a discrete declaration
-(``discrete=True``, :mod:`wmr_control.engine.declaration`): the equations of
-:func:`~wmr_control.blocks.sensor_kernel.sensor_step` in SymPy, one
-declaration per structure (:func:`sensor_structure`: the pose and yaw-rate
+:func:`sensors_spec` is the one definition of these equations: a discrete
+declaration (``discrete=True``, :mod:`wmr_control.engine.declaration`) in
+SymPy that the block above, the sampled loop, its machine code and the
+batch engine all run, one declaration per structure (:func:`sensor_structure`: the pose and yaw-rate
 sources, the velocity window, quantised or exact encoders, the gyro and its
 noise), the numbers (encoder step, the board's wheels, the gyro's bias and
 noise density) as parameters ``sensors_*`` (:func:`sensor_params`), and an
@@ -57,7 +57,6 @@ import control as ct
 import numpy as np
 import sympy as sm
 
-from wmr_control.blocks.sensor_kernel import encoder_angle, sensor_step
 from wmr_control.core.parameters import Param, ParamSet
 from wmr_control.engine.declaration import (
     TS,
@@ -76,7 +75,6 @@ __all__ = [
     "MEASURED_SIGNALS",
     "Sensors",
     "gyro_noise",
-    "sensor_config",
     "sensor_system",
     "sensor_initial_state",
     "sensor_params",
@@ -212,30 +210,14 @@ class Sensors:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
-def sensor_config(sensors: Sensors, sample_time: float, r, d: float) -> list[float]:
-    """The configuration vector of :func:`wmr_control.blocks.sensor_kernel.sensor_step`
-    (its :data:`~wmr_control.blocks.sensor_kernel.CFG_FIELDS`): ``r`` one
-    wheel radius or the right and left wheels' ``(r_R, r_L)``, ``d`` the
-    half-track (m), unless ``sensors`` sets them."""
+def _board_wheels(sensors: Sensors, r, d: float) -> tuple[float, float, float]:
+    """``(r_R, r_L, d)`` of the board: ``r`` one wheel radius or the right and
+    left wheels' ``(r_R, r_L)``, ``d`` the half-track (m), unless ``sensors``
+    sets them."""
     r_R, r_L = (r, r) if isinstance(r, numbers.Real) else (float(r[0]), float(r[1]))
     if sensors.wheel_radius:
         r_R = r_L = sensors.wheel_radius
-    n = sensors.encoder_counts
-    ts = float(sample_time)
-    return [
-        0.0 if n is None else 2.0 * math.pi / n,
-        float(r_R),
-        float(r_L),
-        float(sensors.half_track or d),
-        ts,
-        float(POSE_SOURCES.index(sensors.pose)),
-        float(YAW_RATE_SOURCES.index(sensors.yaw_rate)),
-        1.0 if sensors.uses_gyro else 0.0,
-        float(sensors.gyro_bias),
-        float(sensors.gyro_noise) / math.sqrt(ts),
-        float(sensors.velocity_window),
-        1.0 if (n is None and sensors.pose == "truth") else 0.0,
-    ]
+    return float(r_R), float(r_L), float(sensors.half_track or d)
 
 
 def gyro_noise(sensors: Sensors, k: int) -> float:
@@ -246,30 +228,6 @@ def gyro_noise(sensors: Sensors, k: int) -> float:
     if not (sensors.uses_gyro and sensors.gyro_noise > 0.0):
         return 0.0
     return float(np.random.default_rng([int(sensors.seed), int(k)]).standard_normal())
-
-
-class _SensorModel:
-    """The sensor equations (:func:`~wmr_control.blocks.sensor_kernel.sensor_step`)
-    for the block's output and update functions."""
-
-    def __init__(self, sensors: Sensors, sample_time: float, r, d: float) -> None:
-        self.s, self.ts = sensors, float(sample_time)
-        self.cfg = np.array(sensor_config(sensors, sample_time, r, d))
-        self.r_R, self.r_L, self.d = (float(v) for v in self.cfg[1:4])
-        self.r = (self.r_R + self.r_L) / 2.0
-        self.step = None if sensors.encoder_counts is None else float(self.cfg[0])
-
-    def angle(self, theta: float) -> float:
-        """The angle the encoder reports: a whole number of counts (rad)."""
-        return encoder_angle(theta, self.cfg[0])
-
-    def evaluate(self, t: float, state, true) -> tuple[list, list]:
-        """(measured x, y, psi, v, psidot; next state)."""
-        state = np.asarray(state, dtype=float)
-        meas, nxt = np.empty(5), np.empty(state.size)
-        noise = gyro_noise(self.s, int(round(t / self.ts)))
-        sensor_step(state, np.asarray(true, dtype=float), self.cfg, noise, meas, nxt)
-        return meas.tolist(), nxt.tolist()
 
 
 def sensor_states(sensors: Sensors | None = None) -> list[str]:
@@ -347,13 +305,35 @@ def sensor_system(
         raise ValueError(
             f"sample_time = {sample_time!r} is invalid: must be a finite number > 0 (s)"
         )
-    model = _SensorModel(sensors, sample_time, wheel_radius, half_track)
+    from wmr_control.engine.discrete import discrete_program, python_step
+    from wmr_control.engine.status import program_view, status_error
+
+    ts = float(sample_time)
+    spec = sensors_spec(sensors)
+    decl = spec.default
+    dp = discrete_program([("sensors", spec, None)], external=list(decl.inputs))
+    values = dp.defaults({**sensor_params(sensors, wheel_radius, half_track), "sample_time": ts})
+    vector, step = dp.vector(values), python_step(dp)
+    noisy = NOISE_INPUT in decl.inputs
+    labels = [*dp.output_labels, *dp.state_labels]
+
+    def evaluate(t, x, u):
+        # the gyro's number of this sample: a function of (seed, k) alone
+        noise = [gyro_noise(sensors, int(round(t / ts)))] if noisy else []
+        args = [float(v) for v in (*x, *u)] + noise
+        out = [0.0] * len(labels)
+        status = step(float(t), args, vector, out)
+        if status:
+            raise status_error(
+                status, float(t), program_view(dp.program), labels, dp.state_labels, args, out
+            )
+        return out
 
     def output(t, x, u, params):
-        return model.evaluate(t, x, u)[0]
+        return evaluate(t, x, u)[: dp.n_outputs]
 
     def update(t, x, u, params):
-        return model.evaluate(t, x, u)[1]
+        return evaluate(t, x, u)[dp.n_outputs :]
 
     sys = ct.nlsys(
         update,
@@ -365,7 +345,7 @@ def sensor_system(
         name=name,
     )
     sys.sensors = sensors
-    sys.model = model
+    sys.program = dp
     return sys
 
 
@@ -522,7 +502,7 @@ def _sensor_paramset(sensors: Sensors, structure: tuple) -> ParamSet:
 
 
 def _declare_sensors(structure: tuple, pset: ParamSet) -> Declaration:
-    """The equations of :func:`~wmr_control.blocks.sensor_kernel.sensor_step`
+    """The equations of the board's sensor equations (module doc)
     for one structure (:func:`sensor_structure`), as a discrete declaration."""
     pose, yaw_rate, window, quantised, uses_gyro, noisy, exact = structure
     inputs = (*TRUE_SIGNALS, *((NOISE_INPUT,) if noisy else ()))
@@ -624,7 +604,7 @@ def _declare_sensors(structure: tuple, pset: ParamSet) -> Declaration:
 
 def sensors_spec(sensors: Sensors | None = None) -> BlockSpec:
     """The sensors as a discrete declaration (``discrete=True``): the
-    equations of :func:`~wmr_control.blocks.sensor_kernel.sensor_step`.
+    equations of the board's sensor equations (module doc).
 
     Parameters
     ----------
@@ -693,9 +673,12 @@ def sensor_params(sensors: Sensors | None, wheel_radius=DEFAULT_WHEEL_RADIUS, ha
     them."""
     sensors = Sensors() if sensors is None else sensors
     r = DEFAULT_WHEEL_RADIUS if wheel_radius is None else wheel_radius
-    cfg = sensor_config(sensors, 1.0, r, DEFAULT_HALF_TRACK if half_track is None else half_track)
+    d = DEFAULT_HALF_TRACK if half_track is None else half_track
+    r_R, r_L, d = _board_wheels(sensors, r, d)
     spec = sensors_spec(sensors)
-    values = {"encoder_step": cfg[0], "r_R": cfg[1], "r_L": cfg[2], "d": cfg[3]}
+    n = sensors.encoder_counts
+    step = 0.0 if n is None else 2.0 * math.pi / n
+    values = {"encoder_step": step, "r_R": r_R, "r_L": r_L, "d": d}
     values["gyro_bias"], values["gyro_noise"] = float(sensors.gyro_bias), float(sensors.gyro_noise)
     keys = spec.params.keys()
     return {spec.params.key(n): v for n, v in values.items() if spec.params.key(n) in keys}

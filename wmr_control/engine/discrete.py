@@ -53,7 +53,7 @@ from wmr_control.engine.declaration import (
     signal_symbols,
 )
 from wmr_control.engine.generated import slot_values
-from wmr_control.engine.status import status_error
+from wmr_control.engine.status import program_view, status_error
 from wmr_control.engine.values import check_values
 
 __all__ = [
@@ -382,7 +382,7 @@ class _Evaluator:
         self.arg_labels = [*dp.state_labels, *dp.input_labels]
         self._vector = by_params(self._prepare)
         self._local = threading.local()
-        self.module = _ModuleInfo(dp)
+        self.module = program_view(dp.program)
 
     def _prepare(self, params: Mapping):
         values = self.dp.defaults({k: v for k, v in params.items()})
@@ -419,14 +419,6 @@ class _Evaluator:
 
     def update(self, t, x, u, params):
         return self.evaluate(t, x, u, params)[self.n_out :]
-
-
-class _ModuleInfo:
-    """What :func:`wmr_control.engine.status.status_error` reads of a module."""
-
-    def __init__(self, dp: DiscreteProgram) -> None:
-        self.GUARDS = [(g.message, g.signal) for g in dp.guards]
-        self.STAGES = [s.name for s in dp.program.stages]
 
 
 def discrete_system(

@@ -8,7 +8,7 @@ import math
 from symbolic.program import FIRST_STAGE_CODE
 from wmr_control.core.errors import SimulationError
 
-__all__ = ["describe_status", "status_error"]
+__all__ = ["describe_status", "program_view", "status_error"]
 
 
 def describe_status(status: int, module, labels) -> tuple[str, str | None]:
@@ -40,3 +40,14 @@ def status_error(
         bad = [lbl for lbl, v in zip(state_labels, xs) if not math.isfinite(v)]
         message = f"non-finite state {bad}" if bad else f"non-finite value of {signal}"
     return SimulationError(message, time=t, signal=signal)
+
+
+def program_view(program):
+    """What :func:`describe_status` reads of a generated function, from its
+    :class:`~symbolic.program.Program`: its guards and stage names."""
+    import types
+
+    return types.SimpleNamespace(
+        GUARDS=[(g.message, g.signal) for g in program.guards],
+        STAGES=[s.name for s in program.stages],
+    )
