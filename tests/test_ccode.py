@@ -131,8 +131,6 @@ def test_c_equals_python_at_random_inputs(built, rng):
 
 
 def test_default_params_and_init_match_python(built):
-    from wmr_control.loop.sampled import controller_initial_state
-
     name, lib, py, _ = built
     dp = py.program
     defaults = lib.default_params()
@@ -147,7 +145,7 @@ def test_default_params_and_init_match_python(built):
     meas = dict(x=0.1, y=-0.2, psi=0.3, v=0.9, psidot=-0.4)
     m = lib.Measurements(*[meas[k] for k in lib.measurements])
     np.testing.assert_array_equal(
-        lib.init(defaults, m), controller_initial_state(dp, py.params, meas)
+        lib.init(defaults, m), dp.initial_state(py.params, meas)
     )
 
 

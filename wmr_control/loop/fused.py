@@ -29,11 +29,11 @@ from pathlib import Path
 import control as ct
 import numpy as np
 
-from wmr_control.core.parameters import unknown_keys_error
 from wmr_control.engine.assemble import assemble
 from wmr_control.engine.declaration import BlockSpec
 from wmr_control.engine.generated import generated_module, module_source, slot_values
 from wmr_control.engine.status import describe_status, status_error
+from wmr_control.engine.values import check_values
 
 __all__ = [
     "FusedLoop",
@@ -142,26 +142,8 @@ class LoopDefinition:
         """Every parameter of the loop, validated (key, value and allowed
         range named on error); an unknown key is refused, naming the nearest
         one; each block's own check (its declaration's ``validate``) runs on
-        the values."""
-        known = {}
-        for pset in self.param_sets:
-            for key in pset.keys():
-                known[key] = pset.param(key)
-        other = {k: ps.param(k) for ps in self.ignored for k in ps.keys() if k not in known}
-        unknown = [k for k in params if k not in known and k not in other]
-        if unknown:
-            raise unknown_keys_error(unknown, known)
-        for key in params:
-            if key in other:
-                other[key].check(key, params[key])  # another block's: checked, not used
-        checked = {}
-        for key, p in known.items():
-            checked[key] = p.check(key, params[key] if key in params else p.default)
-        choices = tuple(checked[k] for k in self.choice_keys)
-        for _, decl in self._declarations(choices):
-            if decl.validate is not None:
-                decl.validate(checked)
-        return checked
+        the values (:func:`~wmr_control.engine.values.check_values`)."""
+        return check_values(self.parts, params, ignored=self.ignored)
 
 
 def _renamed(program, name: str):
