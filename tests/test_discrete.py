@@ -61,7 +61,10 @@ def test_state_update_is_forward_euler_of_the_declared_rates(rng):
     ts = 0.05
     dp, sys = _toy(ts)
     assert sys.dt == ts and sys.isdtime(strict=True)
-    assert dp.state_labels == ["pi_i", "diff_y_prev"] and dp.delays == {"diff_y_prev": "y"}
+    assert dp.state_labels == ["pi_i", "diff_y_prev"]
+    # the difference block is discrete: y_prev[k+1] = y[k], starting at the first y
+    assert difference_spec(("y",)).default.discrete
+    assert str(dp.initial["diff_y_prev"]) == "u_y" and dp.initial["pi_i"] == 0
     cont = declared_block(PI_SPEC)
     for _ in range(50):
         i, y_prev = rng.normal(size=2)
@@ -100,7 +103,7 @@ def test_parameters_are_validated_naming_key_value_and_range():
     dp, _ = _toy()
     with pytest.raises(ValueError, match=r"pi_kp = -1.0 is invalid: must be > 0"):
         discrete_system(dp, 0.1, {"pi_kp": -1.0})
-    with pytest.raises(ValueError, match=r"unknown key\(s\) \['pi_kq'\]"):
+    with pytest.raises(ValueError, match=r"unknown parameter 'pi_kq' for the discrete"):
         discrete_system(dp, 0.1, {"pi_kq": 1.0})
     with pytest.raises(ValueError, match=r"sample_time = 0.0 is invalid: must be > 0"):
         discrete_system(dp, 0.0)
@@ -111,8 +114,6 @@ def test_parameters_are_validated_naming_key_value_and_range():
         sys.output(0.0, [0.0, 0.0], [0.0, 0.0], params={SAMPLE_TIME_KEY: 0.2})
     with pytest.raises(ValueError, match="method = 'rk4' is invalid"):
         discrete_program([("pi", PI_SPEC, None)], external=["y", "r"], method="rk4")
-    with pytest.raises(ValueError, match="delays: .*not states"):
-        discrete_program([("pi", PI_SPEC, None)], external=["y", "r"], delays={"pi_j": "y"})
 
 
 def test_a_law_of_time_is_refused():

@@ -306,7 +306,8 @@ def sensor_system(
             f"sample_time = {sample_time!r} is invalid: must be a finite number > 0 (s)"
         )
     from wmr_control.engine.discrete import discrete_program, python_step
-    from wmr_control.engine.status import program_view, status_error
+    from wmr_control.engine.evaluator import ProgramCall
+    from wmr_control.engine.status import program_view
 
     ts = float(sample_time)
     spec = sensors_spec(sensors)
@@ -316,18 +317,12 @@ def sensor_system(
     vector, step = dp.vector(values), python_step(dp)
     noisy = NOISE_INPUT in decl.inputs
     labels = [*dp.output_labels, *dp.state_labels]
+    call = ProgramCall(program_view(dp.program), labels, [*dp.state_labels, *dp.input_labels])
 
     def evaluate(t, x, u):
         # the gyro's number of this sample: a function of (seed, k) alone
         noise = [gyro_noise(sensors, int(round(t / ts)))] if noisy else []
-        args = [float(v) for v in (*x, *u)] + noise
-        out = [0.0] * len(labels)
-        status = step(float(t), args, vector, out)
-        if status:
-            raise status_error(
-                status, float(t), program_view(dp.program), labels, dp.state_labels, args, out
-            )
-        return out
+        return call(step, t, [float(v) for v in (*x, *u)] + noise, vector)
 
     def output(t, x, u, params):
         return evaluate(t, x, u)[: dp.n_outputs]

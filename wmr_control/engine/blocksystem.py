@@ -12,7 +12,6 @@ could see.
 
 from __future__ import annotations
 
-import math
 import threading
 from collections.abc import Mapping
 
@@ -22,8 +21,8 @@ import numpy as np
 from wmr_control.core.parameters import by_params
 from wmr_control.engine.assemble import assemble
 from wmr_control.engine.declaration import BlockSpec
+from wmr_control.engine.evaluator import ProgramCall
 from wmr_control.engine.generated import generated_module, module_source, slot_values
-from wmr_control.engine.status import status_error
 
 __all__ = ["declared_block", "block_functions"]
 
@@ -71,7 +70,7 @@ class _Evaluator:
         self.n_states, self.n_inputs = len(decl.states), len(decl.inputs)
         self._resolve = spec.params.resolver()
         self._prepared = by_params(self._prepare)
-        self._local = threading.local()
+        self._calls: dict = {}
 
     def _prepare(self, params: Mapping):
         bare = self._resolve(params)
@@ -108,23 +107,11 @@ class _Evaluator:
                 f"u: the input of {self.name!r} has {self.n_inputs} entries "
                 f"{self.arg_labels[self.n_states :]}, got shape {np.shape(u)}"
             )
-        xs = _floats(x) + _floats(u)
-        t = float(t)
-        last = getattr(self._local, "last", None)
-        if last is not None and last[2] is vector and last[0] == t and last[1] == xs:
-            return last[3]
-        out = [0.0] * len(self.labels)
-        status = fn(t, xs, vector, out)
-        if status:
-            bad = [n for n, v in zip(self.arg_labels, xs) if not math.isfinite(v)]
-            if bad:
-                raise ValueError(
-                    f"x, u: the state and input of {self.name!r} must be finite; "
-                    f"NaN or inf in {bad}"
-                )
-            raise status_error(status, t, module, self.labels, self.arg_labels, xs, out)
-        self._local.last = (t, xs, vector, out)
-        return out
+        call = self._calls.get(id(module))
+        if call is None:  # one per generated module (a choice of options)
+            call = ProgramCall(module, self.labels, self.arg_labels, self.name)
+            self._calls[id(module)] = call
+        return call(fn, t, _floats(x) + _floats(u), vector)
 
     def output(self, t, x, u, params):
         return self.evaluate(t, x, u, params)[: self.n_out]

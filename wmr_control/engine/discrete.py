@@ -52,8 +52,9 @@ from wmr_control.engine.declaration import (
     Declaration,
     signal_symbols,
 )
+from wmr_control.engine.evaluator import ProgramCall
 from wmr_control.engine.generated import slot_values
-from wmr_control.engine.status import program_view, status_error
+from wmr_control.engine.status import program_view
 from wmr_control.engine.values import check_values
 
 __all__ = [
@@ -381,8 +382,7 @@ class _Evaluator:
         self.labels = [*dp.output_labels, *(f"{s}[k+1]" for s in dp.state_labels)]
         self.arg_labels = [*dp.state_labels, *dp.input_labels]
         self._vector = by_params(self._prepare)
-        self._local = threading.local()
-        self.module = program_view(dp.program)
+        self.call = ProgramCall(program_view(dp.program), self.labels, self.arg_labels)
 
     def _prepare(self, params: Mapping):
         values = self.dp.defaults({k: v for k, v in params.items()})
@@ -403,16 +403,7 @@ class _Evaluator:
                 f"{len(self.dp.input_labels)} inputs {self.dp.input_labels}, got {len(x)} and "
                 f"{len(u)} values"
             )
-        t = float(t)
-        last = getattr(self._local, "last", None)
-        if last is not None and last[2] is vector and last[0] == t and last[1] == xs:
-            return last[3]
-        out = [0.0] * len(self.labels)
-        status = self.fn(t, xs, vector, out)
-        if status:
-            raise status_error(status, t, self.module, self.labels, self.arg_labels, xs, out)
-        self._local.last = (t, xs, vector, out)
-        return out
+        return self.call(self.fn, t, xs, vector)
 
     def output(self, t, x, u, params):
         return self.evaluate(t, x, u, params)[: self.n_out]

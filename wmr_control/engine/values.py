@@ -75,10 +75,12 @@ def check_values(
         if fixed is not None:
             options = dict(zip(spec.option_keys, spec.choices(fixed)))
             wanted = {k: checked[k] for k in spec.option_keys}
-            if wanted != options and any(k in params for k in options):
+            differ = [k for k in options if k in params and wanted[k] != options[k]]
+            if differ:
+                given = ", ".join(f"{k} = {wanted[k]!r}" for k in differ)
                 raise ValueError(
-                    f"params: {wanted} differs from the options this loop was built with "
-                    f"(block {bname!r}: {options}); build another loop with them"
+                    f"params: {given} differs from the option this loop was built with "
+                    f"(block {bname!r}: {options}); build another loop with it"
                 )
             checked.update(options)
         decl = spec.declaration(spec.choices(checked))
