@@ -1,17 +1,20 @@
 """Declared blocks as one discrete-time controller: ``control.nlsys(..., dt=Ts)``.
 
 A controller made of declarations (the kinematic law and the OASMC or ASMC,
-:mod:`wmr_control.blocks`) runs on a robot once per sample. This module
-connects the declarations with :func:`wmr_control.engine.assemble.assemble`
-(external inputs: the measured robot signals and the reference), and adds
-one stage to the program: the state update of one sample,
+:mod:`wmr_control.blocks`, or any block of your own) runs on a robot once
+per sample. Discretisation is a transform of any declaration,
+:func:`discretize` (:func:`discrete_spec` for a spec): the state update of
+one sample
 
     x[k+1] = x[k] + Ts * x'(x[k], u[k])        (forward Euler of the rates)
 
-for every state of the laws, and ``x[k+1] = u[k]`` for the *delay* states
-(the previous sample of a measured signal, used to difference it). The
-outputs at ``t_k`` are computed from ``x[k]`` and the measurements at
-``t_k`` and are held by the loop until ``t_(k+1)`` (zero-order hold).
+becomes the declaration's update (``Declaration.discrete``); a block that is
+discrete already (the backward difference of :func:`difference_spec`,
+``x[k+1] = u[k]``; the sensors) keeps its own. The outputs at ``t_k`` are
+computed from ``x[k]`` and the inputs at ``t_k`` and are held by the loop
+until ``t_(k+1)`` (zero-order hold). :func:`discrete_program` connects such
+blocks with :func:`wmr_control.engine.assemble.assemble` (external inputs:
+the measured robot signals and the reference) into one program.
 
 Why forward Euler (docs/embedded.md, "Discretisation"): the loop's
 measurements exist only at the sample instants and its torques are held
@@ -24,7 +27,7 @@ and converges to the continuous controller as ``Ts -> 0`` (order 1, as the
 hold). The measured rate ``s'`` of the OASMC (``sdot="measured"``, an ideal
 accelerometer in the continuous loop) is replaced by the backward difference
 of the measured velocities: :func:`difference_spec` (``v_dot[k] = (v[k] -
-v[k-1]) / Ts``), two delay states.
+v[k-1]) / Ts``), a discrete block with the previous samples as states.
 
 The same :class:`DiscreteProgram` is printed as Python (the ``nlsys`` of
 :func:`discrete_system`) and as C (:mod:`wmr_control.engine.ccode`): one

@@ -1,8 +1,15 @@
-"""The batch engine's integrators: Dormand–Prince 5(4) and fixed-step RK4, per run.
+"""Every loop's integrators: Dormand–Prince 5(4), fixed-step RK4, and the sampled driver.
 
 This module's source is appended to a generated module (numba flavour) that
 defines ``rhs(t, x, p, out) -> int`` and ``out(t, x, p, out) -> int``
-(:mod:`symbolic.program`); the integrators call that module's ``rhs``.
+(:mod:`symbolic.program`), and for a sampled loop ``update`` and
+``initial`` (:mod:`wmr_control.engine.hybrid`); the integrators call that
+module's ``rhs``. :func:`advance` integrates between two times, restarting
+at switching times; :func:`run_sampled` is the one sample-and-hold driver
+(an update at every sample, :func:`advance` between them). The same source
+runs as Python (:func:`wmr_control.engine.compiled.bound` binds Python
+functions to a copy and gives it lists): the Python and numba back ends of
+one set of integrators.
 :func:`jit` then turns them into numba machine code in place
 (``error_model="numpy"``: a division by zero gives inf or NaN, which the
 checks below turn into a status; nothing raises inside the parallel loop).
