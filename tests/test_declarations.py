@@ -445,7 +445,9 @@ def test_architecture_doc_example_runs_as_written():
     blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
     assert blocks, "docs/architecture.md has no python example"
     namespace: dict = {}
-    for code in blocks:
+    # the declaration (the sampled and C example after it runs 20 s loops and
+    # writes files: tests/test_one_engine.py runs the same calls)
+    for code in blocks[:1]:
         exec(compile(code, "architecture.md", "exec"), namespace)  # noqa: S102 - our own docs
     loop = namespace["loop"]
     assert loop.__class__.__name__ == "FusedLoop"

@@ -399,6 +399,131 @@ def load_module(stem: str, make_source):
 # --------------------------------------------------------------------------
 
 
+# -- the compiled C libraries' entries (wmr_control.engine.c_build builds them) --------------
+
+#: The cache's sub-folder of compiled C libraries.
+C_FOLDER = "c"
+SIDECAR = ".sha256"
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _names(prefix: str) -> tuple[str, str, str, str]:
+    lib = f"lib{prefix}.so"
+    return f"{prefix}.h", f"{prefix}.c", lib, lib + SIDECAR
+
+
+def _prefix_of(entry: Path) -> str:
+    """The prefix of an entry folder ``<prefix>_<digest>``."""
+    return entry.name.rsplit("_", 1)[0]
+
+
+def _read_private(path: Path) -> bytes:
+    """The bytes of a regular file of this user that others cannot write
+    (opened without following a symbolic link)."""
+    fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
+    with os.fdopen(fd, "rb") as fh:
+        st = os.fstat(fh.fileno())
+        if not stat.S_ISREG(st.st_mode):
+            raise UnsafeCacheError(f"{path}: not a regular file")
+        if st.st_uid != os.getuid():
+            raise UnsafeCacheError(f"{path}: owned by uid {st.st_uid}, not by this user")
+        if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+            raise UnsafeCacheError(
+                f"{path}: mode {oct(stat.S_IMODE(st.st_mode))} lets other users change it"
+            )
+        return fh.read()
+
+
+def c_entry_problem(entry: Path, header: str | None = None, source: str | None = None):
+    """None when the entry folder may be loaded from, else why not (one
+    line); ``"absent"`` when there is none. With ``header`` and ``source``,
+    its files must also hold exactly that text."""
+    entry = Path(entry)
+    try:
+        os.lstat(entry)
+    except FileNotFoundError:
+        return "absent"
+    except OSError as exc:
+        return f"{entry}: {exc.strerror or exc}"
+    h_name, c_name, lib_name, side_name = _names(_prefix_of(entry))
+    try:
+        check_private_folder(entry)
+        recorded = {}
+        for line in _read_private(entry / side_name).decode().splitlines():
+            digest, _, name = line.partition("  ")
+            recorded[name] = digest
+        data = {name: _read_private(entry / name) for name in (h_name, c_name, lib_name)}
+    except FileNotFoundError as exc:
+        return f"{exc.filename} is missing"
+    except (OSError, UnicodeError, UnsafeCacheError) as exc:
+        return str(exc)
+    for name, content in data.items():
+        if recorded.get(name) != _sha256(content):
+            return (
+                f"{entry / name} does not match its recorded SHA-256 (edited, truncated or planted)"
+            )
+    for name, text in ((h_name, header), (c_name, source)):
+        if text is not None and data[name] != text.encode():
+            return f"{entry / name} is not the code generated for it"
+    return None
+
+
+def _remove(path: Path) -> None:
+    """Remove an entry folder (or whatever is at its name) without following
+    a symbolic link."""
+    with contextlib.suppress(OSError):
+        if path.is_symlink() or not path.is_dir():
+            path.unlink()
+        else:
+            shutil.rmtree(path)
+
+
+def c_entries(root: Path) -> dict:
+    """``{"c/<name>": [files]}`` of the entry folders under ``root/c`` (and
+    staging folders left by a killed build), never following a symbolic
+    link: a ``c`` that is a link gives the link itself as its one file."""
+    folder = Path(root) / C_FOLDER
+    out: dict = {}
+    try:
+        st = os.lstat(folder)
+    except OSError:
+        return out
+    if stat.S_ISLNK(st.st_mode) or not stat.S_ISDIR(st.st_mode):
+        return {C_FOLDER: [folder]}
+    for item in os.scandir(folder):
+        if item.name == LOCKS:
+            continue
+        path = Path(item.path)
+        if item.is_dir(follow_symlinks=False):
+            files = [path / f for f in sorted(os.listdir(path))] or [path]
+            out[f"{C_FOLDER}/{item.name}"] = files
+        else:
+            out[f"{C_FOLDER}/{item.name}"] = [path]
+    return out
+
+
+def c_entry_current(root: Path, stem: str) -> bool:
+    """Whether a current run could use this entry: a folder whose files
+    match their sidecar (:func:`c_entry_problem`), not a staging folder."""
+    name = stem.split("/", 1)[-1]
+    if stem == C_FOLDER or name.startswith("."):
+        return False
+    return c_entry_problem(Path(root) / C_FOLDER / name) is None
+
+
+def remove_c_entry(root: Path, stem: str) -> int:
+    """Remove one entry of :func:`c_entries` (no link followed); the number of files."""
+    entries = c_entries(root)
+    files = entries.get(stem, [])
+    path = Path(root) / stem
+    n = sum(1 for f in files if f != path)
+    _remove(path)
+    return max(n, 1) if files else 0
+
+
 def _real_dir(path: Path) -> bool:
     """Whether ``path`` is a folder itself (not a symbolic link to one)."""
     try:
@@ -421,8 +546,6 @@ def _entries(folder: Path) -> dict:
     (``__pycache__``; a ``__pycache__`` that is a link is itself an entry,
     its target untouched) and the compiled C libraries (``c/<name>``,
     :mod:`wmr_control.engine.c_build`)."""
-    from wmr_control.engine.c_build import c_entries
-
     entries: dict = {}
     if not _real_dir(folder):
         return entries
@@ -455,8 +578,6 @@ def _unlink(path: Path) -> int:
 
 def _remove_entry(folder: Path, stem: str, paths) -> int:
     if stem.startswith("c/") or stem == "c":
-        from wmr_control.engine.c_build import remove_c_entry
-
         return remove_c_entry(folder, stem)
     return sum(_unlink(path) for path in paths)
 
@@ -469,8 +590,6 @@ def _entry_current(folder: Path, stem: str, paths) -> bool:
     from symbolic.program import source_digest
 
     if stem == "c" or stem.startswith("c/"):
-        from wmr_control.engine.c_build import c_entry_current
-
         return c_entry_current(folder, stem)
     if any(p.is_symlink() for p in paths):
         return False  # a link in the cache is never used (nor followed)
