@@ -25,16 +25,12 @@ called through ``ctypes`` inside the Python driver.
 
 from __future__ import annotations
 
-import math
-import numbers
 from collections.abc import Mapping
-from dataclasses import dataclass
 
 import numpy as np
 
 from symbolic.wmr_model import WMRVariant
 from wmr_control.blocks.sensors import Sensors
-from wmr_control.core.parameters import Param, ParamSet
 from wmr_control.engine.declaration import SAMPLE_PARAMS, SAMPLE_TIME_KEY
 from wmr_control.engine.generated import slot_values
 from wmr_control.engine.values import check_values
@@ -58,8 +54,12 @@ from wmr_control.loop.controller import (
 from wmr_control.loop.sampled_run import (
     MAX_BATCH_SAMPLES,
     MAX_RECORDED_SAMPLES,
+    SENSORS_SEED_KEY,
+    RunValues,
     check_machine_code,
     check_samples,
+    check_seed,
+    continuous_view,
 )
 
 __all__ = [
@@ -88,49 +88,6 @@ __all__ = [
 ]
 
 IMPLEMENTATIONS = ("python", "c")
-#: The seed of the loop's noise channels (the gyro's), a parameter of the
-#: loop: a Monte Carlo study can draw it per run.
-NOISE_PARAMS = ParamSet(
-    "sensors", [Param("seed", 0, "-", "seed of the noise channels (gyro)", kind="nonnegative")]
-)
-SENSORS_SEED_KEY = NOISE_PARAMS.key("seed")
-
-
-def _check_seed(value) -> int:
-    ok = isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
-    if not (ok and value >= 0 and float(value) == int(value)):
-        raise ValueError(
-            f"{SENSORS_SEED_KEY} = {value!r} is invalid: must be a whole number >= 0 (the seed "
-            "of the gyro's noise)"
-        )
-    return int(value)
-
-
-@dataclass(frozen=True)
-class RunValues:
-    """One run's validated values (:meth:`SampledLoop.run_values`)."""
-
-    sample_time: float
-    values: dict
-    vector: list
-    switching: list
-    seed: int
-
-
-class _ContinuousView:
-    """What the continuous part of a loop is called by name (its states,
-    outputs, switching times)."""
-
-    def __init__(self, loop: SampledLoop) -> None:
-        d = loop.definition
-        self.state_labels = d.state_labels[: d.n_continuous]
-        self.output_labels = list(d.output_labels)
-        self.n_states = d.n_continuous
-        self._loop = loop
-
-    def switching_times(self, t_final: float) -> list[float]:
-        times = self._loop.run_values().switching
-        return [t for t in times if 0.0 < t < t_final]
 
 
 class SampledLoop:
@@ -189,7 +146,7 @@ class SampledLoop:
             params={k: v for k, v in self.ctrl_values.items() if k != SAMPLE_TIME_KEY},
             **self._controller_options(),
         )
-        self.continuous = _ContinuousView(self)
+        self.continuous = continuous_view(self)
         self.state_labels = run.state_labels(self)
         self.options = {k: build[k] for k in ("tracking", "sdot", "switching")}
         self._c = None
@@ -225,7 +182,7 @@ class SampledLoop:
     def _values(self, overrides: Mapping) -> dict:
         overrides = dict(overrides)
         ts = check_sample_time(overrides.pop(SAMPLE_TIME_KEY, self.sample_time))
-        seed = _check_seed(overrides.pop(SENSORS_SEED_KEY, self.sensors.seed))
+        seed = check_seed(overrides.pop(SENSORS_SEED_KEY, self.sensors.seed))
         values = check_values(
             self.parts,
             overrides,

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import numbers
 import time as _time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -55,6 +56,53 @@ def check_samples(sample_time: float, t_final: float, limit: int) -> int:
             f"more than the {limit} one run may take (a larger sample time or a shorter run)"
         )
     return n
+
+
+#: The seed of the loop's noise channels (the gyro's), a parameter of the
+#: loop: a Monte Carlo study can draw it per run.
+SENSORS_SEED_KEY = "sensors_seed"
+
+
+def check_seed(value) -> int:
+    ok = isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
+    if not (ok and value >= 0 and float(value) == int(value)):
+        raise ValueError(
+            f"{SENSORS_SEED_KEY} = {value!r} is invalid: must be a whole number >= 0 (the seed "
+            "of the gyro's noise)"
+        )
+    return int(value)
+
+
+@dataclass(frozen=True)
+class RunValues:
+    """One run's validated values (:meth:`SampledLoop.run_values`)."""
+
+    sample_time: float
+    values: dict
+    vector: list
+    switching: list
+    seed: int
+
+
+class _ContinuousView:
+    """What the continuous part of a loop is called by name (its states,
+    outputs, switching times)."""
+
+    def __init__(self, loop) -> None:
+        d = loop.definition
+        self.state_labels = d.state_labels[: d.n_continuous]
+        self.output_labels = list(d.output_labels)
+        self.n_states = d.n_continuous
+        self._loop = loop
+
+    def switching_times(self, t_final: float) -> list[float]:
+        times = self._loop.run_values().switching
+        return [t for t in times if 0.0 < t < t_final]
+
+
+def continuous_view(loop) -> _ContinuousView:
+    """The continuous part of ``loop`` by name (``loop.continuous``)."""
+    return _ContinuousView(loop)
 
 
 def state_labels(loop) -> list[str]:
