@@ -82,9 +82,19 @@ def odometry_geometry(description, values: Mapping, prefix: str = "nominal") -> 
     psidot)/r_L`` evaluated at ``values`` (by key ``<prefix>_<name>``); the
     encoders' velocities and odometry invert them."""
     jac, parameters, rates = _wheel_jacobian(description)
-    num = {sym: float(values[f"{prefix}_{name}"]) for name, sym in parameters.items()
-           if f"{prefix}_{name}" in values}  # fmt: skip
-    jac = jac.xreplace(num)
+    used = tuple(
+        (name, float(values[f"{prefix}_{name}"]))
+        for name in sorted(parameters)
+        if f"{prefix}_{name}" in values
+    )
+    return _geometry(description, used, prefix)
+
+
+@cache
+def _geometry(description, used: tuple, prefix: str) -> tuple:
+    """:func:`odometry_geometry` for the parameter values ``used`` (once per values)."""
+    jac, parameters, rates = _wheel_jacobian(description)
+    jac = jac.xreplace({parameters[name]: value for name, value in used})
     try:
         (a, b), (c, e) = [[float(jac[i, j]) for j in range(2)] for i in range(2)]
     except TypeError:

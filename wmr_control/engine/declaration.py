@@ -162,7 +162,11 @@ def checked_guard(guard: Guard, where: str) -> Guard | None:
     value (no free symbols) is decided now: ``>= 0`` always holds, so the
     guard is dropped with no effect (None); ``< 0`` (or NaN, or complex)
     would fail at every call, so it is a ``ValueError`` naming ``where``."""
-    value = sm.sympify(guard.value)
+    value = guard.value
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        value = sm.Float(value)
+    if not isinstance(value, sm.Basic):  # nothing is parsed: a string is refused
+        raise TypeError(f"{where}: guard {guard.message!r} needs a SymPy expression or a number")
     if _is_condition(value):
         raise ValueError(
             f"{where}: guard {guard.message!r} has the boolean value {value}: a guard's "
@@ -601,6 +605,9 @@ class BlockSpec:
         self._key = key
         self.doc = doc
         self.options = tuple(p.name for p in params.params if p.kind == "choice")
+        self._option_defaults = tuple(
+            (params.key(p.name), p.default) for p in params.params if p.kind == "choice"
+        )
         self._declarations: dict = {}
         self._lock = threading.Lock()
 
@@ -616,8 +623,7 @@ class BlockSpec:
         """The options' values from a dict of validated values by full key
         (defaults where absent)."""
         values = values or {}
-        defaults = {p.name: p.default for p in self.params.params}
-        return tuple(values.get(self.params.key(o), defaults[o]) for o in self.options)
+        return tuple(values.get(key, default) for key, default in self._option_defaults)
 
     def declaration(self, choices: tuple | Mapping | None = None) -> Declaration:
         """The declaration for one choice of the options (default: defaults).

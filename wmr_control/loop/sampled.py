@@ -26,6 +26,7 @@ called through ``ctypes`` inside the Python driver.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from functools import cached_property
 
 import numpy as np
 
@@ -140,12 +141,6 @@ class SampledLoop:
         self.params = self._values(params)
         ctrl_keys = {k for ps in self.program.param_sets() for k in ps.keys()}
         self.ctrl_values = {k: v for k, v in self.params.items() if k in ctrl_keys}
-        self.discrete = discrete_controller(
-            build["controller"],
-            sample_time=self.sample_time,
-            params={k: v for k, v in self.ctrl_values.items() if k != SAMPLE_TIME_KEY},
-            **self._controller_options(),
-        )
         self.continuous = continuous_view(self)
         self.state_labels = run.state_labels(self)
         self.options = {k: build[k] for k in ("tracking", "sdot", "switching")}
@@ -157,6 +152,17 @@ class SampledLoop:
                 params={k: v for k, v in self.ctrl_values.items() if k != SAMPLE_TIME_KEY},
                 **self._controller_options(),
             )
+
+    @cached_property
+    def discrete(self):
+        """The controller as python-control's ``ct.nlsys(..., dt=sample_time)``
+        (made when first asked for: the loop runs its own programs)."""
+        return discrete_controller(
+            self._build["controller"],
+            sample_time=self.sample_time,
+            params={k: v for k, v in self.ctrl_values.items() if k != SAMPLE_TIME_KEY},
+            **self._controller_options(),
+        )
 
     def _controller_options(self) -> dict:
         b = self._build
