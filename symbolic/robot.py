@@ -63,12 +63,16 @@ __all__ = [
     "PAPER_TABLE_2",
     "VARIANT_DEFAULTS",
     "AXLE_TOLERANCE",
+    "MAX_BODIES",
 ]
 
 #: Largest angle (rad) between a driven wheel's axle and the robot's y axis,
 #: and largest misalignment of the two wheel centres (as an angle seen along
 #: the track) for the wheels to count as coaxial.
 AXLE_TOLERANCE = 0.02
+#: Most bodies and casters of a description: the derivation costs about 0.2 s
+#: per body (docs/robots.md), so past this it takes minutes.
+MAX_BODIES = 200
 
 #: Names of the model's states, inputs and time: no parameter may take them.
 RESERVED_NAMES = frozenset(
@@ -479,6 +483,12 @@ class Robot:
             for item in getattr(self, attr):
                 if not isinstance(item, kind):
                     raise TypeError(f"{attr}: {item!r} is not a {kind.__name__}")
+        count = len(self.bodies) + len(self.casters)
+        if count > MAX_BODIES:
+            raise ValueError(
+                f"robot {self.name!r} has {count} bodies and casters: at most {MAX_BODIES} "
+                "(each costs the derivation about 0.2 s)"
+            )
         names = [self.platform.name, *(b.name for b in self.bodies + self.casters)]
         if len(set(names)) != len(names):
             raise ValueError(f"body names must be unique, got {names}")

@@ -35,14 +35,39 @@ written (``docs/robots.md``).
 from __future__ import annotations
 
 import math
+import numbers
+import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from symbolic.robot import AXLE_TOLERANCE, Body, Box, Loads, Robot, Wheel, inertia_tuple
+from symbolic.robot import (
+    AXLE_TOLERANCE,
+    MAX_BODIES,
+    Body,
+    Box,
+    Loads,
+    Robot,
+    Wheel,
+    inertia_tuple,
+)
 
 __all__ = ["load_urdf", "rpy_matrix"]
+
+# The numbers a URDF file may hold (docs/robots.md, "Numbers in a URDF file"):
+# past these a file is in other units, damaged or hostile, not a robot.
+MAX_FILE_BYTES = 10_000_000  # a URDF names its meshes, it does not hold them
+MAX_ELEMENTS = MAX_BODIES  # <link>s, and <joint>s: each link is a body to derive
+MASS_RANGE = (1e-9, 1e5)  # kg: below a microgram, above 100 t
+MAX_LENGTH = 100.0  # m: every coordinate and size
+MAX_INERTIA = 1e6  # kg m^2: 100 t at 3 m
+MAX_WHEEL_RADIUS = 2.0  # m: the largest tyres (mining trucks) are about 4 m across
+MAX_HALF_TRACK = 10.0  # m
+# XML Schema's decimal double without INF/NaN: ASCII digits, no '_', no hex
+_DECIMAL = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+_UNITS = "the file may be in millimetres or centimetres (URDF lengths are metres)"
 
 _XACRO_NS = "{http://www.ros.org/wiki/xacro}"
 _MOVABLE = ("continuous", "revolute", "prismatic")
@@ -90,37 +115,60 @@ class _Joint:
     effort: float | None = None
     damping: float = 0.0
     friction: float = 0.0
+    lower: float = 0.0  # rad (m): the URDF spec's defaults
+    upper: float = 0.0
+    mimic: str | None = None  # the joint it follows
 
 
-def _floats(text: str | None, n: int, where: str, default=None) -> np.ndarray:
+def _floats(
+    text: str | None, n: int, where: str, default=None, bounds=None, unit: str = ""
+) -> np.ndarray:
+    """``n`` decimal numbers of an attribute, each within ``bounds`` (lo, hi) if given."""
     if text is None:
         if default is None:
             raise ValueError(f"{where}: missing (need {n} numbers)")
         return np.array(default, dtype=float)
     parts = text.split()
-    try:
-        values = [float(p) for p in parts]
-    except ValueError:
-        raise ValueError(f"{where} = {text!r} is invalid: need {n} numbers") from None
-    if len(values) != n or not all(math.isfinite(v) for v in values):
+    if len(parts) != n or not all(_DECIMAL.fullmatch(p) for p in parts):
+        raise ValueError(
+            f"{where} = {text!r} is invalid: need {n} decimal numbers "
+            "(digits, a point, an exponent; no '_', nan, inf or hex)"
+        )
+    values = np.array([float(p) for p in parts])
+    if not np.isfinite(values).all():  # 1e999 overflows
         raise ValueError(f"{where} = {text!r} is invalid: need {n} finite numbers")
-    return np.array(values)
+    if bounds is not None:
+        lo, hi = bounds
+        bad = [v for v in values if not lo <= v <= hi]
+        if bad:
+            hint = f"; {_UNITS}" if unit == "m" and max(abs(v) for v in bad) > hi else ""
+            raise ValueError(
+                f"{where} = {text!r} is invalid: must be in [{lo:g}, {hi:g}] {unit}{hint}"
+            )
+    return values
 
 
-def _float(element, attr: str, where: str, default=None) -> float:
+def _float(element, attr: str, where: str, default=None, bounds=None, unit: str = "") -> float:
     text = element.get(attr) if element is not None else None
     if text is None:
         if default is None:
             raise ValueError(f"{where}: attribute {attr!r} missing")
         return float(default)
-    return float(_floats(text, 1, f"{where} {attr}")[0])
+    return float(_floats(text, 1, f"{where} {attr}", bounds=bounds, unit=unit)[0])
+
+
+def _length(element, attr: str, where: str, default=None) -> float:
+    """A size (m): 0 to MAX_LENGTH."""
+    return _float(element, attr, where, default, (0.0, MAX_LENGTH), "m")
 
 
 def _origin(element, where: str) -> tuple[np.ndarray, np.ndarray]:
     origin = element.find("origin") if element is not None else None
     if origin is None:
         return np.eye(3), np.zeros(3)
-    xyz = _floats(origin.get("xyz"), 3, f"{where} origin xyz", (0, 0, 0))
+    xyz = _floats(
+        origin.get("xyz"), 3, f"{where} origin xyz", (0, 0, 0), (-MAX_LENGTH, MAX_LENGTH), "m"
+    )
     rpy = _floats(origin.get("rpy"), 3, f"{where} origin rpy", (0, 0, 0))
     return rpy_matrix(rpy), xyz
 
@@ -132,6 +180,16 @@ def _parse(path: Path):
     import defusedxml.ElementTree as DET
 
     try:
+        if not path.is_file():  # a directory, a FIFO or /dev/zero is no URDF
+            if not path.exists():
+                raise FileNotFoundError
+            raise ValueError(f"URDF file {str(path)!r} is not a regular file")
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ValueError(
+                f"URDF file {str(path)!r} is {size} bytes: at most {MAX_FILE_BYTES} are read "
+                "(a URDF names its meshes, it does not hold them)"
+            )
         data = path.read_bytes()
     except FileNotFoundError:
         raise ValueError(f"URDF file {str(path)!r} not found") from None
@@ -184,9 +242,21 @@ def _check_xacro(root, path: Path) -> None:
             )
 
 
+def _check_size(root, path: Path) -> None:
+    """Refuse a file with more links or joints than can be derived, before any work."""
+    for tag in ("link", "joint"):
+        count = len(root.findall(tag))
+        if count > MAX_ELEMENTS:
+            raise ValueError(
+                f"URDF file {str(path)!r} has {count} <{tag}>s: at most {MAX_ELEMENTS} "
+                "(each body costs the derivation about 0.2 s)"
+            )
+
+
 def _check_inertia(mass: float, inertia: np.ndarray, where: str) -> None:
-    if not (math.isfinite(mass) and mass > 0):
-        raise ValueError(f"{where}: mass = {mass!r} is invalid: must be > 0 (kg)")
+    lo, hi = MASS_RANGE
+    if not (math.isfinite(mass) and lo <= mass <= hi):
+        raise ValueError(f"{where}: mass = {mass!r} is invalid: must be in [{lo:g}, {hi:g}] kg")
     eig = np.linalg.eigvalsh(inertia)
     scale = max(float(np.abs(eig).sum()), 1e-300)
     if eig.min() < -1e-9 * scale:
@@ -221,7 +291,10 @@ def _read_links(root) -> dict:
             rot, xyz = _origin(inertial, f"{where} inertial")
             inertia_el = inertial.find("inertia")
             names = ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")
-            comps = [_float(inertia_el, k, f"{where} inertia", 0.0) for k in names]
+            bounds = (-MAX_INERTIA, MAX_INERTIA)
+            comps = [
+                _float(inertia_el, k, f"{where} inertia", 0.0, bounds, "kg m^2") for k in names
+            ]
             local = np.array(
                 [
                     [comps[0], comps[3], comps[4]],
@@ -239,11 +312,13 @@ def _read_links(root) -> dict:
             for shape in geometry:
                 if shape.tag == "cylinder":
                     dims = (
-                        _float(shape, "radius", f"{where} collision cylinder"),
-                        _float(shape, "length", f"{where} collision cylinder", 0.0),
+                        _length(shape, "radius", f"{where} collision cylinder"),
+                        _length(shape, "length", f"{where} collision cylinder", 0.0),
                     )
                 elif shape.tag == "box":
-                    dims = tuple(_floats(shape.get("size"), 3, f"{where} collision box size"))
+                    size = shape.get("size")
+                    bounds = (0.0, MAX_LENGTH)
+                    dims = tuple(_floats(size, 3, f"{where} collision box size", None, bounds, "m"))
                 else:
                     continue
                 link.collisions.append((rot, xyz, shape.tag, dims))
@@ -290,6 +365,17 @@ def _read_joints(root, links: dict) -> dict:
             if effort < 0:
                 raise ValueError(f"{where}: limit effort = {effort} is invalid: must be >= 0")
             joint.effort = effort if effort > 0 else None  # 0: not given
+        if limit is not None:
+            joint.lower = _float(limit, "lower", f"{where} limit", 0.0)
+            joint.upper = _float(limit, "upper", f"{where} limit", 0.0)
+            if kind in ("revolute", "prismatic") and joint.lower > joint.upper:
+                raise ValueError(
+                    f"{where}: limit lower = {joint.lower} > upper = {joint.upper}: "
+                    "must be lower <= upper"
+                )
+        mimic = el.find("mimic")
+        if mimic is not None:
+            joint.mimic = mimic.get("joint") or "?"
         dynamics = el.find("dynamics")
         if dynamics is not None:
             joint.damping = _float(dynamics, "damping", f"{where} dynamics", 0.0)
@@ -359,17 +445,29 @@ def _merge(names, links: dict, pose: dict) -> tuple[float, np.ndarray, np.ndarra
     return mass, com, inertia
 
 
+def _not_driven(joint: _Joint) -> str | None:
+    """Why a joint cannot be a driven wheel's (None if it can)."""
+    if joint.type not in ("continuous", "revolute"):
+        return f"is {joint.type}, a driven wheel's joint must be continuous or revolute"
+    if joint.mimic is not None:
+        return f"mimics joint {joint.mimic!r}: a driven wheel turns by its own torque"
+    if joint.type == "revolute" and joint.upper <= joint.lower:
+        return (
+            f"is revolute with limits lower = {joint.lower:g}, upper = {joint.upper:g} rad "
+            "(0 when not written): it cannot turn"
+        )
+    return None
+
+
 def _find_wheel(name: str, joints: dict, role: str) -> _Joint:
     joint = joints.get(name)
     if joint is None:
         joint = next((j for j in joints.values() if j.child == name), None)
     if joint is None:
         raise ValueError(f"{role} = {name!r}: no joint or child link of that name")
-    if joint.type not in ("continuous", "revolute"):
-        raise ValueError(
-            f"{role} = {name!r}: joint {joint.name!r} is {joint.type}, a driven wheel's "
-            "joint must be continuous or revolute"
-        )
+    reason = _not_driven(joint)
+    if reason:
+        raise ValueError(f"{role} = {name!r}: joint {joint.name!r} {reason}")
     return joint
 
 
@@ -388,7 +486,7 @@ def _choose_wheels(joints, base, pose, right_name, left_name):
     on_base = [j for j in joints.values() if j.type in ("continuous", "revolute")]
     candidates = []
     for joint in on_base:
-        if joint.parent not in base:
+        if joint.parent not in base or _not_driven(joint):
             continue
         axis = _axis_in_root(joint, pose)
         if math.acos(min(1.0, abs(axis[1]))) <= AXLE_TOLERANCE:
@@ -421,10 +519,13 @@ def _choose_wheels(joints, base, pose, right_name, left_name):
                 pairs.append((r, lj))
     names = [j.name for j in on_base]
     if not pairs:
+        excluded = "".join(
+            f"; joint {j.name!r} {_not_driven(j)}" for j in on_base if _not_driven(j)
+        )
         raise ValueError(
             "no two coaxial driven wheels: need a continuous or revolute joint on the base "
             "on each side with its axis along y and the wheel centres on one axle; "
-            f"continuous/revolute joints found: {names}"
+            f"continuous/revolute joints found: {names}{excluded}"
         )
     if len(pairs) > 1:
         listed = [(r.name, lj.name) for r, lj in pairs]
@@ -435,26 +536,54 @@ def _choose_wheels(joints, base, pose, right_name, left_name):
     return pairs[0]
 
 
-def _radius(joint: _Joint, wheel_links: list, links: dict, given, side: int):
-    if given is not None:
-        value = given[side] if isinstance(given, (tuple, list)) else given
-        value = float(value)
-        if not (math.isfinite(value) and value > 0):
-            raise ValueError(f"wheel_radius = {given!r} is invalid: must be > 0 (m)")
-        width = 0.0
-        for name in wheel_links:
-            for _, _, kind, dims in links[name].collisions:
-                if kind == "cylinder":
-                    return value, dims[1]
-        return value, width
+def _check_name(value, role: str) -> None:
+    if value is not None and not (isinstance(value, str) and value):
+        raise TypeError(
+            f"{role} = {value!r} is invalid: must be a joint or child link name "
+            "(a non-empty str) or None"
+        )
+
+
+def _given_radii(given) -> tuple | None:
+    """``wheel_radius=`` as (right, left) in metres, or None."""
+    if given is None:
+        return None
+    values = given if isinstance(given, (tuple, list)) else (given, given)
+    if len(values) != 2:
+        raise ValueError(
+            f"wheel_radius = {given!r} is invalid: give one radius or two (right, left), "
+            f"not {len(values)}"
+        )
+    for value in values:
+        # bool is an int and "0.1" converts: neither is a radius
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise TypeError(
+                f"wheel_radius = {given!r} is invalid: must be a number (m) or two numbers "
+                f"(right, left), got {type(value).__name__}"
+            )
+        if not 0 < value <= MAX_WHEEL_RADIUS:
+            raise ValueError(
+                f"wheel_radius = {given!r} is invalid: must be in (0, {MAX_WHEEL_RADIUS:g}] m"
+            )
+    return tuple(float(v) for v in values)
+
+
+def _radius(joint: _Joint, wheel_links: list, links: dict, given: float | None):
+    """The wheel's radius (``given`` or its collision cylinder's) and width (m)."""
     for name in wheel_links:
         for _, _, kind, dims in links[name].collisions:
             if kind == "cylinder":
-                if not dims[0] > 0:
+                if given is not None:
+                    return given, dims[1]
+                if not 0 < dims[0] <= MAX_WHEEL_RADIUS:
                     raise ValueError(
-                        f"link {name!r}: collision cylinder radius = {dims[0]} must be > 0 (m)"
+                        f"link {name!r}: collision cylinder radius = {dims[0]} is invalid as "
+                        f"a wheel's: must be in (0, {MAX_WHEEL_RADIUS:g}] m"
+                        + (f"; {_UNITS}" if dims[0] > MAX_WHEEL_RADIUS else "")
                     )
                 return dims[0], dims[1]
+    if given is not None:
+        return given, 0.0
     raise ValueError(
         f"wheel joint {joint.name!r}: link {joint.child!r} has no collision cylinder "
         "to give its radius; pass wheel_radius="
@@ -506,8 +635,16 @@ def load_urdf(
     >>> round(robot.total_mass(), 6), round(robot.half_track, 6)
     (6.64, 0.145)
     """
+    if isinstance(path, bytes) or not isinstance(path, (str, os.PathLike)):
+        raise TypeError(f"path = {path!r} is invalid: must be a str or a path")
+    if not os.fspath(path):
+        raise ValueError("path = '' is empty: give a URDF file")
+    _check_name(right_wheel, "right_wheel")
+    _check_name(left_wheel, "left_wheel")
+    radii = _given_radii(wheel_radius)
     path = Path(path)
     root_el = _parse(path)
+    _check_size(root_el, path)
     _check_xacro(root_el, path)
     if root_el.tag != "robot":
         raise ValueError(f"URDF file {str(path)!r}: root element <{root_el.tag}>, not <robot>")
@@ -530,7 +667,7 @@ def load_urdf(
         centre = _wheel_position(joint, pose)
         axis = _axis_in_root(joint, pose)
         sign = 1 if axis[1] > 0 else -1
-        radius, width = _radius(joint, members, links, wheel_radius, side)
+        radius, width = _radius(joint, members, links, None if radii is None else radii[side])
         wheels.append(
             dict(
                 name=joint.name,
@@ -548,6 +685,13 @@ def load_urdf(
         raise ValueError(
             f"right_wheel {right_j.name!r} is at y = {wheels[0]['centre'][1]} m, left of "
             f"left_wheel {left_j.name!r} at y = {wheels[1]['centre'][1]} m"
+        )
+    half_track = 0.5 * abs(wheels[1]["centre"][1] - wheels[0]["centre"][1])
+    if half_track > MAX_HALF_TRACK:
+        raise ValueError(
+            f"URDF file {str(path)!r}: wheels {right_j.name!r} and {left_j.name!r} are "
+            f"{2 * half_track:g} m apart: the track must be at most {2 * MAX_HALF_TRACK:g} m; "
+            f"{_UNITS}"
         )
 
     # O: the midpoint of the contact points, each below its wheel centre

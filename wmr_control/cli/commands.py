@@ -84,7 +84,7 @@ def register(subparsers) -> None:
 def robot_option(path):
     """The robot of a ``--urdf FILE`` option (None without one); a file that
     is missing or cannot be a differential drive is a one-line usage error."""
-    if not path:
+    if path is None:  # an empty --urdf '' is refused by load_urdf, not ignored
         return None
     from symbolic.urdf import load_urdf
     from wmr_control.core.atomic import UsageError
