@@ -70,9 +70,9 @@ __all__ = [
 #: and largest misalignment of the two wheel centres (as an angle seen along
 #: the track) for the wheels to count as coaxial.
 AXLE_TOLERANCE = 0.02
-#: Most bodies and casters of a description: the derivation costs about 0.2 s
-#: per body (docs/robots.md), so past this it takes minutes.
-MAX_BODIES = 200
+#: Most bodies and casters of a description: the derivation takes 0.2 s a
+#: body and more as they grow (100: 23 s, 196: 2 min; docs/robots.md).
+MAX_BODIES = 100
 
 #: Names of the model's states, inputs and time: no parameter may take them.
 RESERVED_NAMES = frozenset(
@@ -487,7 +487,7 @@ class Robot:
         if count > MAX_BODIES:
             raise ValueError(
                 f"robot {self.name!r} has {count} bodies and casters: at most {MAX_BODIES} "
-                "(each costs the derivation about 0.2 s)"
+                "(the derivation takes 23 s for 100)"
             )
         names = [self.platform.name, *(b.name for b in self.bodies + self.casters)]
         if len(set(names)) != len(names):

@@ -14,7 +14,13 @@ is evaluated. Conventions (those of ROS REP 103 and the URDF specification):
 - the driven wheels are the two ``continuous``/``revolute`` joints on the
   base (the root and what is fixed to it) whose axes lie along ±y, or the
   ones named (by joint or child link name); each wheel is its child link and
-  everything fixed below it;
+  everything fixed below it; a ``<mimic>`` joint and a ``revolute`` one whose
+  limits leave no range (``lower`` and ``upper`` default to 0) are not;
+- numbers are XML Schema decimal doubles (no ``1_0``, ``nan``, ``inf``, hex)
+  within the ranges of a wheeled robot: masses, lengths, inertias, the
+  wheel radius and the track, the counts of links and joints (the constants
+  below; docs/robots.md, "Numbers in a URDF file"); a file in millimetres
+  is refused;
 - the platform is the first link with mass reached from the root through
   fixed joints; every other link with mass on the base is a fixed body of
   the description, under its link name;
@@ -249,7 +255,7 @@ def _check_size(root, path: Path) -> None:
         if count > MAX_ELEMENTS:
             raise ValueError(
                 f"URDF file {str(path)!r} has {count} <{tag}>s: at most {MAX_ELEMENTS} "
-                "(each body costs the derivation about 0.2 s)"
+                "(the derivation takes 23 s for 100 bodies)"
             )
 
 
@@ -607,8 +613,8 @@ def load_urdf(
         The driven wheels' joint names or child link names; by default the
         two continuous/revolute joints on the base with axes along ±y.
     wheel_radius : float or (float, float), optional
-        The wheel radius (m), or the right and left ones; by default each
-        wheel link's collision cylinder radius.
+        The wheel radius (m, in (0, 2]), or the right and left ones; by
+        default each wheel link's collision cylinder radius.
 
     Returns
     -------
@@ -619,13 +625,19 @@ def load_urdf(
 
     Raises
     ------
+    TypeError
+        For a keyword argument of the wrong type: a wheel name that is not a
+        non-empty str, a ``wheel_radius`` that is a bool or a str.
     ValueError
         For anything that cannot be a differential drive, naming the link or
-        joint: a missing file or not XML, unexpanded xacro, a floating or
-        planar joint, a non-positive mass, an inertia that is not positive
+        joint: an empty path, a missing file, not a regular file, over
+        10 MB or not XML, more than 100 links or joints, a number that is
+        not decimal or past its range (a file in millimetres), unexpanded
+        xacro, a floating or planar joint, an inertia that is not positive
         semi-definite or breaks the triangle inequality, no two coaxial
-        driven wheels (or an ambiguous choice), a wheel not on the base, a
-        missing wheel radius.
+        driven wheels (or an ambiguous choice), a named wheel that is not on
+        the base, mimics a joint or cannot turn, a missing wheel radius, a
+        ``wheel_radius`` of other than one or two numbers.
 
     Examples
     --------
