@@ -126,7 +126,23 @@ def inertia_tuple(matrix) -> tuple[float, ...]:
     return (m[0, 0], m[1, 1], m[2, 2], m[0, 1], m[0, 2], m[1, 2])
 
 
-def _check_psd(inertia: tuple, what: str) -> None:
+def _set_vec(obj, attr: str, n: int, what: str) -> None:
+    """Store ``obj.attr`` (a frozen dataclass's field) as ``n`` checked floats."""
+    object.__setattr__(obj, attr, _vec(getattr(obj, attr), n, what))
+
+
+def _set_number(obj, attr: str, what: str, *, positive: bool = False, unit: str = "") -> None:
+    """Store ``obj.attr`` as a finite float ``>= 0`` (``> 0`` if ``positive``)."""
+    value = float(getattr(obj, attr))
+    if not (math.isfinite(value) and (value > 0 if positive else value >= 0)):
+        bound = "> 0" if positive else ">= 0"
+        raise ValueError(f"{what} = {value!r} is invalid: must be {bound}{unit}")
+    object.__setattr__(obj, attr, value)
+
+
+def principal_moments(inertia: tuple, what: str) -> np.ndarray:
+    """The principal moments (kg m^2, ascending) of a 6-tuple inertia; a
+    ``ValueError`` naming ``what`` if one is negative (beyond rounding)."""
     eig = np.linalg.eigvalsh(inertia_matrix(inertia))
     scale = max(abs(eig).max(), 1e-300)
     if eig.min() < -1e-9 * scale:
@@ -134,6 +150,7 @@ def _check_psd(inertia: tuple, what: str) -> None:
             f"{what} = {inertia!r} is invalid: not positive semi-definite "
             f"(principal moments {eig.tolist()} kg m^2)"
         )
+    return eig
 
 
 @dataclass(frozen=True)
@@ -187,12 +204,10 @@ class Body:
     inertia: tuple = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "mass", float(self.mass))
-        object.__setattr__(self, "com", _vec(self.com, 3, f"{self.name}.com"))
-        object.__setattr__(self, "inertia", _vec(self.inertia, 6, f"{self.name}.inertia"))
-        if not (math.isfinite(self.mass) and self.mass >= 0):
-            raise ValueError(f"{self.name}.mass = {self.mass!r} is invalid: must be >= 0 (kg)")
-        _check_psd(self.inertia, f"{self.name}.inertia")
+        _set_vec(self, "com", 3, f"{self.name}.com")
+        _set_vec(self, "inertia", 6, f"{self.name}.inertia")
+        _set_number(self, "mass", f"{self.name}.mass", unit=" (kg)")
+        principal_moments(self.inertia, f"{self.name}.inertia")
 
     @property
     def izz(self) -> float:
@@ -247,9 +262,10 @@ class Wheel:
     joint_sign: int = 1
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "centre", _vec(self.centre, 3, f"{self.name}.centre"))
-        com = self.centre if self.com is None else self.com
-        object.__setattr__(self, "com", _vec(com, 3, f"{self.name}.com"))
+        _set_vec(self, "centre", 3, f"{self.name}.centre")
+        if self.com is None:
+            object.__setattr__(self, "com", self.centre)
+        _set_vec(self, "com", 3, f"{self.name}.com")
         axle = np.array(_vec(self.axle, 3, f"{self.name}.axle"))
         norm = float(np.linalg.norm(axle))
         if norm == 0:
@@ -261,17 +277,12 @@ class Wheel:
                 "(positive y component); set joint_sign=-1 for a joint axis along -y"
             )
         object.__setattr__(self, "axle", tuple(float(a) for a in axle))
-        object.__setattr__(self, "inertia", _vec(self.inertia, 6, f"{self.name}.inertia"))
+        _set_vec(self, "inertia", 6, f"{self.name}.inertia")
         for attr in ("radius", "mass", "width"):
-            value = float(getattr(self, attr))
-            object.__setattr__(self, attr, value)
-            low_ok = value > 0 if attr == "radius" else value >= 0
-            if not (math.isfinite(value) and low_ok):
-                bound = "> 0" if attr == "radius" else ">= 0"
-                raise ValueError(f"{self.name}.{attr} = {value!r} is invalid: must be {bound}")
+            _set_number(self, attr, f"{self.name}.{attr}", positive=attr == "radius")
         if self.joint_sign not in (1, -1):
             raise ValueError(f"{self.name}.joint_sign = {self.joint_sign!r}: must be +1 or -1")
-        _check_psd(self.inertia, f"{self.name}.inertia")
+        principal_moments(self.inertia, f"{self.name}.inertia")
 
     @property
     def axial_offset(self) -> float:
@@ -339,10 +350,7 @@ class Loads:
             if min(value) < 0:
                 raise ValueError(f"loads.{attr} = {value!r} is invalid: must be >= 0")
             object.__setattr__(self, attr, value)
-        eps = float(self.coulomb_speed)
-        if not eps > 0:
-            raise ValueError(f"loads.coulomb_speed = {eps!r} is invalid: must be > 0 (rad/s)")
-        object.__setattr__(self, "coulomb_speed", eps)
+        _set_number(self, "coulomb_speed", "loads.coulomb_speed", positive=True, unit=" (rad/s)")
         object.__setattr__(self, "force_x", float(self.force_x))
 
 
@@ -368,9 +376,8 @@ class Box:
     rotation: tuple = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "centre", _vec(self.centre, 3, f"box {self.name}.centre"))
-        object.__setattr__(self, "size", _vec(self.size, 3, f"box {self.name}.size"))
-        object.__setattr__(self, "rotation", _vec(self.rotation, 9, f"box {self.name}.rotation"))
+        for attr, n in (("centre", 3), ("size", 3), ("rotation", 9)):
+            _set_vec(self, attr, n, f"box {self.name}.{attr}")
 
     def outline(self) -> np.ndarray:
         """The convex hull of the box's corners seen from above, ``(k, 2)`` (m)."""
@@ -621,19 +628,16 @@ class Robot:
         def move(p):
             return tuple(float(v) for v in np.array(p) + off)
 
+        def wheel(w):
+            return replace(w, centre=move(w.centre), com=move(w.com))
+
         return replace(
             self,
             platform=replace(self.platform, com=move(self.platform.com)),
             bodies=tuple(replace(b, com=move(b.com)) for b in self.bodies),
             casters=tuple(replace(b, com=move(b.com)) for b in self.casters),
-            right_wheel=replace(
-                self.right_wheel,
-                centre=move(self.right_wheel.centre),
-                com=move(self.right_wheel.com),
-            ),
-            left_wheel=replace(
-                self.left_wheel, centre=move(self.left_wheel.centre), com=move(self.left_wheel.com)
-            ),
+            right_wheel=wheel(self.right_wheel),
+            left_wheel=wheel(self.left_wheel),
             footprint=tuple(replace(b, centre=move(b.centre)) for b in self.footprint),
         )
 
@@ -724,9 +728,10 @@ def _paper_description(variant) -> Robot:
         Symbolic("half_track", "d", "positive", "m", "half the distance between the wheels"),
         Symbolic("platform.mass", "M", "positive", "kg", mass_doc, True),
         Symbolic("platform.izz", "I", "positive", "kg m^2", "yaw inertia ITot about G", True),
-        Symbolic("wheel_R.spin", "I_w", "positive", "kg m^2", "wheel inertia about its axle", True),
-        Symbolic("wheel_L.spin", "I_w", "positive", "kg m^2", "wheel inertia about its axle", True),
     ]
+    for side in "RL":
+        doc = "wheel inertia about its axle"
+        symbols.append(Symbolic(f"wheel_{side}.spin", "I_w", "positive", "kg m^2", doc, True))
     if variant.unequal_wheel_radii:
         symbols += [
             Symbolic("wheel_R.radius", "r_R", "positive", "m", "right wheel radius (variant)"),
@@ -744,19 +749,19 @@ def _paper_description(variant) -> Robot:
                 Symbolic(f"wheel_{side}.diametral", "I_wd", "nonnegative", "kg m^2", doc, True)
             )
     bodies, casters = [], []
-    if variant.payload:
-        bodies.append(Body("payload", v["m_p"], (v["p_x"], v["p_y"], z)))
+    # a point mass each: m_p at (p_x, p_y) on the platform, m_c at (c_x, c_y)
+    for what, on, height, group in (
+        ("payload", variant.payload, z, bodies),
+        ("caster", variant.caster, 0.0, casters),
+    ):
+        if not on:
+            continue
+        c = what[0]
+        group.append(Body(what, v[f"m_{c}"], (v[f"{c}_x"], v[f"{c}_y"], height)))
         symbols += [
-            Symbolic("payload.mass", "m_p", "nonnegative", "kg", "payload point mass (variant)"),
-            Symbolic("payload.com_x", "p_x", "real", "m", "payload position ahead of O"),
-            Symbolic("payload.com_y", "p_y", "real", "m", "payload position left of O"),
-        ]
-    if variant.caster:
-        casters.append(Body("caster", v["m_c"], (v["c_x"], v["c_y"], 0.0)))
-        symbols += [
-            Symbolic("caster.mass", "m_c", "nonnegative", "kg", "caster point mass (variant)"),
-            Symbolic("caster.com_x", "c_x", "real", "m", "caster position ahead of O"),
-            Symbolic("caster.com_y", "c_y", "real", "m", "caster position left of O"),
+            Symbolic(f"{what}.mass", f"m_{c}", "nonnegative", "kg", f"{what} point mass (variant)"),
+            Symbolic(f"{what}.com_x", f"{c}_x", "real", "m", f"{what} position ahead of O"),
+            Symbolic(f"{what}.com_y", f"{c}_y", "real", "m", f"{what} position left of O"),
         ]
     options = [name for name, on in vars(variant).items() if on]
     name = "paper" + "".join(f"+{o}" for o in options)
@@ -802,70 +807,35 @@ def default_symbols(robot: Robot) -> tuple:
             ident += "_"
         used.add(f"m_{ident}")
         what = f"{body.name!r}" if key != "platform" else f"platform ({body.name!r})"
-        out += [
-            Symbolic(f"{key}.mass", f"m_{ident}", "nonnegative", "kg", f"mass of {what}", True),
-            Symbolic(f"{key}.com_x", f"x_{ident}", "real", "m", f"centre of mass of {what}, x"),
-            Symbolic(f"{key}.com_y", f"y_{ident}", "real", "m", f"centre of mass of {what}, y"),
-            Symbolic(
-                f"{key}.izz",
-                f"Izz_{ident}",
-                "nonnegative",
-                "kg m^2",
-                f"yaw inertia of {what}",
-                True,
-            ),
-        ]
+        rows = (
+            ("mass", "m", "nonnegative", "kg", f"mass of {what}", True),
+            ("com_x", "x", "real", "m", f"centre of mass of {what}, x", False),
+            ("com_y", "y", "real", "m", f"centre of mass of {what}, y", False),
+            ("izz", "Izz", "nonnegative", "kg m^2", f"yaw inertia of {what}", True),
+        )
+        out += [Symbolic(f"{key}.{q}", f"{n}_{ident}", *rest) for q, n, *rest in rows]
     out.append(Symbolic("half_track", "d", "positive", "m", "half the distance between wheels"))
     for side, label in (("R", "right"), ("L", "left")):
+        rows = (
+            ("radius", "r", "positive", "m", "radius", False),
+            ("mass", "m_wheel", "nonnegative", "kg", "mass", True),
+            ("spin", "Ispin", "nonnegative", "kg m^2", "inertia about its axle", True),
+            ("diametral", "Idiam", "nonnegative", "kg m^2", "inertia about a diameter", True),
+        )
         out += [
-            Symbolic(f"wheel_{side}.radius", f"r_{side}", "positive", "m", f"{label} wheel radius"),
-            Symbolic(
-                f"wheel_{side}.mass",
-                f"m_wheel_{side}",
-                "nonnegative",
-                "kg",
-                f"{label} wheel mass",
-                True,
-            ),
-            Symbolic(
-                f"wheel_{side}.spin",
-                f"Ispin_{side}",
-                "nonnegative",
-                "kg m^2",
-                f"{label} wheel inertia about its axle",
-                True,
-            ),
-            Symbolic(
-                f"wheel_{side}.diametral",
-                f"Idiam_{side}",
-                "nonnegative",
-                "kg m^2",
-                f"{label} wheel inertia about a diameter",
-                True,
-            ),
+            Symbolic(f"wheel_{side}.{q}", f"{n}_{side}", kind, unit, f"{label} wheel {doc}", mp)
+            for q, n, kind, unit, doc, mp in rows
         ]
     loads = robot.loads
     for i, side in enumerate("RL"):
-        if loads.wheel_viscous[i]:
-            out.append(
-                Symbolic(
-                    f"wheel_{side}.viscous",
-                    f"b_wheel_{side}",
-                    "nonnegative",
-                    "N m s/rad",
-                    "viscous friction",
+        for q, n, values, unit, doc in (
+            ("viscous", "b", loads.wheel_viscous, "N m s/rad", "viscous friction"),
+            ("coulomb", "c", loads.wheel_coulomb, "N m", "Coulomb friction"),
+        ):
+            if values[i]:  # only the loads the description has
+                out.append(
+                    Symbolic(f"wheel_{side}.{q}", f"{n}_wheel_{side}", "nonnegative", unit, doc)
                 )
-            )
-        if loads.wheel_coulomb[i]:
-            out.append(
-                Symbolic(
-                    f"wheel_{side}.coulomb",
-                    f"c_wheel_{side}",
-                    "nonnegative",
-                    "N m",
-                    "Coulomb friction",
-                )
-            )
     if any(loads.wheel_coulomb):
         out.append(
             Symbolic("loads.coulomb_speed", "omega_eps", "positive", "rad/s", "sgn boundary layer")

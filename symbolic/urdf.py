@@ -58,6 +58,7 @@ from symbolic.robot import (
     Robot,
     Wheel,
     inertia_tuple,
+    principal_moments,
 )
 
 __all__ = ["load_urdf", "rpy_matrix"]
@@ -263,14 +264,9 @@ def _check_inertia(mass: float, inertia: np.ndarray, where: str) -> None:
     lo, hi = MASS_RANGE
     if not (math.isfinite(mass) and lo <= mass <= hi):
         raise ValueError(f"{where}: mass = {mass!r} is invalid: must be in [{lo:g}, {hi:g}] kg")
-    eig = np.linalg.eigvalsh(inertia)
+    eig = principal_moments(inertia_tuple(inertia), f"{where}: inertia")
     scale = max(float(np.abs(eig).sum()), 1e-300)
-    if eig.min() < -1e-9 * scale:
-        raise ValueError(
-            f"{where}: inertia is not positive semi-definite "
-            f"(principal moments {eig.tolist()} kg m^2)"
-        )
-    a, b, c = sorted(eig)
+    a, b, c = eig
     if c > a + b + 1e-6 * scale:
         raise ValueError(
             f"{where}: inertia violates the triangle inequality: principal moments "

@@ -302,7 +302,7 @@ def test_floating_and_planar_joints(tmp_path):
         ('<mass value="-2"/>', r"link 'base_link': mass = -2\.0 is invalid"),
         (
             '<mass value="1"/><inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0.5"/>',
-            "link 'base_link': inertia is not positive semi-definite",
+            r"link 'base_link': inertia = \(.*\) is invalid: not positive semi-definite",
         ),
         (
             '<mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.5"/>',
