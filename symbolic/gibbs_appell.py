@@ -802,43 +802,26 @@ class GibbsAppellMethod(_Methods):
         """
         if not isinstance(system, me.System):
             raise TypeError(f"system must be a sympy.physics.mechanics.System, got {system!r}")
-        taken = {
-            "frame",
-            "q_ind",
-            "u_ind",
-            "kd_eqs",
-            "q_dependent",
-            "u_dependent",
-            "u_auxiliary",
-            "configuration_constraints",
-            "velocity_constraints",
-            "forcelist",
-            "loads",
-            "bodies",
-        }
-        clash = taken.intersection(kwargs)
-        if clash:
-            raise ValueError(f"from_system: {sorted(clash)} are taken from the system")
         loads = list(system.loads) + [
             load for actuator in system.actuators for load in actuator.to_loads()
         ]
-        return cls(
-            **{
-                "frame": system.frame,
-                "q_ind": system.q_ind,
-                "u_ind": system.u_ind,
-                "kd_eqs": system.kdes,
-                "q_dependent": system.q_dep,
-                "u_dependent": system.u_dep,
-                "configuration_constraints": system.holonomic_constraints,
-                "velocity_constraints": system.velocity_constraints,
-                "u_auxiliary": system.u_aux,
-                "forcelist": loads,
-                "bodies": system.bodies,
-                "explicit_kinematics": False,
-                **kwargs,
-            }
-        )
+        taken = {
+            "frame": system.frame,
+            "q_ind": system.q_ind,
+            "u_ind": system.u_ind,
+            "kd_eqs": system.kdes,
+            "q_dependent": system.q_dep,
+            "u_dependent": system.u_dep,
+            "configuration_constraints": system.holonomic_constraints,
+            "velocity_constraints": system.velocity_constraints,
+            "u_auxiliary": system.u_aux,
+            "forcelist": loads,
+            "bodies": system.bodies,
+        }
+        clash = {*taken, "loads"}.intersection(kwargs)  # loads: forcelist's alias
+        if clash:
+            raise ValueError(f"from_system: {sorted(clash)} are taken from the system")
+        return cls(**taken, **{"explicit_kinematics": False, **kwargs})
 
     # -- the abstract interface --------------------------------------------------------
     @property
