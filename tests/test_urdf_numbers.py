@@ -44,6 +44,7 @@ def test_the_fixture_numbers_this_file_edits():
 @pytest.mark.parametrize(
     "text",
     ["1_0", "nan", "NaN", "inf", "-inf", "INF", "0x10", "1e999", "١٠", "１０", "10kg", "", "1,5"],
+    ids=lambda text: ascii(text).strip("'") or "empty",
 )
 def test_only_decimal_numbers_are_read(tmp_path, text):
     """Python's float takes '1_0' (10), 'nan', 'inf' and non-ASCII digits; a URDF does not."""
@@ -76,7 +77,7 @@ def test_underscore_in_a_coordinate(tmp_path):
 
 
 # -- plausible ranges -------------------------------------------------------------------------
-@pytest.mark.parametrize("value", ["1e-320", "1e-10", "1e308", "2e5"])
+@pytest.mark.parametrize("value", ["1e-320", "1e-10", "1e308", "2e5"], ids=str)
 def test_masses_past_the_range(tmp_path, value):
     path = paper_with(tmp_path, '<mass value="6.14"/>', f'<mass value="{value}"/>')
     with pytest.raises(
@@ -162,6 +163,7 @@ def test_a_mimic_wheel_is_not_driven(tmp_path):
         '<limit effort="15" velocity="30" lower="0" upper="0"/>',
         '<limit effort="15" velocity="30" lower="0.5" upper="0.5"/>',
     ],
+    ids=["no-lower-upper", "zero-zero", "equal"],
 )
 def test_a_revolute_wheel_that_cannot_turn_is_not_driven(tmp_path, limit):
     text = PAPER.replace('type="continuous"', 'type="revolute"', 1)
@@ -205,6 +207,18 @@ def test_a_revolute_wheel_that_turns_is_driven(tmp_path):
         ({"left_wheel": ""}, TypeError, "left_wheel = '' is invalid"),
         ({"left_wheel": True}, TypeError, "left_wheel = True is invalid"),
     ],
+    ids=[
+        "radius-bool",
+        "radius-str",
+        "radius-one-tuple",
+        "radius-three-tuple",
+        "radius-str-in-tuple",
+        "radius-nan",
+        "radius-80",
+        "right-wheel-int",
+        "left-wheel-empty",
+        "left-wheel-bool",
+    ],
 )
 def test_keyword_arguments_are_type_checked(kwargs, error, message):
     with pytest.raises(error, match=message):
@@ -231,6 +245,7 @@ def test_radius_keyword_forms_that_are_read():
         (b"paper.urdf", TypeError, "path = b'paper.urdf' is invalid"),
         (None, TypeError, "path = None is invalid"),
     ],
+    ids=["empty", "bytes", "none"],
 )
 def test_bad_paths(path, error, message):
     with pytest.raises(error, match=message):
@@ -249,6 +264,7 @@ def test_not_a_regular_file(tmp_path):
         ["animate", "--urdf", "", "--out", "never.gif"],
         ["montecarlo", "--urdf", "", "--out", "never"],
     ],
+    ids=lambda argv: argv[0],
 )
 def test_cli_refuses_an_empty_urdf(argv, capsys, tmp_path, monkeypatch):
     """`derive --urdf ''` derived the paper's robot; it is a one-line usage error."""
@@ -261,6 +277,27 @@ def test_cli_refuses_an_empty_urdf(argv, capsys, tmp_path, monkeypatch):
     assert len(lines) == 1 and "--urdf" in lines[0] and "is empty" in lines[0], captured.err
     assert captured.out == ""
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("case", ["millimetres", "20000-bodies", "underscore"])
+def test_cli_derive_refuses_a_bad_urdf_in_one_line(case, capsys, tmp_path):
+    from wmr_control.cli.main import main
+
+    if case == "millimetres":
+        path, needle = millimetres(tmp_path), "millimetres"
+    elif case == "20000-bodies":
+        path = write(tmp_path, PAPER.replace("</robot>", fixed_bodies(20_000) + "</robot>"))
+        needle = f"at most {MAX_BODIES}"
+    else:
+        path, needle = (
+            paper_with(tmp_path, '<mass value="6.14"/>', '<mass value="6_14"/>'),
+            "'6_14'",
+        )
+    assert main(["derive", "--urdf", str(path)]) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0] and str(path) in lines[0], captured.err
+    assert captured.out == ""
 
 
 # -- size ----------------------------------------------------------------------------------------
@@ -334,6 +371,7 @@ def test_the_parser_is_defusedxml(monkeypatch, tmp_path):
         # a parameter entity
         '<!DOCTYPE robot [<!ENTITY % p SYSTEM "http://example.invalid/p.dtd"> %p;]>',
     ],
+    ids=["quadratic-blowup", "external-file-entity", "parameter-entity"],
 )
 def test_entities_are_refused(tmp_path, doctype):
     use = "&big;" * 1000 if "big" in doctype else ("&x;" if "x SYSTEM" in doctype else "r")
