@@ -92,4 +92,4 @@ def robot_option(path):
     try:
         return load_urdf(path)
     except (OSError, ValueError) as exc:
-        raise UsageError(f"--urdf {path}: {exc}") from None
+        raise UsageError(f"--urdf {path or repr(path)}: {exc}") from None
