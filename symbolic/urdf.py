@@ -274,14 +274,22 @@ def _check_inertia(mass: float, inertia: np.ndarray, where: str) -> None:
         )
 
 
-def _read_links(root) -> dict:
-    links: dict = {}
-    for el in root.findall("link"):
+def _named(root, tag: str):
+    """``(name, element)`` of every ``<tag>``: each must have a name, and only one."""
+    seen: set = set()
+    for el in root.findall(tag):
         name = el.get("name")
         if not name:
-            raise ValueError("a <link> has no name")
-        if name in links:
-            raise ValueError(f"link {name!r} is defined twice")
+            raise ValueError(f"a <{tag}> has no name")
+        if name in seen:
+            raise ValueError(f"{tag} {name!r} is defined twice")
+        seen.add(name)
+        yield name, el
+
+
+def _read_links(root) -> dict:
+    links: dict = {}
+    for name, el in _named(root, "link"):
         link = _Link(name)
         inertial = el.find("inertial")
         where = f"link {name!r}"
@@ -330,14 +338,9 @@ def _read_links(root) -> dict:
 
 def _read_joints(root, links: dict) -> dict:
     joints: dict = {}
-    for el in root.findall("joint"):
-        name = el.get("name")
+    for name, el in _named(root, "joint"):
         kind = el.get("type")
         where = f"joint {name!r}"
-        if not name:
-            raise ValueError("a <joint> has no name")
-        if name in joints:
-            raise ValueError(f"{where} is defined twice")
         if kind in ("floating", "planar"):
             raise ValueError(
                 f"{where} is {kind}: a differential drive's base moves by its wheels, "

@@ -386,3 +386,17 @@ def test_derived_model_of_a_loaded_robot_is_plain():
     assert not acc.atoms(sm.core.function.AppliedUndef)
     assert "m_front_caster_swivel" in model.parameters
     assert model.parameter_defaults["m_front_caster_swivel"] == pytest.approx(0.3)
+
+
+def test_names_must_be_given_once(tmp_path):
+    twice = '<link name="base_link"/>'
+    with pytest.raises(ValueError, match="link 'base_link' is defined twice"):
+        load_urdf(make(tmp_path, extra=twice))
+    joint = (
+        '<joint name="base_joint" type="fixed"><parent link="base_link"/><child link="x"/></joint>'
+    )
+    with pytest.raises(ValueError, match="joint 'base_joint' is defined twice"):
+        load_urdf(make(tmp_path, extra=joint + '<link name="x"/>', name="j.urdf"))
+    for tag in ("link", "joint"):
+        with pytest.raises(ValueError, match=f"a <{tag}> has no name"):
+            load_urdf(make(tmp_path, extra=f'<{tag} type="fixed"/>', name=f"{tag}.urdf"))
