@@ -1,0 +1,254 @@
+"""A robot description as a MuJoCo model (MJCF text), without MuJoCo itself.
+
+The model is the robot of :class:`symbolic.robot.Robot` on a floor:
+
+- ``base``: one free body in the robot frame (its origin ``O`` on the
+  ground, midway between the wheel contacts), carrying the platform, the
+  fixed bodies and the casters' masses, lumped as the description lumps
+  them (one mass, centre of mass and inertia tensor, parallel-axis sums);
+- ``wheel_R``, ``wheel_L``: the driven wheels, each on a hinge along its
+  axle with a torque motor (``tau_R``, ``tau_L``, N m, gear 1), the
+  description's viscous friction as joint damping and its Coulomb friction
+  as joint friction loss;
+- casters: a frictionless sphere per caster (``condim`` 1 and ``priority``
+  1, so the floor's friction does not apply to it: MuJoCo takes the larger
+  friction and condim of a pair unless a priority says otherwise). A robot
+  without a caster gets massless support spheres (``support_front``,
+  ``support_back``) on the side of its centre of mass: something has to carry
+  the load the derived model, which only yaws, never lets the platform tip;
+- ``floor``: a plane with the sliding friction coefficient ``friction``.
+
+Why a wheel touches the floor as a sphere
+-----------------------------------------
+A cylinder on a plane touches it at both rims: two contacts a wheel width
+apart, which scrub (resist yaw) when the robot turns, and share the load
+unevenly when it rolls. The derived model's wheel is a disc rolling on one
+point below its centre with no resistance to turning about the vertical. A
+sphere of the wheel's radius centred on the wheel touches the plane at that
+one point, rolls with the same radius and, with ``condim`` 3 (sliding
+friction only, no torsional or rolling friction), turns on it freely: the
+contact the derived model assumes. Its inertia is the description's, not
+the sphere's (the geoms carry no mass).
+
+Inertias MuJoCo accepts
+-----------------------
+MuJoCo refuses a moving body whose principal moments break the triangle
+inequality or whose mass is 0. The paper's wheel is massless with an
+inertia about its axle only (a spin about the axle and nothing about a
+diameter). Such a wheel gets a diametral moment of half its spin (a thin
+disc, the least the triangle inequality allows) and a mass of
+:data:`WHEEL_MASS_FLOOR`; the diametral moment added is taken off the base's
+yaw inertia, which it duplicates exactly for planar motion (both only yaw
+with the platform), so the robot's yaw inertia about ``O`` is unchanged;
+the base's own moments about ``x`` and ``y`` (pitch and roll, which the
+planar model never sees) are raised to the triangle inequality if needed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+from symbolic.robot import Robot, inertia_matrix
+
+__all__ = ["Contact", "robot_mjcf", "WHEEL_MASS_FLOOR", "SUPPORT_RADIUS"]
+
+#: The mass (kg) a massless wheel gets (MuJoCo needs mass on a moving body):
+#: 1e-6 kg changes the paper robot's yaw inertia about O by 4e-8 kg m^2 (6e-7).
+WHEEL_MASS_FLOOR = 1e-6
+
+#: The base's sensors (``O``'s position, the robot's x axis, ``O``'s velocity
+#: and the base's angular velocity, world frame), then the wheels' angles and
+#: speeds (``R``, ``L``) and their centres' velocities (world frame):
+#: ``sensordata`` in this order.
+SENSORS = ("framepos", "framexaxis", "framelinvel", "frameangvel")
+
+#: Radius (m) of a caster's and a support's sphere.
+SUPPORT_RADIUS = 0.01
+
+
+@dataclass(frozen=True)
+class Contact:
+    """MuJoCo's soft-contact parameters of the wheels' and casters' contacts.
+
+    MuJoCo's contacts are springs and dampers in constraint space: a contact
+    that should not move (a wheel's contact point that should roll without
+    slipping) creeps at a speed set by how soft it is. The stiffer the
+    contact (smaller ``timeconst``) and the stiffer friction is against the
+    normal (larger ``impratio``), the closer the wheels come to rolling
+    without slip (``docs/physics.md`` has the measured numbers).
+
+    Attributes
+    ----------
+    timeconst : float
+        Time constant (s) of the contact's spring-damper (``solref[0]``);
+        must be at least twice the timestep (MuJoCo would silently raise it).
+    dampratio : float
+        Damping ratio (``solref[1]``), 1 is critical; ``> 0``.
+    impratio : float
+        Ratio of friction to normal impedance (MuJoCo's ``impratio``, with an
+        elliptic friction cone); ``>= 1`` makes sticking stiffer.
+    """
+
+    timeconst: float = 0.004
+    dampratio: float = 1.0
+    impratio: float = 10.0
+
+    def __post_init__(self) -> None:
+        for name, low, strict in (("timeconst", 0.0, True), ("dampratio", 0.0, True),
+                                  ("impratio", 1.0, False)):  # fmt: skip
+            value = getattr(self, name)
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+            ok = ok and math.isfinite(value) and (value > low if strict else value >= low)
+            if not ok:
+                bound = f"> {low:g}" if strict else f">= {low:g}"
+                raise ValueError(
+                    f"contact.{name} = {value!r} is invalid: must be a finite number {bound}"
+                )
+            object.__setattr__(self, name, float(value))
+
+
+def _lumped(bodies) -> tuple[float, np.ndarray, np.ndarray]:
+    """``(mass, centre of mass, inertia about it)`` of rigid bodies fixed together."""
+    mass = sum(b.mass for b in bodies)
+    if mass <= 0:
+        raise ValueError("robot: the platform, bodies and casters have no mass (kg)")
+    com = sum(b.mass * np.array(b.com) for b in bodies) / mass
+    inertia = np.zeros((3, 3))
+    for b in bodies:
+        r = np.array(b.com) - com
+        inertia += inertia_matrix(b.inertia) + b.mass * (r @ r * np.eye(3) - np.outer(r, r))
+    return mass, com, inertia
+
+
+def _triangle(moments: np.ndarray) -> np.ndarray:
+    """Principal moments raised (the smaller ones) to meet the triangle inequality."""
+    m = np.array(moments, dtype=float)
+    for i in range(3):
+        others = m.sum() - m[i]
+        if others < m[i]:
+            j = [k for k in range(3) if k != i]
+            m[j] += 0.5 * (m[i] - others)
+    return m
+
+
+def _vec(values) -> str:
+    return " ".join(f"{float(v):.17g}" for v in values)
+
+
+def _full(matrix: np.ndarray) -> str:
+    """MJCF ``fullinertia``: ``ixx iyy izz ixy ixz iyz``."""
+    m = matrix
+    return _vec((m[0, 0], m[1, 1], m[2, 2], m[0, 1], m[0, 2], m[1, 2]))
+
+
+def _wheel_inertia(wheel) -> tuple[float, np.ndarray, float]:
+    """``(mass, inertia about its centre of mass, yaw inertia added)`` of a wheel
+    as MuJoCo gets it (module doc: a massless, flat wheel made a thin disc)."""
+    a = np.array(wheel.axle)
+    diametral = max(wheel.diametral, 0.5 * wheel.spin)
+    inertia = wheel.spin * np.outer(a, a) + diametral * (np.eye(3) - np.outer(a, a))
+    added = (diametral - wheel.diametral) * (1.0 - a[2] ** 2)
+    return max(wheel.mass, WHEEL_MASS_FLOOR), inertia, added
+
+
+def _supports(robot: Robot, com_x: float) -> list[tuple[str, float, float]]:
+    """``(name, x, y)`` of the massless supports a robot without casters rests on."""
+    reach = robot.half_track
+    if abs(com_x) < 1e-3 * reach:  # balanced on its axle: both sides
+        return [("support_front", reach, 0.0), ("support_back", -reach, 0.0)]
+    side = math.copysign(max(reach, 2.0 * abs(com_x)), com_x)
+    return [("support_front" if side > 0 else "support_back", side, 0.0)]
+
+
+def robot_mjcf(
+    robot: Robot, *, friction: float, timestep: float, contact: Contact = Contact()
+) -> str:
+    """The MJCF text of ``robot`` on a floor (module doc).
+
+    Parameters
+    ----------
+    robot : symbolic.robot.Robot
+    friction : float
+        Sliding friction coefficient of the wheels on the floor (-).
+    timestep : float
+        MuJoCo's timestep (s).
+    contact : Contact
+        Soft-contact parameters.
+
+    Returns
+    -------
+    str
+        The model, with bodies ``base``, ``wheel_R``, ``wheel_L``, joints
+        ``wheel_R``, ``wheel_L``, actuators ``tau_R``, ``tau_L`` and geoms
+        ``floor``, ``wheel_R``, ``wheel_L`` and one per caster or support.
+    """
+    wheels = [(side, w, *_wheel_inertia(w)) for side, w in zip("RL", robot.wheels)]
+    mass, com, inertia = _lumped(robot.rigid_bodies())
+    inertia[2, 2] -= sum(added for *_, added in wheels)
+    moments, axes = np.linalg.eigh(inertia)
+    if moments[-1] <= 0 or inertia[2, 2] < 0:
+        raise ValueError(
+            f"robot {robot.name!r}: its platform's yaw inertia {inertia[2, 2] + sum(w[-1] for w in wheels):.4g} "
+            "kg m^2 cannot hold the diametral inertia MuJoCo's wheels need; give the wheels "
+            "their inertia about a diameter"
+        )
+    inertia = axes @ np.diag(_triangle(np.maximum(moments, 1e-12))) @ axes.T
+    solref = f"{contact.timeconst:.17g} {contact.dampratio:.17g}"
+    geom = 'contype="2" conaffinity="1" solref=' + quoteattr(solref)
+    lines = [
+        f"<mujoco model={quoteattr(robot.name)}>",
+        '  <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>',
+        f'  <option timestep="{timestep:.17g}" integrator="implicitfast" cone="elliptic" '
+        f'impratio="{contact.impratio:.17g}">',
+        '    <flag energy="enable"/>',
+        "  </option>",
+        "  <worldbody>",
+        f'    <geom name="floor" type="plane" size="0 0 1" contype="1" conaffinity="2" '
+        f'condim="3" friction="{friction:.17g} 0 0" solref={quoteattr(solref)}/>',
+        '    <body name="base" pos="0 0 0">',
+        '      <freejoint name="base"/>',
+        f'      <inertial pos="{_vec(com)}" mass="{mass:.17g}" fullinertia="{_full(inertia)}"/>',
+    ]
+    casters = [(c.name, c.com[0], c.com[1]) for c in robot.casters]
+    for name, x, y in casters or _supports(robot, com[0]):
+        lines.append(
+            f"      <geom name={quoteattr('caster_' + name)} type=\"sphere\" "
+            f'size="{SUPPORT_RADIUS:.17g}" pos="{_vec((x, y, SUPPORT_RADIUS))}" {geom} '
+            'condim="1" priority="1" friction="0 0 0"/>'
+        )
+    for side, wheel, w_mass, w_inertia, _ in wheels:
+        offset = wheel.axial_offset * np.array(wheel.axle)
+        lines += [
+            f'      <body name="wheel_{side}" pos="{_vec(wheel.centre)}">',
+            f'        <joint name="wheel_{side}" type="hinge" axis="{_vec(wheel.axle)}" '
+            f'damping="{robot.loads.wheel_viscous["RL".index(side)]:.17g}" '
+            f'frictionloss="{robot.loads.wheel_coulomb["RL".index(side)]:.17g}"/>',
+            f'        <inertial pos="{_vec(offset)}" mass="{w_mass:.17g}" '
+            f'fullinertia="{_full(w_inertia)}"/>',
+            f'        <geom name="wheel_{side}" type="sphere" size="{wheel.radius:.17g}" {geom} '
+            f'condim="3" friction="{friction:.17g} 0 0"/>',
+            "      </body>",
+        ]
+    limit = robot.torque_limit
+    ctrl = f' ctrlrange="{-limit:.17g} {limit:.17g}"' if math.isfinite(limit) else ""
+    lines += [
+        "    </body>",
+        "  </worldbody>",
+        "  <actuator>",
+        *(
+            f'    <motor name="tau_{side}" joint="wheel_{side}" gear="1"{ctrl}/>'
+            for side in "RL"
+        ),
+        "  </actuator>",
+        "  <sensor>",
+        *(f'    <{kind} name="base_{kind}" objtype="xbody" objname="base"/>' for kind in SENSORS),
+        *(f'    <{kind} name="{kind}_{side}" joint="wheel_{side}"/>' for kind in ("jointpos", "jointvel") for side in "RL"),
+        *(f'    <framelinvel name="framelinvel_{side}" objtype="xbody" objname="wheel_{side}"/>' for side in "RL"),
+        "  </sensor>",
+        "</mujoco>",
+    ]
+    return "\n".join(lines) + "\n"
