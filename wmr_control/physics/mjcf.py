@@ -10,12 +10,16 @@ The model is the robot of :class:`symbolic.robot.Robot` on a floor:
   axle with a torque motor (``tau_R``, ``tau_L``, N m, gear 1), the
   description's viscous friction as joint damping and its Coulomb friction
   as joint friction loss;
-- casters: a frictionless sphere per caster (``condim`` 1 and ``priority``
-  1, so the floor's friction does not apply to it: MuJoCo takes the larger
-  friction and condim of a pair unless a priority says otherwise). A robot
-  without a caster gets massless support spheres (``support_front``,
-  ``support_back``) on the side of its centre of mass: something has to carry
-  the load the derived model, which only yaws, never lets the platform tip;
+- casters: a frictionless sphere per caster, touching the floor below the
+  caster's centre of mass (``condim`` 1 and ``priority`` 1, so the floor's
+  friction does not apply to it: MuJoCo takes the larger friction and condim
+  of a pair unless a priority says otherwise). The derived model never lets
+  the platform pitch; in MuJoCo something has to carry it. A side of the
+  axle (ahead, behind) without a caster gets a massless sphere like it
+  ``support_reach`` from ``O`` (the track width by default): a *support*
+  (``support_front``) touching the floor if the centre of mass is on that
+  side, else a *stop* (``stop_back``) :data:`STOP_CLEARANCE` above it, which
+  touches only if the robot tips (hard acceleration);
 - ``floor``: a plane with the sliding friction coefficient ``friction``.
 
 Why a wheel touches the floor as a sphere
@@ -66,8 +70,13 @@ WHEEL_MASS_FLOOR = 1e-6
 #: ``sensordata`` in this order.
 SENSORS = ("framepos", "framexaxis", "framelinvel", "frameangvel")
 
-#: Radius (m) of a caster's and a support's sphere.
+#: Radius (m) of a caster's, a support's and a stop's sphere.
 SUPPORT_RADIUS = 0.01
+
+#: Height (m) of a stop above the floor: it touches only when the robot
+#: pitches by more than about ``STOP_CLEARANCE / reach`` (0.8 degree at the
+#: paper robot's 0.145 m), as when it brakes hard.
+STOP_CLEARANCE = 0.002
 
 
 @dataclass(frozen=True)
@@ -155,17 +164,27 @@ def _wheel_inertia(wheel) -> tuple[float, np.ndarray, float]:
     return max(wheel.mass, WHEEL_MASS_FLOOR), inertia, added
 
 
-def _supports(robot: Robot, com_x: float) -> list[tuple[str, float, float]]:
-    """``(name, x, y)`` of the massless supports a robot without casters rests on."""
-    reach = robot.half_track
-    if abs(com_x) < 1e-3 * reach:  # balanced on its axle: both sides
-        return [("support_front", reach, 0.0), ("support_back", -reach, 0.0)]
-    side = math.copysign(max(reach, 2.0 * abs(com_x)), com_x)
-    return [("support_front" if side > 0 else "support_back", side, 0.0)]
+def _supports(robot: Robot, com_x: float, reach: float) -> list[tuple[str, float, float, float]]:
+    """``(name, x, y, clearance)`` of the frictionless spheres the base rests on
+    (module doc): the casters, then on each side of the axle without one a
+    support ``reach`` from ``O`` if the centre of mass is on that side (it
+    carries load), else a stop :data:`STOP_CLEARANCE` above the floor."""
+    out = [(f"caster_{c.name}", c.com[0], c.com[1], 0.0) for c in robot.casters]
+    for sign, side in ((1.0, "front"), (-1.0, "back")):
+        if not any(sign * x > 0 for _, x, _, _ in out):
+            carries = sign * com_x > 0
+            name, lift = (f"support_{side}", 0.0) if carries else (f"stop_{side}", STOP_CLEARANCE)
+            out.append((name, sign * reach, 0.0, lift))
+    return out
 
 
 def robot_mjcf(
-    robot: Robot, *, friction: float, timestep: float, contact: Contact = Contact()
+    robot: Robot,
+    *,
+    friction: float,
+    timestep: float,
+    contact: Contact = Contact(),
+    support_reach: float | None = None,
 ) -> str:
     """The MJCF text of ``robot`` on a floor (module doc).
 
@@ -178,6 +197,9 @@ def robot_mjcf(
         MuJoCo's timestep (s).
     contact : Contact
         Soft-contact parameters.
+    support_reach : float, optional
+        Distance (m) from ``O`` along ``x`` of the supports and stops of a
+        robot without casters; the track width ``2 d`` by default.
 
     Returns
     -------
@@ -188,13 +210,14 @@ def robot_mjcf(
     """
     wheels = [(side, w, *_wheel_inertia(w)) for side, w in zip("RL", robot.wheels)]
     mass, com, inertia = _lumped(robot.rigid_bodies())
+    yaw = inertia[2, 2]
     inertia[2, 2] -= sum(added for *_, added in wheels)
     moments, axes = np.linalg.eigh(inertia)
     if moments[-1] <= 0 or inertia[2, 2] < 0:
         raise ValueError(
-            f"robot {robot.name!r}: its platform's yaw inertia {inertia[2, 2] + sum(w[-1] for w in wheels):.4g} "
-            "kg m^2 cannot hold the diametral inertia MuJoCo's wheels need; give the wheels "
-            "their inertia about a diameter"
+            f"robot {robot.name!r}: its platform's yaw inertia {yaw:.4g} kg m^2 cannot hold "
+            "the diametral inertia MuJoCo's wheels need; give the wheels their inertia "
+            "about a diameter"
         )
     inertia = axes @ np.diag(_triangle(np.maximum(moments, 1e-12))) @ axes.T
     solref = f"{contact.timeconst:.17g} {contact.dampratio:.17g}"
@@ -213,11 +236,16 @@ def robot_mjcf(
         '      <freejoint name="base"/>',
         f'      <inertial pos="{_vec(com)}" mass="{mass:.17g}" fullinertia="{_full(inertia)}"/>',
     ]
-    casters = [(c.name, c.com[0], c.com[1]) for c in robot.casters]
-    for name, x, y in casters or _supports(robot, com[0]):
+    reach = 2.0 * robot.half_track if support_reach is None else support_reach
+    if reach <= abs(com[0]):
+        raise ValueError(
+            f"support_reach = {reach!r} m is invalid: must be beyond the centre of mass, "
+            f"> {abs(com[0]):.4g} m from O"
+        )
+    for name, x, y, clearance in _supports(robot, com[0], reach):
         lines.append(
-            f"      <geom name={quoteattr('caster_' + name)} type=\"sphere\" "
-            f'size="{SUPPORT_RADIUS:.17g}" pos="{_vec((x, y, SUPPORT_RADIUS))}" {geom} '
+            f'      <geom name={quoteattr(name)} type="sphere" size="{SUPPORT_RADIUS:.17g}" '
+            f'pos="{_vec((x, y, SUPPORT_RADIUS + clearance))}" {geom} '
             'condim="1" priority="1" friction="0 0 0"/>'
         )
     for side, wheel, w_mass, w_inertia, _ in wheels:
@@ -239,15 +267,19 @@ def robot_mjcf(
         "    </body>",
         "  </worldbody>",
         "  <actuator>",
-        *(
-            f'    <motor name="tau_{side}" joint="wheel_{side}" gear="1"{ctrl}/>'
-            for side in "RL"
-        ),
+        *(f'    <motor name="tau_{side}" joint="wheel_{side}" gear="1"{ctrl}/>' for side in "RL"),
         "  </actuator>",
         "  <sensor>",
         *(f'    <{kind} name="base_{kind}" objtype="xbody" objname="base"/>' for kind in SENSORS),
-        *(f'    <{kind} name="{kind}_{side}" joint="wheel_{side}"/>' for kind in ("jointpos", "jointvel") for side in "RL"),
-        *(f'    <framelinvel name="framelinvel_{side}" objtype="xbody" objname="wheel_{side}"/>' for side in "RL"),
+        *(
+            f'    <{kind} name="{kind}_{side}" joint="wheel_{side}"/>'
+            for kind in ("jointpos", "jointvel")
+            for side in "RL"
+        ),
+        *(
+            f'    <framelinvel name="framelinvel_{side}" objtype="xbody" objname="wheel_{side}"/>'
+            for side in "RL"
+        ),
         "  </sensor>",
         "</mujoco>",
     ]

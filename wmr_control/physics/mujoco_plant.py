@@ -84,11 +84,19 @@ class MujocoPlant(ExternalPlant):
     inputs = ("tau_R", "tau_L")
     outputs = OUTPUTS
 
-    def __init__(self, robot: Robot, friction: float, timestep: float, contact: Contact):
+    def __init__(
+        self,
+        robot: Robot,
+        friction: float,
+        timestep: float,
+        contact: Contact,
+        support_reach: float | None = None,
+    ):
         mujoco = require("mujoco", "physics", "the MuJoCo plant")
         self._mj = mujoco
         self.robot, self.friction, self.timestep, self.contact = robot, friction, timestep, contact
-        self.xml = robot_mjcf(robot, friction=friction, timestep=timestep, contact=contact)
+        options = dict(friction=friction, timestep=timestep, contact=contact)
+        self.xml = robot_mjcf(robot, support_reach=support_reach, **options)
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
         m = self.model
@@ -107,6 +115,7 @@ class MujocoPlant(ExternalPlant):
                 )
             )
         self._radii = [w.radius for w in robot.wheels]
+        self._badqacc = mujoco.mjtWarning.mjWARN_BADQACC
         self._geom_side = {w[3]: k for k, w in enumerate(self._wheels)}
         self._rest = self._settle()
         self.reset(dict.fromkeys(STATE_NAMES, 0.0))
@@ -172,15 +181,16 @@ class MujocoPlant(ExternalPlant):
         tau_r, tau_l = inputs  # a ValueError if not two
         for name, u in (("tau_R", tau_r), ("tau_L", tau_l)):
             if not math.isfinite(u):
-                raise SimulationError(f"input {name} = {u!r} is not finite", time=d.time, signal=name)
+                raise SimulationError(f"{name} = {u!r} is not finite", time=d.time, signal=name)
         d.ctrl[0], d.ctrl[1] = tau_r, tau_l
         n = 1 if dt <= self.timestep * (1 + 1e-9) else math.ceil(dt / self.timestep - 1e-9)
         h = dt / n
         resize = abs(h - self.timestep) > 1e-12 * self.timestep
         if resize:  # a shorter last step (the loop's sample time not a multiple)
             m.opt.timestep = h
+        start = float(d.time)
         try:
-            for _ in range(n):
+            for k in range(n):
                 # step2 then step1: the positions, velocities and sensors are
                 # those of the new state when step returns (mj_step leaves them
                 # one step behind); the contact forces are the last solve's.
@@ -188,6 +198,13 @@ class MujocoPlant(ExternalPlant):
                 mj.mj_step2(m, d)
                 normals = self._normals()
                 mj.mj_step1(m, d)
+                if d.warning[self._badqacc].number:
+                    raise SimulationError(
+                        "MuJoCo found unstable accelerations and reset its state (shorten "
+                        "the timestep or soften the contact)",
+                        time=start + k * h,
+                        signal="qacc",
+                    )
         finally:
             if resize:
                 m.opt.timestep = self.timestep
@@ -215,16 +232,8 @@ class MujocoPlant(ExternalPlant):
         d.xfrc_applied[self._base, 3:] = np.cross(lever, force)
 
     def _check(self, values) -> None:
-        """A SimulationError if MuJoCo's state is not finite or it reset itself."""
+        """A SimulationError if an output is not finite."""
         d = self.data
-        bad = self._mj.mjtWarning.mjWARN_BADQACC
-        if d.warning[bad].number:
-            raise SimulationError(
-                "MuJoCo reset its state after unstable accelerations (shorten the timestep "
-                "or soften the contact)",
-                time=float(d.warning[bad].time),
-                signal="qacc",
-            )
         for name, value in zip(self.outputs, values):
             if not math.isfinite(value):
                 raise SimulationError(
@@ -272,6 +281,7 @@ def mujoco_plant(
     friction: float = 1.0,
     timestep: float = 5e-4,
     contact: Contact | None = None,
+    support_reach: float | None = None,
 ) -> MujocoPlant:
     """The robot simulated by MuJoCo, as a plant for the sampled loop.
 
@@ -291,6 +301,11 @@ def mujoco_plant(
     contact : Contact, optional
         The soft contacts' stiffness (:class:`~wmr_control.physics.mjcf.Contact`;
         default ``Contact()``).
+    support_reach : float, optional
+        For a robot without casters (the paper's): how far ahead of ``O``
+        (m) its frictionless support is, on the side of its centre of mass;
+        the track width ``2 d`` by default. The closer, the more of the weight
+        it carries away from the wheels, and the sooner braking lifts them.
 
     Returns
     -------
@@ -323,4 +338,6 @@ def mujoco_plant(
         raise TypeError(f"contact must be a Contact, got {contact!r}")
     friction = _positive("friction", friction, "-")
     timestep = _positive("timestep", timestep, "s", contact.timeconst / 2)
-    return MujocoPlant(robot, friction, timestep, contact)
+    if support_reach is not None:
+        support_reach = _positive("support_reach", support_reach, "m")
+    return MujocoPlant(robot, friction, timestep, contact, support_reach)
