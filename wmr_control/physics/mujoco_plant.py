@@ -196,7 +196,8 @@ class MujocoPlant(ExternalPlant):
                 # one step behind); the contact forces are the last solve's.
                 self._apply_loads()
                 mj.mj_step2(m, d)
-                normals = self._normals()
+                if k == n - 1:
+                    normals = self._normals()  # before step1 rebuilds the constraints
                 mj.mj_step1(m, d)
                 if d.warning[self._badqacc].number:
                     raise SimulationError(
