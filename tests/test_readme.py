@@ -78,9 +78,9 @@ def test_readme_extras_are_the_packages_extras():
     table = set(re.findall(r"^\| `(\w+)` \|", README, flags=re.M))
     assert set(extras) <= table, sorted(set(extras) - table)
     assert {"cluster", "optimal", "notebooks", "parquet", "all", "test"} <= set(extras)
-    assert extras["all"] == ["wmr-control[cluster,optimal,notebooks,parquet]"]
+    assert extras["all"] == ["wmr-control[cluster,optimal,notebooks,parquet,physics]"]
     core = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
     names = {re.split(r"[<>=\[ ]", d)[0].lower() for d in core}
     # the optional ones are not in the core install
-    assert not names & {"dask", "casadi", "pyarrow", "ipywidgets", "distributed"}
+    assert not names & {"dask", "casadi", "pyarrow", "ipywidgets", "distributed", "mujoco"}
     assert "defusedxml" in names
