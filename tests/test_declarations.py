@@ -416,7 +416,7 @@ def test_the_cycle_finder_finds_a_cycle_through_a_from_import():
     assert _import_cycles(mods) == [["p.a", "p.b", "p.c", "p.a"]]
 
 
-LAYERS = ["core", "engine", "blocks", "output", "loop", "studies", "cli"]
+LAYERS = ["core", "engine", "blocks", "output", "loop", "physics", "studies", "cli"]
 
 
 def test_layers_import_only_downwards():
