@@ -345,3 +345,34 @@ def test_the_sampled_loop_runs_on_mujoco_and_tracks_worse_on_ice(controller):
             assert dry[name] == pytest.approx(derived.metrics[name], rel=0.08), name
     assert sum(ice[n] for n in errors) > ICE_FACTOR[controller] * sum(dry[n] for n in errors)
     assert np.abs(runs[0.05]["slip_R"]).max() > 1.0  # m/s: the wheels spun on the ice
+
+
+def test_a_urdf_robot_rests_on_its_casters():
+    from pathlib import Path
+
+    from symbolic.urdf import load_urdf
+
+    robot = load_urdf(Path(__file__).parent / "fixtures" / "urdf" / "mast_casters.urdf")
+    plant = _plant(robot=robot)
+    geoms = _geoms(plant.xml)
+    # A caster ahead and one behind: no support or stop is added.
+    assert sorted(n for n in geoms if n.startswith(("caster", "support", "stop"))) == [
+        "caster_front_caster_swivel",
+        "caster_rear_caster_swivel",
+    ]
+    mujoco = _mujoco()
+    assert mujoco.mj_getTotalmass(plant.model) == pytest.approx(robot.total_mass(), rel=1e-9)
+    plant.reset(_state(v=0.3))
+    for _ in range(100):
+        plant.step(1e-3, [0.0, 0.0])
+    out = plant.named()
+    # The casters carry the rest of the weight, without friction: only the
+    # wheels' viscous friction b slows it, v' = -2 b v / (r^2 m), with m the
+    # mass and the wheels' spin inertia seen at the axle.
+    assert 0 < out["normal_R"] + out["normal_L"] < robot.total_mass() * 9.81
+    wheel, b = robot.right_wheel, robot.loads.wheel_viscous[0]
+    m = robot.total_mass() + 2 * wheel.spin / wheel.radius**2
+    expected = 0.3 * math.exp(-2 * b / (wheel.radius**2 * m) * 0.1)
+    assert expected < 0.29 and out["v"] == pytest.approx(expected, rel=2e-3)
+    # Its centre of mass is 1 cm left of the centre line: slowing, it yaws a little.
+    assert abs(out["psidot"]) < 0.02
