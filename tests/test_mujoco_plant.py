@@ -376,3 +376,12 @@ def test_a_urdf_robot_rests_on_its_casters():
     assert expected < 0.29 and out["v"] == pytest.approx(expected, rel=2e-3)
     # Its centre of mass is 1 cm left of the centre line: slowing, it yaws a little.
     assert abs(out["psidot"]) < 0.02
+
+
+def test_a_scenario_s_events_are_refused_for_an_external_plant():
+    from wmr_control import closed_loop
+
+    with pytest.raises(
+        ValueError, match=r"path = 'sim1': the scenario's events \(plant_uncertainty"
+    ):
+        closed_loop("sim1", sample_time=0.01, plant=_plant())

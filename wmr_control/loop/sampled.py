@@ -420,6 +420,12 @@ def sampled_loop(
     params = dict(params or {})
     scenario = None
     if isinstance(path, str) and path in SCENARIOS:
+        if plant is not None and SCENARIOS[path].params:
+            raise ValueError(
+                f"path = {path!r}: the scenario's events ({', '.join(SCENARIOS[path].params)}) "
+                f"act on the derived plant, an external plant takes none; give the path alone, "
+                f"PATHS[{path!r}]() (wmr_control.blocks.reference)"
+            )
         scenario = path
         params = {**SCENARIOS[path].params, **params}
     return SampledLoop(
