@@ -385,3 +385,21 @@ def test_a_scenario_s_events_are_refused_for_an_external_plant():
         ValueError, match=r"path = 'sim1': the scenario's events \(plant_uncertainty"
     ):
         closed_loop("sim1", sample_time=0.01, plant=_plant())
+
+
+def test_a_constant_force_at_o_pushes_as_the_description_says():
+    from dataclasses import replace
+
+    from symbolic.robot import Loads
+
+    robot = replace(paper_robot(), loads=Loads(force_x=2.0))
+    plant = _plant(robot=robot, timestep=5e-4, contact=Contact(timeconst=0.002))
+    plant.reset(_state(psi=0.7))
+    for _ in range(400):  # 0.2 s
+        plant.step(5e-4, [0.0, 0.0])
+    out = plant.named()
+    # Straight ahead along the heading, F / (M + 2 I_w / r^2), the wheels' spin
+    # inertia seen at the axle; no yaw (the force acts at O, on the axle).
+    accel = 2.0 / (P["M"] + 2 * P["I_w"] / P["r"] ** 2)
+    assert out["v"] / 0.2 == pytest.approx(accel, rel=2e-3)
+    assert abs(out["psidot"]) < 1e-6 and out["psi"] == pytest.approx(0.7, abs=1e-6)

@@ -66,8 +66,9 @@ WHEEL_MASS_FLOOR = 1e-6
 
 #: The base's sensors (``O``'s position, the robot's x axis, ``O``'s velocity
 #: and the base's angular velocity, world frame), then the wheels' angles and
-#: speeds (``R``, ``L``) and their centres' velocities (world frame):
-#: ``sensordata`` in this order.
+#: speeds (``R``, ``L``), their centres' velocities (world frame) and the
+#: net contact force between each wheel and the floor (world frame, from the
+#: last contact solve): ``sensordata`` in this order.
 SENSORS = ("framepos", "framexaxis", "framelinvel", "frameangvel")
 
 #: Radius (m) of a caster's, a support's and a stop's sphere.
@@ -278,6 +279,11 @@ def robot_mjcf(
         ),
         *(
             f'    <framelinvel name="framelinvel_{side}" objtype="xbody" objname="wheel_{side}"/>'
+            for side in "RL"
+        ),
+        *(
+            f'    <contact name="contact_{side}" geom1="wheel_{side}" geom2="floor" data="force" '
+            'reduce="netforce" num="1"/>'
             for side in "RL"
         ),
         "  </sensor>",

@@ -100,23 +100,21 @@ class MujocoPlant(ExternalPlant):
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
         m = self.model
-        body = mujoco.mjtObj.mjOBJ_BODY
-        self._base = mujoco.mj_name2id(m, body, "base")
-        self._wheels = []
-        for side, wheel in zip("RL", robot.wheels):
-            joint = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"wheel_{side}")
-            self._wheels.append(
-                (
-                    mujoco.mj_name2id(m, body, f"wheel_{side}"),
-                    int(m.jnt_qposadr[joint]),
-                    int(m.jnt_dofadr[joint]),
-                    mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"wheel_{side}"),
-                    wheel,
-                )
-            )
+        self._base = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "base")
+        joint = mujoco.mjtObj.mjOBJ_JOINT
+        self._wheel_dofs = [
+            (int(m.jnt_dofadr[mujoco.mj_name2id(m, joint, f"wheel_{side}")]), wheel)
+            for side, wheel in zip("RL", robot.wheels)
+        ]
         self._radii = [w.radius for w in robot.wheels]
-        self._badqacc = mujoco.mjtWarning.mjWARN_BADQACC
-        self._geom_side = {w[3]: k for k, w in enumerate(self._wheels)}
+        warn = mujoco.mjtWarning
+        # views of MuJoCo's counters of the states it found bad and reset
+        self._unstable = [
+            self.data.warning[w]
+            for w in (warn.mjWARN_BADQPOS, warn.mjWARN_BADQVEL, warn.mjWARN_BADQACC)
+        ]
+        self._ctrl = self.data.ctrl
+        self._force_x = robot.loads.force_x
         self._rest = self._settle()
         self.reset(dict.fromkeys(STATE_NAMES, 0.0))
 
@@ -128,7 +126,7 @@ class MujocoPlant(ExternalPlant):
         n = math.ceil(max(SETTLE_TIME, 50 * self.contact.timeconst) / self.timestep)
         for _ in range(n):
             mj.mj_step(m, d)
-        if not np.all(np.isfinite(d.qpos)) or d.warning[mj.mjtWarning.mjWARN_BADQACC].number:
+        if not np.all(np.isfinite(d.qpos)) or any(w.number for w in self._unstable):
             raise SimulationError(
                 f"robot {self.robot.name!r} does not come to rest on the floor "
                 f"(timestep {self.timestep:g} s, contact {self.contact})",
@@ -159,11 +157,11 @@ class MujocoPlant(ExternalPlant):
         rot = np.zeros(9)
         mj.mju_quat2Mat(rot, quat)
         d.qvel[3:6] = rot.reshape(3, 3).T @ np.array([0.0, 0.0, w])  # body frame
-        for _, _, dof, _, wheel in self._wheels:
+        for dof, wheel in self._wheel_dofs:
             d.qvel[dof] = (v - w * wheel.centre[1]) / wheel.radius
         mj.mj_forward(m, d)
         self._psi = psi
-        self._output = self._read(self._normals())
+        self._output = self._read()
 
     def step(self, dt: float, inputs: Sequence[float]) -> None:
         """Advance by ``dt`` (s, ``0 < dt``) with the torques ``inputs``
@@ -182,7 +180,7 @@ class MujocoPlant(ExternalPlant):
         for name, u in (("tau_R", tau_r), ("tau_L", tau_l)):
             if not math.isfinite(u):
                 raise SimulationError(f"{name} = {u!r} is not finite", time=d.time, signal=name)
-        d.ctrl[0], d.ctrl[1] = tau_r, tau_l
+        self._ctrl[:] = (tau_r, tau_l)
         n = 1 if dt <= self.timestep * (1 + 1e-9) else math.ceil(dt / self.timestep - 1e-9)
         h = dt / n
         resize = abs(h - self.timestep) > 1e-12 * self.timestep
@@ -194,12 +192,11 @@ class MujocoPlant(ExternalPlant):
                 # step2 then step1: the positions, velocities and sensors are
                 # those of the new state when step returns (mj_step leaves them
                 # one step behind); the contact forces are the last solve's.
-                self._apply_loads()
+                if self._force_x:
+                    self._apply_loads()
                 mj.mj_step2(m, d)
-                if k == n - 1:
-                    normals = self._normals()  # before step1 rebuilds the constraints
                 mj.mj_step1(m, d)
-                if d.warning[self._badqacc].number:
+                if any(w.number for w in self._unstable):
                     raise SimulationError(
                         "MuJoCo found unstable accelerations and reset its state (shorten "
                         "the timestep or soften the contact)",
@@ -209,7 +206,7 @@ class MujocoPlant(ExternalPlant):
         finally:
             if resize:
                 m.opt.timestep = self.timestep
-        self._output = self._read(normals)
+        self._output = self._read()
 
     def output(self) -> list[float]:
         """The current outputs, ordered as :data:`OUTPUTS`."""
@@ -222,10 +219,7 @@ class MujocoPlant(ExternalPlant):
     # -- internals -----------------------------------------------------------------
     def _apply_loads(self) -> None:
         """The description's constant force at O along the robot's x axis."""
-        fx = self.robot.loads.force_x
-        if not fx:
-            return
-        d = self.data
+        fx, d = self._force_x, self.data
         rot = d.xmat[self._base].reshape(3, 3)
         force = fx * rot[:, 0]
         lever = d.xpos[self._base] - d.xipos[self._base]  # from the centre of mass to O
@@ -244,8 +238,8 @@ class MujocoPlant(ExternalPlant):
                     signal=name,
                 )
 
-    def _read(self, normals) -> tuple[float, ...]:
-        """The outputs from the sensors (``mjcf.SENSORS``) and ``normals``."""
+    def _read(self) -> tuple[float, ...]:
+        """The outputs from the sensors (``mjcf.SENSORS``)."""
         s = self.data.sensordata.tolist()
         fx, fy = s[3], s[4]
         norm = math.hypot(fx, fy)
@@ -258,22 +252,9 @@ class MujocoPlant(ExternalPlant):
         out += s[12:16]  # theta_R, theta_L, omega_R, omega_L
         out += [r * s[14 + k] - speeds[k][0] for k, r in enumerate(self._radii)]
         out += [speeds[k][1] for k in range(2)]
-        out += normals
+        out += [abs(s[24]), abs(s[27])]  # the floor's vertical force on each wheel
         self._check(out)
         return tuple(out)
-
-    def _normals(self) -> list[float]:
-        """The floor's normal force on each wheel (N) in the last contact solve."""
-        d = self.data
-        out = [0.0, 0.0]
-        if d.ncon:
-            con = d.contact
-            force = d.efc_force
-            for (g1, g2), addr in zip(con.geom.tolist(), con.efc_address.tolist()):
-                k = self._geom_side.get(g1, self._geom_side.get(g2))
-                if k is not None and addr >= 0:  # elliptic cone: its first row is normal
-                    out[k] += float(force[addr])
-        return out
 
 
 def mujoco_plant(
