@@ -403,3 +403,24 @@ def test_a_constant_force_at_o_pushes_as_the_description_says():
     accel = 2.0 / (P["M"] + 2 * P["I_w"] / P["r"] ** 2)
     assert out["v"] / 0.2 == pytest.approx(accel, rel=2e-3)
     assert abs(out["psidot"]) < 1e-6 and out["psi"] == pytest.approx(0.7, abs=1e-6)
+
+
+def test_a_base_of_point_masses_keeps_its_yaw_inertia():
+    from symbolic.robot import Body
+
+    # A platform of point masses only: no inertia about its own centre of
+    # mass; the base's yaw inertia is the parallel-axis sum, as the derived
+    # model's.
+    robot = Robot(
+        name="points",
+        platform=Body("platform", 4.0, (0.05, 0.0, 0.08)),
+        bodies=(Body("battery", 2.0, (-0.05, 0.0, 0.05)),),
+        right_wheel=paper_robot().right_wheel,
+        left_wheel=paper_robot().left_wheel,
+    )
+    inertial = next(ET.fromstring(robot_mjcf(robot, friction=1.0, timestep=1e-3)).iter("inertial"))
+    ixx, iyy, izz = (float(v) for v in inertial.get("fullinertia").split()[:3])
+    com_x = (4.0 * 0.05 - 2.0 * 0.05) / 6.0
+    expected = 4.0 * (0.05 - com_x) ** 2 + 2.0 * (0.05 + com_x) ** 2 - 2 * P["I_w"] / 2
+    assert izz == pytest.approx(expected, rel=1e-9)  # less the wheels' diametral I_w / 2
+    assert ixx + iyy >= izz and iyy + izz >= ixx and min(ixx, iyy) > 0

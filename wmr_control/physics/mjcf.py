@@ -45,7 +45,8 @@ disc, the least the triangle inequality allows) and a mass of
 yaw inertia, which it duplicates exactly for planar motion (both only yaw
 with the platform), so the robot's yaw inertia about ``O`` is unchanged;
 the base's own moments about ``x`` and ``y`` (pitch and roll, which the
-planar model never sees) are raised to the triangle inequality if needed.
+planar model never sees) are raised to the triangle inequality if needed,
+and every moment is at least :data:`INERTIA_FLOOR`.
 """
 
 from __future__ import annotations
@@ -70,6 +71,10 @@ WHEEL_MASS_FLOOR = 1e-6
 #: net contact force between each wheel and the floor (world frame, from the
 #: last contact solve): ``sensordata`` in this order.
 SENSORS = ("framepos", "framexaxis", "framelinvel", "frameangvel")
+
+#: The least moment of inertia (kg m^2) of the base about an axis (MuJoCo
+#: needs one on a moving body; a base of point masses has none about some).
+INERTIA_FLOOR = 1e-9
 
 #: Radius (m) of a caster's, a support's and a stop's sphere.
 SUPPORT_RADIUS = 0.01
@@ -134,15 +139,27 @@ def _lumped(bodies) -> tuple[float, np.ndarray, np.ndarray]:
     return mass, com, inertia
 
 
-def _triangle(moments: np.ndarray) -> np.ndarray:
-    """Principal moments raised (the smaller ones) to meet the triangle inequality."""
-    m = np.array(moments, dtype=float)
+def _balanced(inertia: np.ndarray, name: str) -> np.ndarray:
+    """The base's inertia as MuJoCo accepts it: its moments about ``x`` and
+    ``y`` (pitch, roll) raised as far as the triangle inequality needs, every
+    moment at least :data:`INERTIA_FLOOR`; the yaw moment ``izz``, the one
+    the planar model sees, is otherwise kept."""
+    out = np.array(inertia, dtype=float)
     for i in range(3):
-        others = m.sum() - m[i]
-        if others < m[i]:
-            j = [k for k in range(3) if k != i]
-            m[j] += 0.5 * (m[i] - others)
-    return m
+        out[i, i] = max(out[i, i], INERTIA_FLOOR)
+    ixx, iyy, izz = np.diag(out)
+    dx = dy = max(0.0, 0.5 * (izz - ixx - iyy))
+    dy += max(0.0, (ixx + dx) - (iyy + dy) - izz)
+    dx += max(0.0, (iyy + dy) - (ixx + dx) - izz)
+    out[0, 0] += dx
+    out[1, 1] += dy
+    moments = np.linalg.eigvalsh(out)
+    if moments[0] <= 0 or moments[2] > (moments[0] + moments[1]) * (1 + 1e-9):
+        raise ValueError(
+            f"robot {name!r}: its base's principal moments of inertia {moments.tolist()} "
+            "kg m^2 are not ones MuJoCo accepts (positive, meeting the triangle inequality)"
+        )
+    return out
 
 
 def _vec(values) -> str:
@@ -213,14 +230,13 @@ def robot_mjcf(
     mass, com, inertia = _lumped(robot.rigid_bodies())
     yaw = inertia[2, 2]
     inertia[2, 2] -= sum(added for *_, added in wheels)
-    moments, axes = np.linalg.eigh(inertia)
-    if moments[-1] <= 0 or inertia[2, 2] < 0:
+    if inertia[2, 2] < 0:
         raise ValueError(
             f"robot {robot.name!r}: its platform's yaw inertia {yaw:.4g} kg m^2 cannot hold "
             "the diametral inertia MuJoCo's wheels need; give the wheels their inertia "
             "about a diameter"
         )
-    inertia = axes @ np.diag(_triangle(np.maximum(moments, 1e-12))) @ axes.T
+    inertia = _balanced(inertia, robot.name)
     solref = f"{contact.timeconst:.17g} {contact.dampratio:.17g}"
     geom = 'contype="2" conaffinity="1" solref=' + quoteattr(solref)
     lines = [
