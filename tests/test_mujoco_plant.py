@@ -424,3 +424,17 @@ def test_a_base_of_point_masses_keeps_its_yaw_inertia():
     expected = 4.0 * (0.05 - com_x) ** 2 + 2.0 * (0.05 + com_x) ** 2 - 2 * P["I_w"] / 2
     assert izz == pytest.approx(expected, rel=1e-9)  # less the wheels' diametral I_w / 2
     assert ixx + iyy >= izz and iyy + izz >= ixx and min(ixx, iyy) > 0
+
+
+def test_a_robot_that_cannot_stand_is_refused():
+    from symbolic.robot import Body
+
+    # Its centre of mass 0.4 m to the left of the wheels: it tips over sideways.
+    robot = Robot(
+        name="lopsided",
+        platform=Body("platform", 5.0, (0.0, 0.4, 0.08), (0.02, 0.02, 0.04, 0, 0, 0)),
+        right_wheel=paper_robot().right_wheel,
+        left_wheel=paper_robot().left_wheel,
+    )
+    with pytest.raises(SimulationError, match=r"robot 'lopsided' does not come to rest"):
+        _plant(robot=robot)

@@ -9,11 +9,14 @@ m/s, ``psidot`` rad/s) plus what only a physics engine has (:data:`OUTPUTS`).
 Where the derived plant *assumes* the wheels roll without slipping,
 MuJoCo computes contact forces with friction, so the wheels may slip.
 
-Why no ``nlsys`` face: MuJoCo's contacts are a constraint solve per time
-step, not a right-hand side ``f(x, u)``; the soft contacts' spring-dampers
-are set in units of the timestep (MuJoCo ties their stiffness to it), so a
-continuous-time ``control.nlsys`` integrated by ``solve_ivp`` would not be
-the same model. The plant's place is the sampled loop, which steps it.
+Why no ``nlsys`` face: MuJoCo's forward dynamics does give accelerations
+for a state and torques, but its contacts make that right-hand side stiff
+(a spring-damper of a few ms per contact) and non-smooth (contacts open and
+close, friction sticks and slides): ``solve_ivp`` would crawl through it,
+and what it integrated would not be MuJoCo's simulation, whose fixed-step
+implicit integrator is part of the model (MuJoCo clamps a contact's time
+constant to twice the timestep). The plant's place is the sampled loop,
+which steps it as MuJoCo is meant to be stepped.
 """
 
 from __future__ import annotations
@@ -24,15 +27,13 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from symbolic.robot import Robot, WMRVariant, paper_robot
+from wmr_control.blocks.plant import STATE_NAMES
 from wmr_control.core.errors import SimulationError
 from wmr_control.core.extras import require
 from wmr_control.loop.external import ExternalPlant
 from wmr_control.physics.mjcf import Contact, robot_mjcf
 
 __all__ = ["MujocoPlant", "mujoco_plant", "OUTPUTS", "STATE_NAMES"]
-
-#: The outputs the derived plant has too (its states, same units).
-STATE_NAMES = ("x", "y", "psi", "v", "psidot")
 
 #: Every output, in order: the derived plant's, then per wheel (``_R``, ``_L``)
 #: its angle ``theta`` (rad) and speed ``omega`` (rad/s) about the axle, its
@@ -49,6 +50,10 @@ OUTPUTS = (
 #: at least, so that it starts on settled contacts (also 50 contact time
 #: constants).
 SETTLE_TIME = 0.3
+
+#: Largest speed (m/s, rad/s) of any of its coordinates for a robot to count
+#: as at rest after :data:`SETTLE_TIME` (the paper's: 1e-10).
+REST_SPEED = 1e-4
 
 
 def _positive(name: str, value, unit: str, upper: float = math.inf) -> float:
@@ -126,7 +131,8 @@ class MujocoPlant(ExternalPlant):
         n = math.ceil(max(SETTLE_TIME, 50 * self.contact.timeconst) / self.timestep)
         for _ in range(n):
             mj.mj_step(m, d)
-        if not np.all(np.isfinite(d.qpos)) or any(w.number for w in self._unstable):
+        moving = not np.all(np.abs(d.qvel) < REST_SPEED)  # it tips over, or bounces on
+        if moving or not np.all(np.isfinite(d.qpos)) or any(w.number for w in self._unstable):
             raise SimulationError(
                 f"robot {self.robot.name!r} does not come to rest on the floor "
                 f"(timestep {self.timestep:g} s, contact {self.contact})",
