@@ -267,7 +267,7 @@ def mujoco_plant(
     robot=None,
     *,
     friction: float = 1.0,
-    timestep: float = 5e-4,
+    timestep: float = 1e-3,
     contact: Contact | None = None,
     support_reach: float | None = None,
 ) -> MujocoPlant:
@@ -312,8 +312,9 @@ def mujoco_plant(
     --------
     >>> plant = mujoco_plant(friction=1.0)  # doctest: +SKIP
     >>> plant.reset({"x": 0, "y": 0, "psi": 0, "v": 0.5, "psidot": 0})  # doctest: +SKIP
-    >>> plant.step(0.01, [0.0, 0.0]); plant.named()["x"]  # doctest: +SKIP
-    0.005...
+    >>> plant.step(0.01, [0.0, 0.0])  # doctest: +SKIP
+    >>> round(plant.named()["x"], 6)  # 10 ms at 0.5 m/s  # doctest: +SKIP
+    0.005
     """
     if robot is None:
         robot = paper_robot()
