@@ -59,10 +59,19 @@ import numpy as np
 
 from symbolic.robot import Robot, inertia_matrix
 
-__all__ = ["Contact", "robot_mjcf", "WHEEL_MASS_FLOOR", "SUPPORT_RADIUS"]
+__all__ = [
+    "Contact",
+    "robot_mjcf",
+    "INERTIA_FLOOR",
+    "SENSORS",
+    "STOP_CLEARANCE",
+    "SUPPORT_RADIUS",
+    "WHEEL_MASS_FLOOR",
+]
 
 #: The mass (kg) a massless wheel gets (MuJoCo needs mass on a moving body):
-#: 1e-6 kg changes the paper robot's yaw inertia about O by 4e-8 kg m^2 (6e-7).
+#: two of 1e-6 kg add 4e-8 kg m^2 to the paper robot's yaw inertia about O
+#: (5e-7 of it).
 WHEEL_MASS_FLOOR = 1e-6
 
 #: The base's sensors (``O``'s position, the robot's x axis, ``O``'s velocity
@@ -80,8 +89,8 @@ INERTIA_FLOOR = 1e-9
 SUPPORT_RADIUS = 0.01
 
 #: Height (m) of a stop above the floor: it touches only when the robot
-#: pitches by more than about ``STOP_CLEARANCE / reach`` (0.8 degree at the
-#: paper robot's 0.145 m), as when it brakes hard.
+#: pitches by more than about ``STOP_CLEARANCE / reach`` (0.4 degree for the
+#: paper robot's stop 0.29 m behind O), as when it accelerates hard.
 STOP_CLEARANCE = 0.002
 
 
@@ -91,10 +100,10 @@ class Contact:
 
     MuJoCo's contacts are springs and dampers in constraint space: a contact
     that should not move (a wheel's contact point that should roll without
-    slipping) creeps at a speed set by how soft it is. The stiffer the
-    contact (smaller ``timeconst``) and the stiffer friction is against the
-    normal (larger ``impratio``), the closer the wheels come to rolling
-    without slip (``docs/physics.md`` has the measured numbers).
+    slipping) creeps at a speed proportional to its time constant: the
+    stiffer the contact (smaller ``timeconst``), the closer the wheels come
+    to rolling without slip (``docs/physics.md`` has the measured numbers;
+    a larger ``impratio`` changed them little).
 
     Attributes
     ----------
