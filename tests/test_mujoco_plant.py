@@ -316,34 +316,37 @@ def test_on_ice_a_hard_torque_makes_the_wheels_slip():
 
 
 #: How many times worse the paper's controllers track on ice (friction 0.05)
-#: than on a dry floor over sim1's first 1.5 s, at least (measured: the sum
-#: of the three error integrals 8.7 times for the OASMC, 2.6 for the ASMC).
+#: than on a floor where the wheels do not slip (friction 3) over sim1's
+#: first 1.5 s, at least (measured: the sum of the three error integrals 8.7
+#: times for the OASMC, 3.6 for the ASMC).
 ICE_FACTOR = {"oasmc": 4.0, "asmc": 2.0}
 
 
 @pytest.mark.parametrize("controller", ["oasmc", "asmc"])
 def test_the_sampled_loop_runs_on_mujoco_and_tracks_worse_on_ice(controller):
     from wmr_control import closed_loop
+    from wmr_control.blocks.metrics import METRIC_NAMES
     from wmr_control.blocks.reference import PATHS
     from wmr_control.loop.scenarios import SCENARIOS
 
     path, start, t_final = PATHS["sim1"](), SCENARIOS["sim1"].plant_state, 1.5
     derived = closed_loop(path, controller=controller, sample_time=0.01).simulate(t_final, start)
     runs = {}
-    for friction in (1.0, 0.05):
+    for friction in (3.0, 0.05):
         plant = _plant(friction=friction, timestep=1e-3)
         loop = closed_loop(path, controller=controller, sample_time=0.01, plant=plant)
         assert {"plant_slip_R", "plant_normal_L"} <= set(loop.state_labels)
         runs[friction] = loop.simulate(t_final, start)
     errors = ("int_q1_sq", "int_q2_sq", "int_q3_sq")
-    dry, ice = runs[1.0].metrics, runs[0.05].metrics
+    grip, ice = runs[3.0].metrics, runs[0.05].metrics
     if controller == "oasmc":
-        # On a dry floor the posture errors are the derived loop's (measured
-        # within 0.4, 4 and 0.9 %; the torques are not: sim1 brakes hard at
-        # 1.2 s and the unloaded wheels slip, docs/physics.md).
-        for name in errors:
-            assert dry[name] == pytest.approx(derived.metrics[name], rel=0.08), name
-    assert sum(ice[n] for n in errors) > ICE_FACTOR[controller] * sum(dry[n] for n in errors)
+        # Where the wheels keep their grip the loop is the derived one: Table
+        # 3's integrals within 4 % (measured 0.4, 0.0, 0.1, 0.7, 1.8 %; the
+        # ASMC's switching torques make its wheels slip even there).
+        assert np.abs(runs[3.0]["slip_R"]).max() < 0.01
+        for name in METRIC_NAMES:
+            assert grip[name] == pytest.approx(derived.metrics[name], rel=0.04), name
+    assert sum(ice[n] for n in errors) > ICE_FACTOR[controller] * sum(grip[n] for n in errors)
     assert np.abs(runs[0.05]["slip_R"]).max() > 1.0  # m/s: the wheels spun on the ice
 
 
