@@ -66,6 +66,8 @@ def test_a_description_s_casters_are_its_supports():
     caster = geoms["caster_caster"]
     np.testing.assert_allclose([float(v) for v in caster["pos"].split()], [-0.15, 0.0, 0.01])
     assert caster["priority"] == "1" and caster["condim"] == "1"
+    # Its centre of mass is ahead of the axle, the caster behind: alone, the
+    # caster would let it tip forward, so a support ahead, and no stop behind.
     assert "support_front" in geoms and not any(
         n.endswith("_back") for n in geoms if n != "caster_caster"
     )
