@@ -222,7 +222,8 @@ def test_runs_are_deterministic():
     assert runs[0] == runs[1]
 
 
-def test_step_refuses_bad_input_and_reports_blow_up():
+def test_step_refuses_bad_input_and_reports_blow_up(tmp_path, monkeypatch, caplog):
+    monkeypatch.chdir(tmp_path)
     plant = _plant()
     for dt in (0.0, -1e-3, math.nan):
         with pytest.raises(ValueError, match=r"dt = .* is invalid: must be a finite number > 0"):
@@ -232,6 +233,8 @@ def test_step_refuses_bad_input_and_reports_blow_up():
     with pytest.raises(SimulationError, match=r"(unstable|non-finite).*t = "):
         for _ in range(200):
             plant.step(1e-3, [1e9, -1e9])
+    # MuJoCo's own warning goes to logging, not to a file in the working directory.
+    assert "MuJoCo: " in caplog.text and not list(tmp_path.iterdir())
 
 
 # -- the independent check: the no-slip limit ------------------------------------------

@@ -21,6 +21,7 @@ which steps it as MuJoCo is meant to be stepped.
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Mapping, Sequence
 
@@ -54,6 +55,12 @@ SETTLE_TIME = 0.3
 #: Largest speed (m/s, rad/s) of any of its coordinates for a robot to count
 #: as at rest after :data:`SETTLE_TIME` (the paper's: 1e-10).
 REST_SPEED = 1e-4
+
+
+def _log_warning(text: str) -> None:
+    """MuJoCo's warnings to Python's logging: without a handler MuJoCo prints
+    them and appends them to ``MUJOCO_LOG.TXT`` in the working directory."""
+    logging.getLogger(__name__).warning("MuJoCo: %s", str(text).strip())
 
 
 def _positive(name: str, value, unit: str, upper: float = math.inf) -> float:
@@ -99,6 +106,8 @@ class MujocoPlant(ExternalPlant):
     ):
         mujoco = require("mujoco", "physics", "the MuJoCo plant")
         self._mj = mujoco
+        if mujoco.get_mju_user_warning() is None:  # a handler of your own stays
+            mujoco.set_mju_user_warning(_log_warning)
         self.robot, self.friction, self.timestep, self.contact = robot, friction, timestep, contact
         options = dict(friction=friction, timestep=timestep, contact=contact)
         self.xml = robot_mjcf(robot, support_reach=support_reach, **options)
