@@ -320,6 +320,23 @@ def test_on_ice_a_hard_torque_makes_the_wheels_slip():
     assert slips[0.05] > 1.0 and abs(slips[1.0]) < 5e-3, slips
 
 
+def test_on_ice_a_turn_slides_sideways():
+    lateral = {}
+    for friction in (1.0, 0.05):
+        plant = _plant(friction=friction)
+        plant.reset(_state(v=1.0, psidot=2.0))
+        worst = 0.0
+        for _ in range(200):
+            plant.step(1e-3, [0.0, 0.0])
+            out = plant.named()
+            worst = max(worst, abs(out["slip_lat_R"]), abs(out["slip_lat_L"]))
+        lateral[friction] = worst
+    # Turning at 1 m/s and 2 rad/s asks 2 m/s^2 sideways of the wheels; ice
+    # gives 0.05 g: the robot slides (measured 0.25 m/s), a dry floor holds it
+    # (measured 3.9 mm/s, the soft contact's creep).
+    assert lateral[0.05] > 0.1 and lateral[1.0] < 0.01, lateral
+
+
 #: How many times worse the paper's controllers track on ice (friction 0.05)
 #: than on a floor where the wheels do not slip (friction 3) over sim1's
 #: first 1.5 s, at least (measured: the sum of the three error integrals 8.7
