@@ -66,10 +66,17 @@ def test_a_description_s_casters_are_its_supports():
     caster = geoms["caster_caster"]
     np.testing.assert_allclose([float(v) for v in caster["pos"].split()], [-0.15, 0.0, 0.01])
     assert caster["priority"] == "1" and caster["condim"] == "1"
-    # Its centre of mass is ahead of the axle, the caster behind: alone, the
-    # caster would let it tip forward, so a support ahead, and no stop behind.
-    assert "support_front" in geoms and not any(
-        n.endswith("_back") for n in geoms if n != "caster_caster"
+    # Its centre of mass is ahead of the axle, the caster behind: it tips
+    # forward onto a stop ahead (no support: four touching points would share
+    # the weight by the contacts' compliance); nothing more behind.
+    assert {n for n in geoms if n.startswith(("support", "stop"))} == {"stop_front"}
+    plant = _plant(robot=robot)
+    out = plant.named()
+    weight = robot.total_mass() * 9.81
+    com_x = sum(b.mass * b.com[0] for b in robot.rigid_bodies()) / robot.total_mass()
+    # The stop 2 d ahead carries the moment of the weight about the axle.
+    assert out["normal_R"] + out["normal_L"] == pytest.approx(
+        weight * (1 - com_x / (2 * P["d"])), rel=5e-3
     )
 
 

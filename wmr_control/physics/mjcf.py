@@ -16,10 +16,13 @@ The model is the robot of :class:`symbolic.robot.Robot` on a floor:
   of a pair unless a priority says otherwise). The derived model never lets
   the platform pitch; in MuJoCo something has to carry it. A side of the
   axle (ahead, behind) without a caster gets a massless sphere like it
-  ``support_reach`` from ``O`` (the track width by default): a *support*
-  (``support_front``) touching the floor if the centre of mass is on that
-  side, else a *stop* (``stop_back``) :data:`STOP_CLEARANCE` above it, which
-  touches only if the robot tips (hard acceleration);
+  ``support_reach`` from ``O`` (the track width by default): a *stop*
+  (``stop_back``) :data:`STOP_CLEARANCE` above the floor, which touches only
+  if the robot tips, or, for a robot without casters (the paper's), a
+  *support* (``support_front``) touching it on the side of the centre of
+  mass. A support is never added to casters: two wheels and two touching
+  casters or supports share the weight by the soft contacts' compliance
+  (statically indeterminate), which would take load off the wheels;
 - ``floor``: a plane with the sliding friction coefficient ``friction``.
 
 Why a wheel touches the floor as a sphere
@@ -194,12 +197,13 @@ def _wheel_inertia(wheel) -> tuple[float, np.ndarray, float]:
 def _supports(robot: Robot, com_x: float, reach: float) -> list[tuple[str, float, float, float]]:
     """``(name, x, y, clearance)`` of the frictionless spheres the base rests on
     (module doc): the casters, then on each side of the axle without one a
-    support ``reach`` from ``O`` if the centre of mass is on that side (it
-    carries load), else a stop :data:`STOP_CLEARANCE` above the floor."""
+    stop :data:`STOP_CLEARANCE` above the floor ``reach`` from ``O``, or, for
+    a robot without casters, a support touching the floor on the side of its
+    centre of mass."""
     out = [(f"caster_{c.name}", c.com[0], c.com[1], 0.0) for c in robot.casters]
     for sign, side in ((1.0, "front"), (-1.0, "back")):
         if not any(sign * x > 0 for _, x, _, _ in out):
-            carries = sign * com_x > 0
+            carries = sign * com_x > 0 and not robot.casters
             name, lift = (f"support_{side}", 0.0) if carries else (f"stop_{side}", STOP_CLEARANCE)
             out.append((name, sign * reach, 0.0, lift))
     return out
