@@ -27,7 +27,7 @@ def test_each_run_equals_single_run_path(loop, x0):
     """Different masses and initial gains, through both events (t_f = 10 s)."""
     overrides = [{}, {"plant_M": 5.2, "plant_I": 0.07}, {"plant_friction_FC": 3.0}]
     starts = [x0, x0, x0.copy()]
-    starts[2][loop.state_labels.index("kinematic_K1")] = 2.0
+    starts[2][loop.state_labels.index("kin_K1")] = 2.0
     res = run_batch(loop, np.array(starts), overrides, t_final=10.0, rtol=1e-5, atol=1e-7)
     assert list(res.status) == [0, 0, 0]
     for i, (start, params) in enumerate(zip(starts, overrides)):

@@ -209,7 +209,7 @@ def test_actuator_saturation_bounds_the_torques():
 
 def test_closed_loop_structure_and_validation():
     sys = closed_loop("sim1")
-    assert list(sys.blocks) == ["reference", "kinematic", "oasmc", "actuator", "wmr", "metrics"]
+    assert list(sys.blocks) == ["reference", "kin", "oasmc", "act", "plant", "metrics"]
     assert sys.ninputs == 0
     for name in ("q1", "tau_R", "v_dot", "mu", "int_tauL_sq"):
         assert name in sys.output_labels

@@ -218,7 +218,7 @@ def test_assemble_refuses_a_state_label_that_is_another_blocks_output():
 
 
 def test_a_block_may_output_its_own_state():
-    """The plant's x, y, psi ... (labels wmr_x, outputs x)."""
+    """The plant's x, y, psi ... (labels plant_x, outputs x)."""
     s = signal_symbols(["x"])
     own = Declaration(
         "w",
@@ -263,15 +263,13 @@ def test_assemble_accepts_a_shared_parameter_set_and_a_union_holding_it():
 def test_a_users_block_with_a_key_of_another_block_is_refused_in_the_fused_loop():
     from wmr_control.loop.closed_loop import closed_loop
 
-    plant = Block("plant")  # its keys are plant_<name>: plant_M is the robot's mass
+    # its keys would be plant_<name> (plant_M is the robot's mass); a block's
+    # name is its parameter prefix, so the name is taken by the robot's block
+    plant = Block("plant")
     v, v_d = plant.inputs("v", "v_d")
     m = plant.param("M", 1.0, "kg", "not the robot's mass")
     plant.outputs(tau_R_cmd=m * (v_d - v), tau_L_cmd=m * (v_d - v))
-    with pytest.raises(
-        ValueError,
-        match=r"parameter 'plant_M' of block 'wmr' is another parameter than 'plant_M' of "
-        r"block 'plant'",
-    ):
+    with pytest.raises(ValueError, match=r"block names must be unique.*'plant'.*'plant'"):
         closed_loop("sim1", controller=declared_block(plant), fused=True, compiled=False)
     # its own, non-colliding keys are fine under its own name
     own = Block("mine")

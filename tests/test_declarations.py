@@ -189,15 +189,15 @@ def _pi_block():
 
 def test_blocks_taken_from_a_loop_work_in_another_diagram():
     taken = closed_loop("sim1").blocks
-    blocks = [taken[n] for n in ("reference", "kinematic", "actuator", "wmr", "metrics")]
+    blocks = [taken[n] for n in ("reference", "kin", "act", "plant", "metrics")]
     blocks.insert(2, _pi_block())
     outputs = [o for b in blocks for o in b.output_labels]
     sys = ct.interconnect(blocks, inplist=[], outlist=outputs, outputs=outputs)
     x0 = np.zeros(sys.nstates)
     idx = {lbl: i for i, lbl in enumerate(sys.state_labels)}
     x0[idx["reference_psir_int"]] = taken["reference"].initial_heading
-    x0[idx["kinematic_K1"]] = x0[idx["kinematic_K2"]] = 0.8
-    x0[idx["wmr_v"]] = 1.0
+    x0[idx["kin_K1"]] = x0[idx["kin_K2"]] = 0.8
+    x0[idx["plant_v"]] = 1.0
     ours = simulate(sys, x0, 1.0, params={"pi_kp": 25.0})
     theirs = ct.input_output_response(sys, ours.time, 0, x0, params={"pi_kp": 25.0})
     i = sys.output_labels.index("q1")

@@ -149,8 +149,8 @@ def test_robot_controller_equals_the_continuous_blocks_at_a_sample(controller):
     dp = ctrl.program
     u = [{**REF, **MEAS}[n] for n in ctrl.input_labels]
     x = {
-        "kinematic_K1": 0.9,
-        "kinematic_K2": 1.1,
+        "kin_K1": 0.9,
+        "kin_K2": 1.1,
         "oasmc_z_v": 0.97,
         "oasmc_z_psidot": 0.42,
         "oasmc_u2_U1": 0.3,
@@ -167,12 +167,12 @@ def test_robot_controller_equals_the_continuous_blocks_at_a_sample(controller):
 
     kin = kinematic_controller()
     ku = [{**REF, **MEAS}[n] for n in kin.input_labels]
-    kx = [x["kinematic_K1"], x["kinematic_K2"]]
+    kx = [x["kin_K1"], x["kin_K2"]]
     kout = dict(zip(kin.output_labels, kin.output(0.0, kx, ku)))
     for name, value in kout.items():
         assert out[name] == pytest.approx(value, rel=1e-12, abs=1e-12), name
     for s, rate in zip(("K1", "K2"), kin.dynamics(0.0, kx, ku)):
-        assert nxt[f"kinematic_{s}"] == pytest.approx(x[f"kinematic_{s}"] + ts * rate, rel=1e-14)
+        assert nxt[f"kin_{s}"] == pytest.approx(x[f"kin_{s}"] + ts * rate, rel=1e-14)
 
     if controller == "oasmc":
         from wmr_control.blocks.composite import wmr_oasmc

@@ -67,7 +67,7 @@ def test_a_users_controller_runs_sampled_with_encoders_and_a_delay():
         "sim1", controller=PD_SPEC, sample_time=0.005, sensors=Sensors(encoder_counts=1024),
         delay=1,
     )  # fmt: skip
-    assert sensed.controller == "pd" and "controller_kinematic_K1" in sensed.state_labels
+    assert sensed.controller == "pd" and "controller_kin_K1" in sensed.state_labels
     a, b = ideal.simulate(1.0), sensed.simulate(1.0)
     assert b["tau_R_cmd"][0] == 0.0  # one sample of delay: no torque over the first
     np.testing.assert_array_equal(b["tau_R_cmd"][1:], b["ctrl_tau_R_cmd"][:-1])
@@ -133,7 +133,7 @@ def test_a_users_controller_exports_to_strict_c_equal_to_the_python_step(tmp_pat
     assert done.returncode == 0, done.stderr
     ctrl = c_controller(PD_SPEC, sample_time=0.001)
     py = discrete_controller(PD_SPEC, sample_time=0.001)
-    assert py.dt == 0.001 and list(py.state_labels) == ["kinematic_K1", "kinematic_K2"]
+    assert py.dt == 0.001 and list(py.state_labels) == ["kin_K1", "kin_K2"]
     params = ctrl.params(ctrl.dp.defaults({"sample_time": 0.001}))
     rng = np.random.default_rng(7)
     worst, compared = 0.0, 0
@@ -168,9 +168,9 @@ def test_ignore_errors_reports_a_diverging_sampled_run():
     loop = closed_loop("sim1", controller=PUSH_SPEC, sample_time=0.01, params=params)
     with pytest.raises(SimulationError, match="a state diverged") as err:
         simulate(loop, initial_state(loop, PLANT), 5.0)
-    assert err.value.signal == "wmr_v" and 0 < err.value.time < 5.0
+    assert err.value.signal == "plant_v" and 0 < err.value.time < 5.0
     res = simulate(loop, initial_state(loop, PLANT), 5.0, ignore_errors=True)
-    assert res.success is False and res.signal == "wmr_v"
+    assert res.success is False and res.signal == "plant_v"
     assert res.t_stop == err.value.time and "diverged" in res.message
     assert res.time[-1] <= res.t_stop and abs(res["v"][-1]) > 1e3  # what was simulated
 
@@ -259,7 +259,7 @@ def test_no_loop_code_names_a_controllers_state():
     # roles), so the loop layers name no controller's state.
     for folder in ("loop", "studies", "engine"):
         for path in (ROOT / "wmr_control" / folder).glob("*.py"):
-            found = re.findall(r"kinematic_K1|oasmc_mu|asmc_K_v", _code_without_docstrings(path))
+            found = re.findall(r"kin_K1|oasmc_mu|asmc_K_v", _code_without_docstrings(path))
             assert not found, (path, found)
 
 
@@ -269,8 +269,8 @@ def test_discretize_is_forward_euler_of_any_declaration():
 
     decl = PD_SPEC.default
     assert discretize(decl) is not decl and discretize(discretize(decl)).discrete
-    kin = discrete_spec(closed_loop("sim1").blocks["kinematic"].spec).default
-    rate = closed_loop("sim1").blocks["kinematic"].spec.default.rate_exprs[0]
+    kin = discrete_spec(closed_loop("sim1").blocks["kin"].spec).default
+    rate = closed_loop("sim1").blocks["kin"].spec.default.rate_exprs[0]
     k1 = kin.symbols["K1"]
     assert kin.discrete and sm.simplify(kin.rate_exprs[0] - (k1 + TS * rate)) == 0
 

@@ -107,7 +107,7 @@ def test_simulation_returns_a_response(short_runs):
     assert sorted(res.metrics) == sorted(METRIC_NAMES)
     assert res.settings["scenario"] == "sim1" and res.rhs_calls > 0
     df = res.to_pandas()
-    assert len(df) == res.time.size and {"q1", "tau_R", "mu", "wmr_x"} <= set(df.columns)
+    assert len(df) == res.time.size and {"q1", "tau_R", "mu", "plant_x"} <= set(df.columns)
     np.testing.assert_array_equal(df["q3"].to_numpy(), res["q3"])
     np.testing.assert_array_equal(res.outputs["q3"], res["q3"])
 

@@ -66,7 +66,7 @@ def test_fused_equals_block_loop_at_50_random_states(loops, rng):
     rhs, out = BlockLoop(blocks).functions({})
     x0 = initial_state(blocks, PLANT_STATE)
     labels = fused.state_labels
-    gains = [labels.index(k) for k in ("kinematic_K1", "kinematic_K2", "oasmc_mu")]
+    gains = [labels.index(k) for k in ("kin_K1", "kin_K2", "oasmc_mu")]
     empty = np.zeros(0)
     worst_rhs = worst_out = 0.0
     for _ in range(50):

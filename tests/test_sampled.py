@@ -218,7 +218,7 @@ def test_compiled_sampled_loop_equals_python(controller):
     assert b.settings["implementation"] == "compiled"
     for key in a.metrics:
         assert b.metrics[key] == pytest.approx(a.metrics[key], rel=1e-9)
-    for name in ("x", "y", "tau_R_cmd", "ctrl_tau_R_cmd", "controller_kinematic_K1"):
+    for name in ("x", "y", "tau_R_cmd", "ctrl_tau_R_cmd", "controller_kin_K1"):
         np.testing.assert_allclose(b[name], a[name], rtol=1e-9, atol=1e-12)
 
 

@@ -86,11 +86,11 @@ def test_nan_with_the_default_solver_is_a_simulation_error():
 def test_non_finite_or_huge_x0_is_refused(loop):
     sys, x0 = loop
     bad = x0.copy()
-    bad[sys.state_labels.index("wmr_v")] = math.nan
-    with pytest.raises(SimulationError, match=r"non-finite.*t = 0 s.*'wmr_v'"):
+    bad[sys.state_labels.index("plant_v")] = math.nan
+    with pytest.raises(SimulationError, match=r"non-finite.*t = 0 s.*'plant_v'"):
         simulate(sys, bad, 1.0)
-    bad[sys.state_labels.index("wmr_v")] = 1e7
-    with pytest.raises(SimulationError, match=r"diverging.*'wmr_v'"):
+    bad[sys.state_labels.index("plant_v")] = 1e7
+    with pytest.raises(SimulationError, match=r"diverging.*'plant_v'"):
         simulate(sys, bad, 1.0)
 
 

@@ -24,7 +24,7 @@ def _declare() -> Declaration:
     s = signal_symbols(INPUTS)
     bind = {tr: s["tau_R_cmd"], tl: s["tau_L_cmd"], tmax: ACTUATOR_PARAMS.symbol("tau_max")}
     return Declaration(
-        "actuator",
+        "act",
         inputs=INPUTS,
         outputs=OUTPUTS,
         output_exprs=[e.xreplace(bind) for e in exprs],
@@ -37,11 +37,11 @@ def _declare() -> Declaration:
 @cached_factory
 def actuator_spec() -> BlockSpec:
     """The declared saturation block."""
-    return BlockSpec("actuator", ACTUATOR_PARAMS, _declare, key=("actuator",))
+    return BlockSpec("act", ACTUATOR_PARAMS, _declare, key=("actuator",))
 
 
 def actuator_saturation(
-    params: dict | None = None, *, name: str = "actuator"
+    params: dict | None = None, *, name: str = "act"
 ) -> ct.NonlinearIOSystem:
     """Static saturation of the commanded wheel torques.
 

@@ -127,7 +127,7 @@ def _declare(saturation: str, derivative: str) -> Declaration:
     if derivative == "none":
         exprs[5] = exprs[6] = sm.S.Zero
     return Declaration(
-        "kinematic",
+        "kin",
         inputs=KINEMATIC_INPUTS,
         states=("K1", "K2"),
         outputs=KINEMATIC_OUTPUTS,
@@ -157,11 +157,11 @@ def _declare(saturation: str, derivative: str) -> Declaration:
 def kinematic_spec() -> BlockSpec:
     """The declared kinematic controller (options ``kin_saturation``,
     ``kin_derivative``)."""
-    return BlockSpec("kinematic", KINEMATIC_PARAMS, _declare, key=("kinematic",))
+    return BlockSpec("kin", KINEMATIC_PARAMS, _declare, key=("kinematic",))
 
 
 def kinematic_controller(
-    params: dict | None = None, *, name: str = "kinematic"
+    params: dict | None = None, *, name: str = "kin"
 ) -> ct.NonlinearIOSystem:
     """The kinematic adaptive SMC, with the posture error (47)–(48) in front.
 

@@ -193,7 +193,7 @@ def _declare(description, accelerations: bool, friction_mode: str) -> Declaratio
         outputs += rate_exprs[3:5]
         out_names += list(ACCELERATION_NAMES)
     return Declaration(
-        "wmr",
+        "plant",
         inputs=INPUT_NAMES,
         states=STATE_NAMES,
         outputs=out_names,
@@ -212,7 +212,7 @@ def plant_spec(description=WMRVariant(), accelerations: bool = False) -> BlockSp
     if not isinstance(description, WMRVariant) and type(description).__name__ != "Robot":
         raise TypeError(f"variant must be a WMRVariant or a Robot, got {description!r}")
     return BlockSpec(
-        "wmr",
+        "plant",
         plant_parameters(description),
         lambda friction_mode: _declare(description, accelerations, friction_mode),
         key=("plant", description, bool(accelerations)),
@@ -225,7 +225,7 @@ def wmr_plant(
     variant=WMRVariant(),
     robot=None,
     accelerations: bool = False,
-    name: str = "wmr",
+    name: str = "plant",
 ) -> ct.NonlinearIOSystem:
     """The wheeled mobile robot as a python-control block.
 
@@ -248,7 +248,7 @@ def wmr_plant(
         (rad/s^2), an ideal accelerometer. They depend on the torques
         (feed-through); off by default.
     name : str, optional
-        The block's name, ``"wmr"`` by default.
+        The block's name, ``"plant"`` by default (its parameter prefix).
 
     Returns
     -------

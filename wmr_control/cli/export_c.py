@@ -45,9 +45,10 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument(
         "--sdot",
-        default="difference",
+        default="measured",
         metavar="MODE",
-        help="OASMC s': difference (of the measured velocities, default) or filter",
+        help="OASMC s': measured (the backward difference of the measured velocities, "
+        "default; 'difference' is its old name) or filter",
     )
     p.add_argument(
         "--reference",
@@ -81,8 +82,10 @@ def run(args: argparse.Namespace) -> int:
             f"--sample-time {args.sample_time}: must be a finite time from "
             f"{MIN_SAMPLE_TIME:g} s (1 MHz) to {MAX_SAMPLE_TIME:g} s"
         )
-    if args.sdot not in ("difference", "filter"):
-        raise UsageError(f"--sdot {args.sdot}: allowed values are difference, filter")
+    if args.sdot == "difference":  # its name before 0.2
+        args.sdot = "measured"
+    if args.sdot not in ("measured", "filter"):
+        raise UsageError(f"--sdot {args.sdot}: allowed values are measured, filter")
     if args.sdot == "filter" and controller != "oasmc":
         raise UsageError("--sdot filter: only the OASMC has an s' filter")
     if args.sdot == "filter":

@@ -21,7 +21,7 @@ __all__ = [
 DIVERGENCE_LIMIT = 1e6
 #: States whose size says nothing about divergence (absolute pose, heading
 #: integrals, the Table 3 integrals).
-UNMONITORED_STATES = ("wmr_x", "wmr_y", "wmr_psi", "reference_psir_int")
+UNMONITORED_STATES = ("plant_x", "plant_y", "plant_psi", "reference_psir_int")
 UNMONITORED_PREFIXES = ("metrics_",)
 #: Right-hand-side calls allowed per simulated second (and at least
 #: ``MIN_RHS_BUDGET``) when ``max_rhs_calls`` is not given.

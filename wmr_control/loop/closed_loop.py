@@ -37,6 +37,7 @@ from wmr_control.blocks.kinematic import kinematic_controller
 from wmr_control.blocks.metrics import cost_integrals
 from wmr_control.blocks.plant import wmr_plant
 from wmr_control.blocks.reference import is_symbolic_path, reference_generator
+from wmr_control.core.names import BlocksByName, current_block_name, current_label
 from wmr_control.core.parameters import unknown_keys_error
 from wmr_control.engine.blocksystem import declared_block
 from wmr_control.engine.declaration import BlockSpec
@@ -192,7 +193,7 @@ def closed_loop(
             plant_variant=_description(plant_variant, robot),
             controller_variant=_description(controller_variant, nominal_robot),
             tracking=tracking,
-            sdot={"measured": "difference"}.get(sdot, sdot),
+            sdot=sdot,
             switching=switching,
             compiled=bool(fused) and compiled is not False and implementation == "python",
             plant=plant,
@@ -270,7 +271,7 @@ def closed_loop(
     check_algebraic_loops(blocks)
     outputs = [o for blk in blocks for o in blk.output_labels]
     sys = ct.interconnect(blocks, inplist=[], outlist=outputs, outputs=outputs, name=name)
-    sys.blocks = {blk.name: blk for blk in blocks}  # the blocks by name, for users
+    sys.blocks = BlocksByName((blk.name, blk) for blk in blocks)  # by name, for users
     other = {k: ps.param(k) for ps in ignored for k in ps.keys()}
     for key in [k for k in params if k not in sys.params and k in other]:
         other[key].check(key, params.pop(key))  # the other controller's: checked, not used
@@ -294,7 +295,7 @@ def fused_loop(path="sim1", **kwargs) -> ct.NonlinearIOSystem:
     --------
     >>> loop = fused_loop("sim1", controller="asmc")
     >>> loop.state_labels[:3]
-    ['reference_psir_int', 'kinematic_K1', 'kinematic_K2']
+    ['reference_psir_int', 'kin_K1', 'kin_K2']
     """
     kwargs.pop("fused", None)
     return closed_loop(path, fused=True, **kwargs)
@@ -350,20 +351,23 @@ def initial_state(
         heading = system.initial_heading
         parts = list(system.definition.parts)
     else:
-        blocks = {blk.name: blk for blk in getattr(system, "syslist", ())}
-        for needed in ("wmr", "reference"):
+        blocks = BlocksByName((blk.name, blk) for blk in getattr(system, "syslist", ()))
+        for needed in ("plant", "reference"):
             if needed not in blocks:
                 raise ValueError(
                     f"system: no block named {needed!r}; initial_state expects the block "
-                    "names of closed_loop (wmr, reference, kinematic, oasmc or asmc)"
+                    "names of closed_loop (plant, reference, kin, oasmc or asmc)"
                 )
+        if "plant" not in dict(blocks):  # a hand-built loop with the old names
+            index = {current_label(lbl): i for lbl, i in index.items()}
         heading = blocks["reference"].initial_heading
         parts = [(b.name, b.spec) for b in blocks.values() if getattr(b, "spec", None)]
     robot = dict(zip(("x", "y", "psi", "v", "psidot"), map(float, plant_state)))
     for lbl, val in robot.items():
-        x0[index[f"wmr_{lbl}"]] = val
+        x0[index[f"plant_{lbl}"]] = val
     x0[index["reference_psir_int"]] = heading
-    parts = [(b, s) for b, s in parts if b not in ("wmr", "reference")]
+    parts = [(current_block_name(b), s) for b, s in parts]
+    parts = [(b, s) for b, s in parts if b not in ("plant", "reference")]
     deferred = []
     for bname, spec in parts:
         for state, value in _declared_start(bname, spec, values, robot, gain0, s0).items():

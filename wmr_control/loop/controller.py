@@ -26,6 +26,7 @@ import control as ct
 import sympy as sm
 
 from symbolic.wmr_model import WMRVariant
+from wmr_control.core.names import current_choice
 from wmr_control.engine.declaration import SAMPLE_TIME_KEY, BlockSpec
 from wmr_control.engine.discrete import (
     DiscreteProgram,
@@ -57,7 +58,7 @@ __all__ = [
 CONTROLLERS = ("oasmc", "asmc")
 #: How a board gets the OASMC's s': the backward difference of the measured
 #: velocities (default) or the law's own first-order filter of s.
-SDOT_MODES = ("difference", "filter")
+SDOT_MODES = ("measured", "filter")
 #: What the controller reads of the robot at each sample.
 MEASUREMENTS = ("x", "y", "psi", "v", "psidot")
 #: The reference at the sample time.
@@ -111,20 +112,21 @@ def dynamic_part(
     *,
     variant=WMRVariant(),
     tracking: str = "feedforward",
-    sdot: str = "difference",
+    sdot: str = "measured",
     switching: str = "sat",
 ) -> tuple[str, BlockSpec]:
     """``(block name, spec)`` of the dynamic controller: ``"oasmc"`` (its
-    ``s'`` by difference or by its filter, ``sdot``), ``"asmc"``, a
-    ``BlockSpec`` or a declared block (``.spec``)."""
+    ``s'`` from the measured accelerations, here their backward difference,
+    or by its filter, ``sdot``), ``"asmc"``, a ``BlockSpec`` or a declared
+    block (``.spec``)."""
+    sdot = current_choice("sdot", sdot)
     _check_choice("sdot", sdot, SDOT_MODES)
     if isinstance(controller, str):
         _check_choice("controller", controller, CONTROLLERS)
         if controller == "oasmc":
             from wmr_control.blocks.composite import oasmc_spec
 
-            mode = "measured" if sdot == "difference" else "filter"
-            return "oasmc", oasmc_spec(variant, tracking, mode)
+            return "oasmc", oasmc_spec(variant, tracking, sdot)
         from wmr_control.blocks.asmc import asmc_spec
 
         return "asmc", asmc_spec(variant, switching)
@@ -140,13 +142,14 @@ def dynamic_part(
     )
 
 
-def controller_parts(controller="oasmc", *, sdot: str = "difference", **options) -> list:
+def controller_parts(controller="oasmc", *, sdot: str = "measured", **options) -> list:
     """The controller's blocks, ``[(name, discrete spec)]`` (module doc):
     the kinematic law if the dynamic block reads its outputs, the dynamic
     block, the backward difference if it reads accelerations and ``sdot`` is
-    ``"difference"``; every one discretised."""
+    ``"measured"``; every one discretised."""
     from wmr_control.blocks.kinematic import kinematic_spec
 
+    sdot = current_choice("sdot", sdot)
     name, spec = dynamic_part(controller, sdot=sdot, **options)
     reads = set(spec.default.inputs)
     if not {"tau_R_cmd", "tau_L_cmd"} <= set(spec.default.outputs):
@@ -154,9 +157,9 @@ def controller_parts(controller="oasmc", *, sdot: str = "difference", **options)
     kin = kinematic_spec()
     parts = []
     if reads & set(kin.default.outputs):
-        parts.append(("kinematic", discrete_spec(kin)))
+        parts.append(("kin", discrete_spec(kin)))
     parts.append((name, discrete_spec(spec)))
-    if sdot == "difference" and reads & set(ACCELERATIONS):
+    if sdot == "measured" and reads & set(ACCELERATIONS):
         parts.append(("diff", difference_spec(("v", "psidot"))))
     return parts
 
@@ -175,7 +178,7 @@ def controller_program(
     *,
     variant=WMRVariant(),
     tracking: str = "feedforward",
-    sdot: str = "difference",
+    sdot: str = "measured",
     switching: str = "sat",
     kin_saturation: str = "smooth",
     kin_derivative: str = "exact",

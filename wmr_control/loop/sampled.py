@@ -32,6 +32,7 @@ import numpy as np
 
 from symbolic.wmr_model import WMRVariant
 from wmr_control.blocks.sensors import Sensors
+from wmr_control.core.names import current_choice
 from wmr_control.engine.declaration import SAMPLE_PARAMS, SAMPLE_TIME_KEY
 from wmr_control.engine.generated import slot_values
 from wmr_control.engine.values import check_values
@@ -358,7 +359,7 @@ def sampled_loop(
     plant_variant=WMRVariant(),
     controller_variant=WMRVariant(),
     tracking: str = "feedforward",
-    sdot: str = "difference",
+    sdot: str = "measured",
     switching: str = "sat",
     compiled: bool = False,
     plant=None,
@@ -409,6 +410,7 @@ def sampled_loop(
         raise ValueError(
             f"implementation = {implementation!r} is invalid: allowed values are {IMPLEMENTATIONS}"
         )
+    sdot = current_choice("sdot", sdot)
     if sdot not in SDOT_MODES:
         raise ValueError(f"sdot = {sdot!r} is invalid: allowed values are {SDOT_MODES}")
     if delay not in (0, 1) or isinstance(delay, bool):

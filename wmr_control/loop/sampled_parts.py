@@ -141,15 +141,15 @@ def loop_parts(
     cont = [
         ("reference", reference_spec(xr, yr)),
         ("posture_error", posture_error_spec()),
-        ("actuator", actuator_spec()),
-        ("wmr", plant_spec(plant_variant, accelerations)),
+        ("act", actuator_spec()),
+        ("plant", plant_spec(plant_variant, accelerations)),
         ("metrics", metrics_spec()),
         ("wheels", wheels_spec(plant_variant)),
     ]
     outputs = ()
     if plant is not None:  # it replaces the declared plant (and its wheels, if it has them)
         outputs = tuple(plant.outputs)
-        drop = {"wmr", *(("wheels",) if {"theta_R", "theta_L"} <= set(outputs) else ())}
+        drop = {"plant", *(("wheels",) if {"theta_R", "theta_L"} <= set(outputs) else ())}
         cont = [(n, s) for n, s in cont if n not in drop]
     specs = [*cont, *disc]
     values = dict(params)

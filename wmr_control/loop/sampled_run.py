@@ -166,8 +166,8 @@ def continuous_state(loop, plant_state) -> np.ndarray:
     x0 = np.zeros(d.n_continuous)
     index = {lbl: i for i, lbl in enumerate(labels)}
     for name, value in zip(("x", "y", "psi", "v", "psidot"), plant_state):
-        if f"wmr_{name}" in index:  # an external plant keeps its own state
-            x0[index[f"wmr_{name}"]] = value
+        if f"plant_{name}" in index:  # an external plant keeps its own state
+            x0[index[f"plant_{name}"]] = value
     if "reference_psir_int" in index:
         # psir_int = 0 picks the branch of atan2 nearest 0: the heading the
         # continuous loop starts from.
@@ -401,7 +401,7 @@ def _response(loop, times, rec_y, rec_upd, rec_out, calls, wall, method, max_ste
     states = dict(zip(state_labels(loop), rec_y))
     plant = np.asarray(plant_state, dtype=float).reshape(-1)
     if plant.size != 5:
-        plant = rec_y[[state_labels(loop).index(f"wmr_{n}") for n in ("x", "y", "psi", "v",
+        plant = rec_y[[state_labels(loop).index(f"plant_{n}") for n in ("x", "y", "psi", "v",
                                                                        "psidot")], 0]  # fmt: skip
     settings = {
         "scenario": loop.scenario or "custom",

@@ -32,6 +32,7 @@ import control as ct
 import numpy as np
 
 from wmr_control.blocks.metrics import METRIC_NAMES
+from wmr_control.core.names import current_label
 from wmr_control.output.named import response_parts
 
 __all__ = ["SignalMap", "SimulationResponse", "response", "save_signals", "signals_frame"]
@@ -48,7 +49,7 @@ class SignalMap(dict):
     def __getitem__(self, key):
         if isinstance(key, str):
             try:
-                return dict.__getitem__(self, key)
+                return dict.__getitem__(self, current_label(key, self))
             except KeyError:
                 raise KeyError(f"no signal {key!r}; available: {sorted(self)}") from None
         return self.array[key]
@@ -83,7 +84,7 @@ class SimulationResponse(ct.TimeResponseData):
         Every output of the closed loop (``q1``, ``tau_R``, ``s_v``, ``mu`` …),
         each of the length of ``time``.
     states : dict of str to array
-        The states, by python-control label (``wmr_x``, ``oasmc_mu`` …).
+        The states, by python-control label (``plant_x``, ``oasmc_mu`` …).
     settings : dict, optional
         Everything needed to run it again (scenario, controller, params, solver).
     rhs_calls : int, optional
@@ -199,6 +200,7 @@ class SimulationResponse(ct.TimeResponseData):
         """A signal by name (outputs first, then states); legacy integer
         indexing (``res[0]`` is the time, ``res[1]`` the outputs) as python-control."""
         if isinstance(name, str):
+            name = current_label(name, (*self.output_labels, *self.state_labels))
             if name in self.output_labels:
                 return self.y[self.output_labels.index(name)]
             if name in self.state_labels:
