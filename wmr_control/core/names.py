@@ -53,9 +53,9 @@ def current_block_name(name: str) -> str:
 
 def current_label(label: str, known=()) -> str:
     """``label``, or the label it became (``"wmr_x"`` -> ``"plant_x"``, with
-    a :class:`DeprecationWarning`) when ``label`` is not among ``known`` and
+    a :class:`DeprecationWarning`) when ``label`` is not among ``known``,
     starts with an old block name (a sampled loop's ``controller_`` prefix
-    kept)."""
+    kept) and, if ``known`` is given, the new label is among them."""
     if label in known:
         return label
     head = "controller_" if label.startswith("controller_") else ""
@@ -63,6 +63,8 @@ def current_label(label: str, known=()) -> str:
     for old, new in RENAMED_BLOCKS.items():
         if rest.startswith(old + "_"):
             renamed = f"{head}{new}{rest[len(old) :]}"
+            if known and renamed not in known:
+                return label
             _warn(label, renamed, "label")
             return renamed
     return label

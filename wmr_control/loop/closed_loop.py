@@ -351,22 +351,22 @@ def initial_state(
         heading = system.initial_heading
         parts = list(system.definition.parts)
     else:
-        blocks = BlocksByName((blk.name, blk) for blk in getattr(system, "syslist", ()))
+        # a hand-built loop may use the old names (with a DeprecationWarning)
+        blocks = {current_block_name(blk.name): blk for blk in getattr(system, "syslist", ())}
         for needed in ("plant", "reference"):
             if needed not in blocks:
                 raise ValueError(
                     f"system: no block named {needed!r}; initial_state expects the block "
                     "names of closed_loop (plant, reference, kin, oasmc or asmc)"
                 )
-        if "plant" not in dict(blocks):  # a hand-built loop with the old names
+        if blocks["plant"].name != "plant":
             index = {current_label(lbl): i for lbl, i in index.items()}
         heading = blocks["reference"].initial_heading
-        parts = [(b.name, b.spec) for b in blocks.values() if getattr(b, "spec", None)]
+        parts = [(n, b.spec) for n, b in blocks.items() if getattr(b, "spec", None)]
     robot = dict(zip(("x", "y", "psi", "v", "psidot"), map(float, plant_state)))
     for lbl, val in robot.items():
         x0[index[f"plant_{lbl}"]] = val
     x0[index["reference_psir_int"]] = heading
-    parts = [(current_block_name(b), s) for b, s in parts]
     parts = [(b, s) for b, s in parts if b not in ("plant", "reference")]
     deferred = []
     for bname, spec in parts:
