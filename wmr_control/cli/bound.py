@@ -321,6 +321,9 @@ class _Forward:
 
 
 def _child(conn, args, constraints) -> None:  # pragma: no cover - runs in the child
+    from wmr_control.core.processes import exit_with_parent
+
+    exit_with_parent()  # a killed parent takes its child with it
     sys.stdout, sys.stderr = _Forward(conn, "out"), _Forward(conn, "err")
     try:
         result = _compute(args, constraints)

@@ -453,9 +453,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; return the exit status.
 
     0: done; 1: a simulation failed; 2: a usage or file error (one line on
-    stderr, before any work); 130: interrupted; 141: the reader of stdout
-    went away (``wmr-control derive | head``).
+    stderr, before any work); 130: interrupted (Ctrl-C); 143: terminated
+    (SIGTERM, cleaned up as Ctrl-C is); 141: the reader of stdout went away
+    (``wmr-control derive | head``).
     """
+    from wmr_control.core.processes import Terminated, terminate_as_interrupt
+
+    terminate_as_interrupt()
     parser = build_parser()
     args = parser.parse_args(argv)
     prog = f"wmr-control {getattr(args, 'command', '')}".strip()
@@ -484,9 +488,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 141
-    except KeyboardInterrupt:
-        print(f"{prog}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        terminated = isinstance(exc, Terminated)
+        print(f"{prog}: {'terminated' if terminated else 'interrupted'}", file=sys.stderr)
+        return 143 if terminated else 130
     except OSError as exc:
         # A file error the checks could not foresee (disk full, permission
         # changed meanwhile): one line, no traceback.

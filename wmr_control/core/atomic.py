@@ -206,6 +206,47 @@ def _probe(folder: Path, label: str, what: str) -> None:
     os.unlink(tmp)
 
 
+def take_lock(folder: Path) -> int:
+    """The writer's lock of ``folder`` (a descriptor holding ``flock`` on
+    its lock file), or :class:`ConcurrentWriterError` if another process
+    holds it. The holder removes the file before it lets go
+    (:func:`release_lock`), so no lock file is left behind; a lock taken on
+    a file removed meanwhile is another inode than the path's, so it is
+    taken again on the path's."""
+    import fcntl
+
+    path = Path(folder) / LOCK
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            os.close(fd)
+            if exc.errno in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
+                raise ConcurrentWriterError(
+                    f"{folder}: another wmr-control process is writing results into "
+                    "this folder; wait for it to finish or choose another folder"
+                ) from None
+            raise
+        try:
+            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            return fd
+        os.close(fd)
+
+
+def release_lock(folder: Path, fd: int) -> None:
+    """Remove the lock file of ``folder`` and let go of ``fd`` (:func:`take_lock`)."""
+    import fcntl
+
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(Path(folder) / LOCK)
+    fcntl.flock(fd, fcntl.LOCK_UN)
+    os.close(fd)
+
+
 def check_folder_free(folder: str | Path) -> None:
     """Raise :class:`ConcurrentWriterError` if a writer holds ``folder`` now.
 
@@ -296,20 +337,8 @@ class ResultFolder:
 
     # -- locking ----------------------------------------------------------
     def __enter__(self) -> ResultFolder:
-        import fcntl
-
         self.folder.mkdir(parents=True, exist_ok=True)
-        fd = os.open(self.folder / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as exc:
-            os.close(fd)
-            if exc.errno in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
-                raise ConcurrentWriterError(
-                    f"{self.folder}: another wmr-control process is writing results into this "
-                    "folder; wait for it to finish or choose another folder"
-                ) from None
-            raise
+        fd = take_lock(self.folder)
         os.ftruncate(fd, 0)
         os.write(fd, f"{os.getpid()}\n".encode())
         self._lock_fd = fd
@@ -337,10 +366,7 @@ class ResultFolder:
 
     def _unlock(self) -> None:
         if self._lock_fd is not None:
-            import fcntl
-
-            fcntl.flock(self._lock_fd, fcntl.LOCK_UN)
-            os.close(self._lock_fd)
+            release_lock(self.folder, self._lock_fd)
             self._lock_fd = None
 
     # -- staging ----------------------------------------------------------
@@ -419,21 +445,17 @@ def read_results(folder: str | Path, *, verify: bool = True) -> dict:
     folder). Raises :class:`IncompleteResultError` when a file is missing or
     differs from the manifest, ``FileNotFoundError`` when there is no result.
     """
-    import fcntl
 
     folder = Path(folder)
-    lock = folder / LOCK
-    if lock.exists() and (folder / JOURNAL).exists():
-        fd = os.open(lock, os.O_RDWR)
+    if (folder / JOURNAL).exists():
         try:
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:
-                raise ConcurrentWriterError(f"{folder}: a writer is committing; retry") from None
+            fd = take_lock(folder)
+        except ConcurrentWriterError:
+            raise ConcurrentWriterError(f"{folder}: a writer is committing; retry") from None
+        try:
             recover(folder)
-            fcntl.flock(fd, fcntl.LOCK_UN)
         finally:
-            os.close(fd)
+            release_lock(folder, fd)
     manifest_path = folder / MANIFEST
     if not manifest_path.exists():
         raise FileNotFoundError(f"{folder}: no committed result ({MANIFEST} missing)")

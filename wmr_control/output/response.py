@@ -200,12 +200,12 @@ class SimulationResponse(ct.TimeResponseData):
         """A signal by name (outputs first, then states); legacy integer
         indexing (``res[0]`` is the time, ``res[1]`` the outputs) as python-control."""
         if isinstance(name, str):
-            known = (*self.output_labels, *self.state_labels)
-            label = current_label(name, known)
-            if label in self.output_labels:
-                return self.y[self.output_labels.index(label)]
-            if label in self.state_labels:
-                return self.x[self.state_labels.index(label)]
+            outputs, states = list(self.output_labels or ()), list(self.state_labels or ())
+            label = current_label(name, (*outputs, *states))
+            if label in outputs:
+                return self.y[outputs.index(label)]
+            if label in states:
+                return self.x[states.index(label)]
             raise KeyError(
                 f"no signal {name!r}; available: {sorted(self.output_labels)}"
                 + (f" and states {sorted(self.state_labels)}" if self.state_labels else "")

@@ -1,0 +1,124 @@
+"""Worker processes die with their parent; SIGTERM cleans up as Ctrl-C does.
+
+Each test waits for an event (a file appears, a process is gone) with a
+generous deadline: the deadline only turns a hang into a failure, it is not
+what is measured.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from wmr_control.core.atomic import LOCK, STAGE_PREFIX
+from wmr_control.core.processes import Terminated, terminate_as_interrupt, worker_pool
+
+DEADLINE = 120.0  # s: the most any wait below may take on a loaded machine
+
+
+def _wait_for(condition, what: str) -> None:
+    end = time.monotonic() + DEADLINE
+    while not condition():
+        if time.monotonic() > end:
+            pytest.fail(f"waited {DEADLINE:g} s for {what}")
+        time.sleep(0.05)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie (exited, not yet reaped by its new parent) is gone
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def _pid(_) -> int:
+    return os.getpid()
+
+
+def test_a_pool_works_and_its_workers_ignore_ctrl_c():
+    with worker_pool(2) as pool:
+        pids = set(pool.map(_pid, range(8)))
+        assert pids and os.getpid() not in pids
+        for pid in pids:  # Ctrl-C reaches the whole process group: the parent decides
+            os.kill(pid, signal.SIGINT)
+        assert sorted(pool.map(abs, [-3, 1, -2])) == [1, 2, 3]
+
+
+def test_the_workers_of_a_killed_parent_exit(tmp_path):
+    pids_file = tmp_path / "pids"
+    script = textwrap.dedent(
+        f"""
+        import os, time
+        from wmr_control.core.processes import worker_pool
+
+        def pid(_):
+            time.sleep(0.2)
+            return os.getpid()
+
+        if __name__ == "__main__":
+            pool = worker_pool(2)
+            pids = sorted(set(pool.map(pid, range(6))))
+            open({str(pids_file)!r} + ".tmp", "w").write(" ".join(map(str, pids)))
+            os.replace({str(pids_file)!r} + ".tmp", {str(pids_file)!r})
+            time.sleep(600)
+        """
+    )
+    path = tmp_path / "parent.py"
+    path.write_text(script)
+    parent = subprocess.Popen([sys.executable, str(path)], stdout=subprocess.PIPE)
+    try:
+        _wait_for(pids_file.exists, "the parent's pool to start")
+        workers = [int(p) for p in pids_file.read_text().split()]
+        assert workers and all(_alive(p) for p in workers)
+        parent.kill()  # SIGKILL: no handler of the parent runs
+        parent.wait()
+        _wait_for(lambda: not any(_alive(p) for p in workers), "the orphaned workers to exit")
+        # and they held the parent's stdout: a reader reaches its end
+        assert parent.stdout.read() == b""
+    finally:
+        parent.kill()
+
+
+def test_sigterm_raises_terminated_in_the_main_thread():
+    previous = signal.getsignal(signal.SIGTERM)
+    try:
+        terminate_as_interrupt()
+        with pytest.raises(Terminated, match="SIGTERM"):
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5)  # the handler runs at the next bytecode
+        assert issubclass(Terminated, KeyboardInterrupt)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+@pytest.mark.slow
+def test_sigterm_during_montecarlo_removes_the_lock_and_the_stage(tmp_path):
+    out = tmp_path / "mc"
+    cmd = [sys.executable, "-m", "wmr_control.cli.main", "montecarlo", "--samples", "100000"]
+    proc = subprocess.Popen(
+        [*cmd, "--out", str(out), "--format", "csv"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        _wait_for(lambda: any(out.glob(STAGE_PREFIX + "*")), "montecarlo to take its folder")
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=DEADLINE)
+    finally:
+        proc.kill()
+    assert proc.returncode == 143, err
+    assert err.strip().splitlines()[-1].endswith("terminated")
+    assert not (out / LOCK).exists()
+    assert not list(out.glob(STAGE_PREFIX + "*"))
