@@ -122,3 +122,35 @@ def test_sigterm_during_montecarlo_removes_the_lock_and_the_stage(tmp_path):
     assert err.strip().splitlines()[-1].endswith("terminated")
     assert not (out / LOCK).exists()
     assert not list(out.glob(STAGE_PREFIX + "*"))
+
+
+@pytest.mark.parametrize(
+    ("sample_time", "t_final", "run"),
+    [(1e6, 1e6, {}), (0.005, 1.0, {"max_step": 1e-12})],
+    ids=["a-million-seconds", "a-tiny-step"],
+)
+def test_a_sampled_run_too_long_to_do_is_refused_before_it_starts(sample_time, t_final, run):
+    """Probe: 10^9 plant steps ran for more than 240 s, ignoring SIGALRM."""
+    from wmr_control.loop.closed_loop import closed_loop
+
+    loop = closed_loop("sim1", sample_time=sample_time, fused=False)
+    with pytest.raises(ValueError, match=r"RK4 needs \d+ right-hand-side calls, more than"):
+        loop.simulate(t_final, compiled=False, **run)
+
+
+def test_the_default_budget_is_bounded_whatever_the_horizon():
+    from wmr_control.loop.budget import (
+        MAX_DEFAULT_RHS_BUDGET,
+        MIN_RHS_BUDGET,
+        check_budget,
+        default_budget,
+    )
+
+    assert default_budget(1.0) == MIN_RHS_BUDGET
+    assert default_budget(20.0) == 1_000_000
+    assert default_budget(1e6) == default_budget(1e300) == MAX_DEFAULT_RHS_BUDGET
+    assert check_budget(None, 20.0, "rk4", 1e-3) == 1_000_000
+    assert check_budget(5 * 10**9, 1e6, "rk4", 1e-3) == 5 * 10**9  # asked for: allowed
+    for bad in (0, -5, 2.5, True, "100"):
+        with pytest.raises(ValueError, match=r"max_rhs_calls = .* must be a positive int"):
+            check_budget(bad, 1.0)

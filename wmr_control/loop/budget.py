@@ -4,14 +4,19 @@ continuous, fused, sampled and batch runs)."""
 
 from __future__ import annotations
 
+import math
+import numbers
+
 import numpy as np
 
 __all__ = [
     "DIVERGENCE_LIMIT",
+    "MAX_DEFAULT_RHS_BUDGET",
     "MIN_RHS_BUDGET",
     "RHS_BUDGET_PER_SECOND",
     "UNMONITORED_PREFIXES",
     "UNMONITORED_STATES",
+    "check_budget",
     "default_budget",
     "monitored",
 ]
@@ -27,6 +32,11 @@ UNMONITORED_PREFIXES = ("metrics_",)
 #: ``MIN_RHS_BUDGET``) when ``max_rhs_calls`` is not given.
 RHS_BUDGET_PER_SECOND = 50_000
 MIN_RHS_BUDGET = 200_000
+#: The most calls a run gets without asking (``max_rhs_calls``): a few
+#: seconds as machine code, minutes in Python, whatever ``t_final`` is, so a
+#: run of 10^6 simulated seconds is refused before it starts (an RK4 run)
+#: or stops at its budget with a message, instead of running for hours.
+MAX_DEFAULT_RHS_BUDGET = 20_000_000
 
 
 def monitored(labels) -> np.ndarray:
@@ -41,5 +51,32 @@ def monitored(labels) -> np.ndarray:
 
 
 def default_budget(t_final: float) -> int:
-    """The right-hand-side budget of a run of ``t_final`` seconds."""
-    return max(MIN_RHS_BUDGET, int(RHS_BUDGET_PER_SECOND * float(t_final)))
+    """The right-hand-side budget of a run of ``t_final`` seconds (at most
+    :data:`MAX_DEFAULT_RHS_BUDGET`)."""
+    per_second = RHS_BUDGET_PER_SECOND * min(float(t_final), MAX_DEFAULT_RHS_BUDGET)
+    return max(MIN_RHS_BUDGET, min(MAX_DEFAULT_RHS_BUDGET, int(per_second)))
+
+
+def check_budget(
+    max_rhs_calls, t_final: float, method: str | None = None, step: float | None = None
+) -> int:
+    """``max_rhs_calls`` checked (default :func:`default_budget`); for a
+    fixed-step RK4 run (``method="rk4"``, steps of ``step`` s) the calls it
+    needs are counted before it starts and a run that needs more is refused."""
+    if max_rhs_calls is None:
+        max_rhs_calls = default_budget(t_final)
+    if not (
+        isinstance(max_rhs_calls, numbers.Integral)
+        and not isinstance(max_rhs_calls, bool)
+        and max_rhs_calls > 0
+    ):
+        raise ValueError(f"max_rhs_calls = {max_rhs_calls!r} is invalid: must be a positive int")
+    if method == "rk4" and step is not None:
+        needed = 4 * math.ceil(float(t_final) / float(step))
+        if needed > max_rhs_calls:
+            raise ValueError(
+                f"the step {step!r} s is invalid for t_final = {t_final!r} s: RK4 needs "
+                f"{needed} right-hand-side calls, more than max_rhs_calls = {max_rhs_calls} "
+                "(a larger step, a shorter run, or a larger max_rhs_calls)"
+            )
+    return int(max_rhs_calls)

@@ -28,7 +28,7 @@ from wmr_control.engine.compiled import (
 )
 from wmr_control.engine.hybrid import function_view, noise_table
 from wmr_control.engine.status import describe_status
-from wmr_control.loop.budget import DIVERGENCE_LIMIT, default_budget, monitored
+from wmr_control.loop.budget import DIVERGENCE_LIMIT, check_budget, monitored
 
 __all__ = [
     "check_machine_code",
@@ -230,26 +230,6 @@ def _split_x0(loop, plant_state, values, gain0, s0):
     return loop_state(loop, plant_state, values, gain0, s0)
 
 
-def _budget(max_rhs_calls, t_final: float, method: str, max_step: float) -> int:
-    if max_rhs_calls is None:
-        max_rhs_calls = default_budget(t_final)
-    if not (
-        isinstance(max_rhs_calls, numbers.Integral)
-        and not isinstance(max_rhs_calls, bool)
-        and max_rhs_calls > 0
-    ):
-        raise ValueError(f"max_rhs_calls = {max_rhs_calls!r} is invalid: must be a positive int")
-    if method == "rk4":
-        needed = 4 * math.ceil(t_final / max_step)
-        if needed > max_rhs_calls:
-            raise ValueError(
-                f"max_step = {max_step!r} is invalid for t_final = {t_final!r}: RK4 needs "
-                f"{needed} right-hand-side calls, more than max_rhs_calls = {max_rhs_calls} "
-                "(a larger max_step, or a larger budget)"
-            )
-    return int(max_rhs_calls)
-
-
 def check_machine_code(loop, method: str, batch: bool = False) -> None:
     """What the machine-code loop runs, checked before any work: the
     integrators' methods, the generated (numba) controller step (the C
@@ -340,7 +320,7 @@ def simulate(loop, t_final, plant_state, *, method, max_step, rtol, atol, gain0,
         )
     n = int(round(n))
     check_samples(ts, float(t_final), MAX_RECORDED_SAMPLES)
-    budget = _budget(max_rhs_calls, float(t_final), method, float(max_step))
+    budget = check_budget(max_rhs_calls, float(t_final), method, float(max_step))
     values = loop.run_values()
     y = _split_x0(loop, plant_state, values, gain0, s0)
     mod, fns = _functions(loop, compiled, values)
@@ -440,7 +420,7 @@ def run_many(loop, x0, overrides, t_final, max_step, method) -> dict:
         raise ValueError("x0: initial states must be finite")
     mod = module(loop, compiled=True)
     n_samples = np.array([check_samples(v.sample_time, t_final, MAX_BATCH_SAMPLES) for v in values])
-    budget = _budget(None, float(t_final), method, float(max_step))
+    budget = check_budget(None, float(t_final), method, float(max_step))
     width = max(1, max(len(v.switching) for v in values))
     sw, nsw = np.zeros((n_runs, width)), np.zeros(n_runs, dtype=np.int64)
     for r, v in enumerate(values):

@@ -37,8 +37,8 @@ from wmr_control.core.errors import SimulationError
 from wmr_control.core.parameters import unknown_keys_error
 from wmr_control.loop.budget import (
     DIVERGENCE_LIMIT,
-    MIN_RHS_BUDGET,
     RHS_BUDGET_PER_SECOND,
+    check_budget,
     monitored,
 )
 from wmr_control.loop.closed_loop import closed_loop, initial_state
@@ -285,9 +285,10 @@ def simulate(
         Step (s) of ``method="rk4"``; ``dt`` must be a whole multiple of it.
     max_rhs_calls : int, optional
         Budget of right-hand-side calls; beyond it the run stops with a
-        :class:`SimulationError` instead of hanging. Default:
-        ``RHS_BUDGET_PER_SECOND`` per simulated second (at least
-        ``MIN_RHS_BUDGET``).
+        :class:`SimulationError` instead of hanging; an RK4 run that needs
+        more is refused before it starts. Default:
+        :func:`wmr_control.loop.budget.default_budget` (50 000 per simulated
+        second, at least 200 000, at most 20 million).
     divergence_limit : float
         Largest magnitude of a monitored state or posture error.
     breaks : sequence of float, optional
@@ -339,14 +340,7 @@ def simulate(
     t_final, dt, fixed_step = float(t_final), float(dt), float(fixed_step)
     if method not in METHODS:
         raise ValueError(f"method = {method!r} is invalid: allowed values are {METHODS}")
-    if max_rhs_calls is None:
-        max_rhs_calls = max(MIN_RHS_BUDGET, int(RHS_BUDGET_PER_SECOND * t_final))
-    if not (
-        isinstance(max_rhs_calls, numbers.Integral)
-        and not isinstance(max_rhs_calls, bool)
-        and max_rhs_calls > 0
-    ):
-        raise ValueError(f"max_rhs_calls = {max_rhs_calls!r} is invalid: must be a positive int")
+    max_rhs_calls = check_budget(max_rhs_calls, t_final, method, fixed_step)
     if dt > t_final:
         raise ValueError(f"dt = {dt!r} is invalid: must be <= t_final = {t_final!r}")
     n_out = t_final / dt
