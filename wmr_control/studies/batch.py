@@ -54,12 +54,8 @@ from wmr_control.engine.integrators import (
     NOT_FINISHED,
 )
 from wmr_control.loop.fused import FusedLoop, slot_values
-from wmr_control.loop.simulate import (
-    DIVERGENCE_LIMIT,
-    MIN_RHS_BUDGET,
-    RHS_BUDGET_PER_SECOND,
-    _monitored,
-)
+from wmr_control.loop.budget import DIVERGENCE_LIMIT, MIN_RHS_BUDGET, RHS_BUDGET_PER_SECOND
+from wmr_control.loop.simulate import _monitored
 
 __all__ = ["BatchResult", "run_batch", "run_grid", "STATUS_TEXT", "describe_status"]
 
