@@ -23,6 +23,7 @@ run it.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 import control as ct
@@ -52,6 +53,16 @@ CONTROLLERS = ("oasmc", "asmc")
 
 def _description(variant, robot):
     return variant if robot is None else robot
+
+
+def described_params(description, params: Mapping | None) -> dict:
+    """``params`` on top of what the robot description says of the loop's
+    parameters: ``act_tau_max`` from its ``torque_limit`` (a URDF's
+    ``<limit effort>``) when it has a finite one. A value the user gives wins;
+    a description without one leaves the paper's default."""
+    limit = getattr(description, "torque_limit", math.inf)
+    described = {"act_tau_max": float(limit)} if math.isfinite(limit) else {}
+    return {**described, **dict(params or {})}
 
 
 def _dynamic_block(controller, *, params, description, tracking, sdot, switching):
@@ -188,7 +199,7 @@ def closed_loop(
             sample_time=sample_time,
             delay=delay,
             sensors=sensors,
-            params=params,
+            params=described_params(_description(plant_variant, robot), params),
             implementation=implementation,
             plant_variant=_description(plant_variant, robot),
             controller_variant=_description(controller_variant, nominal_robot),
@@ -207,10 +218,10 @@ def closed_loop(
     if any(given.values()):
         names = ", ".join(k for k, v in given.items() if v)
         raise ValueError(f"{names}: options of a sampled loop; give sample_time too")
-    params = dict(params or {})
+    plant_description = _description(plant_variant, robot)
+    params = described_params(plant_description, params)
     if isinstance(path, str) and path in SCENARIOS:
         params = {**SCENARIOS[path].params, **params}
-    plant_description = _description(plant_variant, robot)
     if nominal_robot is None and robot is not None and controller_variant == WMRVariant():
         nominal_robot = robot
     nominal_description = _description(controller_variant, nominal_robot)
