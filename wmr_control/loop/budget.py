@@ -58,11 +58,16 @@ def default_budget(t_final: float) -> int:
 
 
 def check_budget(
-    max_rhs_calls, t_final: float, method: str | None = None, step: float | None = None
+    max_rhs_calls,
+    t_final: float,
+    method: str | None = None,
+    step: float | None = None,
+    step_name: str = "max_step",
 ) -> int:
     """``max_rhs_calls`` checked (default :func:`default_budget`); for a
-    fixed-step RK4 run (``method="rk4"``, steps of ``step`` s) the calls it
-    needs are counted before it starts and a run that needs more is refused."""
+    fixed-step RK4 run (``method="rk4"``, steps of ``step`` s, the argument
+    ``step_name``) the calls it needs are counted before it starts and a run
+    that needs more is refused."""
     if max_rhs_calls is None:
         max_rhs_calls = default_budget(t_final)
     if not (
@@ -75,8 +80,8 @@ def check_budget(
         needed = 4 * math.ceil(float(t_final) / float(step))
         if needed > max_rhs_calls:
             raise ValueError(
-                f"the step {step!r} s is invalid for t_final = {t_final!r} s: RK4 needs "
+                f"{step_name} = {step!r} is invalid for t_final = {t_final!r}: RK4 needs "
                 f"{needed} right-hand-side calls, more than max_rhs_calls = {max_rhs_calls} "
-                "(a larger step, a shorter run, or a larger max_rhs_calls)"
+                f"(a larger {step_name}, a shorter run, or a larger max_rhs_calls)"
             )
     return int(max_rhs_calls)

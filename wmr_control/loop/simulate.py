@@ -340,7 +340,7 @@ def simulate(
     t_final, dt, fixed_step = float(t_final), float(dt), float(fixed_step)
     if method not in METHODS:
         raise ValueError(f"method = {method!r} is invalid: allowed values are {METHODS}")
-    max_rhs_calls = check_budget(max_rhs_calls, t_final, method, fixed_step)
+    max_rhs_calls = check_budget(max_rhs_calls, t_final, method, fixed_step, "fixed_step")
     if dt > t_final:
         raise ValueError(f"dt = {dt!r} is invalid: must be <= t_final = {t_final!r}")
     n_out = t_final / dt
