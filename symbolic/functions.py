@@ -96,7 +96,7 @@ class Sat(_Unary):
 class SmoothSatSlope(_Unary):
     """Derivative of :class:`SmoothSat`: ``1.5 (1 - z^2)`` inside, 0 outside."""
 
-    python = "(1.5 * (1.0 - ({z})**2) if abs({z}) < 1.0 else 0.0)"
+    python = "(1.5 * (1.0 - ({z})*({z})) if abs({z}) < 1.0 else 0.0)"
     numpy = "numpy.where(numpy.abs({z}) < 1.0, 1.5 * (1.0 - ({z})**2), 0.0)"
 
     @classmethod
@@ -117,7 +117,7 @@ class SmoothSat(_Unary):
     continuous when a sliding variable enters the layer.
     """
 
-    python = "(0.5 * ({z}) * (3.0 - ({z})**2) if abs({z}) < 1.0 else (1.0 if {z} > 0 else -1.0))"
+    python = "(0.5 * ({z}) * (3.0 - ({z})*({z})) if abs({z}) < 1.0 else (1.0 if {z} > 0 else -1.0))"
     numpy = "numpy.where(numpy.abs({z}) < 1.0, 0.5 * ({z}) * (3.0 - ({z})**2), numpy.sign({z}))"
     odd = True
 

@@ -36,9 +36,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import sympy as sm
+from sympy.printing.precedence import PRECEDENCE
 from sympy.printing.pycode import PythonCodePrinter
 
-__all__ = ["Guard", "Stage", "Program", "program_source", "FIRST_STAGE_CODE"]
+__all__ = ["Guard", "Stage", "Program", "program_source", "FIRST_STAGE_CODE", "SquareAsProduct"]
 
 #: Status codes from this value on name the stage that divided by zero.
 FIRST_STAGE_CODE = 10_000
@@ -128,7 +129,22 @@ class Program:
         return tuple(g for stage in self.stages for g in stage.guards)
 
 
-class _Printer(PythonCodePrinter):
+class SquareAsProduct:
+    """A code printer's mixin: ``x**2`` as ``(x*x)``, one correctly rounded
+    product on every platform. ``pow(x, 2)`` is the C library's, not always
+    correctly rounded (glibc's is not on near-ties), and C compilers and
+    LLVM (numba) make it the product anyway: printed so, the Python, numba
+    and C forms of a program do the same arithmetic to the bit."""
+
+    def _print_Pow(self, expr, **kwargs):
+        base, exp = expr.args
+        if exp == 2:
+            b = self.parenthesize(base, PRECEDENCE["Mul"], strict=True)
+            return f"({b}*{b})"
+        return super()._print_Pow(expr, **kwargs)
+
+
+class _Printer(SquareAsProduct, PythonCodePrinter):
     """Python code with every symbol printed by a fixed local name."""
 
     def __init__(self, names: dict) -> None:

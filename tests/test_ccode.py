@@ -232,22 +232,7 @@ def test_sampled_loop_with_the_c_controller_equals_python_short(cache):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "controller",
-    [
-        "oasmc",
-        pytest.param(
-            "asmc",
-            marks=pytest.mark.xfail(
-                reason="known since the one-engine change: the loop's Python update and the C "
-                "library are printed from one declaration but with other common "
-                "subexpressions, and the ASMC's switching amplifies their rounding from 8 s "
-                "on (5e-7 in Table 3 after 20 s); to mend: print C from the loop's own stages",
-                strict=False,
-            ),
-        ),
-    ],
-)
+@pytest.mark.parametrize("controller", ["oasmc", "asmc"])
 def test_sampled_sim1_20s_with_the_c_controller_equals_python(cache, controller):
     _assert_same_run(_loops(controller, 20.0))
 

@@ -74,6 +74,8 @@ import numpy as np
 import sympy as sm
 from sympy.printing.c import C99CodePrinter
 
+from symbolic.program import SquareAsProduct
+
 # The range texts of Param.check, so that C's messages say what Python's say.
 from wmr_control.core.parameters import _RANGES
 from wmr_control.engine.discrete import SAMPLE_TIME_KEY, DiscreteProgram
@@ -124,12 +126,13 @@ class CompilerError(RuntimeError):
         self.command, self.returncode, self.output = list(command), returncode, output
 
 
-class _Printer(C99CodePrinter):
+class _Printer(SquareAsProduct, C99CodePrinter):
     """C99 with every symbol by a fixed C name and the project's functions.
 
     Numbers print as Python's ``repr`` of the double (round-trip exact);
     ``pi`` as its digits (``M_PI`` is not C99); ``x^(-1/2)`` as
-    ``1.0/sqrt(x)`` and ``x^(1/3)`` as ``pow`` (Python's forms: no ``cbrt``).
+    ``1.0/sqrt(x)``, ``x^(1/3)`` as ``pow`` (Python's forms: no ``cbrt``) and
+    ``x^2`` as ``(x*x)`` (:class:`symbolic.program.SquareAsProduct`).
     """
 
     def __init__(self, names: Mapping) -> None:
@@ -182,11 +185,11 @@ class _Printer(C99CodePrinter):
 
     def _print_SmoothSat(self, expr):
         z = self._print(expr.args[0])
-        return f"((fabs({z}) < 1.0) ? (0.5*({z})*(3.0 - pow({z}, 2))) : (({z}) > 0 ? 1.0 : -1.0))"
+        return f"((fabs({z}) < 1.0) ? (0.5*({z})*(3.0 - ({z})*({z}))) : (({z}) > 0 ? 1.0 : -1.0))"
 
     def _print_SmoothSatSlope(self, expr):
         z = self._print(expr.args[0])
-        return f"((fabs({z}) < 1.0) ? (1.5*(1.0 - pow({z}, 2))) : 0.0)"
+        return f"((fabs({z}) < 1.0) ? (1.5*(1.0 - ({z})*({z}))) : 0.0)"
 
     def _print_sign(self, expr):
         z = self._print(expr.args[0])

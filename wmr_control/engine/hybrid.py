@@ -116,11 +116,24 @@ class _Part:
     outputs: tuple
 
 
-def _apart(asm, prefix: str) -> _Part:
+#: Appended to a part's symbol names to keep them apart from the other parts'.
+#: It sorts below every character of a signal's name (letters, digits, ``_``),
+#: so a renamed name compares with every other name, renamed or not, as
+#: before: SymPy orders the arguments of sums and products by the names, so
+#: a prefix would change the order of the floating-point operations (and the
+#: rounding), while this suffix keeps the loop's controller the very
+#: arithmetic of its C library (:mod:`wmr_control.engine.ccode`).
+_APART = "."
+
+
+def _apart(asm, tag: str) -> _Part:
+    """``asm`` with every signal, state and input symbol renamed
+    ``<name>.<tag>`` (:data:`_APART`: the order of every sum and product,
+    hence the generated arithmetic, is unchanged)."""
     syms = [*asm.states, *asm.inputs]
     for stage in asm.stages:
         syms += stage.targets
-    mapping = {s: sm.Symbol(prefix + s.name, real=True) for s in syms}
+    mapping = {s: sm.Symbol(f"{s.name}{_APART}{tag}", real=True) for s in syms}
 
     def ren(e):
         return replace_symbols(sm.S.Zero + e, mapping) if isinstance(e, sm.Basic) else e
@@ -149,6 +162,11 @@ def _apart(asm, prefix: str) -> _Part:
         tuple(mapping.get(s, s) for s in asm.rates),
         tuple(mapping.get(s, s) for s in asm.outputs),
     )
+
+
+def _senses(decl: Declaration) -> bool:
+    """A sensor: a discrete block with ``meas_*`` outputs (it reads the truth)."""
+    return any(o.startswith("meas_") for o in decl.outputs)
 
 
 def _pruned(stages: Sequence, needed: set) -> tuple:
@@ -257,9 +275,9 @@ class HybridDefinition:
                         f"{sorted({**cont_out, **disc_out})}"
                     )
                 held.append(i)
-        renamed, sampled, noise = [], [], []
+        renamed, sampled, noise, self._sources = [], [], [], {}
         for bname, decl in discrete:
-            senses = any(o.startswith("meas_") for o in decl.outputs)
+            senses = _senses(decl)
             mapping = {}
             for i in decl.inputs:
                 if disc_out.get(i, bname) != bname:
@@ -276,8 +294,18 @@ class HybridDefinition:
                         "of the loop outputs it (nor meas_" + i + ")"
                     )
             renamed.append((bname, _renamed_inputs(decl, mapping)))
+            self._sources[bname] = mapping
         self.continuous = list(continuous)
         self.discrete = renamed
+        # The sensors, then the controller, each assembled on its own: the
+        # controller from its own declarations, inputs by their own names, as
+        # discrete_program assembles its DiscreteProgram, so that the loop's
+        # update runs the stages (and the arithmetic) of the controller's C
+        # library; a stage binds each group's inputs to their sources.
+        self._groups = [
+            ("sensors", [(b, dd) for b, dd in discrete if _senses(dd)]),
+            ("controller", [(b, dd) for b, dd in discrete if not _senses(dd)]),
+        ]
         self.held, self.sampled, self.noise = held, sampled, noise
         self.plant_outputs = plant_outputs
         cont_states = [f"{b}_{s}" for b, d in continuous for s in d.states]
@@ -328,23 +356,25 @@ class HybridDefinition:
     def _build(self):
         asm_c = assemble(self.continuous, external=[*self.held, *self.plant_outputs])
         externals = [*self.sampled, *self.noise]
-        asm_d = assemble(self.discrete, external=externals)
         asm_i = assemble(
             [(b, _initial_declaration(b, d)) for b, d in self.discrete], external=externals
         )
-        slots, params = _merge_slots(asm_c, asm_d, asm_i)
-        d, i = _apart(asm_d, "d_"), _apart(asm_i, "i_")
         held_syms = tuple(asm_c.inputs)  # the held values, then the plant's outputs
         pending = tuple(sm.Symbol(f"x_pending_{h}", real=True) for h in self.held)[
             : len(self.held) * self.delay
         ]
-        noise_syms = tuple(d.inputs[len(self.sampled) :])
-        y = (*asm_c.states, *held_syms, *d.states, *pending)
-        zeros = (sm.S.Zero,) * (len(y) - len(asm_c.states))
+        noise_syms = tuple(sm.Symbol(f"w_{n}", real=True) for n in self.noise)
         cont_out = dict(zip(asm_c.output_labels, asm_c.outputs))
         plant_syms = held_syms[len(self.held) :]
         cont_out.update(zip(self.plant_outputs, plant_syms))
         sampled_syms = [cont_out[n] for n in self.sampled]
+        d, group_asms = self._discrete_part(
+            {**dict(zip(self.sampled, sampled_syms)), **dict(zip(self.noise, noise_syms))}
+        )
+        slots, params = _merge_slots(asm_c, *group_asms, asm_i)
+        i = _apart(asm_i, "i")
+        y = (*asm_c.states, *held_syms, *d.states, *pending)
+        zeros = (sm.S.Zero,) * (len(y) - len(asm_c.states))
 
         def bind(part: _Part, name: str) -> Stage:
             # the part's inputs: the sampled signals, and the noise (the
@@ -377,7 +407,7 @@ class HybridDefinition:
             "update": program(
                 "update",
                 (*y, *noise_syms),
-                (*at_sample, bind(d, "the continuous signals at the sample"), *d.stages),
+                (*at_sample, *d.stages),
                 (
                     *held_now,
                     *plant_syms,  # unchanged: the plant steps them
@@ -395,6 +425,53 @@ class HybridDefinition:
             ),
         }
         return programs, slots
+
+    def _discrete_part(self, given: dict) -> tuple[_Part, list]:
+        """The discrete parts as one :class:`_Part` (no inputs: each group's
+        are bound by its first stage) and the groups' assemblies: each group
+        (the sensors, then the controller) assembled alone and renamed apart
+        (:func:`_apart`), its inputs read from ``given`` (``{name: symbol}``:
+        the sampled continuous signals, the noise) or an earlier group's
+        outputs."""
+        known = dict(given)
+        stages, states, rates, outputs, assemblies = [], {}, {}, {}, []
+        for tag, blocks in self._groups:
+            if not blocks:
+                continue
+            provided = {o for _, decl in blocks for o in decl.outputs}
+            external = list(
+                dict.fromkeys(i for _, decl in blocks for i in decl.inputs if i not in provided)
+            )
+            asm = assemble(blocks, external=external)
+            part = _apart(asm, tag)
+            sources = []
+            for name in external:
+                source = next(
+                    self._sources[b].get(name, name) for b, dd in blocks if name in dd.inputs
+                )
+                if source not in known:
+                    raise ValueError(
+                        f"input {name!r} of the {tag} is the output {source!r} of a block that "
+                        "is computed after it (the sensors read the plant, the controller the "
+                        "sensors)"
+                    )
+                sources.append(known[source])
+            stages += [Stage(f"the inputs of the {tag} at the sample", part.inputs, tuple(sources))]
+            stages += part.stages
+            known.update(zip(asm.output_labels, part.outputs))
+            states.update(zip(asm.state_labels, part.states))
+            rates.update(zip(asm.state_labels, part.rates))
+            outputs.update(zip(asm.output_labels, part.outputs))
+            assemblies.append(asm)
+        labels = [f"{b}_{s}" for b, decl in self.discrete for s in decl.states]
+        part = _Part(
+            tuple(stages),
+            tuple(states[lbl] for lbl in labels),
+            (),
+            tuple(rates[lbl] for lbl in labels),
+            tuple(outputs[o] for o in self.discrete_outputs),
+        )
+        return part, assemblies
 
     def module(self, choices: tuple = (), flavour: str = "python", extra_source: str = ""):
         """The generated module (:meth:`source`), from the disk cache when the
