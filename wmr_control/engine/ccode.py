@@ -174,6 +174,22 @@ class _Printer(SquareAsProduct, C99CodePrinter):
             text = f"(({self._print(cond)}) ? ({self._print(value)}) : ({text}))"
         return text
 
+    def _print_Max(self, expr):
+        return self._python_extremum(expr, ">")
+
+    def _print_Min(self, expr):
+        return self._python_extremum(expr, "<")
+
+    def _python_extremum(self, expr, op: str) -> str:
+        """Python's ``max``/``min`` (the first argument unless a later one is
+        strictly beyond it), not ``fmax``/``fmin``, which skip a NaN: the
+        same value as the Python form for NaN and for signed zeros."""
+        text = self._print(expr.args[0])
+        for arg in expr.args[1:]:
+            value = self._print(arg)
+            text = f"(({value}) {op} ({text}) ? ({value}) : ({text}))"
+        return text
+
     # symbolic.functions: the same templates as their Python forms.
     def _print_Sat(self, expr):
         z = self._print(expr.args[0])

@@ -57,6 +57,7 @@ from wmr_control.engine.declaration import (
 )
 from wmr_control.engine.evaluator import ProgramCall
 from wmr_control.engine.generated import slot_values
+from wmr_control.engine.ieee import ieee_step
 from wmr_control.engine.status import program_view
 from wmr_control.engine.values import check_values
 
@@ -361,12 +362,13 @@ _FUNCTIONS_LOCK = threading.Lock()
 
 def python_step(dp: DiscreteProgram):
     """The Python function of a discrete program, ``fn(t, x, p, out) ->
-    status`` (:func:`symbolic.program.program_source`, a division by zero
-    caught), imported from a content-addressed file in the cache folder."""
+    status`` (:func:`symbolic.program.program_source`), imported from a
+    content-addressed file in the cache folder; a math error ends as IEEE
+    arithmetic (and the C library) ends it (:func:`~wmr_control.engine.ieee.ieee_step`)."""
     found = _FUNCTIONS.get(id(dp))
     if found is not None and found[0] is dp:
         return found[1]
-    fn = python_function(dp.program, cache_dir())
+    fn = ieee_step(python_function(dp.program, cache_dir()))
     with _FUNCTIONS_LOCK:
         _FUNCTIONS[id(dp)] = (dp, fn)
     return fn
