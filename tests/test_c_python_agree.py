@@ -7,28 +7,24 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import sympy as sm
+from test_ccode import cache  # noqa: F401  (the generated code's folder, one per module)
 
 from wmr_control.engine.ccode import c_compiler
 
-pytestmark = pytest.mark.skipif(
-    c_compiler() is None, reason="no C compiler on this machine ($CC, cc, gcc or clang)"
-)
+pytestmark = [
+    pytest.mark.skipif(
+        c_compiler() is None, reason="no C compiler on this machine ($CC, cc, gcc or clang)"
+    ),
+    pytest.mark.usefixtures("cache"),
+]
 
 CONTROLLERS = ("oasmc", "asmc")
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    mp = pytest.MonkeyPatch()
-    folder = tmp_path_factory.getbasetemp() / "wmr_agree_cache"
-    mp.setenv("WMR_CONTROL_CACHE", str(folder))
-    yield folder
-    mp.undo()
-
-
-@pytest.fixture(scope="module")
-def compiled(cache):
+def compiled(request):
     """``{controller: (C library, Python discrete block)}``, compiled once."""
+    request.getfixturevalue("cache")  # generated code in the tests' folder
     from wmr_control.loop.controller import c_controller, discrete_controller
 
     return {
@@ -132,7 +128,7 @@ def _wiring_probe(monkeypatch, loop):
 
 
 @pytest.mark.parametrize("name", CONTROLLERS)
-def test_the_loop_runs_the_arithmetic_of_the_c_library(cache, monkeypatch, name):
+def test_the_loop_runs_the_arithmetic_of_the_c_library(monkeypatch, name):
     """Over 1 s of the sampled loop (200 samples), the controller's outputs
     and next state are equal to the bit in the loop's Python update, in the
     C library and in the discrete program's Python step."""

@@ -610,6 +610,26 @@ def test_random_design_matrices_agree_with_python(checked, rng):
     assert verdicts.get("ok", 0) > 20 and verdicts.get("rule", 0) > 20
 
 
+def test_extreme_design_matrices_agree_with_python(checked, rng):
+    """Entries from the smallest denormal to the largest double: the
+    eigenvalue and condition rules overflow or underflow on both sides
+    alike (one definition, engine.rules), so C refuses what Python refuses."""
+    lib = checked["oasmc"]
+    scales = (5e-324, 1e-300, 1e-160, 1e-8, 1.0, 1e8, 1e160, 1e300, 1.7e308)
+    verdicts = {}
+    for _ in range(300):
+        overrides = {}
+        for key in ("oasmc_Q", "oasmc_R", "oasmc_a"):
+            m = rng.normal(0.0, 1.0, (2, 2)) * rng.choice(scales, (2, 2))
+            if key != "oasmc_a" and rng.uniform() < 0.7:
+                m[0, 1] = m[1, 0]
+            overrides[key] = m
+        verdict = _python_verdict(lib.dp, overrides)
+        assert _c_code(lib, overrides) == _expected_code(lib, verdict), (overrides, verdict)
+        verdicts[verdict[0]] = verdicts.get(verdict[0], 0) + 1
+    assert verdicts.get("ok", 0) > 5 and verdicts.get("rule", 0) > 50, verdicts
+
+
 def test_an_overflowing_nominal_model_is_refused_in_c(checked):
     # h of r = 1e300 overflows: C refuses it as a h singular (r^2 = inf, h = 0);
     # Python's validate raises OverflowError there (math.pow), not a ValueError.

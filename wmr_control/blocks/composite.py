@@ -32,6 +32,7 @@ from wmr_control.engine.declaration import (
     cached_factory,
     signal_symbols,
 )
+from wmr_control.engine.rules import condition_number
 
 __all__ = [
     "WMR_ALLOCATION",
@@ -148,10 +149,11 @@ def check_ah(a, h, prefix: str, nominal_names) -> None:
     cause: the matrix ``{prefix}_a`` or the nominal model's ``h``."""
     h = np.asarray(h, dtype=float)
     a = np.asarray(a, dtype=float)
-    cond = np.linalg.cond(a @ h)
+    # the C library's rule, from one definition (engine.rules)
+    cond = condition_number(a @ h)
     if np.isfinite(cond) and cond < MAX_CONDITION:
         return
-    cond_h = np.linalg.cond(h)
+    cond_h = condition_number(h)
     if not (np.isfinite(cond_h) and cond_h < MAX_CONDITION):
         raise ValueError(
             f"the nominal model's input matrix h = {h.tolist()} is singular (condition "

@@ -59,7 +59,6 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import inspect
 import os
 import re
 import shlex
@@ -79,6 +78,7 @@ from symbolic.program import SquareAsProduct
 # The range texts of Param.check, so that C's messages say what Python's say.
 from wmr_control.core.parameters import _RANGES
 from wmr_control.engine.discrete import SAMPLE_TIME_KEY, DiscreteProgram
+from wmr_control.engine.rules import ATOL, RTOL, field_symbol, rule_form
 
 __all__ = [
     "CFLAGS",
@@ -460,89 +460,58 @@ def param_rules(dp: DiscreteProgram) -> ParamChecks:
     return ParamChecks(tuple(rules), tuple(unchecked))
 
 
-def _min_eigenvalue(key: str, n: int) -> tuple[tuple, str] | None:
-    """``(lines, expression)`` of the smallest eigenvalue of the symmetric
-    ``p->key`` read from its lower triangle (as ``numpy.linalg.eigvalsh``), or
-    None beyond 2 x 2."""
-    if n == 1:
-        return (), _field(key, (0, 0))
-    if n == 2:
-        # Constraint.min_eigenvalue_2x2's formula, operation for operation
-        a, b, d = (_field(key, e) for e in ((0, 0), (1, 0), (1, 1)))
-        return (
-            f"const double mean = 0.5 * {a} + 0.5 * {d};",
-            f"const double half = hypot(0.5 * {a} - 0.5 * {d}, {b});",
-            f"const double low = (mean > 0.0) ? ({a} * {d} - {b} * {b}) / (mean + half) "
-            ": mean - half;",
-        ), "low"
-    return None
-
-
 def _constraint_rule(c, shapes: dict, printer) -> tuple[ParamRule | None, str]:
-    """The C test of one constraint, or ``(None, why not)``."""
-    missing = [k for k in c.keys if k not in shapes]
-    if missing:
-        return None, f"{', '.join(missing)} not in the parameters"
-    if c.kind == "ratio":
-        a, b = c.keys
-        if shapes[a] is not None or shapes[b] is not None:
-            return None, "a ratio of matrices"
-        tests = ([f"ratio > {float(c.low)!r}"] if c.low is not None else []) + (
-            [f"ratio < {float(c.high)!r}"] if c.high is not None else []
-        )
-        lines = (f"const double ratio = {_field(a)} / {_field(b)};",)
-        return ParamRule(c.name, f"{c.subject}: {c.message}", " && ".join(tests) or "1", lines), ""
-    key = c.keys[0]
-    shape = shapes[key]
-    if c.kind in ("symmetric", "min_eigenvalue") and (not shape or shape[0] != shape[1]):
-        return None, f"{key} is not a square matrix"
+    """The C test of one constraint, printed from its one definition
+    (:func:`wmr_control.engine.rules.rule_form`, the form the Python check
+    runs), or ``(None, why not)``."""
+    form = rule_form(c, shapes)
+    if isinstance(form, str):
+        return None, form
+    for key, entry in form.fields:
+        printer.names[field_symbol(key, entry)] = _field(key, entry)
+    counter = [0]
+
+    def fresh(kind: str) -> str:
+        counter[0] += 1
+        return f"{kind}{counter[0]}"
+
+    needed = set(form.ok.free_symbols)  # the reported value is Python's only
+    for target, expr in reversed(form.lines):
+        if target in needed:
+            needed |= expr.free_symbols
+    lines = []
+    for target, expr in form.lines:
+        lines += _stage_lines((target,), (expr,), printer, fresh, needed, lambda t, _: t.name)
     if c.kind == "symmetric":
-        rtol = inspect.signature(np.allclose).parameters["rtol"].default
-        atol = inspect.signature(np.allclose).parameters["atol"].default
-        pairs = [
-            f"fabs({_field(key, (i, j))} - {_field(key, (j, i))}) <= {atol!r} + {rtol!r} * "
-            f"fabs({_field(key, (j, i))})"
-            for i in range(shape[0])
-            for j in range(shape[1])
-            if i != j
-        ]
-        message = f"{key} {c.message} (to {rtol:g} relative, {atol:g} absolute)"
-        return ParamRule(c.name, message, " && ".join(pairs) or "1"), ""
-    if c.kind == "min_eigenvalue":
-        low = _min_eigenvalue(key, shape[0])
-        if low is None:
-            return None, "only up to 2 x 2 in C"
-        lines, expr = low
-        op = ">=" if c.inclusive else ">"
-        return ParamRule(c.name, f"{key} {c.message}", f"{expr} {op} {float(c.low)!r}", lines), ""
-    return _condition(c, printer)
+        message = f"{c.keys[0]} {c.message} (to {RTOL:g} relative, {ATOL:g} absolute)"
+    elif c.kind == "ratio":
+        message = f"{c.subject}: {c.message}"
+    elif c.kind == "min_eigenvalue":
+        message = f"{c.keys[0]} {c.message}"
+    else:
+        message = c.message
+    ok = printer.doprint(form.ok) if form.ok is not sm.true else "1"
+    return ParamRule(c.name, message, ok, tuple(line.strip() for line in lines)), ""
 
 
-def _condition(c, printer) -> tuple[ParamRule | None, str]:
-    """``cond(matrix) < c.high`` for a 1 x 1 or 2 x 2 matrix (the largest
-    singular value squared over ``|det|`` of the matrix scaled by its
-    largest entry)."""
-    ah = sm.Matrix(c.matrix)
-    m = ah.shape[0]
-    if ah.shape != (m, m) or m > 2:
-        return None, "only up to 2 x 2 in C"
-    lines = [
-        f"const double ah{i}{j} = {printer.doprint(ah[i, j])};" for i in range(m) for j in range(m)
-    ]
-    if m == 1:
-        return ParamRule(c.name, c.message, "isfinite(ah00) && ah00 != 0.0", tuple(lines)), ""
-    lines += [
-        "const double big = fmax(fmax(fabs(ah00), fabs(ah01)), fmax(fabs(ah10), fabs(ah11)));",
-        "const double inv = (isfinite(big) && big > 0.0) ? 1.0 / big : 0.0;",
-        "const double b00 = ah00 * inv, b01 = ah01 * inv, b10 = ah10 * inv, b11 = ah11 * inv;",
-        "const double det = fabs(b00 * b11 - b01 * b10);",
-        "const double f2 = b00 * b00 + b01 * b01 + b10 * b10 + b11 * b11;",
-        "/* largest singular value squared; cond = smax^2 / |det| */",
-        "const double gap = sqrt(fmax(0.0, (f2 - 2.0 * det) * (f2 + 2.0 * det)));",
-        "const double smax2 = 0.5 * (f2 + gap);",
-    ]
-    ok = f"det > 0.0 && smax2 < {float(c.high)!r} * det"
-    return ParamRule(c.name, c.message, ok, tuple(lines)), ""
+def _stage_lines(targets, exprs, printer, fresh, needed=None, name=None) -> list[str]:
+    """``const double`` lines of one stage: the common subexpressions of the
+    whole stage as :func:`symbolic.program.program_source` eliminates them
+    (the same temporaries in the same order), then the targets in
+    ``needed`` (all by default) and the temporaries they use. ``name(target,
+    kind)`` names a target (default: a fresh ``v<k>``)."""
+    temps, reduced = sm.cse(list(exprs), symbols=sm.numbered_symbols("_c"), order="none")
+    pairs = [(t, e) for t, e in zip(targets, reduced) if needed is None or t in needed]
+    used = _used_temps(temps, [e for _, e in pairs])
+    out = []
+    for temp, expr in temps:
+        if temp in used:
+            printer.names[temp] = fresh("c")
+            out.append(f"    const double {printer.names[temp]} = {printer.doprint(expr)};")
+    for target, expr in pairs:
+        printer.names[target] = name(target, "v") if name else fresh("v")
+        out.append(f"    const double {printer.names[target]} = {printer.doprint(expr)};")
+    return out
 
 
 def c_library(
@@ -676,17 +645,7 @@ def c_library(
     guard_info = []
     for stage in program.stages:
         body.append(f"    /* {_comment(stage.name)} */")
-        # The same CSE as the Python program (whole stage), then only what is read.
-        temps, reduced = sm.cse(list(stage.exprs), symbols=sm.numbered_symbols("_c"), order="none")
-        pairs = [(t, e) for t, e in zip(stage.targets, reduced) if t in needed]
-        used_temps = _used_temps(temps, [e for _, e in pairs])
-        for temp, expr in temps:
-            if temp in used_temps:
-                names[temp] = fresh("c")
-                body.append(f"    const double {names[temp]} = {printer.doprint(expr)};")
-        for target, expr in pairs:
-            names[target] = fresh("v")
-            body.append(f"    const double {names[target]} = {printer.doprint(expr)};")
+        body += _stage_lines(stage.targets, stage.exprs, printer, fresh, needed)
         for guard in stage.guards:
             guard_number += 1
             guard_info.append(guard)

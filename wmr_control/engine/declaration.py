@@ -245,28 +245,6 @@ class Constraint:
         if self.kind not in self.KINDS:
             raise ValueError(f"Constraint {self.name}: kind = {self.kind!r}, allowed {self.KINDS}")
 
-    @staticmethod
-    def min_eigenvalue(mat) -> float:
-        """The smallest eigenvalue of a symmetric matrix read from its lower
-        triangle. Up to 2 x 2 in closed form, the formula the C library
-        prints (so both give the same verdict): ``det / (mean + half)``
-        when the mean of the eigenvalues is positive (no cancellation when
-        they differ by many orders of magnitude), else ``mean - half``;
-        ``numpy.linalg.eigvalsh`` beyond."""
-        import math
-
-        import numpy as np
-
-        mat = np.asarray(mat, dtype=float)
-        if mat.shape == (1, 1):
-            return float(mat[0, 0])
-        if mat.shape == (2, 2):
-            a, b, d = float(mat[0, 0]), float(mat[1, 0]), float(mat[1, 1])
-            mean = 0.5 * a + 0.5 * d
-            half = math.hypot(0.5 * a - 0.5 * d, b)
-            return (a * d - b * b) / (mean + half) if mean > 0.0 else mean - half
-        return float(np.linalg.eigvalsh(mat).min())
-
     @property
     def subject(self) -> str:
         """What the rule is about, for messages (``oasmc_alpha/oasmc_beta``, ``oasmc_R``)."""
@@ -277,27 +255,22 @@ class Constraint:
         when ``values`` (by full key) break it. A ``"condition"`` rule needs
         its matrix evaluated numerically: its block's ``validate`` checks it
         (with a diagnosis of the cause), this method refuses to guess."""
-        import numpy as np
-
         if self.kind == "condition":
             raise NotImplementedError(f"{self.name}: a condition rule is checked by its block")
+        # one definition of the rule, printed to Python here and to C
+        # (wmr_control.engine.rules; the C library's check_params)
+        from wmr_control.engine.rules import holds
+
+        ok, value = holds(self, values)
+        if ok:
+            return
         if self.kind == "ratio":
             a, b = (float(values[k]) for k in self.keys[:2])
-            ratio = a / b
-            ok = (self.low is None or ratio > self.low) and (self.high is None or ratio < self.high)
-            if not ok:
-                raise ValueError(
-                    f"{self.subject} = {a:g}/{b:g} = {ratio:.4g} is invalid: {self.message}"
-                )
-            return
-        mat = np.asarray(values[self.keys[0]], dtype=float)
-        if self.kind == "symmetric":
-            ok = bool(np.allclose(mat, mat.T))
-        else:
-            low = self.min_eigenvalue(mat)
-            ok = low >= self.low if self.inclusive else low > self.low
-        if not ok:
-            raise ValueError(f"{self.subject} = {mat.tolist()} is invalid: {self.message}")
+            raise ValueError(
+                f"{self.subject} = {a:g}/{b:g} = {value:.4g} is invalid: {self.message}"
+            )
+        mat = [[float(v) for v in row] for row in values[self.keys[0]]]
+        raise ValueError(f"{self.subject} = {mat} is invalid: {self.message}")
 
 
 @dataclass(frozen=True, eq=False)
