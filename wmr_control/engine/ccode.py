@@ -59,6 +59,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import itertools
 import os
 import re
 import shlex
@@ -469,16 +470,8 @@ def _constraint_rule(c, shapes: dict, printer) -> tuple[ParamRule | None, str]:
         return None, form
     for key, entry in form.fields:
         printer.names[field_symbol(key, entry)] = _field(key, entry)
-    counter = [0]
-
-    def fresh(kind: str) -> str:
-        counter[0] += 1
-        return f"{kind}{counter[0]}"
-
-    needed = set(form.ok.free_symbols)  # the reported value is Python's only
-    for target, expr in reversed(form.lines):
-        if target in needed:
-            needed |= expr.free_symbols
+    fresh = _namer()
+    needed = _needed([form.ok], form.lines)  # the reported value is Python's only
     lines = []
     for target, expr in form.lines:
         lines += _stage_lines((target,), (expr,), printer, fresh, needed, lambda t, _: t.name)
@@ -502,7 +495,7 @@ def _stage_lines(targets, exprs, printer, fresh, needed=None, name=None) -> list
     kind)`` names a target (default: a fresh ``v<k>``)."""
     temps, reduced = sm.cse(list(exprs), symbols=sm.numbered_symbols("_c"), order="none")
     pairs = [(t, e) for t, e in zip(targets, reduced) if needed is None or t in needed]
-    used = _used_temps(temps, [e for _, e in pairs])
+    used = _needed([e for _, e in pairs], temps)
     out = []
     for temp, expr in temps:
         if temp in used:
@@ -621,25 +614,13 @@ def c_library(
         )
 
     # -- which stage targets are read later (the rest is not computed) ----------
-    needed: set = set()
-    for expr in program.results:
-        needed |= expr.free_symbols
-    for stage in reversed(program.stages):
-        for guard in stage.guards:
-            needed |= (sm.S.Zero + guard.value).free_symbols
-            if getattr(guard, "quantity", None) is not None:
-                needed |= (sm.S.Zero + guard.quantity).free_symbols
-        for target, expr in zip(stage.targets, stage.exprs):
-            if target in needed:
-                needed |= expr.free_symbols
+    read = [*program.results]
+    for guard in program.guards:
+        read += [sm.S.Zero + e for e in (guard.value, guard.quantity) if e is not None]
+    needed = _needed(read, [line for st in program.stages for line in zip(st.targets, st.exprs)])
 
     # -- the body of evaluate --------------------------------------------------
-    counter = [0]
-
-    def fresh(kind: str) -> str:
-        counter[0] += 1
-        return f"{kind}{counter[0]}"
-
+    fresh = _namer()
     body: list[str] = []
     guard_number = 0
     guard_info = []
@@ -1008,16 +989,23 @@ def _check_codes_doc(up: str, codes, kind_checks, checks: ParamChecks, rule_code
     return h
 
 
-def _used_temps(temps, exprs) -> set:
-    """CSE temporaries that the kept expressions need (directly or through
-    other temporaries)."""
+def _needed(read, lines) -> set:
+    """The symbols the expressions ``read`` use, directly or through
+    ``lines`` (``(target, expr)`` in the order they are computed)."""
     needed: set = set()
-    for e in exprs:
+    for e in read:
         needed |= e.free_symbols
-    for temp, expr in reversed(temps):
-        if temp in needed:
+    for target, expr in reversed(lines):
+        if target in needed:
             needed |= expr.free_symbols
-    return {t for t, _ in temps if t in needed}
+    return needed
+
+
+def _namer():
+    """``fresh(kind)``: ``kind`` and the next number of one counter
+    (``c1``, ``v2``, ``c3`` …), the local names of a generated function."""
+    numbers = itertools.count(1)
+    return lambda kind: f"{kind}{next(numbers)}"
 
 
 def _header_start(prefix: str, title: str, notes, up: str, generated: list[str]) -> list[str]:
