@@ -5,9 +5,14 @@
 C99 code printer (:class:`sympy.printing.c.C99CodePrinter`), one common-
 subexpression elimination per stage exactly as the Python program
 (:func:`symbolic.program.program_source`): the same expressions, the same
-temporaries, in the same order, so the C step equals the Python one to
-rounding (the tests ask 1e-12 relative; in practice they agree bit for bit
-where the C library and CPython share the platform's ``libm``).
+temporaries, in the same order, squares as products on both sides, so the
+C step equals the Python one bit for bit where the C library and CPython
+share the platform's ``libm`` (the tests ask 1e-12 relative at random
+inputs, and the same bits in the sampled loop). A math error of CPython
+(``x / 0.0``) ends in the Python step as IEEE arithmetic ends it here
+(:mod:`wmr_control.engine.ieee`): both return the same code. The rules
+between parameters are printed from their one SymPy definition
+(:mod:`wmr_control.engine.rules`), which the Python check runs too.
 
 The library (``<prefix>.h`` and ``<prefix>.c``) has no ``malloc``, no global
 or static variables, and includes only ``<math.h>``:

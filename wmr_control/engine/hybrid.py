@@ -24,6 +24,14 @@ sample index), or the continuous output of its name, sampled at ``t_k``
 outputs take the values computed one sample earlier (states
 ``pending_<signal>``).
 
+The discrete parts are assembled in two groups, the sensors (blocks with
+``meas_*`` outputs) and then the controller (every other discrete block),
+each on its own and renamed apart by a suffix that keeps SymPy's order of
+operations (:data:`_APART`); a stage binds each group's inputs to their
+sources. The controller's group is thus the assembly of its
+:class:`~wmr_control.engine.discrete.DiscreteProgram` (and C library):
+the loop's Python update and the C controller compute the same bits.
+
 The loop's state is ``[continuous states, hold_<signal>, discrete states,
 pending_<signal>]``. Four generated functions, all ``f(t, x, p, out) ->
 status`` (:mod:`symbolic.program`), do the work, printed for Python and for
