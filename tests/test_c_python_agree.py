@@ -162,3 +162,22 @@ def test_the_parts_are_renamed_apart_keeping_the_order_of_operations():
         assert text(expr.xreplace(renamed), [renamed.get(s, s) for s in syms]) == text(expr, syms)
     prefixed = {s: sm.Symbol("d_" + s.name, real=True) for s in syms[1:]}
     assert text(expr.xreplace(prefixed), [prefixed.get(s, s) for s in syms]) != text(expr, syms)
+
+
+@pytest.mark.parametrize(
+    "field, value, message",
+    [
+        ("low", "1", "low = '1' must be a number"),
+        ("high", True, "high = True must be a number"),
+        ("matrix", [["P_a", 0], [0, 1]], "matrix must be a SymPy matrix"),
+    ],
+)
+def test_a_rule_refuses_a_string_for_sympy(field, value, message):
+    """No text of a rule's data reaches SymPy's parser (sympify)."""
+    from wmr_control.engine.declaration import Constraint
+    from wmr_control.engine.rules import rule_form
+
+    kind = "condition" if field == "matrix" else "ratio"
+    c = Constraint("r", kind, ("a", "b"), "bad", **{field: value})
+    with pytest.raises(TypeError, match=message):
+        rule_form(c, {"a": None, "b": None})

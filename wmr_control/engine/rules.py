@@ -18,6 +18,7 @@ falls back to NumPy, the C library lists the rule as not checked).
 
 from __future__ import annotations
 
+import numbers
 import threading
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -89,11 +90,11 @@ def _line(name: str) -> sm.Symbol:
     return sm.Symbol(name)
 
 
-def _ratio(c) -> RuleForm:
-    a, b = c.keys[:2]
+def _ratio(keys, low, high) -> RuleForm:
+    a, b = keys[:2]
     ratio = _line("ratio")
-    tests = ([ratio > c.low] if c.low is not None else []) + (
-        [ratio < c.high] if c.high is not None else []
+    tests = ([ratio > low] if low is not None else []) + (
+        [ratio < high] if high is not None else []
     )
     lines = ((ratio, field_symbol(a) / field_symbol(b)),)
     return RuleForm(lines, sm.And(*tests), ((a, None), (b, None)), ratio)
@@ -110,12 +111,11 @@ def _symmetric(key: str, n: int) -> RuleForm:
     return RuleForm((), sm.And(*pairs), tuple((key, (i, j)) for i in range(n) for j in range(n)))
 
 
-def _min_eigenvalue(c, n: int) -> RuleForm:
+def _min_eigenvalue(key: str, n: int, bound: float, inclusive: bool) -> RuleForm:
     """The smallest eigenvalue of the symmetric ``keys[0]`` from its lower
-    triangle (as ``numpy.linalg.eigvalsh``): ``det / (mean + half)`` when
+    triangle (as ``numpy.linalg.eigvalsh``), against ``bound``: ``det / (mean + half)`` when
     the mean of the eigenvalues is positive (no cancellation when they
     differ by many orders of magnitude), else ``mean - half``."""
-    key = c.keys[0]
     m = _matrix(key, n)
     low = _line("low")
     if n == 1:
@@ -133,7 +133,7 @@ def _min_eigenvalue(c, n: int) -> RuleForm:
                     sm.Piecewise(((a * d - b * b) / (mean + half), mean > 0), (mean - half, True)),
                 ),
             )
-    ok = low >= c.low if c.inclusive else low > c.low
+    ok = low >= bound if inclusive else low > bound
     fields = tuple((key, (i, j)) for i in range(n) for j in range(n))
     return RuleForm(lines, ok, fields, low)
 
@@ -174,21 +174,49 @@ def _condition(matrix: sm.Matrix, high: float) -> RuleForm:
     return RuleForm(tuple(lines), sm.And(det > 0, smax2 < high * det), (), cond)
 
 
+def _number(c, what: str, value):
+    """A bound as a float (None stays): never a string for SymPy to parse."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"Constraint {c.name}: {what} = {value!r} must be a number")
+    return float(value)
+
+
+def _sympy_matrix(c) -> sm.Matrix:
+    """``c.matrix`` as a SymPy matrix of expressions or numbers (no string)."""
+    rows = c.matrix.tolist() if isinstance(c.matrix, sm.MatrixBase) else c.matrix
+    try:
+        entries = [x for row in rows for x in row]
+    except TypeError:
+        entries = [None]
+    if not entries or not all(
+        isinstance(x, sm.Basic) or (isinstance(x, numbers.Real) and not isinstance(x, bool))
+        for x in entries
+    ):
+        raise TypeError(
+            f"Constraint {c.name}: matrix must be a SymPy matrix (or rows) of expressions in "
+            f"the parameter symbols, got {c.matrix!r}"
+        )
+    return sm.Matrix(rows)
+
+
 def rule_form(c, shapes: Mapping) -> RuleForm | str:
     """The form of the constraint ``c`` given the shapes of the parameters
     (``{key: None | (rows, cols)}``), or why it has none."""
+    low, high = _number(c, "low", c.low), _number(c, "high", c.high)
     missing = [k for k in c.keys if k not in shapes]
     if missing:
         return f"{', '.join(missing)} not in the parameters"
     if c.kind == "ratio":
         if shapes[c.keys[0]] is not None or shapes[c.keys[1]] is not None:
             return "a ratio of matrices"
-        return _ratio(c)
+        return _ratio(c.keys, low, high)
     if c.kind == "condition":
-        matrix = sm.Matrix(c.matrix)
+        matrix = _sympy_matrix(c)
         if matrix.shape[0] != matrix.shape[1] or matrix.shape[0] > 2:
             return "only up to 2 x 2 in closed form"
-        return _condition(matrix, float(c.high))
+        return _condition(matrix, high)
     shape = shapes[c.keys[0]]
     if not shape or shape[0] != shape[1]:
         return f"{c.keys[0]} is not a square matrix"
@@ -196,7 +224,7 @@ def rule_form(c, shapes: Mapping) -> RuleForm | str:
         return _symmetric(c.keys[0], shape[0])
     if shape[0] > 2:
         return "only up to 2 x 2 in closed form"
-    return _min_eigenvalue(c, shape[0])
+    return _min_eigenvalue(c.keys[0], shape[0], low, c.inclusive)
 
 
 def _program(form: RuleForm, args: tuple) -> Program:
