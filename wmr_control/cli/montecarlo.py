@@ -48,7 +48,12 @@ def add_parser(subparsers) -> None:
         help="final time (s), default the scenario's 20",
     )
     p.add_argument("--chunk-size", type=int, default=250, metavar="N")
-    p.add_argument("--format", choices=("parquet", "csv"), default="parquet")
+    p.add_argument(
+        "--format",
+        choices=("parquet", "csv"),
+        default=None,
+        help="the table's format (default: parquet with pyarrow installed, else csv)",
+    )
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument(
         "--scheduler",
@@ -140,6 +145,18 @@ def _check(args: argparse.Namespace) -> tuple[list, object]:
     out = check_output_path(args.out, kind="folder", option="--out")
     if out.exists():
         check_folder_free(out)
+    if args.format is None:  # the README's command runs after the core install
+        try:
+            import pyarrow  # noqa: F401  (the writer needs it anyway)
+
+            args.format = "parquet"
+        except ImportError:
+            args.format = "csv"
+            print(
+                "note: pyarrow is not installed: writing montecarlo.csv (pip install "
+                '"wmr-control[parquet]" for .parquet)',
+                file=sys.stderr,
+            )
     if args.format == "parquet":
         from wmr_control.core.extras import MissingExtra, require
 
