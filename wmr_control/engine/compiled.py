@@ -20,6 +20,7 @@ from wmr_control.engine.status import describe_status
 
 __all__ = [
     "INCOMPLETE",
+    "OUTPUT_FAILED",
     "STATUS_TEXT",
     "blamed_state",
     "bound",
@@ -32,6 +33,9 @@ __all__ = [
 #: Status of a run that stopped before its final time without a reason the
 #: integrator could give (never reported as "ok").
 INCOMPLETE = -100_006
+#: Status of a batch run whose loop outputs (a law's command before the
+#: actuator saturates it) are not finite where the batch engine checks them.
+OUTPUT_FAILED = -100_007
 STATUS_TEXT = {
     integrators.STEP_TOO_SMALL: "the step size fell below the spacing of floating-point numbers "
     "(or was not a positive finite number)",
@@ -41,6 +45,7 @@ STATUS_TEXT = {
     integrators.NOT_FINISHED: "the run was not finished by the compiled loop",
     integrators.INTERNAL_ERROR: "an exception inside the compiled loop",
     INCOMPLETE: "the run stopped before its final time",
+    OUTPUT_FAILED: "an output of the loop (a law's command) is not finite",
 }
 
 
@@ -127,14 +132,6 @@ def _digest(text: str) -> str:
     import hashlib
 
     return hashlib.sha256(text.encode()).hexdigest()
-
-
-def _choice_keys(definition) -> tuple:
-    return tuple(definition.choice_keys)
-
-
-def _switching_time_keys(definition) -> tuple:
-    return tuple(definition.switching_time_keys)
 
 
 def _validate(definition, params):

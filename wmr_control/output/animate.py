@@ -19,6 +19,8 @@ Limits, checked before anything is drawn (:func:`check_frames`):
 
 from __future__ import annotations
 
+import math
+import numbers
 import os
 import tempfile
 from collections.abc import Mapping
@@ -45,6 +47,17 @@ WRITERS = {".gif": "pillow", ".mp4": "ffmpeg"}
 MAX_FPS = {".gif": 50, ".mp4": 120}
 #: Bytes the frames may take in memory, as RGBA images (1 GiB).
 MEMORY_BUDGET = 1 << 30
+
+
+def _check_positive(name: str, value, *, integral: bool = False) -> None:
+    """Refuse a bool, a non-number, or a value that is not finite and > 0
+    (``integral``: an int >= 1), naming it."""
+    kind = numbers.Integral if integral else numbers.Real
+    if isinstance(value, bool) or not (
+        isinstance(value, kind) and math.isfinite(value) and value > 0
+    ):
+        allowed = "a positive int" if integral else "a finite number > 0"
+        raise ValueError(f"{name} = {value!r} is invalid: must be {allowed}")
 
 
 def frame_count(t_span: float, fps: int, speed: float = 1.0) -> int:
@@ -91,8 +104,7 @@ def check_frames(
     ...     print(str(exc).split(" (")[0])
     fps = 100 is invalid for a .gif: at most 50
     """
-    if not (isinstance(fps, int) and fps > 0):
-        raise ValueError(f"fps = {fps!r} is invalid: must be a positive int")
+    _check_positive("fps", fps, integral=True)
     if suffix is not None and fps > MAX_FPS[suffix]:
         why = (
             "GIF frame delays are whole hundredths of a second"
@@ -234,17 +246,16 @@ def animate(
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
 
-    if not (isinstance(fps, int) and fps > 0):
-        raise ValueError(f"fps = {fps!r} is invalid: must be a positive int")
-    if not (np.isfinite(speed) and speed > 0):
-        raise ValueError(f"speed = {speed!r} is invalid: must be a positive number")
+    _check_positive("fps", fps, integral=True)
+    _check_positive("speed", speed)
     if path is not None:
         path = check_output_path(path)
     runs = _runs(result_or_results)
     t_end = min(float(r.time[-1]) for r in runs.values())
     t_start = max(float(r.time[0]) for r in runs.values())
     if t_final is not None:
-        if not (np.isfinite(t_final) and t_start < t_final):
+        _check_positive("t_final", t_final)
+        if not t_start < t_final:
             raise ValueError(f"t_final = {t_final!r} is invalid: must be > {t_start:g}")
         t_end = min(t_end, float(t_final))
     n_frames = frame_count(t_end - t_start, fps, speed)

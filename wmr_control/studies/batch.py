@@ -31,7 +31,7 @@ signal; the other runs finish.
 
 from __future__ import annotations
 
-import math
+import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -40,26 +40,19 @@ import numpy as np
 from wmr_control.blocks.metrics import METRIC_NAMES
 from wmr_control.engine.compiled import (
     INCOMPLETE,
+    OUTPUT_FAILED,
     STATUS_TEXT,
-    _choice_keys,
     _drop_numba_cache,
-    _switching_time_keys,
-    _validate,
+    _validate,  # noqa: F401 - montecarlo's parameter check
     blamed_state,
     compiled_batch_module,
 )
 from wmr_control.engine.compiled import describe_compiled_status as describe_status
-from wmr_control.engine.integrators import (
-    INTERNAL_ERROR,
-    NOT_FINISHED,
-)
+from wmr_control.engine.integrators import INTERNAL_ERROR, NOT_FINISHED
+from wmr_control.engine.status import status_error
+from wmr_control.loop.budget import DIVERGENCE_LIMIT, default_budget, monitored
 from wmr_control.loop.fused import FusedLoop, slot_values
-from wmr_control.loop.simulate import (
-    DIVERGENCE_LIMIT,
-    MIN_RHS_BUDGET,
-    RHS_BUDGET_PER_SECOND,
-    _monitored,
-)
+from wmr_control.loop.simulate import _validate_numbers
 
 __all__ = ["BatchResult", "run_batch", "run_grid", "STATUS_TEXT", "describe_status"]
 
@@ -143,6 +136,38 @@ def _integrate(module, y, p, starts, args) -> dict:
     return errors
 
 
+def _runs(x0, params) -> tuple[np.ndarray, list]:
+    """The initial states (one row per run; one row serves every run) and
+    the overrides of ``run_batch``, checked."""
+    kind = np.asarray(x0).dtype.kind if not isinstance(x0, (str, bytes)) else "U"
+    if kind not in "iuf":
+        raise TypeError(
+            f"x0 = {x0!r} is invalid: must be an array of numbers "
+            "(runs x states, or one row of states)"
+        )
+    x0 = np.atleast_2d(np.asarray(x0, dtype=float))
+    overrides = list(params) if params is not None else [{}] * x0.shape[0]
+    if x0.shape[0] == 1 and len(overrides) > 1:
+        x0 = np.repeat(x0, len(overrides), axis=0)
+    if len(overrides) != x0.shape[0]:
+        raise ValueError(f"params: {len(overrides)} dicts for {x0.shape[0]} initial states")
+    return x0, overrides
+
+
+def _output_error(module, t: float, y, p, loop):
+    """The :class:`SimulationError` of the loop's outputs at ``(t, y)`` (a
+    law's command that is NaN or infinite before the actuator saturates it),
+    or None: the Python loops check the outputs, the integrators only the
+    rates, in which the saturation hides a NaN command."""
+    y = np.ascontiguousarray(y, dtype=float)
+    buf = np.zeros(len(loop.output_labels))
+    code = int(module.out(float(t), y, p, buf))
+    if code == 0:
+        return None
+    labels = list(loop.output_labels)
+    return status_error(code, float(t), module, labels, loop.state_labels, list(y), buf)
+
+
 def run_batch(
     loop: FusedLoop,
     x0,
@@ -188,12 +213,36 @@ def run_batch(
     Returns
     -------
     BatchResult
+        A run whose loop outputs (a law's command before the actuator) are
+        not finite at its start or at its end fails, naming the signal.
+
+    Raises
+    ------
+    TypeError
+        A loop that is neither fused nor sampled; ``x0`` not an array of numbers.
+    ValueError
+        A setting that is not a finite number > 0 (``max_rhs_calls``: an
+        int >= 1), an unknown method, states of the wrong shape.
     """
     from wmr_control.loop.sampled import SampledLoop
 
+    _validate_numbers(
+        t_final=t_final,
+        rtol=rtol,
+        atol=atol,
+        fixed_step=fixed_step,
+        divergence_limit=divergence_limit,
+    )
+    if max_rhs_calls is not None and (
+        isinstance(max_rhs_calls, bool)
+        or not isinstance(max_rhs_calls, numbers.Integral)
+        or max_rhs_calls < 1
+    ):
+        raise ValueError(f"max_rhs_calls = {max_rhs_calls!r} is invalid: must be an int >= 1")
+    x0, overrides = _runs(x0, params)
     if isinstance(loop, SampledLoop):
         method = "rk4" if method is None else method
-        return _run_sampled_batch(loop, x0, params, t_final, method, fixed_step)
+        return _run_sampled_batch(loop, x0, overrides, t_final, method, fixed_step)
     method = "RK45" if method is None else method
     if not isinstance(loop, FusedLoop):
         raise TypeError(
@@ -202,48 +251,41 @@ def run_batch(
         )
     if method not in ("RK45", "rk4"):
         raise ValueError(f"method = {method!r} is invalid: allowed values are ('RK45', 'rk4')")
-    for key, value in (
-        ("t_final", t_final),
-        ("rtol", rtol),
-        ("atol", atol),
-        ("fixed_step", fixed_step),
-        ("divergence_limit", divergence_limit),
-    ):
-        if not (isinstance(value, (int, float, np.number)) and math.isfinite(value) and value > 0):
-            raise ValueError(f"{key} = {value!r} is invalid: must be a finite number > 0")
-    x0 = np.atleast_2d(np.asarray(x0, dtype=float))
     n_states = len(loop.state_labels)
     if x0.shape[1] != n_states:
         raise ValueError(
             f"x0: each row needs {n_states} states {loop.state_labels}, got {x0.shape}"
         )
-    overrides = list(params) if params is not None else [{}] * x0.shape[0]
-    if x0.shape[0] == 1 and len(overrides) > 1:
-        x0 = np.repeat(x0, len(overrides), axis=0)
-    if len(overrides) != x0.shape[0]:
-        raise ValueError(f"params: {len(overrides)} dicts for {x0.shape[0]} initial states")
     if not np.all(np.isfinite(x0)):
         raise ValueError("x0: initial states must be finite")
     if max_rhs_calls is None:
-        max_rhs_calls = max(MIN_RHS_BUDGET, int(RHS_BUDGET_PER_SECOND * t_final))
+        max_rhs_calls = default_budget(t_final)
     n_runs = x0.shape[0]
     definition = loop.definition
-    checked = [_validate(definition, {**loop.params, **dict(o)}) for o in overrides]
-    choice_keys = _choice_keys(definition)
-    switching = _switching_time_keys(definition)
+    checked = [definition.validate({**loop.params, **dict(o)}) for o in overrides]
+    switching = tuple(definition.switching_time_keys)
     groups: dict = {}
     for i, c in enumerate(checked):
-        groups.setdefault(tuple(c[k] for k in choice_keys), []).append(i)
+        groups.setdefault(tuple(c[k] for k in definition.choice_keys), []).append(i)
     status = np.full(n_runs, NOT_FINISHED, dtype=np.int64)
     t_stop = np.zeros(n_runs)
     calls = np.zeros(n_runs, dtype=np.int64)
     final = x0.copy()
     messages = [""] * n_runs
-    mask = _monitored(loop.state_labels)
+    mask = monitored(loop.state_labels)
+
+    def output_failed(i: int, error) -> None:
+        status[i], t_stop[i], messages[i] = OUTPUT_FAILED, error.time, str(error)
+
     for choices, rows in groups.items():
         module = compiled_batch_module(loop, choices)
-        p = np.array([slot_values(module.PARAM_SLOTS, checked[i]) for i in rows], dtype=float)
-        p = p.reshape(len(rows), -1)
+        p = {i: np.array(slot_values(module.PARAM_SLOTS, checked[i]), dtype=float) for i in rows}
+        at_start = {i: _output_error(module, 0.0, x0[i], p[i], loop) for i in rows}
+        for i in [i for i in rows if at_start[i] is not None]:
+            output_failed(i, at_start[i])
+        rows = [i for i in rows if at_start[i] is None]
+        if not rows:
+            continue
         brk = np.zeros((len(rows), len(switching) + 2))
         nbrk = np.zeros(len(rows), dtype=np.int64)
         for r, i in enumerate(rows):
@@ -252,6 +294,7 @@ def run_batch(
             brk[r, : len(points)] = points
             nbrk[r] = len(points)
         y = np.ascontiguousarray(x0[rows])
+        pr = np.array([p[i] for i in rows]).reshape(len(rows), -1)
         st = np.full(len(rows), NOT_FINISHED, dtype=np.int64)
         ts = np.zeros(len(rows))
         cs = np.zeros(len(rows), dtype=np.int64)
@@ -269,7 +312,7 @@ def run_batch(
             ts,
             cs,
         )
-        errors = _integrate(module, y, p, x0[rows], args)
+        errors = _integrate(module, y, pr, x0[rows], args)
         for r, i in enumerate(rows):
             code, t_end = int(st[r]), float(ts[r])
             if code == 0 and not (t_end >= t_final * (1 - 1e-12) and np.isfinite(y[r]).all()):
@@ -279,37 +322,32 @@ def run_batch(
             blamed = None
             if code in STATUS_TEXT:
                 blamed = blamed_state(
-                    code, t_end, y[r], p[r], module, loop.state_labels, mask, atol, rtol
+                    code, t_end, y[r], pr[r], module, loop.state_labels, mask, atol, rtol
                 )
             messages[i] = _message(code, t_end, module, loop.state_labels, blamed)
             if r in errors:
                 messages[i] += f": {errors[r]}"
-    idx = [loop.state_labels.index(f"metrics_{m}") for m in METRIC_NAMES]
-    metrics = final[:, idx].copy()
+            at_end = _output_error(module, t_end, y[r], pr[r], loop) if code == 0 else None
+            if at_end is not None:
+                output_failed(i, at_end)
+    return _result(final, status, t_stop, messages, calls, list(loop.state_labels))
+
+
+def _result(final, status, t_stop, messages, calls, labels) -> BatchResult:
+    """The batch's result; the Table 3 integrals of a failed run are NaN."""
+    metrics = final[:, [labels.index(f"metrics_{m}") for m in METRIC_NAMES]].copy()
     metrics[status != 0] = np.nan
-    return BatchResult(metrics, final, status, t_stop, messages, calls, list(loop.state_labels))
+    return BatchResult(metrics, final, status, t_stop, messages, calls, labels)
 
 
-def _run_sampled_batch(loop, x0, params, t_final, method, fixed_step) -> BatchResult:
+def _run_sampled_batch(loop, x0, overrides, t_final, method, fixed_step) -> BatchResult:
     """The batch engine on a sampled-data loop (:meth:`SampledLoop.run_many`)."""
-    for key, value in (("t_final", t_final), ("fixed_step", fixed_step)):
-        if not (isinstance(value, (int, float, np.number)) and math.isfinite(value) and value > 0):
-            raise ValueError(f"{key} = {value!r} is invalid: must be a finite number > 0")
-    x0 = np.atleast_2d(np.asarray(x0, dtype=float))
-    overrides = list(params) if params is not None else [{}] * x0.shape[0]
-    if x0.shape[0] == 1 and len(overrides) > 1:
-        x0 = np.repeat(x0, len(overrides), axis=0)
-    if len(overrides) != x0.shape[0]:
-        raise ValueError(f"params: {len(overrides)} dicts for {x0.shape[0]} initial states")
     out = loop.run_many(x0, overrides, t_final=float(t_final), max_step=float(fixed_step),
                         method=method)  # fmt: skip
-    status = out["status"]
-    labels = list(loop.state_labels)
-    idx = [labels.index(f"metrics_{m}") for m in METRIC_NAMES]
-    metrics = out["final"][:, idx].copy()
-    metrics[status != 0] = np.nan
-    calls = np.zeros(len(status), dtype=np.int64)  # fixed steps: not counted
-    return BatchResult(metrics, out["final"], status, out["t_stop"], out["messages"], calls, labels)
+    calls = np.zeros(len(out["status"]), dtype=np.int64)  # fixed steps: not counted
+    return _result(
+        out["final"], out["status"], out["t_stop"], out["messages"], calls, list(loop.state_labels)
+    )
 
 
 def run_grid(
