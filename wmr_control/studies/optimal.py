@@ -60,11 +60,11 @@ Examples
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import time as _time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from functools import cache
 
 import numpy as np
 import sympy as sm
@@ -73,6 +73,7 @@ from symbolic.reference import reference_expressions, sim1_path, sim2_path, t
 from symbolic.wmr_model import WMRVariant, wmr_model
 from wmr_control.blocks.metrics import METRIC_NAMES
 from wmr_control.core.extras import require
+from wmr_control.core.signals import metric_label
 from wmr_control.loop.scenarios import PAPER_TABLE3, SCENARIOS, Scenario
 
 ca = require("casadi", "optimal", "physical limits (wmr-control bound)")
@@ -323,7 +324,14 @@ def _is_number(value) -> bool:
     )
 
 
-@cache
+def _check_integer(key: str, value, low: int, bound: str | None = None) -> None:
+    """Refuse ``value`` unless it is an integer (not a bool) >= ``low``
+    (``bound`` names the limit in the message)."""
+    if isinstance(value, bool) or not (isinstance(value, (int, np.integer)) and value >= low):
+        raise ValueError(f"{key} = {value!r} is invalid: must be an integer >= {bound or low}")
+
+
+@functools.cache
 def _model_functions(variant: WMRVariant, path) -> tuple[ca.Function, ca.Function]:
     """``rhs(state, torques, t, params) -> [state', integrands]`` and ``errors(state, t)``,
     built from the declarations of the reference, the posture error, the
@@ -388,8 +396,7 @@ def grid_times(horizon: float, n: int, grading: float = 2.0) -> np.ndarray:
         >= 1; 1 is a uniform grid, 2 (default) makes the first intervals
         ``n`` times finer than the average (where the transient is).
     """
-    if not (isinstance(n, (int, np.integer)) and n >= 1):
-        raise ValueError(f"n = {n!r} is invalid: must be an integer >= 1")
+    _check_integer("n", n, 1)
     if not (_is_number(grading) and grading >= 1):
         raise ValueError(f"grading = {grading!r} is invalid: must be a number >= 1")
     if not (_is_number(horizon) and horizon > 0):
@@ -512,7 +519,7 @@ def _guess(problem: OCPProblem, kind: str, times: np.ndarray, step, seed: int) -
     return states, torques
 
 
-@cache
+@functools.cache
 def _reference_numeric(path):
     xr, yr = _PATHS[path]() if isinstance(path, str) else path
     ref = reference_expressions(xr, yr)
@@ -598,8 +605,7 @@ def solve_ocp(
     -------
     Solve
     """
-    if not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
-        raise ValueError(f"substeps = {substeps!r} is invalid: must be an integer >= 1")
+    _check_integer("substeps", substeps, 1)
     times = grid_times(problem.horizon, n, grading)
     start = _time.perf_counter()
     X, U, defects, integrals, step = _transcription(problem, times, substeps)
@@ -910,26 +916,12 @@ class BoundResult:
 
     def summary(self) -> dict:
         """The JSON-able part (no arrays)."""
-        return {
-            "scenario": self.scenario,
-            "objective": self.objective,
-            "bound": self.bound,
-            "horizon": self.horizon,
-            "tau_max": self.tau_max,
-            "n": self.n,
-            "grading": self.grading,
-            "substeps": self.substeps,
-            "constraints": self.constraints,
-            "converged": self.converged,
-            "solver_converged": self.solver_converged,
-            "grid_converged": self.grid_converged,
-            "resimulation_agrees": self.resimulation_agrees,
-            "resimulated": self.resimulated,
-            "metrics": self.metrics,
-            "refinement": self.refinement,
-            "starts": self.starts,
-            "wall_time_s": self.wall_time,
-        }
+        keys = (
+            "scenario objective bound horizon tau_max n grading substeps constraints "
+            "converged solver_converged grid_converged resimulation_agrees resimulated "
+            "metrics refinement starts"
+        ).split()
+        return {**{k: getattr(self, k) for k in keys}, "wall_time_s": self.wall_time}
 
 
 def physical_limit(
@@ -1017,39 +1009,30 @@ def physical_limit(
         path=path,
         plant_state=plant_state,
     )
-    if not (isinstance(n, (int, np.integer)) and n >= 2):
-        raise ValueError(f"n = {n!r} is invalid: must be an integer >= 2")
-    if not (isinstance(max_n, (int, np.integer)) and max_n >= n):
-        raise ValueError(f"max_n = {max_n!r} is invalid: must be an integer >= n = {n}")
+    _check_integer("n", n, 2)
+    _check_integer("max_n", max_n, n, f"n = {n}")
     if not (_is_number(rtol) and 0 < rtol < 1):
         raise ValueError(f"rtol = {rtol!r} is invalid: must be in (0, 1)")
-    for key, value in (("max_iter", max_iter), ("refine_max_iter", refine_max_iter)):
-        if not (isinstance(value, (int, np.integer)) and value >= 1):
-            raise ValueError(f"{key} = {value!r} is invalid: must be an integer >= 1")
+    _check_integer("max_iter", max_iter, 1)
+    _check_integer("refine_max_iter", refine_max_iter, 1)
     guesses = tuple(guesses)
     bad = [g for g in guesses if g not in GUESSES]
     if bad or not guesses:
         raise ValueError(f"guesses = {guesses!r} is invalid: a non-empty subset of {GUESSES}")
     starts = []
+    solve = functools.partial(
+        solve_ocp, problem, grading=grading, substeps=substeps, verbose=verbose
+    )
 
     def record(sol: Solve) -> None:
-        starts.append(
-            {
-                "guess": sol.guess,
-                "n": sol.n,
-                "value": sol.value,
-                "success": sol.success,
-                "status": sol.status,
-                "wall_time": sol.wall_time,
-            }
-        )
+        keys = ("guess", "n", "value", "success", "status", "wall_time")
+        starts.append({k: getattr(sol, k) for k in keys})
 
     def best_of(sols):
         ok = [s for s in sols if s.success]
         return min(ok or sols, key=lambda s: s.value)
 
-    if not (isinstance(random_starts, (int, np.integer)) and random_starts >= 1):
-        raise ValueError(f"random_starts = {random_starts!r} is invalid: must be an integer >= 1")
+    _check_integer("random_starts", random_starts, 1)
     runs = [(g, seed) for g in guesses if g not in ("random", "bang")]
     if "bang" in guesses:
         runs += [("bang", k) for k in range(len(BANG_PATTERNS))]
@@ -1057,16 +1040,7 @@ def physical_limit(
         runs += [("random", seed + k) for k in range(random_starts)]
     sols = []
     for g, s in runs:
-        sol = solve_ocp(
-            problem,
-            n,
-            g,
-            grading=grading,
-            substeps=substeps,
-            seed=s,
-            max_iter=max_iter,
-            verbose=verbose,
-        )
+        sol = solve(n, g, seed=s, max_iter=max_iter)
         if g == "random":
             sol.guess = f"random (seed {s})"
         elif g == "bang":
@@ -1079,28 +1053,12 @@ def physical_limit(
     while refine and 2 * best.n <= max_n:
         m = 2 * best.n
         times = grid_times(problem.horizon, m, grading)
-        sol = solve_ocp(
-            problem,
-            m,
-            _refined_guess(best, times),
-            grading=grading,
-            substeps=substeps,
-            max_iter=refine_max_iter,
-            verbose=verbose,
-        )
+        sol = solve(m, _refined_guess(best, times), max_iter=refine_max_iter)
         sol.guess = f"refined from n={best.n}"
         record(sol)
         if not sol.success and np.all(np.isfinite(sol.torques)):
             # Once more from where IPOPT stopped (usually its iteration limit).
-            sol = solve_ocp(
-                problem,
-                m,
-                (sol.states, sol.torques),
-                grading=grading,
-                substeps=substeps,
-                max_iter=refine_max_iter,
-                verbose=verbose,
-            )
+            sol = solve(m, (sol.states, sol.torques), max_iter=refine_max_iter)
             sol.guess = f"refined from n={best.n}, restarted"
             record(sol)
         change = abs(sol.value - best.value) / max(abs(best.value), 1e-300)
@@ -1146,14 +1104,6 @@ def physical_limit(
 # Comparison with the project's controllers
 # --------------------------------------------------------------------------
 
-_LABELS = {
-    "int_q1_sq": ("∫q1² dt", "m² s"),
-    "int_q2_sq": ("∫q2² dt", "m² s"),
-    "int_q3_sq": ("∫q3² dt", "rad² s"),
-    "int_tauR_sq": ("∫τR² dt", "N² m² s"),
-    "int_tauL_sq": ("∫τL² dt", "N² m² s"),
-}
-
 
 def limit_figure(result: BoundResult, runs: Mapping | None = None, *, t_max: float | None = None):
     """The optimal torques and errors beside the controllers' (a matplotlib Figure).
@@ -1187,7 +1137,7 @@ def limit_figure(result: BoundResult, runs: Mapping | None = None, *, t_max: flo
         ("tau_L", "τL (N m)"),
     )
     styles = [("tab:blue", "-"), ("tab:orange", "--"), ("tab:green", ":")]
-    label = f"minimum of {_LABELS[result.objective][0]} (bound {result.bound:.3g})"
+    label = f"minimum of {metric_label(result.objective, 'math')} (bound {result.bound:.3g})"
     for ax, (key, ylabel) in zip(axes, panels):
         if key.startswith("tau"):
             ax.stairs(
@@ -1222,7 +1172,7 @@ def limit_figure(result: BoundResult, runs: Mapping | None = None, *, t_max: flo
     axes[-1].set_xlabel("t (s)")
     axes[-1].set_xlim(0.0, t_max)
     fig.suptitle(
-        f"{result.scenario}: the physical limit of {_LABELS[result.objective][0]} over "
+        f"{result.scenario}: the physical limit of {metric_label(result.objective, 'math')} over "
         f"[0, {result.horizon:g}] s with |τ| ≤ {result.tau_max:g} N m "
         f"(n = {result.n} intervals)",
         fontsize=10,

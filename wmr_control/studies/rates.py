@@ -35,6 +35,7 @@ __all__ = [
     "tracking_rates",
     "figures",
     "encoder_label",
+    "peak_torque",
 ]
 
 DEFAULT_RATES = (50, 100, 200, 500, 1000, 2000)
@@ -49,6 +50,24 @@ TRACKING_FACTOR = 2.0
 def encoder_label(counts) -> str:
     """``"ideal"`` or ``"1024"``."""
     return "ideal" if counts is None else str(int(counts))
+
+
+def peak_torque(res) -> float:
+    """The largest ``|tau_R|`` or ``|tau_L|`` of a run (N m)."""
+    return float(max(np.abs(res["tau_R"]).max(), np.abs(res["tau_L"]).max()))
+
+
+def _outcome(res, keep: bool) -> dict:
+    """The Table 3 integrals, the peak torque and the status of a completed
+    run; with ``keep``, its torques (column ``_signals``, for :func:`figures`)."""
+    row = {**res.metrics, "tau_max": peak_torque(res), "status": "ok"}
+    if keep:
+        row["_signals"] = {
+            "time": res.time,
+            "tau_R": np.asarray(res["tau_R"]),
+            "tau_L": np.asarray(res["tau_L"]),
+        }
+    return row
 
 
 def _run_one(job: dict) -> dict:
@@ -81,16 +100,7 @@ def _run_one(job: dict) -> dict:
         row.update({m: math.nan for m in METRIC_NAMES})
         row.update(status=f"failed: {exc}", tau_max=math.nan)
         return row
-    row.update(res.metrics)
-    row["tau_max"] = float(max(np.abs(res["tau_R"]).max(), np.abs(res["tau_L"]).max()))
-    row["status"] = "ok"
-    if job.get("keep"):
-        row["_signals"] = {
-            "time": res.time,
-            "tau_R": np.asarray(res["tau_R"]),
-            "tau_L": np.asarray(res["tau_L"]),
-        }
-    return row
+    return {**row, **_outcome(res, bool(job.get("keep")))}
 
 
 def _continuous(scenario: str, controller: str, t_final: float) -> dict:
@@ -104,16 +114,8 @@ def _continuous(scenario: str, controller: str, t_final: float) -> dict:
         "sample_time": 0.0,
         "encoder": "continuous",
         "delay": 0,
-        **res.metrics,
-        "tau_max": float(max(np.abs(res["tau_R"]).max(), np.abs(res["tau_L"]).max())),
-        "status": "ok",
-        "_signals": {
-            "time": res.time,
-            "tau_R": np.asarray(res["tau_R"]),
-            "tau_L": np.asarray(res["tau_L"]),
-        },
     }
-    return row
+    return {**row, **_outcome(res, True)}
 
 
 def rate_study(
@@ -305,9 +307,10 @@ def figures(table, scenario: str = "sim1") -> dict:
     """``{"metrics": Figure, "torques": Figure}`` (module doc)."""
     import matplotlib.pyplot as plt
 
-    from wmr_control.core.signals import metric_label
+    from wmr_control.core.signals import METRICS, metric_label
 
-    runs = table[table["encoder"] != "continuous"]
+    runs = add_deviations(table)
+    runs = runs[runs["encoder"] != "continuous"]
     cont = table[table["encoder"] == "continuous"].set_index("controller")
     controllers = list(dict.fromkeys(table["controller"]))
     encoders = list(dict.fromkeys(runs["encoder"]))
@@ -316,10 +319,6 @@ def figures(table, scenario: str = "sim1") -> dict:
     markers = ["o", "s", "^", "D"]
     fig, axes = plt.subplots(2, 3, figsize=(14, 8), constrained_layout=True)
     axes = axes.ravel()
-    from wmr_control.core.signals import METRICS
-
-    runs = add_deviations(table)
-    runs = runs[runs["encoder"] != "continuous"]
     for ax, m in zip(axes, METRIC_NAMES):
         # The axis spans the runs that track; runs off it (lost tracking)
         # are drawn as crosses on its upper edge.

@@ -18,8 +18,13 @@ import scipy
 import sympy
 
 from wmr_control.blocks.metrics import METRIC_NAMES, METRIC_UNITS
+from wmr_control.core.signals import metric_label
 from wmr_control.loop.scenarios import PAPER_TABLE3
 from wmr_control.loop.simulate import DEFAULT_SOLVER, SimulationResult, run_scenario
+
+#: Every signal of every run of :func:`reproduce` to Parquet or CSV
+#: (``scenario, controller, time``, then one column per signal).
+from wmr_control.output.response import save_signals
 
 __all__ = [
     "reproduce",
@@ -98,15 +103,6 @@ def select_runs(scenarios=None, controllers=None) -> tuple:
     return tuple((s, c) for s, c in RUNS if s in chosen["scenario"] and c in chosen["controller"])
 
 
-LABELS = {
-    "int_q1_sq": "int q1^2 dt",
-    "int_q2_sq": "int q2^2 dt",
-    "int_q3_sq": "int q3^2 dt",
-    "int_tauR_sq": "int tauR^2 dt",
-    "int_tauL_sq": "int tauL^2 dt",
-}
-
-
 def _fault_point(moment: str) -> None:
     """A named moment of :func:`reproduce`'s writing (a hook for fault-injection tests)."""
 
@@ -128,9 +124,13 @@ def _versions() -> dict:
     }
 
 
-def _inside(path: Path, folder: Path) -> str | None:
+def _inside(path, folder, out) -> str | None:
+    """``path`` relative to the result folder being written (``out``), or
+    None: no path, no folder, or a path outside it."""
+    if path is None or out is None:
+        return None
     try:
-        return path.resolve().relative_to(folder.resolve()).as_posix()
+        return Path(path).resolve().relative_to(Path(folder).resolve()).as_posix()
     except ValueError:
         return None
 
@@ -231,15 +231,11 @@ def reproduce(
                 "figures": figures,
             },
         }
-        json_inside = None
-        if json_path is not None and out is not None:
-            json_inside = _inside(Path(json_path), Path(out_dir))
+        json_inside = _inside(json_path, out_dir, out)
         if json_inside is not None:
             out.write_json(json_inside, payload)
             _fault_point("json")
-        signals_inside = None
-        if signals_path is not None and out is not None:
-            signals_inside = _inside(Path(signals_path), Path(out_dir))
+        signals_inside = _inside(signals_path, out_dir, out)
         if signals_inside is not None:
             save_signals(results, out.stage_path(signals_inside))
             _fault_point("signals")
@@ -283,15 +279,6 @@ def compiling(scenario: str, controller: str, compiled=True):
         f"(once per machine, 10-60 s{where})",
         after=1.0,
     )
-
-
-def save_signals(results, path) -> Path:
-    """Every signal of every run of :func:`reproduce` to Parquet or CSV
-    (:func:`wmr_control.output.response.save_signals`: ``scenario, controller,
-    time``, then one column per signal)."""
-    from wmr_control.output.response import save_signals as save_responses
-
-    return save_responses(results, path)
 
 
 def _picklable(obj) -> bool:
@@ -375,6 +362,20 @@ def _effort(values: Mapping) -> float:
     return values["int_tauR_sq"] + values["int_tauL_sq"]
 
 
+def _effort_ratios(metrics: Mapping, runs) -> list[tuple]:
+    """``(scenario, ours, paper, far)``: the ASMC / OASMC effort ratio of each
+    scenario run with both controllers, the paper's, and whether they differ
+    by more than :data:`EFFORT_FAR`."""
+    out = []
+    for scenario in ("sim1", "sim2"):
+        if (scenario, "oasmc") in runs and (scenario, "asmc") in runs:
+            ours = _effort(metrics[scenario]["asmc"]) / _effort(metrics[scenario]["oasmc"])
+            table = PAPER_TABLE3[scenario]
+            paper = _effort(table["asmc"]) / _effort(table["oasmc"])
+            out.append((scenario, ours, paper, not 1 / EFFORT_FAR <= ours / paper <= EFFORT_FAR))
+    return out
+
+
 def table3_text(metrics: Mapping) -> str:
     """Table 3 as text: ours, the paper's, and ours / paper for each entry.
 
@@ -389,21 +390,17 @@ def table3_text(metrics: Mapping) -> str:
     lines.append(header)
     lines.append(" " * 27 + "".join(f"{'ours  paper  ratio':>30} " for _ in runs))
     for key, unit in zip(METRIC_NAMES, METRIC_UNITS):
-        row = f"{LABELS[key]:<16}{unit:<11}"
+        row = f"{metric_label(key):<16}{unit:<11}"
         for scenario, controller in runs:
             ours = metrics[scenario][controller][key]
             paper = PAPER_TABLE3[scenario][controller][key]
             mark = _mark(scenario, controller, key, ours)
             row += f"{ours:>12.4g} {paper:>8.4g} {ours / paper:>7.3g}".rjust(30) + f"{mark:<1}"
         lines.append(row.rstrip())
-    for scenario in ("sim1", "sim2"):
-        if (scenario, "oasmc") not in runs or (scenario, "asmc") not in runs:
-            continue
-        ours = _effort(metrics[scenario]["asmc"]) / _effort(metrics[scenario]["oasmc"])
-        paper = _effort(PAPER_TABLE3[scenario]["asmc"]) / _effort(PAPER_TABLE3[scenario]["oasmc"])
-        far = "" if 1 / EFFORT_FAR <= ours / paper <= EFFORT_FAR else " !"
+    for scenario, ours, paper, far in _effort_ratios(metrics, runs):
         lines.append(
-            f"{scenario}: control effort ASMC / OASMC = {ours:.3g} (paper: {paper:.3g}){far}"
+            f"{scenario}: control effort ASMC / OASMC = {ours:.3g} (paper: {paper:.3g})"
+            + (" !" if far else "")
         )
     return "\n".join(lines)
 
@@ -433,7 +430,7 @@ def discrepancies(metrics: Mapping) -> list[str]:
     ]
     if below:
         what = "; ".join(
-            f"{s} {c.upper()} {LABELS[k]} {PAPER_TABLE3[s][c][k]:.4g} < "
+            f"{s} {c.upper()} {metric_label(k)} {PAPER_TABLE3[s][c][k]:.4g} < "
             f"{PHYSICAL_LIMITS[(s, k)]:.4g}"
             for s, c, k in below
         )
@@ -441,15 +438,11 @@ def discrepancies(metrics: Mapping) -> list[str]:
             f"* the paper's value is below the physical limit ({what}): no controller with "
             f"|tau| <= 15 N m reaches it from the stated initial pose; {DESIGN_SECTIONS['limit']}"
         )
-    far_effort = []
-    for scenario in ("sim1", "sim2"):
-        if (scenario, "oasmc") in runs and (scenario, "asmc") in runs:
-            ours = _effort(metrics[scenario]["asmc"]) / _effort(metrics[scenario]["oasmc"])
-            paper = _effort(PAPER_TABLE3[scenario]["asmc"]) / _effort(
-                PAPER_TABLE3[scenario]["oasmc"]
-            )
-            if not 1 / EFFORT_FAR <= ours / paper <= EFFORT_FAR:
-                far_effort.append(f"{scenario} {ours:.3g} against {paper:.3g}")
+    far_effort = [
+        f"{scenario} {ours:.3g} against {paper:.3g}"
+        for scenario, ours, paper, far in _effort_ratios(metrics, runs)
+        if far
+    ]
     if far_effort:
         lines.append(
             f"! ASMC / OASMC effort far from the paper's ({'; '.join(far_effort)}): the "
@@ -466,7 +459,7 @@ def discrepancies(metrics: Mapping) -> list[str]:
         worst = max(far, key=lambda x: max(x[0], 1 / x[0]))
         lines.append(
             f"! {len(far)} error integral(s) more than {FAR:g}x off the paper's (up to "
-            f"{worst[0]:.3g}x, {worst[1]} {worst[2].upper()} {LABELS[worst[3]]}): they are "
+            f"{worst[0]:.3g}x, {worst[1]} {worst[2].upper()} {metric_label(worst[3])}): they are "
             "dominated by the first second's transient, set by the initial adaptive gains "
             "the paper does not state (gain0 = 5 lowers sim1 OASMC int q1^2 by 76 %); "
             f"{DESIGN_SECTIONS['gains']}"

@@ -14,7 +14,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from wmr_control.blocks.metrics import METRIC_NAMES
+from wmr_control.core.signals import metric_label
 from wmr_control.loop.simulate import run_scenario
+from wmr_control.studies.rates import peak_torque
 from wmr_control.studies.reproduce import RUNS
 
 __all__ = [
@@ -42,6 +44,24 @@ SGN_STEP = 5e-4
 def _rhs_budget(t_final: float, step: float) -> int:
     """Right-hand-side calls of a fixed-step RK4 run, with room to spare."""
     return int(4.5 * t_final / step) + 10_000
+
+
+def _change(metrics: Mapping, ref: Mapping) -> dict:
+    """The relative change of each Table 3 entry from ``ref``'s."""
+    return {k: metrics[k] / ref[k] - 1.0 for k in METRIC_NAMES}
+
+
+def _check_positive(key: str, value, *, strict: bool = True) -> None:
+    """Refuse a bool, a non-number, NaN, inf, or a value not > 0 (``strict``)
+    or not >= 0, naming it."""
+    if isinstance(value, bool) or not (
+        isinstance(value, (int, float, np.number))
+        and np.isfinite(value)
+        and (value > 0 if strict else value >= 0)
+    ):
+        raise ValueError(
+            f"{key} = {value!r} is invalid: must be finite and {'> 0' if strict else '>= 0'}"
+        )
 
 
 @dataclass(frozen=True)
@@ -162,39 +182,41 @@ def sensitivity(
     """
     rows: list[dict] = []
     base: dict = {}
-    for variant in variants:
-        for scenario, controller in RUNS:
-            if scenario not in scenarios or controller not in variant.controllers:
-                continue
-            if controller not in controllers:
-                continue
-            res = run_scenario(
-                scenario,
-                controller,
-                params=_params_for(variant),
-                compiled=compiled,
-                **variant.options,
-            )
-            metrics = res.metrics
-            if variant.name == "defaults":
-                base[(scenario, controller)] = metrics
-            ref = base.get((scenario, controller))
-            change = {k: metrics[k] / ref[k] - 1.0 for k in METRIC_NAMES} if ref else None
-            rows.append(
-                {
-                    "variant": variant.name,
-                    "open_point": variant.open_point,
-                    "scenario": scenario,
-                    "controller": controller,
-                    "metrics": metrics,
-                    "change": change,
-                    "wall_time_s": res.wall_time,
-                    "rhs_calls": res.rhs_calls,
-                }
-            )
-            if progress is not None:
-                progress(f"{variant.name}: {scenario} {controller}")
+    for variant, scenario, controller in _runs(variants, scenarios, controllers):
+        res = run_scenario(
+            scenario,
+            controller,
+            params=_params_for(variant),
+            compiled=compiled,
+            **variant.options,
+        )
+        metrics = res.metrics
+        if variant.name == "defaults":
+            base[(scenario, controller)] = metrics
+        ref = base.get((scenario, controller))
+        rows.append(
+            {
+                "variant": variant.name,
+                "open_point": variant.open_point,
+                "scenario": scenario,
+                "controller": controller,
+                "metrics": metrics,
+                "change": _change(metrics, ref) if ref else None,
+                "wall_time_s": res.wall_time,
+                "rhs_calls": res.rhs_calls,
+            }
+        )
+        if progress is not None:
+            progress(f"{variant.name}: {scenario} {controller}")
     return rows
+
+
+def _runs(variants, scenarios, controllers):
+    """``(variant, scenario, controller)`` of every run of :func:`sensitivity`."""
+    for v in variants:
+        for s, c in RUNS:
+            if s in scenarios and c in v.controllers and c in controllers:
+                yield v, s, c
 
 
 def count_runs(
@@ -203,25 +225,13 @@ def count_runs(
     controllers: Sequence[str] = ("oasmc", "asmc"),
 ) -> int:
     """How many simulations :func:`sensitivity` will run."""
-    return sum(
-        1
-        for v in variants
-        for s, c in RUNS
-        if s in scenarios and c in v.controllers and c in controllers
-    )
+    return sum(1 for _ in _runs(variants, scenarios, controllers))
 
 
 def sensitivity_text(rows: Sequence[Mapping]) -> str:
     """The sensitivity table: each entry and its change from the defaults."""
-    short = {
-        "int_q1_sq": "q1^2",
-        "int_q2_sq": "q2^2",
-        "int_q3_sq": "q3^2",
-        "int_tauR_sq": "tauR^2",
-        "int_tauL_sq": "tauL^2",
-    }
     head = f"{'variant':<22}{'open point':<36}{'run':<12}" + "".join(
-        f"{short[k]:>18}" for k in METRIC_NAMES
+        f"{metric_label(k, 'short'):>18}" for k in METRIC_NAMES
     )
     lines = [head, "-" * len(head)]
     for row in rows:
@@ -312,9 +322,7 @@ def step_convergence(
             )
             metrics = res.metrics
             change = (
-                None
-                if previous is None
-                else max(abs(metrics[k] / previous[k] - 1.0) for k in METRIC_NAMES)
+                None if previous is None else max(map(abs, _change(metrics, previous).values()))
             )
             rows.append(
                 {
@@ -371,15 +379,14 @@ def gain0_sweep(
     for g in gains:
         for scenario, controller in runs:
             metrics = run_scenario(scenario, controller, gain0=float(g), t_final=t_final).metrics
-            base.setdefault((scenario, controller), metrics)
-            ref = base[(scenario, controller)]
+            ref = base.setdefault((scenario, controller), metrics)
             rows.append(
                 {
                     "gain0": float(g),
                     "scenario": scenario,
                     "controller": controller,
                     "metrics": metrics,
-                    "change": {k: metrics[k] / ref[k] - 1.0 for k in METRIC_NAMES},
+                    "change": _change(metrics, ref),
                 }
             )
             if progress is not None:
@@ -424,10 +431,8 @@ def pi_wheel_speeds(kp: float = 0.25, ki: float = 1.25, *, d=0.145, r=0.08, name
     """
     import control as ct
 
-    for key, value, low in (("kp", kp, 0.0), ("ki", ki, None)):
-        if not (np.isfinite(value) and (value > 0 if low is not None else value >= 0)):
-            allowed = "> 0" if low is not None else ">= 0"
-            raise ValueError(f"{key} = {value!r} is invalid: must be finite and {allowed}")
+    _check_positive("kp", kp)
+    _check_positive("ki", ki, strict=False)
 
     def errors(u):
         wR, wL = _wheel_speeds(u[0], u[1], d, r)
@@ -472,11 +477,9 @@ def pd_wheel_speeds(
     """
     import control as ct
 
-    for key, value, strict in (("kp", kp, True), ("kd", kd, False), ("tf", tf, True)):
-        if not (np.isfinite(value) and (value > 0 if strict else value >= 0)):
-            raise ValueError(
-                f"{key} = {value!r} is invalid: must be finite and {'> 0' if strict else '>= 0'}"
-            )
+    _check_positive("kp", kp)
+    _check_positive("kd", kd, strict=False)
+    _check_positive("tf", tf)
 
     def speeds(u):
         return np.array(_wheel_speeds(u[0], u[1], d, r))
@@ -557,7 +560,6 @@ def controller_comparison(
 
     def add(scenario, controller, setting, res):
         m = res.metrics
-        peak = float(max(np.abs(res["tau_R"]).max(), np.abs(res["tau_L"]).max()))
         rows.append(
             {
                 "scenario": scenario,
@@ -566,7 +568,7 @@ def controller_comparison(
                 "metrics": m,
                 "effort": m["int_tauR_sq"] + m["int_tauL_sq"],
                 "errors": m["int_q1_sq"] + m["int_q2_sq"] + m["int_q3_sq"],
-                "peak_torque": peak,
+                "peak_torque": peak_torque(res),
             }
         )
         if progress is not None:
