@@ -183,3 +183,25 @@ def test_options_validated(runs):
         animate(runs, t_final=0.0)
     assert len(animate(runs, fps=10, t_final=0.5).frame_times) == 6
     assert animate_module.WRITERS[".gif"] == "pillow"
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"fps": True}, r"fps = True is invalid: must be a positive int"),
+        ({"fps": False}, r"fps = False is invalid"),
+        ({"fps": -3}, r"fps = -3 is invalid"),
+        ({"fps": 2.5}, r"fps = 2.5 is invalid"),
+        ({"fps": float("inf")}, r"fps = inf is invalid"),
+        ({"speed": True}, r"speed = True is invalid: must be a finite number > 0"),
+        ({"speed": float("nan")}, r"speed = nan is invalid"),
+        ({"speed": "2"}, r"speed = '2' is invalid"),
+        ({"t_final": True}, r"t_final = True is invalid"),
+        ({"t_final": float("inf")}, r"t_final = inf is invalid"),
+    ],
+)
+def test_bools_and_non_finite_options_are_refused_by_name(runs, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        animate(runs, **kwargs)
+    with pytest.raises(ValueError, match=r"fps = True is invalid"):
+        animate_module.check_frames(10, True, ".gif")

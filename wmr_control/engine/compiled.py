@@ -138,10 +138,6 @@ def _validate(definition, params):
     return definition.validate(params)
 
 
-def _generated(definition, choices: tuple, extra: str):
-    return definition.module(choices, flavour="numba", extra_source=extra)
-
-
 def compiled_on_disk(loop, choices: tuple) -> bool:
     """Whether numba's machine code of the batch module of ``loop`` (a fused
     loop or its definition) and ``choices`` is in a trusted disk cache, so
@@ -175,7 +171,7 @@ def compiled_batch_module(loop, choices: tuple):
     module = None
     for attempt in range(3):
         try:
-            module = _generated(definition, choices, extra)
+            module = definition.module(choices, flavour="numba", extra_source=extra)
         except StaleCacheEntry:
             if attempt == 2:
                 raise

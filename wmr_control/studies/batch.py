@@ -52,7 +52,7 @@ from wmr_control.engine.integrators import INTERNAL_ERROR, NOT_FINISHED
 from wmr_control.engine.status import status_error
 from wmr_control.loop.budget import DIVERGENCE_LIMIT, default_budget, monitored
 from wmr_control.loop.fused import FusedLoop, slot_values
-from wmr_control.loop.simulate import _validate_numbers
+from wmr_control.loop.simulate import _breaks, _validate_numbers
 
 __all__ = ["BatchResult", "run_batch", "run_grid", "STATUS_TEXT", "describe_status"]
 
@@ -289,8 +289,7 @@ def run_batch(
         brk = np.zeros((len(rows), len(switching) + 2))
         nbrk = np.zeros(len(rows), dtype=np.int64)
         for r, i in enumerate(rows):
-            times = [float(checked[i][k]) for k in switching]
-            points = sorted({0.0, *(tb for tb in times if 0.0 < tb < t_final)}) + [float(t_final)]
+            points = _breaks(loop, float(t_final), checked[i])
             brk[r, : len(points)] = points
             nbrk[r] = len(points)
         y = np.ascontiguousarray(x0[rows])
@@ -319,11 +318,9 @@ def run_batch(
                 code = INCOMPLETE  # never "ok" before the final time
             status[i], t_stop[i], calls[i] = code, t_end, cs[r]
             final[i] = y[r]
-            blamed = None
-            if code in STATUS_TEXT:
-                blamed = blamed_state(
-                    code, t_end, y[r], pr[r], module, loop.state_labels, mask, atol, rtol
-                )
+            blamed = blamed_state(
+                code, t_end, y[r], pr[r], module, loop.state_labels, mask, atol, rtol
+            )
             messages[i] = _message(code, t_end, module, loop.state_labels, blamed)
             if r in errors:
                 messages[i] += f": {errors[r]}"
