@@ -17,6 +17,7 @@ torques at the slowest rate that still tracks.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 from collections.abc import Sequence
@@ -197,23 +198,17 @@ def rate_study(
     rows = [_continuous(sc.name, c, t_final) for c in controllers]
     total = len(job_list)
     jobs = (os.cpu_count() or 1) if jobs is None else int(jobs)
-    if jobs <= 1 or total <= 1:
-        for k, job in enumerate(job_list):
-            rows.append(_run_one(job))
+    # Longest runs first (the fastest rates), so a pool ends together.
+    order = sorted(range(total), key=lambda i: -job_list[i]["rate"])
+    pool = ProcessPoolExecutor(min(jobs, total)) if jobs > 1 and total > 1 else None
+    results: dict = {}
+    with pool or contextlib.nullcontext():
+        done = (pool.map if pool else map)(_run_one, [job_list[i] for i in order])
+        for k, (i, row) in enumerate(zip(order, done)):
+            results[i] = row
             if progress:
                 progress(k + 1, total)
-    else:
-        # Longest runs first (the fastest rates), so the pool ends together.
-        order = sorted(range(total), key=lambda i: -job_list[i]["rate"])
-        with ProcessPoolExecutor(max_workers=min(jobs, total)) as pool:
-            done = 0
-            results: dict = {}
-            for i, row in zip(order, pool.map(_run_one, [job_list[i] for i in order])):
-                results[i] = row
-                done += 1
-                if progress:
-                    progress(done, total)
-        rows += [results[i] for i in range(total)]
+    rows += [results[i] for i in range(total)]
     table = pd.DataFrame(rows)
     if not keep_signals and "_signals" in table:
         table = table.drop(columns="_signals")
