@@ -188,12 +188,14 @@ def test_options_validated(runs):
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        ({"fps": True}, r"fps = True is invalid: must be a positive int"),
+        ({"fps": True}, r"fps = True is invalid: must be a real number, not a bool"),
         ({"fps": False}, r"fps = False is invalid"),
         ({"fps": -3}, r"fps = -3 is invalid"),
         ({"fps": 2.5}, r"fps = 2.5 is invalid"),
         ({"fps": float("inf")}, r"fps = inf is invalid"),
-        ({"speed": True}, r"speed = True is invalid: must be a finite number > 0"),
+        ({"speed": True}, r"speed = True is invalid"),
+        ({"speed": -1.0}, r"speed = -1.0 is invalid: must be a finite number > 0"),
+        ({"fps": 0}, r"fps = 0 is invalid: must be a positive int"),
         ({"speed": float("nan")}, r"speed = nan is invalid"),
         ({"speed": "2"}, r"speed = '2' is invalid"),
         ({"t_final": True}, r"t_final = True is invalid"),

@@ -19,7 +19,6 @@ Limits, checked before anything is drawn (:func:`check_frames`):
 
 from __future__ import annotations
 
-import math
 import numbers
 import os
 import tempfile
@@ -28,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from wmr_control.core.parameters import check_scalar
 from wmr_control.output import plots
 
 __all__ = [
@@ -52,10 +52,8 @@ MEMORY_BUDGET = 1 << 30
 def _check_positive(name: str, value, *, integral: bool = False) -> None:
     """Refuse a bool, a non-number, or a value that is not finite and > 0
     (``integral``: an int >= 1), naming it."""
-    kind = numbers.Integral if integral else numbers.Real
-    if isinstance(value, bool) or not (
-        isinstance(value, kind) and math.isfinite(value) and value > 0
-    ):
+    number = check_scalar(name, value)  # not a bool, a string, NaN or inf
+    if number <= 0 or (integral and not isinstance(value, numbers.Integral)):
         allowed = "a positive int" if integral else "a finite number > 0"
         raise ValueError(f"{name} = {value!r} is invalid: must be {allowed}")
 

@@ -139,13 +139,15 @@ def _integrate(module, y, p, starts, args) -> dict:
 def _runs(x0, params) -> tuple[np.ndarray, list]:
     """The initial states (one row per run; one row serves every run) and
     the overrides of ``run_batch``, checked."""
-    kind = np.asarray(x0).dtype.kind if not isinstance(x0, (str, bytes)) else "U"
-    if kind not in "iuf":
-        raise TypeError(
-            f"x0 = {x0!r} is invalid: must be an array of numbers "
-            "(runs x states, or one row of states)"
-        )
-    x0 = np.atleast_2d(np.asarray(x0, dtype=float))
+    error = TypeError(
+        f"x0 = {x0!r} is invalid: must be an array of numbers (runs x states, or one row of states)"
+    )
+    try:  # NumPy would read the text "1.0" as a number, and True as 1
+        if isinstance(x0, (str, bytes)) or np.asarray(x0).dtype.kind in "bSUV":
+            raise error
+        x0 = np.atleast_2d(np.asarray(x0, dtype=float))
+    except (TypeError, ValueError):
+        raise error from None
     overrides = list(params) if params is not None else [{}] * x0.shape[0]
     if x0.shape[0] == 1 and len(overrides) > 1:
         x0 = np.repeat(x0, len(overrides), axis=0)

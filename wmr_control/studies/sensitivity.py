@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from wmr_control.blocks.metrics import METRIC_NAMES
+from wmr_control.core.parameters import check_scalar
 from wmr_control.core.signals import metric_label
 from wmr_control.loop.simulate import run_scenario
 from wmr_control.studies.rates import peak_torque
@@ -54,14 +55,10 @@ def _change(metrics: Mapping, ref: Mapping) -> dict:
 def _check_positive(key: str, value, *, strict: bool = True) -> None:
     """Refuse a bool, a non-number, NaN, inf, or a value not > 0 (``strict``)
     or not >= 0, naming it."""
-    if isinstance(value, bool) or not (
-        isinstance(value, (int, float, np.number))
-        and np.isfinite(value)
-        and (value > 0 if strict else value >= 0)
-    ):
-        raise ValueError(
-            f"{key} = {value!r} is invalid: must be finite and {'> 0' if strict else '>= 0'}"
-        )
+    number = check_scalar(key, value)
+    if not (number > 0 or (number == 0 and not strict)):
+        allowed = "> 0" if strict else ">= 0"
+        raise ValueError(f"{key} = {value!r} is invalid: must be finite and {allowed}")
 
 
 @dataclass(frozen=True)
@@ -406,6 +403,12 @@ def _wheel_speeds(v, psidot, d: float, r: float):
     return (v + d * psidot) / r, (v - d * psidot) / r
 
 
+def _wheel_errors(u, d: float, r: float) -> np.ndarray:
+    """Desired minus measured wheel speeds (rad/s) of the inputs
+    ``v, psidot, v_d, psidot_d``."""
+    return np.array(_wheel_speeds(u[2], u[3], d, r)) - _wheel_speeds(u[0], u[1], d, r)
+
+
 def pi_wheel_speeds(kp: float = 0.25, ki: float = 1.25, *, d=0.145, r=0.08, name="pi"):
     """A PI controller on each wheel's speed, as a plain ``control.nlsys``.
 
@@ -434,14 +437,9 @@ def pi_wheel_speeds(kp: float = 0.25, ki: float = 1.25, *, d=0.145, r=0.08, name
     _check_positive("kp", kp)
     _check_positive("ki", ki, strict=False)
 
-    def errors(u):
-        wR, wL = _wheel_speeds(u[0], u[1], d, r)
-        wR_d, wL_d = _wheel_speeds(u[2], u[3], d, r)
-        return np.array([wR_d - wR, wL_d - wL])
-
     return ct.nlsys(
-        lambda t, x, u, p: errors(u),
-        lambda t, x, u, p: kp * errors(u) + ki * np.asarray(x),
+        lambda t, x, u, p: _wheel_errors(u, d, r),
+        lambda t, x, u, p: kp * _wheel_errors(u, d, r) + ki * np.asarray(x),
         inputs=list(BASELINE_INPUTS),
         outputs=list(BASELINE_OUTPUTS),
         states=["int_eR", "int_eL"],
@@ -485,9 +483,7 @@ def pd_wheel_speeds(
         return np.array(_wheel_speeds(u[0], u[1], d, r))
 
     def out(t, x, u, p):
-        w = speeds(u)
-        e = np.array(_wheel_speeds(u[2], u[3], d, r)) - w
-        return kp * e - kd * (w - np.asarray(x)) / tf
+        return kp * _wheel_errors(u, d, r) - kd * (speeds(u) - np.asarray(x)) / tf
 
     return ct.nlsys(
         lambda t, x, u, p: (speeds(u) - np.asarray(x)) / tf,
