@@ -20,6 +20,7 @@ from wmr_control.engine.status import describe_status
 
 __all__ = [
     "INCOMPLETE",
+    "OUTPUT_FAILED",
     "STATUS_TEXT",
     "blamed_state",
     "bound",
@@ -32,6 +33,9 @@ __all__ = [
 #: Status of a run that stopped before its final time without a reason the
 #: integrator could give (never reported as "ok").
 INCOMPLETE = -100_006
+#: Status of a batch run whose loop outputs (a law's command before the
+#: actuator saturates it) are not finite where the batch engine checks them.
+OUTPUT_FAILED = -100_007
 STATUS_TEXT = {
     integrators.STEP_TOO_SMALL: "the step size fell below the spacing of floating-point numbers "
     "(or was not a positive finite number)",
@@ -41,6 +45,7 @@ STATUS_TEXT = {
     integrators.NOT_FINISHED: "the run was not finished by the compiled loop",
     integrators.INTERNAL_ERROR: "an exception inside the compiled loop",
     INCOMPLETE: "the run stopped before its final time",
+    OUTPUT_FAILED: "an output of the loop (a law's command) is not finite",
 }
 
 
@@ -129,20 +134,8 @@ def _digest(text: str) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def _choice_keys(definition) -> tuple:
-    return tuple(definition.choice_keys)
-
-
-def _switching_time_keys(definition) -> tuple:
-    return tuple(definition.switching_time_keys)
-
-
 def _validate(definition, params):
     return definition.validate(params)
-
-
-def _generated(definition, choices: tuple, extra: str):
-    return definition.module(choices, flavour="numba", extra_source=extra)
 
 
 def compiled_on_disk(loop, choices: tuple) -> bool:
@@ -178,7 +171,7 @@ def compiled_batch_module(loop, choices: tuple):
     module = None
     for attempt in range(3):
         try:
-            module = _generated(definition, choices, extra)
+            module = definition.module(choices, flavour="numba", extra_source=extra)
         except StaleCacheEntry:
             if attempt == 2:
                 raise

@@ -17,6 +17,7 @@ torques at the slowest rate that still tracks.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 from collections.abc import Sequence
@@ -35,6 +36,7 @@ __all__ = [
     "tracking_rates",
     "figures",
     "encoder_label",
+    "peak_torque",
 ]
 
 DEFAULT_RATES = (50, 100, 200, 500, 1000, 2000)
@@ -49,6 +51,24 @@ TRACKING_FACTOR = 2.0
 def encoder_label(counts) -> str:
     """``"ideal"`` or ``"1024"``."""
     return "ideal" if counts is None else str(int(counts))
+
+
+def peak_torque(res) -> float:
+    """The largest ``|tau_R|`` or ``|tau_L|`` of a run (N m)."""
+    return float(max(np.abs(res["tau_R"]).max(), np.abs(res["tau_L"]).max()))
+
+
+def _outcome(res, keep: bool) -> dict:
+    """The Table 3 integrals, the peak torque and the status of a completed
+    run; with ``keep``, its torques (column ``_signals``, for :func:`figures`)."""
+    row = {**res.metrics, "tau_max": peak_torque(res), "status": "ok"}
+    if keep:
+        row["_signals"] = {
+            "time": res.time,
+            "tau_R": np.asarray(res["tau_R"]),
+            "tau_L": np.asarray(res["tau_L"]),
+        }
+    return row
 
 
 def _run_one(job: dict) -> dict:
@@ -81,16 +101,7 @@ def _run_one(job: dict) -> dict:
         row.update({m: math.nan for m in METRIC_NAMES})
         row.update(status=f"failed: {exc}", tau_max=math.nan)
         return row
-    row.update(res.metrics)
-    row["tau_max"] = float(max(np.abs(res["tau_R"]).max(), np.abs(res["tau_L"]).max()))
-    row["status"] = "ok"
-    if job.get("keep"):
-        row["_signals"] = {
-            "time": res.time,
-            "tau_R": np.asarray(res["tau_R"]),
-            "tau_L": np.asarray(res["tau_L"]),
-        }
-    return row
+    return {**row, **_outcome(res, bool(job.get("keep")))}
 
 
 def _continuous(scenario: str, controller: str, t_final: float) -> dict:
@@ -104,16 +115,8 @@ def _continuous(scenario: str, controller: str, t_final: float) -> dict:
         "sample_time": 0.0,
         "encoder": "continuous",
         "delay": 0,
-        **res.metrics,
-        "tau_max": float(max(np.abs(res["tau_R"]).max(), np.abs(res["tau_L"]).max())),
-        "status": "ok",
-        "_signals": {
-            "time": res.time,
-            "tau_R": np.asarray(res["tau_R"]),
-            "tau_L": np.asarray(res["tau_L"]),
-        },
     }
-    return row
+    return {**row, **_outcome(res, True)}
 
 
 def rate_study(
@@ -195,23 +198,17 @@ def rate_study(
     rows = [_continuous(sc.name, c, t_final) for c in controllers]
     total = len(job_list)
     jobs = (os.cpu_count() or 1) if jobs is None else int(jobs)
-    if jobs <= 1 or total <= 1:
-        for k, job in enumerate(job_list):
-            rows.append(_run_one(job))
+    # Longest runs first (the fastest rates), so a pool ends together.
+    order = sorted(range(total), key=lambda i: -job_list[i]["rate"])
+    pool = ProcessPoolExecutor(min(jobs, total)) if jobs > 1 and total > 1 else None
+    results: dict = {}
+    with pool or contextlib.nullcontext():
+        done = (pool.map if pool else map)(_run_one, [job_list[i] for i in order])
+        for k, (i, row) in enumerate(zip(order, done)):
+            results[i] = row
             if progress:
                 progress(k + 1, total)
-    else:
-        # Longest runs first (the fastest rates), so the pool ends together.
-        order = sorted(range(total), key=lambda i: -job_list[i]["rate"])
-        with ProcessPoolExecutor(max_workers=min(jobs, total)) as pool:
-            done = 0
-            results: dict = {}
-            for i, row in zip(order, pool.map(_run_one, [job_list[i] for i in order])):
-                results[i] = row
-                done += 1
-                if progress:
-                    progress(done, total)
-        rows += [results[i] for i in range(total)]
+    rows += [results[i] for i in range(total)]
     table = pd.DataFrame(rows)
     if not keep_signals and "_signals" in table:
         table = table.drop(columns="_signals")
@@ -305,9 +302,10 @@ def figures(table, scenario: str = "sim1") -> dict:
     """``{"metrics": Figure, "torques": Figure}`` (module doc)."""
     import matplotlib.pyplot as plt
 
-    from wmr_control.core.signals import metric_label
+    from wmr_control.core.signals import METRICS, metric_label
 
-    runs = table[table["encoder"] != "continuous"]
+    runs = add_deviations(table)
+    runs = runs[runs["encoder"] != "continuous"]
     cont = table[table["encoder"] == "continuous"].set_index("controller")
     controllers = list(dict.fromkeys(table["controller"]))
     encoders = list(dict.fromkeys(runs["encoder"]))
@@ -316,10 +314,6 @@ def figures(table, scenario: str = "sim1") -> dict:
     markers = ["o", "s", "^", "D"]
     fig, axes = plt.subplots(2, 3, figsize=(14, 8), constrained_layout=True)
     axes = axes.ravel()
-    from wmr_control.core.signals import METRICS
-
-    runs = add_deviations(table)
-    runs = runs[runs["encoder"] != "continuous"]
     for ax, m in zip(axes, METRIC_NAMES):
         # The axis spans the runs that track; runs off it (lost tracking)
         # are drawn as crosses on its upper edge.
