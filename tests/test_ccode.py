@@ -615,14 +615,18 @@ def test_extreme_design_matrices_agree_with_python(checked, rng):
     eigenvalue and condition rules overflow or underflow on both sides
     alike (one definition, engine.rules), so C refuses what Python refuses."""
     lib = checked["oasmc"]
-    scales = (5e-324, 1e-300, 1e-160, 1e-8, 1.0, 1e8, 1e160, 1e300, 1.7e308)
+    extreme = (5e-324, 1e-300, 1e-160, 1e-8, 1.0, 1e8, 1e160, 1e300, 1.7e308)
     verdicts = {}
-    for _ in range(300):
+    for k in range(300):
         overrides = {}
         for key in ("oasmc_Q", "oasmc_R", "oasmc_a"):
-            m = rng.normal(0.0, 1.0, (2, 2)) * rng.choice(scales, (2, 2))
+            m = rng.normal(0.0, 1.0, (2, 2)) * rng.choice(extreme, (2, 2))
             if key != "oasmc_a" and rng.uniform() < 0.7:
                 m[0, 1] = m[1, 0]
+            if k % 3 == 0:  # every third draw near a valid design (Q, R > 0)
+                b = rng.normal(0.0, 1.0, (2, 2))
+                m = b @ b.T + 0.1 * np.eye(2) if key != "oasmc_a" else b + 2.0 * np.eye(2)
+                m = m * rng.choice(extreme)
             overrides[key] = m
         verdict = _python_verdict(lib.dp, overrides)
         assert _c_code(lib, overrides) == _expected_code(lib, verdict), (overrides, verdict)
