@@ -21,10 +21,10 @@ import contextlib
 import math
 import os
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from wmr_control.core.processes import worker_pool
 from wmr_control.core.signals import METRIC_NAMES
 
 __all__ = [
@@ -200,7 +200,7 @@ def rate_study(
     jobs = (os.cpu_count() or 1) if jobs is None else int(jobs)
     # Longest runs first (the fastest rates), so a pool ends together.
     order = sorted(range(total), key=lambda i: -job_list[i]["rate"])
-    pool = ProcessPoolExecutor(min(jobs, total)) if jobs > 1 and total > 1 else None
+    pool = worker_pool(min(jobs, total)) if jobs > 1 and total > 1 else None
     results: dict = {}
     with pool or contextlib.nullcontext():
         done = (pool.map if pool else map)(_run_one, [job_list[i] for i in order])

@@ -306,10 +306,11 @@ def _render_figures(results: Mapping, folder) -> list[list]:
     if len(items) > 1 and (os.cpu_count() or 1) > 1 and _picklable(scenario_figures):
         try:
             import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor
+
+            from wmr_control.core.processes import worker_pool
 
             context = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-            pool = ProcessPoolExecutor(max_workers=len(items) - 1, mp_context=context)
+            pool = worker_pool(len(items) - 1, mp_context=context)
             pending = [pool.submit(scenario_figures, by, sc, folder) for sc, by in items[1:]]
         except (OSError, ValueError, ImportError):
             pool, pending = None, []
