@@ -90,7 +90,7 @@ def test_a_declared_nan_law_fails_in_monte_carlo():
 @pytest.mark.parametrize(
     "kwargs, error, match",
     [
-        ({"max_rhs_calls": 0}, ValueError, r"max_rhs_calls = 0 is invalid: must be an int >= 1"),
+        ({"max_rhs_calls": 0}, ValueError, r"max_rhs_calls = 0 is invalid: must be a positive int"),
         ({"max_rhs_calls": -5}, ValueError, r"max_rhs_calls = -5 is invalid"),
         ({"max_rhs_calls": 2.5}, ValueError, r"max_rhs_calls = 2.5 is invalid"),
         ({"max_rhs_calls": True}, ValueError, r"max_rhs_calls = True is invalid"),

@@ -31,7 +31,6 @@ signal; the other runs finish.
 
 from __future__ import annotations
 
-import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -50,7 +49,7 @@ from wmr_control.engine.compiled import (
 from wmr_control.engine.compiled import describe_compiled_status as describe_status
 from wmr_control.engine.integrators import INTERNAL_ERROR, NOT_FINISHED
 from wmr_control.engine.status import status_error
-from wmr_control.loop.budget import DIVERGENCE_LIMIT, default_budget, monitored
+from wmr_control.loop.budget import DIVERGENCE_LIMIT, check_budget, monitored
 from wmr_control.loop.fused import FusedLoop, slot_values
 from wmr_control.loop.simulate import _breaks, _validate_numbers
 
@@ -235,12 +234,8 @@ def run_batch(
         fixed_step=fixed_step,
         divergence_limit=divergence_limit,
     )
-    if max_rhs_calls is not None and (
-        isinstance(max_rhs_calls, bool)
-        or not isinstance(max_rhs_calls, numbers.Integral)
-        or max_rhs_calls < 1
-    ):
-        raise ValueError(f"max_rhs_calls = {max_rhs_calls!r} is invalid: must be an int >= 1")
+    if max_rhs_calls is not None:
+        check_budget(max_rhs_calls, t_final)  # the one rule of every loop (loop.budget)
     x0, overrides = _runs(x0, params)
     if isinstance(loop, SampledLoop):
         method = "rk4" if method is None else method
@@ -260,8 +255,7 @@ def run_batch(
         )
     if not np.all(np.isfinite(x0)):
         raise ValueError("x0: initial states must be finite")
-    if max_rhs_calls is None:
-        max_rhs_calls = default_budget(t_final)
+    max_rhs_calls = check_budget(max_rhs_calls, t_final)
     n_runs = x0.shape[0]
     definition = loop.definition
     checked = [definition.validate({**loop.params, **dict(o)}) for o in overrides]
