@@ -68,6 +68,7 @@ from wmr_control.engine.declaration import (
 
 __all__ = [
     "EncoderAngle",
+    "MAX_ENCODER_COUNTS",
     "NOISE_INPUT",
     "POSE_SOURCES",
     "YAW_RATE_SOURCES",
@@ -101,11 +102,23 @@ SENSOR_STATES = (
 )
 
 
-def _positive(name, value, *, integer=False, allow_none=False):
+#: The most encoder counts per revolution accepted: beyond any encoder made,
+#: and a count ``N theta / 2 pi`` stays an exact double (below 2^53) for
+#: 2^21 wheel revolutions (a 0.1 m wheel: 1 300 km).
+MAX_ENCODER_COUNTS = 2**32
+
+
+def _positive(name, value, *, integer=False, allow_none=False, most=None):
     if value is None and allow_none:
         return None
     if integer:
         ok = isinstance(value, numbers.Integral) and not isinstance(value, bool) and value > 0
+        if ok and most is not None and value > most:
+            shown = value if value < 10**30 else f"about 10^{len(str(value)) - 1}"
+            raise ValueError(
+                f"Sensors.{name} = {shown} is invalid: must be at most {most} (2^32) counts "
+                "per revolution"
+            )
         if not ok:
             raise ValueError(f"Sensors.{name} = {value!r} is invalid: must be a positive integer")
         return int(value)
@@ -121,7 +134,8 @@ class Sensors:
     Attributes
     ----------
     encoder_counts : int or None
-        Counts per wheel revolution (``N``, > 0); ``None``: ideal encoders.
+        Counts per wheel revolution (``N``, 1 to :data:`MAX_ENCODER_COUNTS`
+        = 2^32); ``None``: ideal encoders.
         Used for the velocities, and for the pose when it is odometry.
         With ``encoder_counts=None``, ``pose="truth"`` and ``yaw_rate="encoder"``
         the velocities are the exact samples (no differencing).
@@ -153,7 +167,13 @@ class Sensors:
     velocity_window: int = 1
 
     def __post_init__(self) -> None:
-        _positive("encoder_counts", self.encoder_counts, integer=True, allow_none=True)
+        _positive(
+            "encoder_counts",
+            self.encoder_counts,
+            integer=True,
+            allow_none=True,
+            most=MAX_ENCODER_COUNTS,
+        )
         if _positive("gyro_noise", self.gyro_noise) < 0:
             raise ValueError(f"Sensors.gyro_noise = {self.gyro_noise!r} is invalid: must be >= 0")
         _positive("gyro_bias", self.gyro_bias)
