@@ -1,15 +1,23 @@
 """The reliability catalogue's rows, checked against the tests and the doc.
 
-``docs/reliability.md`` is generated from :data:`rows` and a pytest run::
+``docs/reliability.md`` is generated from :data:`rows` and a pytest run of
+every file the rows name (:func:`run_files`; the slow tests included)::
 
-    python -m pytest tests/test_reliability.py tests/test_reliability_files.py \\
-        tests/test_reliability_spec.py tests/test_safe_expr.py tests/test_properties.py \\
-        tests/test_cli.py tests/test_cache.py tests/test_batch.py tests/test_montecarlo.py \\
-        tests/test_cluster.py tests/test_bound_cli.py -q -p no:warnings -rA | grep -E "^(PASSED|FAILED|ERROR) " > run.txt
-    python tests/test_reliability_catalogue.py run.txt > docs/reliability.md
+    python -m pytest tests/test_reliability.py tests/test_reliability_spec.py \\
+        tests/test_safe_expr.py tests/test_reliability_files.py tests/test_cli.py \\
+        tests/test_properties.py tests/test_cache.py tests/test_batch.py \\
+        tests/test_montecarlo.py tests/test_cluster.py tests/test_bound_cli.py \\
+        tests/test_c_security.py tests/test_urdf_numbers.py tests/test_processes.py \\
+        -q -p no:warnings -rA | grep -E "^(PASSED|FAILED|ERROR) " > run.txt
+    python tests/test_reliability_catalogue.py run.txt docs/reliability.md
 
-The tests below check that every row names an existing test case and that the
-doc lists every row.
+The second command writes the doc atomically, and only if ``run.txt`` has a
+PASSED, FAILED or ERROR line for every row's test; otherwise it names the first
+missing test on one line, exits 2 and leaves the doc as it was. (Without the
+second argument it prints the doc.)
+
+The tests below check that every row names an existing test case, that the
+command above lists every file the rows name, and that the doc lists every row.
 """
 
 # ruff: noqa: E501  (a table of catalogue rows)
@@ -1155,6 +1163,492 @@ for inp, what, out, test in (
     row(G7, inp, what, out, test)
 
 
+# -- issue 26: compiled C controllers, URDF files, processes --------------------------
+TCS, TU, TPR = "test_c_security.py", "test_urdf_numbers.py", "test_processes.py"
+I2 = "terminated: exit 143, the lock and the staging folder removed"
+G8 = "Compiled C controllers (issue 26)"
+# a row naming a test without an id covers every case of it (shown as `test[…]`)
+for inp, what, out, test in (
+    (
+        "`build_c_library` called twice for one C text",
+        "built once from the text in memory (staging folder, renamed into place) into `c/<prefix>_<digest>/`: `.h`, `.c`, `.so`, SHA-256 sidecar, mode 0o700/0o600; the second call verifies and returns it",
+        A,
+        f"{TCS}::test_a_library_is_built_once_into_the_cache_and_verified",
+    ),
+    (
+        "a library planted in the cache (replacing the built one, planted before any build, or with a stale sidecar) whose constructor writes a marker file",
+        "never loaded (only hashed): CBuildWarning 'built in a private temporary folder'; the marker file is absent; the entry removed, rebuilt into the cache next time",
+        K,
+        f"{TCS}::test_a_planted_library_never_runs",
+    ),
+    (
+        "the cached `.c` edited",
+        "CBuildWarning 'does not match its recorded SHA-256'; built from the text in memory: results unchanged",
+        K,
+        f"{TCS}::test_an_edited_source_in_the_cache_is_not_used",
+    ),
+    (
+        "the cached `.so` truncated to 100 bytes",
+        "a new process: exit 0, the warning, the right answer (was: `dlopen` of the broken file)",
+        K,
+        f"{TCS}::test_a_truncated_library_does_not_crash",
+    ),
+    (
+        "a cached library of mode 0666, of another user (uid 65534), an entry folder of mode 0777 or a symbolic link",
+        "refused naming the reason; built privately; a link removed, its target untouched",
+        K,
+        f"{TCS}::test_foreign_or_writable_entries_are_refused",
+    ),
+    (
+        "a full, read-only or unwritable cache (ENOSPC, EROFS, EACCES)",
+        "one CBuildWarning with the error; built in a private temporary folder (mode 0o700); no raw OSError",
+        K,
+        f"{TCS}::test_a_full_or_read_only_cache_builds_privately",
+    ),
+    (
+        "a cache folder of mode 0777, or `WMR_CONTROL_CACHE` a file, when building a C library",
+        "CacheWarning naming it, then a private build (nothing written into the shared folder)",
+        K,
+        f"{TCS}::test_an_untrusted_or_unusable_cache_folder_builds_privately",
+    ),
+    (
+        "the private temporary folder of a process",
+        "removed when the process exits",
+        A,
+        f"{TCS}::test_the_private_folder_is_removed_at_exit",
+    ),
+    (
+        "four threads building one C library at once",
+        "one compilation, one path, no warning",
+        A,
+        f"{TCS}::test_threads_build_one_library_once",
+    ),
+    (
+        "three processes building one C library at once",
+        "one entry, the same path and answer in each, no warning, no staging folder left",
+        A,
+        f"{TCS}::test_processes_build_one_library",
+    ),
+    (
+        "`CC='cc -DTOY_ANSWER=41'` (a compiler with arguments)",
+        "split with `shlex`, honoured (answer 41) and part of the key (another entry than plain `cc`)",
+        A,
+        f"{TCS}::test_cc_with_arguments_is_honoured_and_in_the_key",
+    ),
+    (
+        "`CC=/bin/false`, `CC='no-such-compiler -O2'`, `CC=\"gcc 'unbalanced\"`",
+        "CompilerError / CompilerNotFound (RuntimeError), one line naming the command and its first error; nothing cached",
+        R,
+        f"{TCS}::test_a_failing_or_missing_compiler_is_one_line",
+    ),
+    (
+        "a C file that does not compile",
+        "CompilerError: one line with the compiler and its first `error:` line; every message in `.output`",
+        R,
+        f"{TCS}::test_a_compile_error_names_the_compiler_and_its_first_error",
+    ),
+    (
+        "`export-c --check` with `CC=/bin/false` or a missing compiler",
+        "one line naming the compiler, exit 2, nothing written into `--out` (checked before writing)",
+        C,
+        f"{TCS}::test_export_c_check_with_a_bad_compiler_is_one_line_exit_2",
+    ),
+    (
+        "`export-c --sample-time 1e-300`, `1e300`, `0`, `-0.005`, `nan`, `inf`, `2`, `9e-7`",
+        "one line 'must be a finite time from 1e-06 s (1 MHz) to 1 s', exit 2",
+        C,
+        f"{TCS}::test_export_c_sample_time_out_of_range_is_one_line_exit_2",
+    ),
+    (
+        "the title, notes, units, a parameter's doc and unit `a */ #include <stdio.h> /* ??/` with newlines, `//`, non-ASCII and a backslash",
+        "comments stay comments (one line, ASCII, `* /`, `? ?`, `<U+XXXX>`), strings stay strings (octal escapes, `?\\?`): the preprocessed library includes no `<stdio.h>`; compiles with `-std=c99 -Wall -Wextra -Werror -pedantic`; the status message carries the text",
+        A,
+        f"{TCS}::test_hostile_titles_notes_units_and_docs_stay_comments",
+    ),
+    (
+        "the same text in a time function's (reference's) title, notes, comments and guard message",
+        "comments only; compiles with -Werror -pedantic",
+        A,
+        f"{TCS}::test_hostile_text_in_a_time_function_stays_a_comment",
+    ),
+    (
+        "a prefix, state, input, output or parameter named `a */ #include ...`, `int`, `NAN`, `__x`, `_Y`, `9lives` or the empty name",
+        "ValueError naming the name (a C identifier, not a keyword, not a `<math.h>` macro, not reserved)",
+        R,
+        f"{TCS}::test_hostile_identifiers_are_refused_naming_them",
+    ),
+    (
+        "a time function's output, guard or continuous name hostile; an output named `prev`",
+        "ValueError",
+        R,
+        f"{TCS}::test_hostile_names_of_a_time_function_are_refused",
+    ),
+    (
+        "`CController(..., prefix='a */ ...')`",
+        "ValueError before any library is loaded",
+        R,
+        f"{TCS}::test_a_controller_with_a_hostile_prefix_is_refused_before_loading",
+    ),
+    (
+        "`write_c_library` whose second write, or second rename, fails",
+        "the previous `.h`/`.c` pair (or none) and no staging folder: never half a pair",
+        W,
+        f"{TCS}::test_write_c_library_never_leaves_half_a_pair",
+    ),
+    (
+        "`cache clear` with `__pycache__`, a module and a C entry that are symbolic links to other folders",
+        "the links removed; the other folders' files untouched; the real C entry cleared",
+        A,
+        f"{TCS}::test_cache_clear_never_follows_a_symbolic_link",
+    ),
+    (
+        "a cache whose `c` folder is a symbolic link",
+        "listed as stale; prune removes the link, never what it points to",
+        A,
+        f"{TCS}::test_a_c_folder_that_is_a_link_is_never_entered",
+    ),
+    (
+        "`cache info`, `prune`, `clear` with compiled C libraries (one current, one of the layout before sidecars, one edited)",
+        "listed as entries (`c/<name>`); the old and the edited ones stale; prune and clear remove them",
+        A,
+        f"{TCS}::test_cache_info_prune_and_clear_the_c_libraries",
+    ),
+    (
+        "`WMR_CONTROL_CACHE` a regular file, for `cache info`, `clear`, `prune`",
+        "one line 'is not a folder', exit 2, the file untouched",
+        C,
+        f"{TCS}::test_a_cache_path_that_is_a_file_is_one_line_exit_2",
+    ),
+    (
+        "a C library with no reference, or no measurements",
+        "that struct and its argument omitted (C99 has no empty struct); compiles with -Werror -pedantic; `CController` equals the Python step to 1e-12",
+        A,
+        f"{TCS}::test_an_empty_input_group_has_no_struct_and_no_argument",
+    ),
+    (
+        "an initial state `('expr', 2 gain + sqrt(1 + y^2) - Ts/4)` of a measurement or of a reference input",
+        "printed into `_init`; the value equals the expression; reading the reference adds `r` to `_init` and `<prefix>_init_reads_reference`",
+        A,
+        f"{TCS}::test_an_initial_state_given_as_an_expression",
+    ),
+    (
+        "an initial expression in a state, in a stray symbol, a string, or for an unknown state",
+        "ValueError naming the state and the symbols",
+        R,
+        f"{TCS}::test_a_bad_initial_expression_is_refused",
+    ),
+):
+    row(G8, inp, what, out, test)
+
+G9 = "URDF files (issue 26)"
+for case, inp in {
+    "1_0": '`<mass value="1_0"/>` (Python\'s float reads 10)',
+    "nan": '`<mass value="nan"/>`',
+    "NaN": '`<mass value="NaN"/>`',
+    "inf": '`<mass value="inf"/>`',
+    "-inf": '`<mass value="-inf"/>`',
+    "INF": '`<mass value="INF"/>`',
+    "0x10": '`<mass value="0x10"/>` (hexadecimal)',
+    "1e999": '`<mass value="1e999"/>` (overflows to inf)',
+    "\\\\u0661\\\\u0660": '`<mass value="\u0661\u0660"/>` (Arabic-Indic digits; Python\'s float reads 10)',
+    "\\\\uff11\\\\uff10": '`<mass value="\uff11\uff10"/>` (full-width digits)',
+    "10kg": '`<mass value="10kg"/>`',
+    "empty": '`<mass value=""/>`',
+    "1,5": '`<mass value="1,5"/>`',
+}.items():
+    row(
+        G9,
+        inp,
+        "ValueError on one line: `link 'base_link' mass value = ... is invalid` (an XML Schema double only)",
+        R,
+        f"{TU}::test_only_decimal_numbers_are_read[{case}]",
+    )
+for inp, what, out, test in (
+    (
+        '`<mass value="+6.14"/>`, `.614e1`, `614E-2`, ` 6.14 `, `6.`',
+        "read as the XML Schema double they spell",
+        A,
+        f"{TU}::test_decimal_spellings_are_read",
+    ),
+    (
+        '`xyz="0 -0.1_45 0"` in a joint origin',
+        "ValueError naming the joint, `origin xyz` and the text",
+        R,
+        f"{TU}::test_underscore_in_a_coordinate",
+    ),
+    *(
+        (
+            f'`<mass value="{value}"/>`',
+            "ValueError: `link 'base_link': mass = ... must be in [1e-09, 100000] kg`",
+            R,
+            f"{TU}::test_masses_past_the_range[{value}]",
+        )
+        for value in ("1e-320", "1e-10", "1e308", "2e5")
+    ),
+    (
+        "a mass of 1e-5 kg (a dummy link) or 1e5 kg",
+        "read",
+        A,
+        f"{TU}::test_masses_at_the_range_ends_are_read",
+    ),
+    (
+        '`ixx="1e300"`',
+        "ValueError: `inertia ixx = '1e300' is invalid: must be in [-1e+06, 1e+06] kg m^2`",
+        R,
+        f"{TU}::test_inertia_past_the_range",
+    ),
+    (
+        "a joint origin 145 000 m away; a collision box of negative size",
+        "ValueError: `must be in [-100, 100] m; the file may be in millimetres`; `box size ... must be in [0, 100] m`",
+        R,
+        f"{TU}::test_lengths_past_the_range",
+    ),
+    (
+        "a file in millimetres (wheel radius 80, track 145)",
+        "ValueError on one line: `radius = 80.0`, `(0, 2] m`, 'millimetres'; with `wheel_radius=0.08` the wheels 145 m apart: 'the track must be at most 20 m'",
+        R,
+        f"{TU}::test_a_file_in_millimetres_is_refused",
+    ),
+    (
+        "`derive --urdf` of a file in millimetres",
+        "one line naming the file and 'millimetres', exit 2",
+        C,
+        f"{TU}::test_cli_derive_refuses_a_bad_urdf_in_one_line[millimetres]",
+    ),
+    (
+        '`derive --urdf` of a file with `<mass value="6_14"/>`',
+        "one line naming the file and `'6_14'`, exit 2",
+        C,
+        f"{TU}::test_cli_derive_refuses_a_bad_urdf_in_one_line[underscore]",
+    ),
+    (
+        "a wheel joint with `<mimic joint=...>` (found, or given as `left_wheel`)",
+        "ValueError: 'no two coaxial driven wheels', the joint 'mimics joint' the other (was: driven)",
+        R,
+        f"{TU}::test_a_mimic_wheel_is_not_driven",
+    ),
+    *(
+        (
+            f"a revolute wheel joint with {limits}",
+            "ValueError: 'no two coaxial driven wheels': 'is revolute with limits lower = ... it cannot turn'",
+            R,
+            f"{TU}::test_a_revolute_wheel_that_cannot_turn_is_not_driven[{case}]",
+        )
+        for case, limits in (
+            ("no-lower-upper", "no lower, upper (both 0)"),
+            ("zero-zero", '`lower="0" upper="0"`'),
+            ("equal", '`lower="0.5" upper="0.5"`'),
+        )
+    ),
+    (
+        "a revolute wheel joint with limits ±1e9; one with lower 1 > upper -1",
+        "the first is driven; the second ValueError `limit lower = 1.0 > upper = -1.0`",
+        A,
+        f"{TU}::test_a_revolute_wheel_that_turns_is_driven",
+    ),
+    *(
+        (
+            f"`load_urdf(..., {arg})`",
+            what,
+            R,
+            f"{TU}::test_keyword_arguments_are_type_checked[{case}]",
+        )
+        for case, arg, what in (
+            (
+                "radius-bool",
+                "wheel_radius=True",
+                "TypeError: `wheel_radius = True is invalid: ... got bool` (was: 1 m)",
+            ),
+            (
+                "radius-str",
+                "wheel_radius='0.1'",
+                "TypeError: `wheel_radius = '0.1' is invalid: ... got str`",
+            ),
+            (
+                "radius-one-tuple",
+                "wheel_radius=(0.08,)",
+                "ValueError: 'give one radius or two (right, left), not 1'",
+            ),
+            ("radius-three-tuple", "wheel_radius=(0.08, 0.08, 0.08)", "ValueError: '... not 3'"),
+            ("radius-str-in-tuple", "wheel_radius=(0.08, '0.08')", "TypeError: '... got str'"),
+            ("radius-nan", "wheel_radius=nan", "ValueError: `must be in (0, 2] m`"),
+            ("radius-80", "wheel_radius=80", "ValueError: `must be in (0, 2] m`"),
+            (
+                "right-wheel-int",
+                "right_wheel=3",
+                "TypeError: `right_wheel = 3 is invalid: must be a joint or child link name`",
+            ),
+            ("left-wheel-empty", "left_wheel=''", "TypeError: `left_wheel = '' is invalid`"),
+            ("left-wheel-bool", "left_wheel=True", "TypeError: `left_wheel = True is invalid`"),
+        )
+    ),
+    (
+        "`wheel_radius` 0.1, `np.float64(0.1)`, `[0.08, 0.08]`, `1`",
+        "read as (right, left) radii",
+        A,
+        f"{TU}::test_radius_keyword_forms_that_are_read",
+    ),
+    *(
+        (f"`load_urdf({arg})`", what, R, f"{TU}::test_bad_paths[{case}]")
+        for case, arg, what in (
+            ("empty", "''", "ValueError: `path = '' is empty` (was: the current folder)"),
+            ("bytes", "b'paper.urdf'", "TypeError: `path = b'paper.urdf' is invalid`"),
+            ("none", "None", "TypeError: `path = None is invalid`"),
+        )
+    ),
+    (
+        "`load_urdf` of a folder",
+        "ValueError: 'is not a regular file'",
+        R,
+        f"{TU}::test_not_a_regular_file",
+    ),
+    *(
+        (
+            f"`{command} --urdf ''`",
+            "one line naming `--urdf`, 'is empty', exit 2, nothing written (was: the paper's robot)",
+            C,
+            f"{TU}::test_cli_refuses_an_empty_urdf[{command}]",
+        )
+        for command in ("derive", "animate", "montecarlo")
+    ),
+    (
+        "a URDF file with 20 000 fixed bodies; one with 101 `<joint>`s",
+        "ValueError 'has 20004 <link>s: at most 100' before any symbolic work (was: `derive` not done after 240 s)",
+        R,
+        f"{TU}::test_too_many_links_are_refused_before_any_work",
+    ),
+    (
+        "`derive --urdf` of the file with 20 000 fixed bodies",
+        "one line naming the file and 'at most 100', exit 2",
+        C,
+        f"{TU}::test_cli_derive_refuses_a_bad_urdf_in_one_line[20000-bodies]",
+    ),
+    (
+        "96 extra fixed bodies (100 links in all)",
+        "read; the total mass includes them",
+        A,
+        f"{TU}::test_links_up_to_the_limit_are_read",
+    ),
+    (
+        "a Python `Robot` description with 101 extra bodies",
+        "ValueError: 'has 101 bodies and casters: at most 100'",
+        R,
+        f"{TU}::test_a_python_description_with_too_many_bodies",
+    ),
+    (
+        "a URDF file of 10 000 001 bytes",
+        "ValueError 'is 10000001 bytes: at most 10000000', nothing parsed",
+        R,
+        f"{TU}::test_a_huge_file_is_not_read",
+    ),
+    *(
+        (
+            inp,
+            "ValueError: 'refused: ... entity declarations and external references are not read' (defusedxml)",
+            R,
+            f"{TU}::test_entities_are_refused[{case}]",
+        )
+        for case, inp in (
+            (
+                "quadratic-blowup",
+                "an entity of 10 000 characters used 1000 times (quadratic blow-up)",
+            ),
+            ("external-file-entity", "an external entity reading `file:///etc/passwd`"),
+            ("parameter-entity", "a parameter entity from `http://example.invalid/p.dtd`"),
+        )
+    ),
+    (
+        "a DOCTYPE naming an external DTD",
+        "nothing fetched; the robot reads",
+        A,
+        f"{TU}::test_an_external_dtd_is_not_fetched",
+    ),
+):
+    row(G9, inp, what, out, test)
+
+G10 = "Processes and bounded work (issue 26)"
+for inp, what, out, test in (
+    (
+        "Ctrl-C sent to each worker of a `worker_pool`",
+        "ignored by the workers (the parent decides); the pool still works",
+        A,
+        f"{TPR}::test_a_pool_works_and_its_workers_ignore_ctrl_c",
+    ),
+    (
+        "the parent of a `worker_pool` killed by SIGKILL",
+        "its workers exit (was: orphans kept running and held its stdout open)",
+        A,
+        f"{TPR}::test_the_workers_of_a_killed_parent_exit",
+    ),
+    (
+        "SIGTERM to the process",
+        "`Terminated` (a KeyboardInterrupt) raised in the main thread",
+        A,
+        f"{TPR}::test_sigterm_raises_terminated_in_the_main_thread",
+    ),
+    (
+        "SIGTERM during `montecarlo --samples 100000 --out mc`",
+        "exit 143, last line 'terminated'; no `.wmr-control.lock` and no staging folder left",
+        I2,
+        f"{TPR}::test_sigterm_during_montecarlo_removes_the_lock_and_the_stage",
+    ),
+    (
+        "a sampled run of 10^6 s at a sample time of 10^6 s (RK4)",
+        "ValueError 'RK4 needs ... right-hand-side calls, more than' the budget, before it starts (was: 10^9 steps, > 240 s)",
+        R,
+        f"{TPR}::test_a_sampled_run_too_long_to_do_is_refused_before_it_starts[a-million-seconds]",
+    ),
+    (
+        "a sampled run with `max_step=1e-12`",
+        "ValueError 'RK4 needs ... right-hand-side calls, more than' the budget, before it starts",
+        R,
+        f"{TPR}::test_a_sampled_run_too_long_to_do_is_refused_before_it_starts[a-tiny-step]",
+    ),
+    (
+        "`t_final` 1 s, 20 s, 10^6 s, 1e300 s with no `max_rhs_calls`; `max_rhs_calls` 0, -5, 2.5, True, '100'",
+        "default budget 200 000, 1 000 000, at most 20 000 000 whatever the horizon; a larger budget asked for is allowed; the bad ones ValueError 'must be a positive int'",
+        A,
+        f"{TPR}::test_the_default_budget_is_bounded_whatever_the_horizon",
+    ),
+):
+    row(G10, inp, what, out, test)
+
+# -- rows still to come -------------------------------------------------------------
+# Later fixes of issue 26 add their rows here, in the group they belong to (the
+# doc orders rows by group, so a row added here still lands in its section):
+# the C status codes -> G8, batch NaN -> G7. A row naming a new test file puts it
+# in run_files(); add that file to the command in this module's doc too
+# (test_the_run_command_lists_every_file checks it).
+
+
+class MissingTest(LookupError):
+    """A row's test has no line in the pytest run the doc is made from."""
+
+
+def run_files():
+    """The test files the rows name, in the order they first appear."""
+    return list(OrderedDict((test.partition("::")[0], 0) for *_, test in rows))
+
+
+def run_command():
+    """The pytest command over :func:`run_files`, as lines of the doc."""
+    words = [f"tests/{f}" for f in run_files()]
+    lines, line = [], "python -m pytest"
+    for word in words:
+        if len(line) + 1 + len(word) > 88:
+            lines.append(line + " \\")
+            line = "   "
+        line += " " + word
+    return [*lines, line]
+
+
+def shown_as(test, every_case=False):
+    """How the doc shows a row's test: `test[id…]` for an id prefix, `test[…]` for every case."""
+    if test.endswith("-"):
+        return test[:-1] + "…]"
+    return test + "[…]" if every_case else test
+
+
 # status from a pytest run
 def render(run_file):
     status = {}
@@ -1174,9 +1668,14 @@ def render(run_file):
             if key.endswith("-"):
                 hits = [k for k in status if k.startswith(key[:-1])]
             if not hits:
-                sys.exit(f"no test for {test}")
+                raise MissingTest(
+                    f"{run_file} has no PASSED, FAILED or ERROR line for {test}: "
+                    f"run pytest on tests/{test.partition('::')[0]}"
+                )
         states = {status[h] for h in hits}
-        return "fails" if "FAILED" in states or "ERROR" in states else "passes"
+        # a test named without an id covers every case: shown as test[…]
+        every_case = "[" not in test and all("[" in h for h in hits)
+        return ("fails" if "FAILED" in states or "ERROR" in states else "passes"), every_case
 
     out = [
         "# Reliability catalogue",
@@ -1186,10 +1685,7 @@ def render(run_file):
         "`tests/` (file::test[id]); run them with",
         "",
         "```bash",
-        "python -m pytest tests/test_reliability.py tests/test_reliability_files.py \\",
-        "    tests/test_reliability_spec.py tests/test_safe_expr.py tests/test_properties.py tests/test_cli.py \\",
-        "    tests/test_cache.py tests/test_batch.py tests/test_montecarlo.py tests/test_cluster.py \\",
-        "    tests/test_bound_cli.py",
+        *run_command(),
         "```",
         "",
         "Outcomes: **refused** — an exception naming the argument, the value and the",
@@ -1261,6 +1757,26 @@ def render(run_file):
         "  exit 130, nothing written); CasADi's swallowed Ctrl-C is re-raised in",
         "  process; an unconverged or infeasible solve is no bound (`converged:",
         "  false`, `bound: null`, exit 1).",
+        "- *Compiled C* (issue 26, `wmr_control.engine.c_build`): a library is built",
+        "  once per content from the text in memory into `c/<prefix>_<digest>/`",
+        "  (staging folder renamed into place, SHA-256 sidecar, per-entry lock) and",
+        "  checked before every load (owner, mode, the text, the hash); one that was",
+        "  planted, edited, truncated or is writable by others is never loaded: it is",
+        "  removed and the library built in a private folder of the process, with one",
+        "  `CBuildWarning`. Names are C identifiers or refused; text becomes comments",
+        "  and strings that stay so.",
+        "- *URDF files* (issue 26, `symbolic.urdf`): numbers are XML Schema decimals",
+        '  within the ranges of docs/robots.md ("Numbers in a URDF file"): a mass',
+        "  1e-9 to 1e5 kg, an inertia ±1e6 kg m², a length ±100 m, a wheel radius",
+        "  (0, 2] m, a track at most 20 m; at most 100 links and joints and 10 MB,",
+        "  checked before any symbolic work; a `<mimic>` or locked joint drives no",
+        "  wheel; defusedxml reads the file (no entities, nothing fetched).",
+        "- *Processes and bounded work* (issue 26, `wmr_control.core.processes`,",
+        "  `wmr_control.loop.budget`): every pool's workers exit when their parent",
+        "  dies and leave Ctrl-C to it; SIGTERM is handled as Ctrl-C (cleanup, exit",
+        "  143); a run is given at most 20 million right-hand-side calls unless it",
+        "  asks for more (`max_rhs_calls`), and one that needs more is refused before",
+        "  it starts.",
         "",
     ]
     groups = OrderedDict()
@@ -1277,13 +1793,13 @@ def render(run_file):
         ]
         for inp, what, outcome, test in items:
             n += 1
-            st = find(test)
+            st, every_case = find(test)
             label = outcome
             if outcome == N and st == "passes":
                 label = A if "accepted" in what else R
             counter[label] += 1
             gcount[g] += 1
-            shown = test[:-1] + "…]" if test.endswith("-") else test
+            shown = shown_as(test, every_case)
             bar = chr(92) + "|"
             inp_s, what_s = inp.replace("|", bar), what.replace("|", bar)
             out.append(f"| {n} | {inp_s} | {what_s} | {label} | `{shown}` | {st} |")
@@ -1294,7 +1810,7 @@ def render(run_file):
     out += ["", "| group | rows |", "|---|---|"]
     for k, v in gcount.items():
         out.append(f"| {k} | {v} |")
-    fails = [r for r in rows if find(r[4]) == "fails"]
+    fails = [r for r in rows if find(r[4])[0] == "fails"]
     out += ["", f"Rows whose test fails today: {len(fails)} (listed as 'fails' above)."]
     return "\n".join(out)
 
@@ -1307,7 +1823,8 @@ def _parts(test):
 
 def test_catalogue_size_and_groups():
     assert len(rows) >= 60
-    assert [g for g in OrderedDict((r[0], 0) for r in rows)] == [G1, G2, G3, G4, G5, G6, G7]
+    groups = [G1, G2, G3, G4, G5, G6, G7, G8, G9, G10]
+    assert [g for g in OrderedDict((r[0], 0) for r in rows)] == groups
 
 
 def test_every_row_names_an_existing_test_case():
@@ -1315,16 +1832,62 @@ def test_every_row_names_an_existing_test_case():
         path, name, param = _parts(test)
         source = path.read_text(encoding="utf-8")
         assert re.search(rf"^def {name}\(", source, re.M), test
-        assert param in source, test
+        # pytest writes a non-ASCII id escaped (test_urdf_numbers escapes it once more)
+        unescaped = param.encode().decode("unicode_escape").encode().decode("unicode_escape")
+        assert param in source or unescaped in source, test
+
+
+def test_the_run_command_lists_every_file():
+    """The command of this module's doc runs every file the rows name, and only those
+    (in the order of :func:`run_files`, as the doc's command)."""
+    listed = re.findall(r"tests/(test_\w+\.py)", __doc__)
+    assert listed[:-1] == run_files()
+    assert listed[-1] == Path(__file__).name
 
 
 def test_the_doc_lists_every_row():
     doc = (ROOT / "docs" / "reliability.md").read_text(encoding="utf-8")
     for *_, test in rows:
-        shown = test[:-1] + "…]" if test.endswith("-") else test
-        assert f"`{shown}`" in doc, test
+        assert f"`{shown_as(test)}`" in doc or f"`{shown_as(test, True)}`" in doc, test
     assert f"{len(rows)} rows." in doc
+    assert "\n".join(run_command()) in doc
+
+
+def test_a_missing_test_leaves_the_doc_alone(tmp_path):
+    """A run without some row's test: one line naming it, exit 2, the doc untouched."""
+    import subprocess
+
+    run = tmp_path / "run.txt"
+    run.write_text(f"PASSED tests/{rows[0][4]}\n")
+    doc = tmp_path / "reliability.md"
+    doc.write_text("previous\n")
+    done = subprocess.run(
+        [sys.executable, __file__, str(run), str(doc)], capture_output=True, text=True
+    )
+    assert done.returncode == 2
+    assert done.stderr.count("\n") == 1 and rows[1][4] in done.stderr, done.stderr
+    assert doc.read_text() == "previous\n"
+
+
+def main(argv):
+    """``main([run.txt])`` prints the doc; ``main([run.txt, doc])`` writes it atomically."""
+    if len(argv) not in (1, 2):
+        print("usage: test_reliability_catalogue.py RUN_TXT [DOC_MD]", file=sys.stderr)
+        return 2
+    try:
+        text = render(argv[0]) + "\n"
+    except (MissingTest, OSError) as error:
+        print(f"test_reliability_catalogue: {error}", file=sys.stderr)
+        return 2
+    if len(argv) == 1:
+        sys.stdout.write(text)
+    else:
+        sys.path.insert(0, str(ROOT))
+        from wmr_control.core.atomic import atomic_write_text
+
+        atomic_write_text(argv[1], text)
+    return 0
 
 
 if __name__ == "__main__":
-    print(render(sys.argv[1]))
+    sys.exit(main(sys.argv[1:]))
