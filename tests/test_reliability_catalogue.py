@@ -1423,7 +1423,7 @@ for inp, what, out, test in (
     ),
     (
         "a wheel joint with `<mimic joint=...>` (found, or given as `left_wheel`)",
-        "ValueError: 'no two coaxial driven wheels', the joint 'mimics joint' the other (was: driven)",
+        "ValueError: 'no two coaxial driven wheels', the joint 'mimics joint' the other",
         R,
         f"{TU}::test_a_mimic_wheel_is_not_driven",
     ),
@@ -1457,7 +1457,7 @@ for inp, what, out, test in (
             (
                 "radius-bool",
                 "wheel_radius=True",
-                "TypeError: `wheel_radius = True is invalid: ... got bool` (was: 1 m)",
+                "TypeError: `wheel_radius = True is invalid: ... got bool`",
             ),
             (
                 "radius-str",
@@ -1491,7 +1491,7 @@ for inp, what, out, test in (
     *(
         (f"`load_urdf({arg})`", what, R, f"{TU}::test_bad_paths[{case}]")
         for case, arg, what in (
-            ("empty", "''", "ValueError: `path = '' is empty` (was: the current folder)"),
+            ("empty", "''", "ValueError: `path = '' is empty`"),
             ("bytes", "b'paper.urdf'", "TypeError: `path = b'paper.urdf' is invalid`"),
             ("none", "None", "TypeError: `path = None is invalid`"),
         )
