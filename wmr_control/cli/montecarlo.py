@@ -228,14 +228,40 @@ def _address_ok(address: str) -> bool:
 
 
 def _connect(address: str, timeout: float):
+    """A Dask client of ``address``, or a one-line UsageError. The connection
+    runs in a daemon thread that this one waits for at most ``timeout``
+    seconds (at most 10 s): Dask's own ``timeout`` bounds the TCP connect, not
+    the handshake, which waits for good on a port that is not a scheduler
+    (an HTTP server)."""
+    import threading
+
     from wmr_control.core.atomic import UsageError
 
     distributed = __import__("distributed")
-    try:
-        return distributed.Client(address, timeout=f"{min(timeout, 10.0):g}s")
-    except (OSError, TimeoutError, ValueError, TypeError) as exc:
+    limit = min(timeout, 10.0)
+    made: dict = {}
+
+    def connect() -> None:
+        try:
+            made["client"] = distributed.Client(address, timeout=f"{limit:g}s")
+        except BaseException as exc:  # handed to the waiting thread
+            made["error"] = exc
+
+    worker = threading.Thread(target=connect, name="wmr-dask-connect", daemon=True)
+    worker.start()
+    worker.join(limit + 5.0)  # Dask's own timeout first, then ours
+    if worker.is_alive():
+        raise UsageError(
+            f"--scheduler {address}: no Dask scheduler answered within {limit + 5.0:g} s "
+            "(is it a Dask scheduler's address?)"
+        )
+    exc = made.get("error")
+    if isinstance(exc, (OSError, TimeoutError, ValueError, TypeError)):
         text = " ".join(str(exc).split())[:200]
         raise UsageError(f"--scheduler {address}: cannot connect ({text})") from None
+    if exc is not None:
+        raise exc
+    return made["client"]
 
 
 def run(args: argparse.Namespace) -> int:
