@@ -19,7 +19,7 @@ import re
 __all__ = ["COMMAND_MODULES", "plain_text", "plain_help", "register"]
 
 #: Modules of this package that add a sub-command (imported lazily, in order).
-COMMAND_MODULES = ("montecarlo", "bound", "animate", "cache", "sampled", "export_c")
+COMMAND_MODULES = ("montecarlo", "bound", "animate", "cache", "sampled", "export_c", "physics")
 
 _ROLE = re.compile(r":[a-zA-Z:]+:`~?([^`<]*?)(?:\s*<[^`>]*>)?`")
 _LINK = re.compile(r"`([^`<]+?)\s*<([^`>]+)>`_+")

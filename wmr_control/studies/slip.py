@@ -1,0 +1,379 @@
+"""How much grip the controllers need: Table 3 on the MuJoCo plant against friction.
+
+:func:`slip_study` runs a scenario's path in the sampled loop twice per
+controller: once on the ideal plant (the derived Gibbs–Appell model, whose
+wheels cannot slip) and once per floor friction coefficient on the MuJoCo
+plant (:func:`wmr_control.physics.mujoco_plant`), where the wheels slip
+when the torques ask more of the floor than it gives. The controller, its
+sample time and the robot are the same in every run; only the plant
+differs. The scenario's events (the paper's mass and friction changes at 5
+and 8 s) act on the derived plant's parameters, which MuJoCo does not have,
+so both plants run the path without them: the ideal row is not the paper's
+Table 3 but its event-free twin.
+
+:func:`lowest_frictions` reads the table: per controller, the lowest tested
+friction from which on (it and every higher tested one) every Table 3
+entry stays within :data:`TOLERANCE` (10 %) of the ideal plant's.
+:func:`figures` draws the path, the wheels' slip and the torques.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+
+import numpy as np
+
+from wmr_control.core.signals import METRIC_NAMES
+
+__all__ = [
+    "DEFAULT_FRICTIONS",
+    "IDEAL",
+    "KEPT_SIGNALS",
+    "TOLERANCE",
+    "check_frictions",
+    "figures",
+    "lowest_frictions",
+    "slip_study",
+]
+
+#: Floor friction coefficients (-) of the default study: dry concrete down
+#: to wet tiles.
+DEFAULT_FRICTIONS = (1.0, 0.5, 0.2, 0.1)
+#: Relative deviation from the ideal plant accepted for every Table 3 entry.
+TOLERANCE = 0.10
+#: The ``plant`` column of the ideal (derived, no-slip) plant's rows.
+IDEAL = "ideal"
+#: Signals kept per run for :func:`figures` (m, m/s, N m).
+KEPT_SIGNALS = ("xr", "yr", "x", "y", "slip_R", "slip_L", "slip_lat_R", "slip_lat_L",
+                "tau_R", "tau_L")  # fmt: skip
+
+
+def check_frictions(frictions: Sequence[float]) -> list[float]:
+    """The friction coefficients as floats: at least one, each finite and
+    ``> 0``, none twice; else a ValueError naming the value."""
+    values = list(frictions)
+    if not values:
+        raise ValueError("frictions = []: give at least one friction coefficient (> 0)")
+    out = []
+    for mu in values:
+        ok = isinstance(mu, (int, float)) and not isinstance(mu, bool) and math.isfinite(mu)
+        if not (ok and mu > 0):
+            raise ValueError(f"friction = {mu!r} is invalid: must be a finite number > 0 (-)")
+        out.append(float(mu))
+    if len(set(out)) != len(out):
+        raise ValueError(f"frictions = {values!r}: a value is repeated")
+    return out
+
+
+def _run_one(job: dict) -> dict:
+    """One run of the study (a worker's job): a row of the table."""
+    from wmr_control import closed_loop
+    from wmr_control.blocks.reference import PATHS
+    from wmr_control.core.errors import SimulationError
+    from wmr_control.loop.scenarios import SCENARIOS
+
+    friction = job["friction"]
+    row = {
+        "controller": job["controller"],
+        "plant": IDEAL if friction is None else "mujoco",
+        "friction": math.inf if friction is None else float(friction),
+    }
+    res = None
+    try:
+        plant = None
+        if friction is not None:
+            from wmr_control.physics import mujoco_plant
+
+            plant = mujoco_plant(job["robot"], friction=friction, timestep=job["timestep"])
+        loop = closed_loop(
+            PATHS[job["scenario"]](),
+            controller=job["controller"],
+            sample_time=job["sample_time"],
+            robot=job["robot"],
+            plant=plant,
+        )
+        res = loop.simulate(
+            job["t_final"], SCENARIOS[job["scenario"]].plant_state, ignore_errors=True
+        )
+        status = "ok" if res.success else f"failed: {res.message}"
+    except SimulationError as exc:  # the robot does not stand, or MuJoCo blew up
+        status = f"failed: {exc}"
+    ok = status == "ok"
+    row.update({m: res.metrics[m] if ok else math.nan for m in METRIC_NAMES})
+    row["status"] = status
+    if res is None:
+        row.update(slip_max=math.nan, slip_lat_max=math.nan, normal_min=math.nan, tau_max=math.nan)
+        return row
+    signals = {"time": np.asarray(res.time)}
+    for name in KEPT_SIGNALS:
+        if name in res.signals:
+            signals[name] = np.asarray(res[name], dtype=float)
+    row["tau_max"] = float(max(np.abs(signals["tau_R"]).max(), np.abs(signals["tau_L"]).max()))
+    if plant is None:  # the derived plant: no slip, and no contact to report
+        row.update(slip_max=0.0, slip_lat_max=0.0, normal_min=math.nan)
+    else:
+        both = lambda q: np.abs(np.concatenate([signals[f"{q}_R"], signals[f"{q}_L"]]))  # noqa: E731
+        row["slip_max"] = float(both("slip").max())
+        row["slip_lat_max"] = float(both("slip_lat").max())
+        normal = np.minimum(np.asarray(res["normal_R"]), np.asarray(res["normal_L"]))
+        row["normal_min"] = float(normal.min())
+    row["_signals"] = signals
+    return row
+
+
+def slip_study(
+    scenario: str = "sim1",
+    controllers: Sequence[str] = ("oasmc", "asmc"),
+    frictions: Sequence[float] = DEFAULT_FRICTIONS,
+    *,
+    t_final: float | None = None,
+    sample_time: float = 0.005,
+    timestep: float = 1e-3,
+    robot=None,
+    jobs: int | None = None,
+    progress=None,
+):
+    """Table 3 on the ideal plant and on MuJoCo per friction (module doc).
+
+    Parameters
+    ----------
+    scenario : {"sim1", "sim2"}
+        Its path and start (not its events).
+    controllers : sequence of {"oasmc", "asmc"}
+    frictions : sequence of float
+        The floor's sliding friction coefficients (-), each finite and > 0.
+    t_final : float, optional
+        Final time (s), a whole number of samples; default the scenario's (20 s).
+    sample_time : float
+        The controller's sample time (s).
+    timestep : float
+        MuJoCo's timestep (s), at most half the contact's time constant
+        (4 ms by default: at most 2 ms).
+    robot : symbolic.robot.Robot, optional
+        The robot (Python or ``load_urdf``) of both plants and of the
+        controller's model; the paper's by default.
+    jobs : int, optional
+        Worker processes (default: the CPUs; 1 runs here).
+    progress : callable, optional
+        ``progress(done, total)`` after each run.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per controller and plant: ``controller``, ``plant``
+        (``"ideal"`` or ``"mujoco"``), ``friction`` (inf for the ideal
+        plant), the five integrals, ``status``, ``slip_max`` and
+        ``slip_lat_max`` (m/s, the largest longitudinal and lateral slip of
+        either wheel), ``normal_min`` (N, the least load on a wheel),
+        ``tau_max`` (N m), ``dev_<metric>`` (relative to the ideal row),
+        ``within`` (all five within :data:`TOLERANCE`) and ``_signals``
+        (:data:`KEPT_SIGNALS` with ``time``, for :func:`figures`).
+    """
+    import pandas as pd
+
+    from wmr_control.loop.controller import CONTROLLERS
+    from wmr_control.loop.scenarios import get_scenario
+
+    sc = get_scenario(scenario)
+    controllers = list(controllers)
+    bad = [c for c in controllers if c not in CONTROLLERS]
+    if bad or not controllers or len(set(controllers)) != len(controllers):
+        raise ValueError(
+            f"controllers = {controllers!r} is invalid: allowed values are {CONTROLLERS}, each once"
+        )
+    frictions = check_frictions(frictions)
+    t_final = sc.t_final if t_final is None else float(t_final)
+    samples = t_final / sample_time if sample_time > 0 else math.nan
+    if not (t_final > 0 and abs(samples - round(samples)) < 1e-6 * max(1.0, samples)):
+        raise ValueError(
+            f"t_final = {t_final!r} s is invalid: must be > 0 and a whole number of samples "
+            f"of {sample_time!r} s"
+        )
+    if robot is None:
+        from symbolic.robot import paper_robot
+
+        robot = paper_robot()
+    common = dict(scenario=sc.name, t_final=t_final, sample_time=float(sample_time),
+                  timestep=float(timestep), robot=robot)  # fmt: skip
+    job_list = [
+        {**common, "controller": c, "friction": mu}
+        for c in controllers
+        for mu in (None, *frictions)
+    ]
+    total = len(job_list)
+    jobs = (os.cpu_count() or 1) if jobs is None else int(jobs)
+    if jobs <= 1 or total <= 1:
+        rows = []
+        for k, job in enumerate(job_list):
+            rows.append(_run_one(job))
+            if progress:
+                progress(k + 1, total)
+    else:
+        from wmr_control.core.processes import worker_pool
+
+        # MuJoCo runs first (each many times an ideal run), so the pool ends together.
+        order = sorted(range(total), key=lambda i: job_list[i]["friction"] is None)
+        results: dict = {}
+        with worker_pool(min(jobs, total)) as pool:
+            rows_in_order = pool.map(_run_one, [job_list[i] for i in order])
+            for done, (i, row) in enumerate(zip(order, rows_in_order), start=1):
+                results[i] = row
+                if progress:
+                    progress(done, total)
+        rows = [results[i] for i in range(total)]
+    return _deviations(pd.DataFrame(rows))
+
+
+def _deviations(table, tolerance: float = TOLERANCE):
+    """``dev_<metric>`` relative to the ideal row of the same controller, and ``within``."""
+    table = table.copy()
+    ideal = table[table["plant"] == IDEAL].set_index("controller")
+    for m in METRIC_NAMES:
+        base = table["controller"].map(ideal[m])
+        table[f"dev_{m}"] = (table[m] - base) / base
+    devs = table[[f"dev_{m}" for m in METRIC_NAMES]].abs()
+    table["within"] = (devs <= tolerance).all(axis=1) & (table["status"] == "ok")
+    return table
+
+
+def lowest_frictions(table, tolerance: float = TOLERANCE):
+    """Per controller, the lowest grip at which Table 3 holds (module doc).
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``controller``; ``lowest_friction``: the lowest tested friction from
+        which on (it and every higher tested one) all five entries are within
+        ``tolerance`` of the ideal plant's (NaN: not even the highest);
+        ``frictions_within``: every tested friction where they are
+        (``"1;0.5"``); ``worst_dev``: the largest |deviation| at
+        ``lowest_friction``, and ``worst_metric``: which entry it is.
+    """
+    import pandas as pd
+
+    table = _deviations(table, tolerance)
+    dev_cols = [f"dev_{m}" for m in METRIC_NAMES]
+    rows = []
+    runs = table[table["plant"] != IDEAL]
+    for controller, group in runs.groupby("controller", sort=False):
+        group = group.sort_values("friction", ascending=False)
+        ok = group["within"].to_numpy()
+        kept = 0
+        while kept < len(ok) and ok[kept]:
+            kept += 1
+        row = {
+            "controller": controller,
+            "lowest_friction": math.nan,
+            "frictions_within": ";".join(
+                f"{f:g}" for f, good in zip(group["friction"], ok) if good
+            ),
+            "worst_dev": math.nan,
+            "worst_metric": "",
+        }
+        if kept:
+            at = group.iloc[kept - 1]
+            devs = at[dev_cols].abs().astype(float)
+            row.update(
+                lowest_friction=float(at["friction"]),
+                worst_dev=float(devs.max()),
+                worst_metric=METRIC_NAMES[int(np.argmax(devs.to_numpy()))],
+            )
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _runs(table, controller):
+    """The rows of a controller with signals: the ideal first, then by falling friction."""
+    rows = table[table["controller"] == controller].sort_values("friction", ascending=False)
+    return [row for _, row in rows.iterrows() if isinstance(row.get("_signals"), dict)]
+
+
+def _label(row) -> str:
+    name = (
+        "ideal plant (no slip)"
+        if row["plant"] == IDEAL
+        else f"MuJoCo, friction {row['friction']:g}"
+    )
+    return name if row["status"] == "ok" else f"{name} (failed)"
+
+
+def _style(row, k: int) -> dict:
+    if row["plant"] == IDEAL:
+        return dict(color="k", linestyle="--", linewidth=1.2, zorder=5)
+    return dict(color=f"C{k}", linewidth=1.0)
+
+
+def figures(table, scenario: str = "sim1") -> dict:
+    """``{"path": Figure, "slip": Figure, "torques": Figure}``: per controller
+    (rows), the robot's path on every plant with the reference, each wheel's
+    longitudinal and the larger lateral slip, and the torques."""
+    import matplotlib.pyplot as plt
+
+    controllers = list(dict.fromkeys(table["controller"]))
+    n = len(controllers)
+    figs = {}
+
+    fig, axes = plt.subplots(1, n, figsize=(6.5 * n, 5.8), squeeze=False, constrained_layout=True)
+    for ax, c in zip(axes[0], controllers):
+        runs = _runs(table, c)
+        if runs:
+            ref = runs[0]["_signals"]
+            ax.plot(ref["xr"], ref["yr"], color="0.6", linewidth=3, alpha=0.6, label="reference")
+        for k, row in enumerate(runs):
+            sig = row["_signals"]
+            ax.plot(sig["x"], sig["y"], label=_label(row), **_style(row, k))
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_title(f"{c.upper()}: the robot's path (point O)")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+    fig.suptitle(f"{scenario}: path on the ideal plant and on MuJoCo by floor friction")
+    figs["path"] = fig
+
+    panels = (
+        ("slip_R", "right wheel: r ω − its centre's forward speed", "slip (m/s)"),
+        ("slip_L", "left wheel: r ω − its centre's forward speed", "slip (m/s)"),
+        ("slip_lat", "sideways slip, the larger wheel's", "|lateral slip| (m/s)"),
+    )
+    title = f"{scenario}: wheel slip on MuJoCo by floor friction (the ideal plant's is 0)"
+    figs["slip"] = _time_figure(table, controllers, panels, title, ideal=False)
+    panels = (("tau_R", "right wheel's torque", "tau_R (N m)"),
+              ("tau_L", "left wheel's torque", "tau_L (N m)"))  # fmt: skip
+    figs["torques"] = _time_figure(
+        table, controllers, panels, f"{scenario}: wheel torques, ideal plant and MuJoCo", ideal=True
+    )
+    return figs
+
+
+def _time_figure(table, controllers, panels, title: str, ideal: bool):
+    """One row per controller, one column per ``(signal, title, y label)`` panel, against time."""
+    import matplotlib.pyplot as plt
+
+    rows, cols = len(controllers), len(panels)
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(5.2 * cols, 3.6 * rows), squeeze=False, constrained_layout=True
+    )
+    for i, c in enumerate(controllers):
+        for j, (name, what, ylabel) in enumerate(panels):
+            ax = axes[i, j]
+            for k, row in enumerate(_runs(table, c)):
+                if row["plant"] == IDEAL and not ideal:
+                    continue
+                sig = row["_signals"]
+                if name == "slip_lat":
+                    y = np.maximum(np.abs(sig["slip_lat_R"]), np.abs(sig["slip_lat_L"]))
+                else:
+                    y = sig[name]
+                ax.plot(sig["time"], y, label=_label(row), **_style(row, k))
+            ax.set_xlabel("t (s)")
+            ax.set_ylabel(ylabel)
+            ax.set_title(f"{c.upper()}: {what}", fontsize=10)
+            ax.grid(True, alpha=0.3)
+            if name.startswith("slip"):
+                ax.set_yscale("symlog", linthresh=1e-2)
+        axes[i, -1].legend(fontsize=7, loc="best")
+    fig.suptitle(title)
+    return fig
