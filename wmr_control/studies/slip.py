@@ -98,11 +98,14 @@ def _run_one(job: dict) -> dict:
             job["t_final"], SCENARIOS[job["scenario"]].plant_state, ignore_errors=True
         )
         status = "ok" if res.success else f"failed: {res.message}"
+        row["t_stop"] = float(res.t_stop)
     except SimulationError as exc:  # the robot does not stand, or MuJoCo blew up
         status = f"failed: {exc}"
+        row["t_stop"] = float(exc.time) if exc.time is not None else math.nan
     ok = status == "ok"
     row.update({m: res.metrics[m] if ok else math.nan for m in METRIC_NAMES})
     row["status"] = status
+    row.setdefault("t_stop", math.nan)
     if res is None:
         row.update(slip_max=math.nan, slip_lat_max=math.nan, normal_min=math.nan, tau_max=math.nan)
         return row
@@ -290,13 +293,18 @@ def _runs(table, controller):
     return [row for _, row in rows.iterrows() if isinstance(row.get("_signals"), dict)]
 
 
+#: The slip axes end here (m/s): a run that loses its grip spins its wheels
+#: up until MuJoCo's state blows up, far beyond it.
+SLIP_AXIS = 100.0
+
+
 def _label(row) -> str:
     name = (
         "ideal plant (no slip)"
         if row["plant"] == IDEAL
         else f"MuJoCo, friction {row['friction']:g}"
     )
-    return name if row["status"] == "ok" else f"{name} (failed)"
+    return name if row["status"] == "ok" else f"{name} (failed at {row['t_stop']:.2f} s)"
 
 
 def _style(row, k: int) -> dict:
@@ -367,13 +375,21 @@ def _time_figure(table, controllers, panels, title: str, ideal: bool):
                     y = np.maximum(np.abs(sig["slip_lat_R"]), np.abs(sig["slip_lat_L"]))
                 else:
                     y = sig[name]
-                ax.plot(sig["time"], y, label=_label(row), **_style(row, k))
+                (line,) = ax.plot(sig["time"], y, label=_label(row), **_style(row, k))
+                if row["status"] != "ok":  # where the run stopped
+                    end = (
+                        float(np.clip(y[-1], -SLIP_AXIS, SLIP_AXIS))
+                        if name.startswith("slip")
+                        else y[-1]
+                    )
+                    ax.plot(sig["time"][-1], end, "x", color=line.get_color(), markersize=8)
             ax.set_xlabel("t (s)")
             ax.set_ylabel(ylabel)
             ax.set_title(f"{c.upper()}: {what}", fontsize=10)
             ax.grid(True, alpha=0.3)
             if name.startswith("slip"):
                 ax.set_yscale("symlog", linthresh=1e-2)
+                ax.set_ylim(0 if name == "slip_lat" else -SLIP_AXIS, SLIP_AXIS)
         axes[i, -1].legend(fontsize=7, loc="best")
     fig.suptitle(title)
     return fig
