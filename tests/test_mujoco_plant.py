@@ -252,11 +252,11 @@ def _torque(t: float) -> list[float]:
     return [0.25 * math.sin(2 * t) + 0.05, 0.25 * math.sin(2 * t + 1.0) + 0.05]
 
 
-def _derived_path(t_final: float, hold: float) -> np.ndarray:
+def _derived_path(t_final: float, hold: float, robot=None) -> np.ndarray:
     """The derived plant under the torques held every ``hold`` s (rows: x, y, psi, v, psidot)."""
     from wmr_control.blocks.plant import wmr_plant
 
-    plant = wmr_plant()
+    plant = wmr_plant() if robot is None else wmr_plant(robot=robot)
     x = np.zeros(5)
     rows = [x]
 
@@ -271,6 +271,7 @@ def _derived_path(t_final: float, hold: float) -> np.ndarray:
 
 
 def _mujoco_error(reference, hold, **kwargs) -> np.ndarray:
+    """The largest differences from ``reference`` on a floor of friction 5."""
     plant = _plant(friction=5.0, **kwargs)
     plant.reset(_state())
     rows = [plant.output()[:5]]
@@ -308,6 +309,34 @@ def test_in_the_no_slip_limit_mujoco_moves_as_the_derived_plant():
     ratios = errors[1:] / errors[:-1]
     assert np.all((ratios > 0.4) & (ratios < 0.65)), ratios
     assert np.all(errors[-1] < NO_SLIP_BOUND), errors[-1]
+
+
+def test_in_the_no_slip_limit_a_urdf_robot_moves_as_its_derived_plant():
+    from pathlib import Path
+
+    from symbolic.urdf import load_urdf
+
+    # Two wheels and two frictionless casters (20 kg, its centre of mass off
+    # the centre line, wheel friction b): the derived plant of the same URDF
+    # description against MuJoCo, the torques of the paper robot's check.
+    robot = load_urdf(Path(__file__).parent / "fixtures" / "urdf" / "mast_casters.urdf")
+    hold, t_final = 0.01, 2.0
+    reference = _derived_path(t_final, hold, robot)
+    assert reference[:, 3].max() > 0.15 and np.ptp(reference[:, 4]) > 0.4  # it moves and turns
+    errors = np.array(
+        [
+            _mujoco_error(
+                reference, hold, robot=robot, timestep=tc / 4, contact=Contact(timeconst=tc)
+            )
+            for tc in TIME_CONSTANTS[:3]
+        ]
+    )
+    # First order in the contact's time constant, as the paper robot's
+    # (measured ratios 0.49 to 0.52; at 1 ms: 1.7e-5 m, 1.1e-5 m, 2.8e-5
+    # rad, 8.6e-6 m/s, 2.3e-5 rad/s).
+    ratios = errors[1:] / errors[:-1]
+    assert np.all((ratios > 0.4) & (ratios < 0.65)), ratios
+    assert np.all(errors[-1] < [2.6e-5, 1.7e-5, 4.2e-5, 1.3e-5, 3.4e-5]), errors[-1]
 
 
 # -- slip and the sampled loop ---------------------------------------------------------
