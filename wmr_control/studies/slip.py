@@ -332,7 +332,17 @@ def figures(table, scenario: str = "sim1") -> dict:
         for k, row in enumerate(runs):
             sig = row["_signals"]
             ax.plot(sig["x"], sig["y"], label=_label(row), **_style(row, k))
-        ax.set_aspect("equal", adjustable="datalim")
+        # The axes span the reference and the completed runs: a failed run's
+        # last samples (MuJoCo's state blowing up) would fly metres away.
+        shown = [runs[0]["_signals"]] if runs else []
+        shown += [row["_signals"] for row in runs if row["status"] == "ok"]
+        if shown:
+            xs = np.concatenate([np.r_[s["x"], s["xr"]] for s in shown])
+            ys = np.concatenate([np.r_[s["y"], s["yr"]] for s in shown])
+            pad = 0.15 * max(np.ptp(xs), np.ptp(ys), 0.1)
+            ax.set_xlim(xs.min() - pad, xs.max() + pad)
+            ax.set_ylim(ys.min() - pad, ys.max() + pad)
+        ax.set_aspect("equal", adjustable="box")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.set_title(f"{c.upper()}: the robot's path (point O)")
