@@ -132,3 +132,26 @@ def test_a_short_study_writes_its_folder_and_finds_the_grip(tmp_path, capsys):
     assert ice["slip_max"] > 1.0 and not ice["within"]
     lowest = pd.read_csv(out / "lowest_friction.csv").iloc[0]
     assert lowest["controller"] == "oasmc" and lowest["lowest_friction"] == 1.0
+
+
+@pytest.mark.slow
+def test_the_full_study_finds_the_grip_each_controller_needs(tmp_path, capsys):
+    pytest.importorskip("mujoco")
+    out = tmp_path / "out"
+    assert main(["physics", "--friction", "3,1.5,1,0.5", "--jobs", "2", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    table = pd.read_csv(out / "slip.csv")
+    lowest = pd.read_csv(out / "lowest_friction.csv").set_index("controller")["lowest_friction"]
+    # Over sim1's 20 s (measured): the OASMC keeps Table 3 within 10 % down
+    # to friction 1.5 (its tau_R integral +7.1 %), at 1 its wheel slips and
+    # lifts at sim1's braking (+50 %); the ASMC's switching torques need 3
+    # (+4.1 %; at 1.5 they are +209 %).
+    assert lowest.to_dict() == {"oasmc": 1.5, "asmc": 3.0}
+    dry = table[(table["friction"] == 1.0) & (table["controller"] == "oasmc")].iloc[0]
+    assert dry["status"] == "ok" and dry["dev_int_tauR_sq"] > 0.2 and dry["normal_min"] < 1.0
+    # At 0.5 the wheels spin up without bound until MuJoCo's state blows up:
+    # a failed row naming the time and the signal, not an exception.
+    for _, row in table[table["friction"] == 0.5].iterrows():
+        assert row["status"].startswith("failed: ") and "t = " in row["status"], row["status"]
+        assert 0 < row["t_stop"] < 20
+    assert "Lowest friction keeping every Table 3 entry within 10 %" in printed

@@ -174,7 +174,8 @@ def run(args: argparse.Namespace) -> int:
               f"Ts = {sample_time:g} s, MuJoCo timestep {timestep:g} s:")  # fmt: skip
         print(public[cols].to_string(index=False))
         print("\nLowest friction keeping every Table 3 entry within 10 % of the ideal plant:")
-        print(lowest.to_string(index=False))
+        shown = lowest.astype(object).where(lowest.notna(), "none tested")
+        print(shown.to_string(index=False))
     failed = int((public["status"] != "ok").sum())
     if failed:
         print(f"{failed} run(s) failed (status column of slip.csv)", file=sys.stderr)
