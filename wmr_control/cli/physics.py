@@ -174,7 +174,8 @@ def run(args: argparse.Namespace) -> int:
               f"Ts = {sample_time:g} s, MuJoCo timestep {timestep:g} s:")  # fmt: skip
         print(public[cols].to_string(index=False))
         print("\nLowest friction keeping every Table 3 entry within 10 % of the ideal plant:")
-        shown = lowest.astype(object).where(lowest.notna(), "none tested")
+        shown = lowest.astype(object).where(lowest.notna(), "-")
+        shown.loc[lowest["lowest_friction"].isna(), "lowest_friction"] = "none tested"
         print(shown.to_string(index=False))
     failed = int((public["status"] != "ok").sum())
     if failed:
