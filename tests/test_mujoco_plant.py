@@ -499,3 +499,42 @@ def test_a_robot_that_cannot_stand_is_refused():
     )
     with pytest.raises(SimulationError, match=r"robot 'lopsided' does not come to rest"):
         _plant(robot=robot)
+
+
+@pytest.mark.slow
+def test_wheels_off_a_common_axle_scrub_in_mujoco_and_not_in_the_derived_plant():
+    from dataclasses import replace
+    from pathlib import Path
+
+    from symbolic.robot import Loads
+    from symbolic.urdf import load_urdf
+
+    # unequal_wheels.urdf: its right wheel 1 mm ahead of O, its left 1 mm
+    # behind. Two contacts at x = +-1 mm cannot both roll without sideways
+    # slip while the robot turns (v_y +- 0.001 psidot), so MuJoCo's wheels
+    # scrub, the harder the stiffer the contact: the difference from the
+    # derived plant (which has no such constraint) grows as the time constant
+    # falls. Moved onto one axle (x = 0), the same robot converges.
+    robot = load_urdf(Path(__file__).parent / "fixtures" / "urdf" / "unequal_wheels.urdf")
+    robot = replace(robot, loads=Loads())  # Coulomb friction differs at rest; not this test's point
+    R, L = robot.right_wheel, robot.left_wheel
+    assert (R.centre[0], L.centre[0]) == (0.001, -0.001)
+    on_axle = replace(
+        robot,
+        right_wheel=replace(R, centre=(0.0, *R.centre[1:]), com=(0.0, *R.com[1:])),
+        left_wheel=replace(L, centre=(0.0, *L.centre[1:]), com=(0.0, *L.com[1:])),
+    )
+    hold, t_final = 0.01, 2.0
+    psi_errors = {}
+    for name, description in (("off", robot), ("on", on_axle)):
+        reference = _derived_path(t_final, hold, description)
+        psi_errors[name] = [
+            _mujoco_error(
+                reference, hold, robot=description, timestep=tc / 4, contact=Contact(timeconst=tc)
+            )[2]
+            for tc in (0.002, 0.001)
+        ]
+    # Measured: off the axle 0.245 then 0.272 rad; on it 1.5e-4 then 8.4e-5 rad.
+    off, on = psi_errors["off"], psi_errors["on"]
+    assert off[1] > off[0] > 0.1, off
+    assert on[1] < 0.7 * on[0] and on[1] < 2e-4, on
