@@ -252,11 +252,11 @@ def _torque(t: float) -> list[float]:
     return [0.25 * math.sin(2 * t) + 0.05, 0.25 * math.sin(2 * t + 1.0) + 0.05]
 
 
-def _derived_path(t_final: float, hold: float) -> np.ndarray:
+def _derived_path(t_final: float, hold: float, robot=None) -> np.ndarray:
     """The derived plant under the torques held every ``hold`` s (rows: x, y, psi, v, psidot)."""
     from wmr_control.blocks.plant import wmr_plant
 
-    plant = wmr_plant()
+    plant = wmr_plant() if robot is None else wmr_plant(robot=robot)
     x = np.zeros(5)
     rows = [x]
 
@@ -271,6 +271,7 @@ def _derived_path(t_final: float, hold: float) -> np.ndarray:
 
 
 def _mujoco_error(reference, hold, **kwargs) -> np.ndarray:
+    """The largest differences from ``reference`` on a floor of friction 5."""
     plant = _plant(friction=5.0, **kwargs)
     plant.reset(_state())
     rows = [plant.output()[:5]]
@@ -308,6 +309,34 @@ def test_in_the_no_slip_limit_mujoco_moves_as_the_derived_plant():
     ratios = errors[1:] / errors[:-1]
     assert np.all((ratios > 0.4) & (ratios < 0.65)), ratios
     assert np.all(errors[-1] < NO_SLIP_BOUND), errors[-1]
+
+
+def test_in_the_no_slip_limit_a_urdf_robot_moves_as_its_derived_plant():
+    from pathlib import Path
+
+    from symbolic.urdf import load_urdf
+
+    # Two wheels and two frictionless casters (20 kg, its centre of mass off
+    # the centre line, wheel friction b): the derived plant of the same URDF
+    # description against MuJoCo, the torques of the paper robot's check.
+    robot = load_urdf(Path(__file__).parent / "fixtures" / "urdf" / "mast_casters.urdf")
+    hold, t_final = 0.01, 2.0
+    reference = _derived_path(t_final, hold, robot)
+    assert reference[:, 3].max() > 0.15 and np.ptp(reference[:, 4]) > 0.4  # it moves and turns
+    errors = np.array(
+        [
+            _mujoco_error(
+                reference, hold, robot=robot, timestep=tc / 4, contact=Contact(timeconst=tc)
+            )
+            for tc in TIME_CONSTANTS[:3]
+        ]
+    )
+    # First order in the contact's time constant, as the paper robot's
+    # (measured ratios 0.49 to 0.52; at 1 ms: 1.7e-5 m, 1.1e-5 m, 2.8e-5
+    # rad, 8.6e-6 m/s, 2.3e-5 rad/s).
+    ratios = errors[1:] / errors[:-1]
+    assert np.all((ratios > 0.4) & (ratios < 0.65)), ratios
+    assert np.all(errors[-1] < [2.6e-5, 1.7e-5, 4.2e-5, 1.3e-5, 3.4e-5]), errors[-1]
 
 
 # -- slip and the sampled loop ---------------------------------------------------------
@@ -470,3 +499,42 @@ def test_a_robot_that_cannot_stand_is_refused():
     )
     with pytest.raises(SimulationError, match=r"robot 'lopsided' does not come to rest"):
         _plant(robot=robot)
+
+
+@pytest.mark.slow
+def test_wheels_off_a_common_axle_scrub_in_mujoco_and_not_in_the_derived_plant():
+    from dataclasses import replace
+    from pathlib import Path
+
+    from symbolic.robot import Loads
+    from symbolic.urdf import load_urdf
+
+    # unequal_wheels.urdf: its right wheel 1 mm ahead of O, its left 1 mm
+    # behind. Two contacts at x = +-1 mm cannot both roll without sideways
+    # slip while the robot turns (v_y +- 0.001 psidot), so MuJoCo's wheels
+    # scrub, the harder the stiffer the contact: the difference from the
+    # derived plant (which has no such constraint) grows as the time constant
+    # falls. Moved onto one axle (x = 0), the same robot converges.
+    robot = load_urdf(Path(__file__).parent / "fixtures" / "urdf" / "unequal_wheels.urdf")
+    robot = replace(robot, loads=Loads())  # Coulomb friction differs at rest; not this test's point
+    R, L = robot.right_wheel, robot.left_wheel
+    assert (R.centre[0], L.centre[0]) == (0.001, -0.001)
+    on_axle = replace(
+        robot,
+        right_wheel=replace(R, centre=(0.0, *R.centre[1:]), com=(0.0, *R.com[1:])),
+        left_wheel=replace(L, centre=(0.0, *L.centre[1:]), com=(0.0, *L.com[1:])),
+    )
+    hold, t_final = 0.01, 2.0
+    psi_errors = {}
+    for name, description in (("off", robot), ("on", on_axle)):
+        reference = _derived_path(t_final, hold, description)
+        psi_errors[name] = [
+            _mujoco_error(
+                reference, hold, robot=description, timestep=tc / 4, contact=Contact(timeconst=tc)
+            )[2]
+            for tc in (0.002, 0.001)
+        ]
+    # Measured: off the axle 0.245 then 0.272 rad; on it 1.5e-4 then 8.4e-5 rad.
+    off, on = psi_errors["off"], psi_errors["on"]
+    assert off[1] > off[0] > 0.1, off
+    assert on[1] < 0.7 * on[0] and on[1] < 2e-4, on
