@@ -53,6 +53,9 @@ def exit_with_parent(parent: int | None = None) -> None:
 
 def _worker_start(parent: int, initializer, initargs) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # a forked worker inherits terminate_as_interrupt(); the pool stops its
+    # workers with SIGTERM, which must end them at once
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     exit_with_parent(parent)
     if initializer is not None:
         initializer(*initargs)
