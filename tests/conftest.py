@@ -1,7 +1,21 @@
-"""Shared helpers for the test suite."""
+"""Shared helpers and session fixtures for the test suite.
+
+One compile cache for the whole run: ``pytest_configure`` points
+``$WMR_CONTROL_CACHE`` at one folder (``$WMR_CONTROL_TEST_CACHE``, else
+``~/.cache/wmr-control-tests``; the user's own cache is not touched), so a
+loop compiled by one test is loaded by every later one, by the notebooks'
+kernels and the tests' subprocesses (they inherit the environment), and by the
+next run on the machine (entries are keyed by the code that generates them,
+:func:`wmr_control.engine.cache.code_key`). Only the tests of the cache itself
+(tests/test_cache.py) use a private folder.
+
+Heavy cases computed once per session: :func:`paper_reproduction` (the
+paper's four 20 s runs) and :func:`mast_robot` (the URDF robot and its loops).
+"""
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -13,6 +27,66 @@ import sympy as sm
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+
+URDF_FIXTURES = ROOT / "tests" / "fixtures" / "urdf"
+
+
+def session_cache_folder() -> Path:
+    """The compile cache of the test suite (see the module's docstring)."""
+    explicit = os.environ.get("WMR_CONTROL_TEST_CACHE")
+    if explicit:
+        return Path(explicit)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "wmr-control-tests"
+
+
+def pytest_configure(config):
+    # Before collection, so that doctests, module-level code and xdist
+    # workers (each runs this hook) all see the one folder.
+    config._wmr_cache_before = os.environ.get("WMR_CONTROL_CACHE")
+    os.environ["WMR_CONTROL_CACHE"] = str(session_cache_folder())
+
+
+def pytest_unconfigure(config):
+    before = getattr(config, "_wmr_cache_before", None)
+    if before is None:
+        os.environ.pop("WMR_CONTROL_CACHE", None)
+    else:
+        os.environ["WMR_CONTROL_CACHE"] = before
+
+
+@pytest.fixture(scope="session", autouse=True)
+def session_cache() -> Path:
+    """The one compile cache of the run (``$WMR_CONTROL_CACHE`` for every test)."""
+    folder = session_cache_folder()
+    assert os.environ.get("WMR_CONTROL_CACHE") == str(folder), "a test changed the cache folder"
+    return folder
+
+
+@pytest.fixture(scope="session")
+def paper_reproduction() -> dict:
+    """``reproduce()`` once per session: the paper's four 20 s runs (Section
+    3.3, compiled loops), as ``wmr-control reproduce`` computes them. Its
+    ``"results"`` hold the :class:`SimulationResult` of each run (read them,
+    do not change them: every test of the session shares them)."""
+    from wmr_control.studies.reproduce import reproduce
+
+    return reproduce()
+
+
+@pytest.fixture(scope="session")
+def paper_runs(paper_reproduction) -> dict:
+    """``{(scenario, controller): SimulationResult}`` of :func:`paper_reproduction`."""
+    results = paper_reproduction["results"]
+    return {(s, c): results[s][c] for s in results for c in results[s]}
+
+
+@pytest.fixture(scope="session")
+def mast_robot():
+    """``tests/fixtures/urdf/mast_casters.urdf``, read once per session."""
+    from symbolic.urdf import load_urdf
+
+    return load_urdf(URDF_FIXTURES / "mast_casters.urdf")
 
 
 @pytest.fixture

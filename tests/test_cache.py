@@ -407,9 +407,21 @@ def test_a_corrupted_numba_cache_file_is_removed_and_compiled_in_memory(tmp_path
     expected = run_batch(loop, x0, [{}], t_final=0.5).metrics[0][0]
     module = compiled_batch_module(loop, loop.choices())
     source = Path(module.__file__).parent
+    # Copy this one entry (module, sidecar, numba's files), not the whole
+    # folder: the session's cache is shared with other processes (other test
+    # runs, xdist workers) that write into it meanwhile, and copying a folder
+    # whose temporary files are renamed away under it failed under load
+    # (shutil.Error: No such file or directory). copy2 keeps the module's
+    # mtime, which numba's index checks.
     copy = tmp_path / "cache"
-    shutil.copytree(source, copy, copy_function=shutil.copy2)
-    broken = sorted((copy / "__pycache__").glob(f"{module.__name__}.rhs-*.nbc"))
+    (copy / "__pycache__").mkdir(parents=True, mode=0o700)
+    copy.chmod(0o700)
+    stem = module.__name__
+    for name in (f"{stem}.py", f"{stem}{cache.SIDECAR}"):
+        shutil.copy2(source / name, copy / name)
+    for path in (source / "__pycache__").glob(f"{stem}.*"):
+        shutil.copy2(path, copy / "__pycache__" / path.name)
+    broken = sorted((copy / "__pycache__").glob(f"{stem}.rhs-*.nbc"))
     assert broken, "the machine code of rhs is on disk"
     for path in broken:
         path.write_bytes(b"\x80\x04 this is not numba's data")

@@ -254,9 +254,7 @@ def test_a_custom_dynamic_controller_takes_the_oasmcs_place():
 
 
 # --------------------------------------------------------------------------- slow
-@pytest.fixture(scope="module")
-def paper_runs():
-    return {(sc, c): run_scenario(sc, c) for sc in ("sim1", "sim2") for c in CONTROLLERS}
+# paper_runs: the four 20 s runs of reproduce(), once per session (tests/conftest.py)
 
 
 @pytest.mark.slow
@@ -373,11 +371,15 @@ def test_oasmc_smoother_than_switching_asmc():
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["sim1", "sim2"])
 @pytest.mark.parametrize("controller", CONTROLLERS)
-def test_table3_converged_in_rtol(scenario, controller):
+def test_table3_converged_in_rtol(paper_runs, scenario, controller):
     """rtol 1e-5 -> 1e-6 (atol 1e-7 -> 1e-8) changes every Table 3 entry by < 1 %
-    (measured 1.9e-4 at most, sim1 OASMC)."""
-    coarse = run_scenario(scenario, controller, rtol=1e-5, atol=1e-7)
-    fine = run_scenario(scenario, controller, rtol=1e-6, atol=1e-8)
+    (measured 1.9e-4 at most, sim1 OASMC). The coarse run is the session's
+    paper run (the defaults are rtol 1e-5, atol 1e-7)."""
+    from wmr_control.loop.simulate import DEFAULT_SOLVER
+
+    assert (DEFAULT_SOLVER["rtol"], DEFAULT_SOLVER["atol"]) == (1e-5, 1e-7)
+    coarse = paper_runs[(scenario, controller)]
+    fine = run_scenario(scenario, controller, rtol=1e-6, atol=1e-8, compiled=True)
     assert fine.rhs_calls > coarse.rhs_calls  # the tolerance really was applied
     for k, v in fine.metrics.items():
         assert coarse.metrics[k] == pytest.approx(v, rel=1e-2), k

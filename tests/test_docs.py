@@ -86,11 +86,10 @@ def same_quote(value: float, quoted: str) -> bool:
     return f"{value:.4g}" == quoted or rounds_to(value, quoted)
 
 
-@pytest.fixture(scope="module")
-def reproduced():
-    from wmr_control.studies.reproduce import reproduce
-
-    return reproduce()
+@pytest.fixture
+def reproduced(paper_reproduction):
+    """``reproduce()``: the session's (tests/conftest.py), computed once."""
+    return paper_reproduction
 
 
 def test_rounds_to():

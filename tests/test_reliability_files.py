@@ -10,7 +10,6 @@ import subprocess
 import sys
 import tempfile
 import textwrap
-import time
 from pathlib import Path
 
 import pytest
@@ -487,8 +486,10 @@ CHILD = FAKE + textwrap.dedent(
         if at == moment:
             os.kill(os.getpid(), signal.SIGKILL)
         if moment == "hold" and at == "simulated":
+            # hold the folder's lock until the test says "release" (on stdin):
+            # the test decides when, after it has seen the second writer answer
             print("holding", flush=True)
-            time.sleep(float(os.environ.get("HOLD", "3")))
+            sys.stdin.readline()
 
     rp._fault_point = fault
     if moment.startswith("rename"):
@@ -537,15 +538,27 @@ def test_reproduce_killed_by_sigkill_leaves_a_complete_result(tmp_path, moment, 
 
 
 def test_two_processes_writing_one_folder_do_not_interleave(tmp_path):
+    """A holds the folder's lock until B has answered (an event, not a fixed
+    hold: B's start-up time under load does not matter). B is refused rather
+    than waiting: A releases only after B's exit, so a B that waited for the
+    lock would never exit and ``communicate`` would time out."""
     folder = tmp_path / "results"
-    holder = _child(folder, 1.0, "hold", env={**os.environ, "HOLD": "4"})
-    assert holder.stdout.readline().strip() == "holding"  # A holds the lock now
-    start = time.monotonic()
-    second = _child(folder, 2.0, "none")
-    assert second.wait(timeout=120) == 2
-    assert "another wmr-control process" in second.stderr.read()
-    assert time.monotonic() - start < 4  # refused at once, not after waiting
-    assert holder.wait(timeout=120) == 0
+    holder = _child(folder, 1.0, "hold", stdin=subprocess.PIPE)
+    try:
+        assert holder.stdout.readline().strip() == "holding"  # A holds the lock now
+        second = _child(folder, 2.0, "none")
+        try:
+            _, err = second.communicate(timeout=120)
+        except subprocess.TimeoutExpired:
+            second.kill()
+            raise AssertionError("the second writer waited for the lock") from None
+        assert second.returncode == 2, err
+        assert "another wmr-control process" in err
+        assert holder.poll() is None  # A was holding all along
+    finally:
+        holder.stdin.write("release\n")
+        holder.stdin.close()
+    assert holder.wait(timeout=120) == 0, holder.stderr.read()
     assert _generation(folder) == 1.0
 
 

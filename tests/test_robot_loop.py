@@ -6,7 +6,8 @@ The robot is ``tests/fixtures/urdf/mast_casters.urdf`` (20.3 kg: platform,
 sensor mast, lidar, off-centre payload, two lumped casters, wheels with
 mass): nothing in it is the paper's robot. Loops are built with
 ``compiled=False`` (generated Python, no numba) except where ``run_batch``
-needs the machine code, which is compiled into a temporary cache.
+needs the machine code, which is compiled into the session's cache
+(tests/conftest.py). The robot is read once per session (``mast_robot``).
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from symbolic.urdf import load_urdf
 from wmr_control.loop.closed_loop import closed_loop, initial_state
 from wmr_control.loop.evaluate import BlockLoop
 from wmr_control.loop.scenarios import SCENARIOS
@@ -28,8 +28,8 @@ TIGHT = dict(method="RK45", rtol=1e-9, atol=1e-11)
 
 
 @pytest.fixture(scope="module")
-def robot():
-    return load_urdf(URDF)
+def robot(mast_robot):
+    return mast_robot
 
 
 @pytest.fixture(scope="module")
@@ -164,12 +164,11 @@ def test_asmc_runs_on_the_urdf_robot(robot):
 
 
 @pytest.mark.slow
-def test_run_batch_equals_single_runs(loops, tmp_path, monkeypatch):
+def test_run_batch_equals_single_runs(loops):
     """Two parameter sets (platform mass and payload -20 % / +20 %) in one
-    batch (numba, compiled into a temporary cache) against ``simulate``."""
+    batch (numba, compiled into the session's cache) against ``simulate``."""
     from wmr_control.studies.batch import run_batch
 
-    monkeypatch.setenv("WMR_CONTROL_CACHE", str(tmp_path / "cache"))
     fused, _ = loops
     base = fused.params
     sets = [
@@ -222,26 +221,24 @@ def test_docs_section_runs_as_written(loops, tmp_path, monkeypatch):
     assert scope["result"].metrics != first  # the heavier platform changed the run
 
 
-def test_monte_carlo_samples_the_descriptions_masses_by_name():
+def test_monte_carlo_samples_the_descriptions_masses_by_name(robot):
     """monte_carlo(robot=...) runs your robot and, by default, spreads its
     own masses and inertias (plant_m_platform …), not the paper's M, I, I_w."""
     from wmr_control.studies.montecarlo import monte_carlo
 
-    robot = load_urdf(URDF)
     table = monte_carlo("sim1", "asmc", samples=4, t_final=1.0, seed=0, robot=robot)
     assert (table["status"] == "ok").all()
     assert "plant_m_platform" in table.columns and "plant_M" not in table.columns
     assert table["plant_m_platform"].nunique() == 4
 
 
-def test_physical_limit_of_your_robot():
+def test_physical_limit_of_your_robot(robot):
     """The optimal-control bound runs on a URDF robot (its plant declaration,
     its own wheel friction): a finite value that its re-simulation reproduces,
     below what the ASMC reaches on the same robot over the same horizon."""
     from wmr_control.loop.simulate import run_scenario
     from wmr_control.studies.optimal import physical_limit
 
-    robot = load_urdf(URDF)
     res = physical_limit(
         "sim1", "int_q1_sq", horizon=1.0, variant=robot, n=10, max_n=20,
         guesses=("zero", "reference"), random_starts=1, refine=False,
