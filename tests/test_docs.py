@@ -267,10 +267,12 @@ def test_baseline_table_is_measured():
 
 @pytest.mark.slow
 def test_sphinx_renders_the_markdown_pages(tmp_path):
+    """The docs build with warnings as errors (``-W``, as CI did in a step of
+    its own: this test is that step now)."""
     from sphinx.cmd.build import build_main
 
     out = tmp_path / "html"
-    assert build_main(["-q", "-b", "html", str(ROOT / "docs"), str(out)]) == 0
+    assert build_main(["-W", "-q", "-b", "html", str(ROOT / "docs"), str(out)]) == 0
     design = (out / "design.html").read_text(encoding="utf-8")
     assert "<table" in design and "Is the OASMC a good controller?" in design
     assert "```" not in design  # rendered, not copied

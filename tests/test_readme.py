@@ -2,45 +2,61 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import re
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text(encoding="utf-8")
 
 
-def test_quick_start_runs_as_written(capsys):
+@pytest.fixture(scope="module")
+def quick_start():
+    """The README's python blocks run once, in order, in one namespace:
+    ``(namespace, printed)``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
     blocks = re.findall(r"```python\n(.*?)```", README, flags=re.S)
     assert blocks, "README has no python block"
     namespace: dict = {}
-    for code in blocks:
-        exec(compile(code, "README.md", "exec"), namespace)
-    printed = capsys.readouterr().out
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        for code in blocks:
+            exec(compile(code, "README.md", "exec"), namespace)
+    return namespace, printed.getvalue()
+
+
+def test_quick_start_runs_as_written(quick_start):
+    namespace, printed = quick_start
     assert "int_tauR_sq" in printed
     assert namespace["res"].metrics["int_q1_sq"] > 0
 
 
-def test_ci_runs_the_readme_test_command():
+def test_ci_runs_the_readme_test_commands():
+    """The README's two test commands (the fast set, then the slow one) are
+    the CI's, and the README says how long the fast one takes."""
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
-    assert 'python -m pip install ".[all,test]"' in README and "python -m pytest" in README
+    assert 'python -m pip install ".[all,test]"' in README
     assert 'python -m pip install --quiet ".[all,test]"' in ci
-    assert "python -m pytest" in ci
+    for command in ('python -m pytest -m "not slow"', "python -m pytest -m slow"):
+        assert command in README and command in ci, command
+    # the paragraph just above the fast command's code block
+    before = README[: README.index('python -m pytest -m "not slow"')].rsplit("```", 1)[0]
+    paragraph = before.strip().rsplit("\n\n", 1)[-1]
+    assert re.search(r"about \d+ min", paragraph), f"no duration in: {paragraph!r}"
 
 
-def test_quick_start_plot_paths_as_documented(capsys):
+def test_quick_start_plot_paths_as_documented(quick_start):
     """The README says: resp.plot() raises on the python-control path (the loop
     has no inputs), plot_inputs=False works, and response(resp).plot() draws
     the project's overview."""
-    import matplotlib
-    import pytest
     from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    blocks = re.findall(r"```python\n(.*?)```", README, flags=re.S)
-    namespace: dict = {}
-    for code in blocks:
-        exec(compile(code, "README.md", "exec"), namespace)
-    capsys.readouterr()
+    namespace, _ = quick_start
     resp, fig = namespace["resp"], namespace["fig"]
     assert isinstance(fig, Figure) and len(fig.axes) >= 4
     assert "resp.plot() raises ValueError" in README.replace("\n# ", " ")

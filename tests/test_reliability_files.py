@@ -528,10 +528,14 @@ def _child(folder, t_final, moment, **kw):
     "moment, expected",
     [("figure sim1_fig2.png", 1.0), ("before commit", 1.0), ("rename4", 2.0), ("committed", 2.0)],
 )
-def test_reproduce_killed_by_sigkill_leaves_a_complete_result(tmp_path, moment, expected):
+def test_reproduce_killed_by_sigkill_leaves_a_complete_result(
+    fake_reproduce, tmp_path, moment, expected
+):
     folder = tmp_path / "results"
-    first = _child(folder, 1.0, "none")
-    assert first.wait(timeout=120) == 0, first.stderr.read()
+    # the first generation written here (the same fake as the child's): one
+    # process start less per case
+    fake_reproduce.reproduce(folder, folder / "table3.json", t_final=1.0)
+    assert _generation(folder) == 1.0
     proc = _child(folder, 2.0, moment)
     assert proc.wait(timeout=120) == -signal.SIGKILL
     assert _generation(folder) == expected
