@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +32,9 @@ if str(ROOT) not in sys.path:
 URDF_FIXTURES = ROOT / "tests" / "fixtures" / "urdf"
 
 
+_CLOCK: dict = {}
+
+
 def session_cache_folder() -> Path:
     """The compile cache of the test suite (see the module's docstring)."""
     explicit = os.environ.get("WMR_CONTROL_TEST_CACHE")
@@ -43,6 +47,7 @@ def session_cache_folder() -> Path:
 def pytest_configure(config):
     # Before collection, so that doctests, module-level code and xdist
     # workers (each runs this hook) all see the one folder.
+    _CLOCK["start"] = time.monotonic()
     config._wmr_cache_before = os.environ.get("WMR_CONTROL_CACHE")
     os.environ["WMR_CONTROL_CACHE"] = str(session_cache_folder())
 
@@ -53,6 +58,33 @@ def pytest_unconfigure(config):
         os.environ.pop("WMR_CONTROL_CACHE", None)
     else:
         os.environ["WMR_CONTROL_CACHE"] = before
+
+
+def pytest_collection_modifyitems(config, items):
+    """The slow tests last (a stable sort: otherwise in file order), so that
+    one ``python -m pytest`` (what .ci/run runs) gives the fast set's verdict
+    first and starts, collects and computes the session fixtures once."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is not None)
+
+
+def pytest_runtest_setup(item):
+    # one line when the slow set begins after fast tests: how long they took
+    if item.get_closest_marker("slow") is None:
+        _CLOCK["fast"] = True
+        return
+    if "slow" in _CLOCK:
+        return
+    _CLOCK["slow"] = time.monotonic()
+    reporter = item.config.pluginmanager.get_plugin("terminalreporter")
+    capture = item.config.pluginmanager.get_plugin("capturemanager")
+    if reporter is not None and capture is not None and "fast" in _CLOCK:
+        elapsed = _CLOCK["slow"] - _CLOCK["start"]
+        with capture.global_and_fixture_disabled():  # setup's output is captured
+            reporter.write_line(f"\n[fast set done in {elapsed:.0f} s; the slow set now]")
+    if "fast" in _CLOCK and item.session.testsfailed:
+        # as two steps would: a failing fast set stops the run before the slow one
+        item.session.shouldstop = "the fast set failed: the slow set is not run"
+        pytest.skip("the fast set failed")
 
 
 @pytest.fixture(scope="session", autouse=True)

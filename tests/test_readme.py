@@ -38,12 +38,15 @@ def test_quick_start_runs_as_written(quick_start):
 
 def test_ci_runs_the_readme_test_commands():
     """The README's two test commands (the fast set, then the slow one) are
-    the CI's, and the README says how long the fast one takes."""
+    what the CI runs (in one process, the fast set first: tests/conftest.py),
+    and the README says how long the fast one takes."""
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
     assert 'python -m pip install ".[all,test]"' in README
     assert 'python -m pip install --quiet ".[all,test]"' in ci
     for command in ('python -m pytest -m "not slow"', "python -m pytest -m slow"):
-        assert command in README and command in ci, command
+        assert command in README, command
+    runs = [line for line in ci.splitlines() if line.startswith("python -m pytest")]
+    assert runs == ["python -m pytest -q"], runs  # every test, fast and slow
     # the paragraph just above the fast command's code block
     before = README[: README.index('python -m pytest -m "not slow"')].rsplit("```", 1)[0]
     paragraph = before.strip().rsplit("\n\n", 1)[-1]
