@@ -10,7 +10,7 @@ next run on the machine (entries are keyed by the code that generates them,
 (tests/test_cache.py) use a private folder.
 
 Heavy cases computed once per session: :func:`paper_reproduction` (the
-paper's four 20 s runs) and :func:`mast_robot` (the URDF robot and its loops).
+paper's four 20 s runs) and :func:`mast_robot` (the URDF robot, read once).
 """
 
 from __future__ import annotations

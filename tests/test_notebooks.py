@@ -50,7 +50,7 @@ def _run(path: Path, monkeypatch, t_final: float | None) -> None:
     else:
         monkeypatch.setenv("WMR_NOTEBOOK_T_FINAL", repr(float(t_final)))
     client = NotebookClient(
-        nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}
+        nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}
     )
     start = time.perf_counter()
     client.execute()
