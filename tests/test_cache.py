@@ -293,22 +293,31 @@ def test_run_scenario_works_with_a_broken_cache(tmp_path, monkeypatch):
 WRITER = textwrap.dedent(
     """
     import sys, time
+    from pathlib import Path
     from wmr_control.engine import cache
     cache._KEY["key"] = sys.argv[3]  # one code version (the tree may be edited meanwhile)
+    arrived = Path(sys.argv[4])
     def make():
-        time.sleep(0.3)  # a slow generator: the other process waits for the lock
+        # The generator holds the entry's lock until every writer has arrived
+        # at load_module (a condition, not a fixed sleep): the others contend.
+        deadline = time.monotonic() + 120  # a guard against a hang, not a timing claim
+        while len(list(arrived.iterdir())) < 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
         return "VALUE = " + repr(sys.argv[2]) + "\\n"
+    (arrived / sys.argv[2]).touch()
     print(cache.load_module(sys.argv[1], make).VALUE)
     """
 )
 
 
-def test_concurrent_compilers_agree_on_one_entry(folder):
+def test_concurrent_compilers_agree_on_one_entry(folder, tmp_path):
     stem = _stem()
     env = {**os.environ, "WMR_CONTROL_CACHE": str(folder)}
+    arrived = tmp_path / "arrived"
+    arrived.mkdir()
     procs = [
         subprocess.Popen(
-            [sys.executable, "-c", WRITER, stem, tag, cache.code_key()],
+            [sys.executable, "-c", WRITER, stem, tag, cache.code_key(), str(arrived)],
             stdout=subprocess.PIPE,
             text=True,
             env=env,

@@ -220,8 +220,9 @@ def test_discrepancies_name_their_design_sections():
 def test_reproduce_prints_the_explanations_and_says_it_compiles(tmp_path, capsys, monkeypatch):
     """The lines under Table 3, and on a log (stderr not a terminal) a line per
     run and the compile message when a run takes long."""
-    import time
+    import threading
 
+    import wmr_control.output.progress as progress
     import wmr_control.studies.reproduce as rp
 
     metrics = _paper_like_metrics(50.0, asmc_effort=0.9)
@@ -232,11 +233,22 @@ def test_reproduce_prints_the_explanations_and_says_it_compiles(tmp_path, capsys
         def __init__(self, s, c):
             self.metrics = metrics[s][c]
 
+    said = threading.Event()
+    real_write = progress._write
+
+    def write(line, stream):
+        real_write(line, stream)
+        if "compiling" in line:
+            said.set()
+
     def slow_run(scenario, controller, **kwargs):
         if (scenario, controller) == ("sim1", "oasmc"):
-            time.sleep(1.8)  # as a first run compiling its loop
+            # as a first run compiling its loop: still running when the
+            # message's timer fires (waits for the message, not a fixed time)
+            assert said.wait(timeout=120), "the compile message never came"
         return FakeRun(scenario, controller)
 
+    monkeypatch.setattr(progress, "_write", write)
     monkeypatch.setattr(rp, "run_scenario", slow_run)
     monkeypatch.setattr(rp, "_render_figures", lambda results, folder: [])
     assert main(["reproduce", "--out", str(tmp_path / "r")]) == 0

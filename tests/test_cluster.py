@@ -39,12 +39,20 @@ class LoopbackCluster:
             "--scheduler-file",
             str(self.file),
         )
-        deadline = time.monotonic() + 60
-        while not self.file.exists():
-            assert time.monotonic() < deadline, "the scheduler did not start"
-            time.sleep(0.1)
-        self.address = json.loads(self.file.read_text())["address"]
+        self.address = self._address(deadline=time.monotonic() + 120)
         self.workers = [self.add_worker() for _ in range(n)]
+
+    def _address(self, deadline: float) -> str:
+        """The scheduler's address once its file is complete: the file appears
+        before it is written in full, so it is read until it parses (the
+        deadline only guards against a scheduler that never starts)."""
+        while True:
+            assert self.scheduler.poll() is None, "the scheduler exited"
+            try:
+                return json.loads(self.file.read_text())["address"]
+            except (FileNotFoundError, json.JSONDecodeError, KeyError):
+                assert time.monotonic() < deadline, "the scheduler did not start"
+                time.sleep(0.05)
 
     def _spawn(self, what: str, *args: str) -> subprocess.Popen:
         return subprocess.Popen(
