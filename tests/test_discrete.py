@@ -18,12 +18,6 @@ from wmr_control.engine.discrete import (
     discrete_system,
 )
 
-
-@pytest.fixture(autouse=True)
-def cache(tmp_path, monkeypatch):
-    monkeypatch.setenv("WMR_CONTROL_CACHE", str(tmp_path / "cache"))
-
-
 PI = ParamSet(
     "pi", [Param("kp", 2.0, "-", "proportional gain"), Param("ki", 1.0, "1/s", "integral gain")]
 )

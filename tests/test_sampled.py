@@ -12,14 +12,6 @@ import pytest
 from wmr_control.loop.sampled import SampledLoop, sampled_loop, simulate_sampled
 
 
-@pytest.fixture(scope="module", autouse=True)
-def cache(tmp_path_factory):
-    mp = pytest.MonkeyPatch()
-    mp.setenv("WMR_CONTROL_CACHE", str(tmp_path_factory.getbasetemp() / "wmr_sampled_cache"))
-    yield
-    mp.undo()
-
-
 def _continuous(controller, t_final):
     from wmr_control.loop.simulate import run_scenario
 

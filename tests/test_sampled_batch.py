@@ -23,14 +23,6 @@ PLANT = SCENARIOS["sim1"].plant_state
 FIXTURES = Path(__file__).parent / "fixtures" / "urdf"
 
 
-@pytest.fixture(scope="module", autouse=True)
-def cache(tmp_path_factory):
-    mp = pytest.MonkeyPatch()
-    mp.setenv("WMR_CONTROL_CACHE", str(tmp_path_factory.getbasetemp() / "wmr_sampled_cache"))
-    yield
-    mp.undo()
-
-
 @pytest.mark.parametrize(
     "controller, encoder, delay", [("oasmc", None, 0), ("asmc", 1024, 1), ("oasmc", 1024, 0)]
 )
