@@ -67,6 +67,44 @@ def pytest_collection_modifyitems(config, items):
     items.sort(key=lambda item: item.get_closest_marker("slow") is not None)
 
 
+def _cpu_seconds() -> float:
+    """CPU time (user + system) of this process and of its children that have
+    been waited for (notebook kernels, subprocesses)."""
+    import resource
+
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    """Each test's CPU time (setup, call and teardown; with its children) as
+    the junit property ``cpu_s``; with ``$WMR_TEST_CPU_REPORT`` set to a file,
+    the CPU time per test file is written there at the end. On a busy machine
+    wall times (``--durations``) measure the load; CPU times measure the test."""
+    before = _cpu_seconds()
+    yield
+    spent = _cpu_seconds() - before
+    item.user_properties.append(("cpu_s", round(spent, 3)))
+    by_file = _CLOCK.setdefault("cpu_by_file", {})
+    key = item.nodeid.split("::", 1)[0]
+    by_file[key] = by_file.get(key, 0.0) + spent
+
+
+def pytest_sessionfinish(session, exitstatus):
+    target = os.environ.get("WMR_TEST_CPU_REPORT")
+    by_file = _CLOCK.get("cpu_by_file")
+    if not target or not by_file:
+        return
+    from wmr_control.core.atomic import atomic_write_text
+
+    rows = sorted(by_file.items(), key=lambda kv: -kv[1])
+    total = sum(by_file.values())
+    lines = [f"{cpu:9.1f} s  {name}" for name, cpu in rows]
+    atomic_write_text(Path(target), f"{total:9.1f} s  total (tests)\n" + "\n".join(lines) + "\n")
+
+
 def pytest_runtest_setup(item):
     # one line when the slow set begins after fast tests: how long they took
     if item.get_closest_marker("slow") is None:

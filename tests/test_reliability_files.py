@@ -366,6 +366,13 @@ FAKE = textwrap.dedent(
             paths.append(p)
         return paths
 
+    """
+)
+#: In the child processes only: in-process, :func:`fake_reproduce` patches
+#: with ``monkeypatch`` (assigning here first would make the fakes what its
+#: undo restores, and every later test of the session would run them).
+INSTALL_FAKE = textwrap.dedent(
+    """
     rp.run_scenario = fake_run
     plots.scenario_figures = fake_figures
     """
@@ -476,8 +483,11 @@ def test_an_interrupted_commit_is_finished_by_the_next_reader(tmp_path, monkeypa
     assert (folder / "a.txt").read_text() == (folder / "b.txt").read_text() == "new"
 
 
-CHILD = FAKE + textwrap.dedent(
-    """
+CHILD = (
+    FAKE
+    + INSTALL_FAKE
+    + textwrap.dedent(
+        """
     import os, signal, sys, time
     import wmr_control.core.atomic as atomic
     folder, t_final, moment = sys.argv[1], float(sys.argv[2]), sys.argv[3]
@@ -510,6 +520,7 @@ CHILD = FAKE + textwrap.dedent(
         print(exc, file=sys.stderr)
         sys.exit(2)
     """
+    )
 )
 
 
@@ -591,3 +602,15 @@ def test_signals_inside_the_folder_are_part_of_the_commit(fake_reproduce, tmp_pa
     assert "signals.parquet" in manifest["files"]
     frame = pd.read_parquet(folder / "signals.parquet")
     assert len(frame) == 8 and set(frame["controller"]) == {"oasmc", "asmc"}
+
+
+def test_the_fakes_are_undone_after_their_tests():
+    """The tests above ran ``reproduce`` on fakes; the session's later users
+    of the module (tests/conftest.py's ``paper_reproduction``) get the real
+    runs and figures (file order puts this test after them)."""
+    import wmr_control.output.plots as plots
+    import wmr_control.studies.reproduce as rp
+    from wmr_control.loop.simulate import run_scenario
+
+    assert rp.run_scenario is run_scenario
+    assert plots.scenario_figures.__module__ == "wmr_control.output.plots"
