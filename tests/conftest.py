@@ -80,8 +80,9 @@ def _cpu_seconds() -> float:
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item, nextitem):
     """Each test's CPU time (setup, call and teardown; with its children) as
-    the junit property ``cpu_s``; with ``$WMR_TEST_CPU_REPORT`` set to a file,
-    the CPU time per test file is written there at the end. On a busy machine
+    the property ``cpu_s`` (in the junit file with ``-o junit_family=xunit1``);
+    with ``$WMR_TEST_CPU_REPORT`` set to a file, the CPU time per test file and
+    of the 40 costliest tests is written there at the end. On a busy machine
     wall times (``--durations``) measure the load; CPU times measure the test."""
     before = _cpu_seconds()
     yield
@@ -90,6 +91,7 @@ def pytest_runtest_protocol(item, nextitem):
     by_file = _CLOCK.setdefault("cpu_by_file", {})
     key = item.nodeid.split("::", 1)[0]
     by_file[key] = by_file.get(key, 0.0) + spent
+    _CLOCK.setdefault("cpu_by_test", {})[item.nodeid] = spent
 
 
 def pytest_sessionfinish(session, exitstatus):
@@ -99,10 +101,14 @@ def pytest_sessionfinish(session, exitstatus):
         return
     from wmr_control.core.atomic import atomic_write_text
 
-    rows = sorted(by_file.items(), key=lambda kv: -kv[1])
+    def lines(table: dict, n: int | None = None) -> list:
+        rows = sorted(table.items(), key=lambda kv: -kv[1])[:n]
+        return [f"{cpu:9.1f} s  {name}" for name, cpu in rows]
+
     total = sum(by_file.values())
-    lines = [f"{cpu:9.1f} s  {name}" for name, cpu in rows]
-    atomic_write_text(Path(target), f"{total:9.1f} s  total (tests)\n" + "\n".join(lines) + "\n")
+    text = [f"{total:9.1f} s  total (tests)", *lines(by_file), "", "costliest tests:"]
+    text += lines(_CLOCK["cpu_by_test"], 40)
+    atomic_write_text(Path(target), "\n".join(text) + "\n")
 
 
 def pytest_runtest_setup(item):
