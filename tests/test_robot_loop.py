@@ -226,7 +226,9 @@ def test_monte_carlo_samples_the_descriptions_masses_by_name(robot):
     own masses and inertias (plant_m_platform …), not the paper's M, I, I_w."""
     from wmr_control.studies.montecarlo import monte_carlo
 
-    table = monte_carlo("sim1", "asmc", samples=4, t_final=1.0, seed=0, robot=robot)
+    # the OASMC: the batch kernel of this robot's loop that notebook 07 and the
+    # slow batch test compile too (one compile per machine instead of two)
+    table = monte_carlo("sim1", "oasmc", samples=4, t_final=1.0, seed=0, robot=robot)
     assert (table["status"] == "ok").all()
     assert "plant_m_platform" in table.columns and "plant_M" not in table.columns
     assert table["plant_m_platform"].nunique() == 4
