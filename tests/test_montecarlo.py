@@ -103,10 +103,9 @@ def test_bad_input(kwargs, match):
 
 
 def test_initial_pose_can_be_sampled():
-    # the module's controller: its batch kernel is compiled once (for `table`)
     out = monte_carlo(
         "sim1",
-        "oasmc",
+        "asmc",
         samples=4,
         t_final=1.0,
         spread={},
