@@ -67,10 +67,15 @@ def test_resume_from_saved_chunks(tmp_path, table, monkeypatch):
 
 
 def test_dask_local_cluster_gives_the_same_table(table):
+    """The study through a Dask client (chunks submitted, gathered, put in
+    order) gives the table run here. Two workers as threads of this process:
+    worker processes cost about 100 s of CPU here (each imports the library
+    and loads the kernel); the same table from worker processes, one of them
+    killed mid-study, is tests/test_cluster.py's (slow set)."""
     distributed = pytest.importorskip("distributed")
     with (
         distributed.LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+            n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
         ) as cluster,
         distributed.Client(cluster) as client,
     ):
