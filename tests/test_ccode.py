@@ -232,22 +232,7 @@ def test_sampled_loop_with_the_c_controller_equals_python_short(cache):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "controller",
-    [
-        "oasmc",
-        pytest.param(
-            "asmc",
-            marks=pytest.mark.xfail(
-                reason="known since the one-engine change: the loop's Python update and the C "
-                "library are printed from one declaration but with other common "
-                "subexpressions, and the ASMC's switching amplifies their rounding from 8 s "
-                "on (5e-7 in Table 3 after 20 s); to mend: print C from the loop's own stages",
-                strict=False,
-            ),
-        ),
-    ],
-)
+@pytest.mark.parametrize("controller", ["oasmc", "asmc"])
 def test_sampled_sim1_20s_with_the_c_controller_equals_python(cache, controller):
     _assert_same_run(_loops(controller, 20.0))
 
@@ -623,6 +608,30 @@ def test_random_design_matrices_agree_with_python(checked, rng):
         assert _c_code(lib, overrides) == _expected_code(lib, verdict), (overrides, verdict)
         verdicts[verdict[0]] = verdicts.get(verdict[0], 0) + 1
     assert verdicts.get("ok", 0) > 20 and verdicts.get("rule", 0) > 20
+
+
+def test_extreme_design_matrices_agree_with_python(checked, rng):
+    """Entries from the smallest denormal to the largest double: the
+    eigenvalue and condition rules overflow or underflow on both sides
+    alike (one definition, engine.rules), so C refuses what Python refuses."""
+    lib = checked["oasmc"]
+    extreme = (5e-324, 1e-300, 1e-160, 1e-8, 1.0, 1e8, 1e160, 1e300, 1.7e308)
+    verdicts = {}
+    for k in range(300):
+        overrides = {}
+        for key in ("oasmc_Q", "oasmc_R", "oasmc_a"):
+            m = rng.normal(0.0, 1.0, (2, 2)) * rng.choice(extreme, (2, 2))
+            if key != "oasmc_a" and rng.uniform() < 0.7:
+                m[0, 1] = m[1, 0]
+            if k % 3 == 0:  # every third draw near a valid design (Q, R > 0)
+                b = rng.normal(0.0, 1.0, (2, 2))
+                m = b @ b.T + 0.1 * np.eye(2) if key != "oasmc_a" else b + 2.0 * np.eye(2)
+                m = m * rng.choice(extreme)
+            overrides[key] = m
+        verdict = _python_verdict(lib.dp, overrides)
+        assert _c_code(lib, overrides) == _expected_code(lib, verdict), (overrides, verdict)
+        verdicts[verdict[0]] = verdicts.get(verdict[0], 0) + 1
+    assert verdicts.get("ok", 0) > 5 and verdicts.get("rule", 0) > 50, verdicts
 
 
 def test_an_overflowing_nominal_model_is_refused_in_c(checked):

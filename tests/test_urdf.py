@@ -302,7 +302,7 @@ def test_floating_and_planar_joints(tmp_path):
         ('<mass value="-2"/>', r"link 'base_link': mass = -2\.0 is invalid"),
         (
             '<mass value="1"/><inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0.5"/>',
-            "link 'base_link': inertia is not positive semi-definite",
+            r"link 'base_link': inertia = \(.*\) is invalid: not positive semi-definite",
         ),
         (
             '<mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.5"/>',
@@ -386,3 +386,17 @@ def test_derived_model_of_a_loaded_robot_is_plain():
     assert not acc.atoms(sm.core.function.AppliedUndef)
     assert "m_front_caster_swivel" in model.parameters
     assert model.parameter_defaults["m_front_caster_swivel"] == pytest.approx(0.3)
+
+
+def test_names_must_be_given_once(tmp_path):
+    twice = '<link name="base_link"/>'
+    with pytest.raises(ValueError, match="link 'base_link' is defined twice"):
+        load_urdf(make(tmp_path, extra=twice))
+    joint = (
+        '<joint name="base_joint" type="fixed"><parent link="base_link"/><child link="x"/></joint>'
+    )
+    with pytest.raises(ValueError, match="joint 'base_joint' is defined twice"):
+        load_urdf(make(tmp_path, extra=joint + '<link name="x"/>', name="j.urdf"))
+    for tag in ("link", "joint"):
+        with pytest.raises(ValueError, match=f"a <{tag}> has no name"):
+            load_urdf(make(tmp_path, extra=f'<{tag} type="fixed"/>', name=f"{tag}.urdf"))

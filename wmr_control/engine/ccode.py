@@ -5,9 +5,14 @@
 C99 code printer (:class:`sympy.printing.c.C99CodePrinter`), one common-
 subexpression elimination per stage exactly as the Python program
 (:func:`symbolic.program.program_source`): the same expressions, the same
-temporaries, in the same order, so the C step equals the Python one to
-rounding (the tests ask 1e-12 relative; in practice they agree bit for bit
-where the C library and CPython share the platform's ``libm``).
+temporaries, in the same order, squares as products on both sides, so the
+C step equals the Python one bit for bit where the C library and CPython
+share the platform's ``libm`` (the tests ask 1e-12 relative at random
+inputs, and the same bits in the sampled loop). A math error of CPython
+(``x / 0.0``) ends in the Python step as IEEE arithmetic ends it here
+(:mod:`wmr_control.engine.ieee`): both return the same code. The rules
+between parameters are printed from their one SymPy definition
+(:mod:`wmr_control.engine.rules`), which the Python check runs too.
 
 The library (``<prefix>.h`` and ``<prefix>.c``) has no ``malloc``, no global
 or static variables, and includes only ``<math.h>``:
@@ -59,7 +64,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import inspect
+import itertools
 import os
 import re
 import shlex
@@ -74,9 +79,12 @@ import numpy as np
 import sympy as sm
 from sympy.printing.c import C99CodePrinter
 
+from symbolic.program import SquareAsProduct
+
 # The range texts of Param.check, so that C's messages say what Python's say.
 from wmr_control.core.parameters import _RANGES
 from wmr_control.engine.discrete import SAMPLE_TIME_KEY, DiscreteProgram
+from wmr_control.engine.rules import ATOL, RTOL, field_symbol, rule_form
 
 __all__ = [
     "CFLAGS",
@@ -124,12 +132,13 @@ class CompilerError(RuntimeError):
         self.command, self.returncode, self.output = list(command), returncode, output
 
 
-class _Printer(C99CodePrinter):
+class _Printer(SquareAsProduct, C99CodePrinter):
     """C99 with every symbol by a fixed C name and the project's functions.
 
     Numbers print as Python's ``repr`` of the double (round-trip exact);
     ``pi`` as its digits (``M_PI`` is not C99); ``x^(-1/2)`` as
-    ``1.0/sqrt(x)`` and ``x^(1/3)`` as ``pow`` (Python's forms: no ``cbrt``).
+    ``1.0/sqrt(x)``, ``x^(1/3)`` as ``pow`` (Python's forms: no ``cbrt``) and
+    ``x^2`` as ``(x*x)`` (:class:`symbolic.program.SquareAsProduct`).
     """
 
     def __init__(self, names: Mapping) -> None:
@@ -171,6 +180,22 @@ class _Printer(C99CodePrinter):
             text = f"(({self._print(cond)}) ? ({self._print(value)}) : ({text}))"
         return text
 
+    def _print_Max(self, expr):
+        return self._python_extremum(expr, ">")
+
+    def _print_Min(self, expr):
+        return self._python_extremum(expr, "<")
+
+    def _python_extremum(self, expr, op: str) -> str:
+        """Python's ``max``/``min`` (the first argument unless a later one is
+        strictly beyond it), not ``fmax``/``fmin``, which skip a NaN: the
+        same value as the Python form for NaN and for signed zeros."""
+        text = self._print(expr.args[0])
+        for arg in expr.args[1:]:
+            value = self._print(arg)
+            text = f"(({value}) {op} ({text}) ? ({value}) : ({text}))"
+        return text
+
     # symbolic.functions: the same templates as their Python forms.
     def _print_Sat(self, expr):
         z = self._print(expr.args[0])
@@ -182,11 +207,11 @@ class _Printer(C99CodePrinter):
 
     def _print_SmoothSat(self, expr):
         z = self._print(expr.args[0])
-        return f"((fabs({z}) < 1.0) ? (0.5*({z})*(3.0 - pow({z}, 2))) : (({z}) > 0 ? 1.0 : -1.0))"
+        return f"((fabs({z}) < 1.0) ? (0.5*({z})*(3.0 - ({z})*({z}))) : (({z}) > 0 ? 1.0 : -1.0))"
 
     def _print_SmoothSatSlope(self, expr):
         z = self._print(expr.args[0])
-        return f"((fabs({z}) < 1.0) ? (1.5*(1.0 - pow({z}, 2))) : 0.0)"
+        return f"((fabs({z}) < 1.0) ? (1.5*(1.0 - ({z})*({z}))) : 0.0)"
 
     def _print_sign(self, expr):
         z = self._print(expr.args[0])
@@ -441,89 +466,50 @@ def param_rules(dp: DiscreteProgram) -> ParamChecks:
     return ParamChecks(tuple(rules), tuple(unchecked))
 
 
-def _min_eigenvalue(key: str, n: int) -> tuple[tuple, str] | None:
-    """``(lines, expression)`` of the smallest eigenvalue of the symmetric
-    ``p->key`` read from its lower triangle (as ``numpy.linalg.eigvalsh``), or
-    None beyond 2 x 2."""
-    if n == 1:
-        return (), _field(key, (0, 0))
-    if n == 2:
-        # Constraint.min_eigenvalue_2x2's formula, operation for operation
-        a, b, d = (_field(key, e) for e in ((0, 0), (1, 0), (1, 1)))
-        return (
-            f"const double mean = 0.5 * {a} + 0.5 * {d};",
-            f"const double half = hypot(0.5 * {a} - 0.5 * {d}, {b});",
-            f"const double low = (mean > 0.0) ? ({a} * {d} - {b} * {b}) / (mean + half) "
-            ": mean - half;",
-        ), "low"
-    return None
-
-
 def _constraint_rule(c, shapes: dict, printer) -> tuple[ParamRule | None, str]:
-    """The C test of one constraint, or ``(None, why not)``."""
-    missing = [k for k in c.keys if k not in shapes]
-    if missing:
-        return None, f"{', '.join(missing)} not in the parameters"
-    if c.kind == "ratio":
-        a, b = c.keys
-        if shapes[a] is not None or shapes[b] is not None:
-            return None, "a ratio of matrices"
-        tests = ([f"ratio > {float(c.low)!r}"] if c.low is not None else []) + (
-            [f"ratio < {float(c.high)!r}"] if c.high is not None else []
-        )
-        lines = (f"const double ratio = {_field(a)} / {_field(b)};",)
-        return ParamRule(c.name, f"{c.subject}: {c.message}", " && ".join(tests) or "1", lines), ""
-    key = c.keys[0]
-    shape = shapes[key]
-    if c.kind in ("symmetric", "min_eigenvalue") and (not shape or shape[0] != shape[1]):
-        return None, f"{key} is not a square matrix"
+    """The C test of one constraint, printed from its one definition
+    (:func:`wmr_control.engine.rules.rule_form`, the form the Python check
+    runs), or ``(None, why not)``."""
+    form = rule_form(c, shapes)
+    if isinstance(form, str):
+        return None, form
+    for key, entry in form.fields:
+        printer.names[field_symbol(key, entry)] = _field(key, entry)
+    fresh = _namer()
+    needed = _needed([form.ok], form.lines)  # the reported value is Python's only
+    lines = []
+    for target, expr in form.lines:
+        lines += _stage_lines((target,), (expr,), printer, fresh, needed, lambda t, _: t.name)
     if c.kind == "symmetric":
-        rtol = inspect.signature(np.allclose).parameters["rtol"].default
-        atol = inspect.signature(np.allclose).parameters["atol"].default
-        pairs = [
-            f"fabs({_field(key, (i, j))} - {_field(key, (j, i))}) <= {atol!r} + {rtol!r} * "
-            f"fabs({_field(key, (j, i))})"
-            for i in range(shape[0])
-            for j in range(shape[1])
-            if i != j
-        ]
-        message = f"{key} {c.message} (to {rtol:g} relative, {atol:g} absolute)"
-        return ParamRule(c.name, message, " && ".join(pairs) or "1"), ""
-    if c.kind == "min_eigenvalue":
-        low = _min_eigenvalue(key, shape[0])
-        if low is None:
-            return None, "only up to 2 x 2 in C"
-        lines, expr = low
-        op = ">=" if c.inclusive else ">"
-        return ParamRule(c.name, f"{key} {c.message}", f"{expr} {op} {float(c.low)!r}", lines), ""
-    return _condition(c, printer)
+        message = f"{c.keys[0]} {c.message} (to {RTOL:g} relative, {ATOL:g} absolute)"
+    elif c.kind == "ratio":
+        message = f"{c.subject}: {c.message}"
+    elif c.kind == "min_eigenvalue":
+        message = f"{c.keys[0]} {c.message}"
+    else:
+        message = c.message
+    ok = printer.doprint(form.ok) if form.ok is not sm.true else "1"
+    return ParamRule(c.name, message, ok, tuple(line.strip() for line in lines)), ""
 
 
-def _condition(c, printer) -> tuple[ParamRule | None, str]:
-    """``cond(matrix) < c.high`` for a 1 x 1 or 2 x 2 matrix (the largest
-    singular value squared over ``|det|`` of the matrix scaled by its
-    largest entry)."""
-    ah = sm.Matrix(c.matrix)
-    m = ah.shape[0]
-    if ah.shape != (m, m) or m > 2:
-        return None, "only up to 2 x 2 in C"
-    lines = [
-        f"const double ah{i}{j} = {printer.doprint(ah[i, j])};" for i in range(m) for j in range(m)
-    ]
-    if m == 1:
-        return ParamRule(c.name, c.message, "isfinite(ah00) && ah00 != 0.0", tuple(lines)), ""
-    lines += [
-        "const double big = fmax(fmax(fabs(ah00), fabs(ah01)), fmax(fabs(ah10), fabs(ah11)));",
-        "const double inv = (isfinite(big) && big > 0.0) ? 1.0 / big : 0.0;",
-        "const double b00 = ah00 * inv, b01 = ah01 * inv, b10 = ah10 * inv, b11 = ah11 * inv;",
-        "const double det = fabs(b00 * b11 - b01 * b10);",
-        "const double f2 = b00 * b00 + b01 * b01 + b10 * b10 + b11 * b11;",
-        "/* largest singular value squared; cond = smax^2 / |det| */",
-        "const double gap = sqrt(fmax(0.0, (f2 - 2.0 * det) * (f2 + 2.0 * det)));",
-        "const double smax2 = 0.5 * (f2 + gap);",
-    ]
-    ok = f"det > 0.0 && smax2 < {float(c.high)!r} * det"
-    return ParamRule(c.name, c.message, ok, tuple(lines)), ""
+def _stage_lines(targets, exprs, printer, fresh, needed=None, name=None) -> list[str]:
+    """``const double`` lines of one stage: the common subexpressions of the
+    whole stage as :func:`symbolic.program.program_source` eliminates them
+    (the same temporaries in the same order), then the targets in
+    ``needed`` (all by default) and the temporaries they use. ``name(target,
+    kind)`` names a target (default: a fresh ``v<k>``)."""
+    temps, reduced = sm.cse(list(exprs), symbols=sm.numbered_symbols("_c"), order="none")
+    pairs = [(t, e) for t, e in zip(targets, reduced) if needed is None or t in needed]
+    used = _needed([e for _, e in pairs], temps)
+    out = []
+    for temp, expr in temps:
+        if temp in used:
+            printer.names[temp] = fresh("c")
+            out.append(f"    const double {printer.names[temp]} = {printer.doprint(expr)};")
+    for target, expr in pairs:
+        printer.names[target] = name(target, "v") if name else fresh("v")
+        out.append(f"    const double {printer.names[target]} = {printer.doprint(expr)};")
+    return out
 
 
 def c_library(
@@ -633,41 +619,19 @@ def c_library(
         )
 
     # -- which stage targets are read later (the rest is not computed) ----------
-    needed: set = set()
-    for expr in program.results:
-        needed |= expr.free_symbols
-    for stage in reversed(program.stages):
-        for guard in stage.guards:
-            needed |= (sm.S.Zero + guard.value).free_symbols
-            if getattr(guard, "quantity", None) is not None:
-                needed |= (sm.S.Zero + guard.quantity).free_symbols
-        for target, expr in zip(stage.targets, stage.exprs):
-            if target in needed:
-                needed |= expr.free_symbols
+    read = [*program.results]
+    for guard in program.guards:
+        read += [sm.S.Zero + e for e in (guard.value, guard.quantity) if e is not None]
+    needed = _needed(read, [line for st in program.stages for line in zip(st.targets, st.exprs)])
 
     # -- the body of evaluate --------------------------------------------------
-    counter = [0]
-
-    def fresh(kind: str) -> str:
-        counter[0] += 1
-        return f"{kind}{counter[0]}"
-
+    fresh = _namer()
     body: list[str] = []
     guard_number = 0
     guard_info = []
     for stage in program.stages:
         body.append(f"    /* {_comment(stage.name)} */")
-        # The same CSE as the Python program (whole stage), then only what is read.
-        temps, reduced = sm.cse(list(stage.exprs), symbols=sm.numbered_symbols("_c"), order="none")
-        pairs = [(t, e) for t, e in zip(stage.targets, reduced) if t in needed]
-        used_temps = _used_temps(temps, [e for _, e in pairs])
-        for temp, expr in temps:
-            if temp in used_temps:
-                names[temp] = fresh("c")
-                body.append(f"    const double {names[temp]} = {printer.doprint(expr)};")
-        for target, expr in pairs:
-            names[target] = fresh("v")
-            body.append(f"    const double {names[target]} = {printer.doprint(expr)};")
+        body += _stage_lines(stage.targets, stage.exprs, printer, fresh, needed)
         for guard in stage.guards:
             guard_number += 1
             guard_info.append(guard)
@@ -1030,16 +994,23 @@ def _check_codes_doc(up: str, codes, kind_checks, checks: ParamChecks, rule_code
     return h
 
 
-def _used_temps(temps, exprs) -> set:
-    """CSE temporaries that the kept expressions need (directly or through
-    other temporaries)."""
+def _needed(read, lines) -> set:
+    """The symbols the expressions ``read`` use, directly or through
+    ``lines`` (``(target, expr)`` in the order they are computed)."""
     needed: set = set()
-    for e in exprs:
+    for e in read:
         needed |= e.free_symbols
-    for temp, expr in reversed(temps):
-        if temp in needed:
+    for target, expr in reversed(lines):
+        if target in needed:
             needed |= expr.free_symbols
-    return {t for t, _ in temps if t in needed}
+    return needed
+
+
+def _namer():
+    """``fresh(kind)``: ``kind`` and the next number of one counter
+    (``c1``, ``v2``, ``c3`` …), the local names of a generated function."""
+    numbers = itertools.count(1)
+    return lambda kind: f"{kind}{next(numbers)}"
 
 
 def _header_start(prefix: str, title: str, notes, up: str, generated: list[str]) -> list[str]:
