@@ -29,12 +29,14 @@ from wmr_control.core.signals import METRIC_NAMES
 
 __all__ = [
     "DEFAULT_FRICTIONS",
+    "DRAWS",
     "IDEAL",
     "KEPT_SIGNALS",
     "TOLERANCE",
     "check_frictions",
     "figures",
     "lowest_frictions",
+    "slip_monte_carlo",
     "slip_study",
 ]
 
@@ -92,6 +94,7 @@ def _run_one(job: dict) -> dict:
             controller=job["controller"],
             sample_time=job["sample_time"],
             robot=job["robot"],
+            nominal_robot=job.get("nominal_robot"),
             plant=plant,
         )
         res = loop.simulate(
@@ -187,17 +190,8 @@ def slip_study(
             f"controllers = {controllers!r} is invalid: allowed values are {CONTROLLERS}, each once"
         )
     frictions = check_frictions(frictions)
-    t_final = sc.t_final if t_final is None else float(t_final)
-    samples = t_final / sample_time if sample_time > 0 else math.nan
-    if not (t_final > 0 and abs(samples - round(samples)) < 1e-6 * max(1.0, samples)):
-        raise ValueError(
-            f"t_final = {t_final!r} s is invalid: must be > 0 and a whole number of samples "
-            f"of {sample_time!r} s"
-        )
-    if robot is None:
-        from symbolic.robot import paper_robot
-
-        robot = paper_robot()
+    t_final = _check_t_final(sc.t_final if t_final is None else t_final, sample_time)
+    robot = _robot(robot)
     common = dict(scenario=sc.name, t_final=t_final, sample_time=float(sample_time),
                   timestep=float(timestep), robot=robot)  # fmt: skip
     job_list = [
@@ -205,28 +199,57 @@ def slip_study(
         for c in controllers
         for mu in (None, *frictions)
     ]
+    # MuJoCo runs first (each many times an ideal run), so the pool ends together.
+    order = sorted(range(len(job_list)), key=lambda i: job_list[i]["friction"] is None)
+    rows = _run_all(_run_one, job_list, jobs, progress, order)
+    return _deviations(pd.DataFrame(rows))
+
+
+def _check_t_final(t_final, sample_time) -> float:
+    """``t_final`` (s) as a float: > 0 and a whole number of samples; else a ValueError."""
+    t_final = float(t_final)
+    samples = t_final / sample_time if sample_time > 0 else math.nan
+    if not (t_final > 0 and abs(samples - round(samples)) < 1e-6 * max(1.0, samples)):
+        raise ValueError(
+            f"t_final = {t_final!r} s is invalid: must be > 0 and a whole number of samples "
+            f"of {sample_time!r} s"
+        )
+    return t_final
+
+
+def _robot(robot):
+    """The robot given, or the paper's."""
+    if robot is None:
+        from symbolic.robot import paper_robot
+
+        robot = paper_robot()
+    return robot
+
+
+def _run_all(fn, job_list: list, jobs: int | None, progress, order=None) -> list:
+    """``[fn(job) for job in job_list]``, in ``jobs`` worker processes (default:
+    the CPUs; 1 runs here), submitted in ``order``; ``progress(done, total)``
+    after each."""
     total = len(job_list)
     jobs = (os.cpu_count() or 1) if jobs is None else int(jobs)
     if jobs <= 1 or total <= 1:
         rows = []
         for k, job in enumerate(job_list):
-            rows.append(_run_one(job))
+            rows.append(fn(job))
             if progress:
                 progress(k + 1, total)
-    else:
-        from wmr_control.core.processes import worker_pool
+        return rows
+    from wmr_control.core.processes import worker_pool
 
-        # MuJoCo runs first (each many times an ideal run), so the pool ends together.
-        order = sorted(range(total), key=lambda i: job_list[i]["friction"] is None)
-        results: dict = {}
-        with worker_pool(min(jobs, total)) as pool:
-            rows_in_order = pool.map(_run_one, [job_list[i] for i in order])
-            for done, (i, row) in enumerate(zip(order, rows_in_order), start=1):
-                results[i] = row
-                if progress:
-                    progress(done, total)
-        rows = [results[i] for i in range(total)]
-    return _deviations(pd.DataFrame(rows))
+    order = list(range(total)) if order is None else list(order)
+    results: dict = {}
+    with worker_pool(min(jobs, total)) as pool:
+        rows_in_order = pool.map(fn, [job_list[i] for i in order])
+        for done, (i, row) in enumerate(zip(order, rows_in_order), start=1):
+            results[i] = row
+            if progress:
+                progress(done, total)
+    return [results[i] for i in range(total)]
 
 
 def _deviations(table, tolerance: float = TOLERANCE):
@@ -285,6 +308,158 @@ def lowest_frictions(table, tolerance: float = TOLERANCE):
             )
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+# -- Monte Carlo over friction and masses --------------------------------------------
+
+#: The columns of a Monte Carlo's draws: the floor's friction (-), and the
+#: factors on the nominal robot's platform mass, platform inertia tensor and
+#: both wheels' mass and inertia tensors.
+DRAWS = ("friction", "M_factor", "I_factor", "I_w_factor")
+
+
+def _scaled_robot(robot, m_factor: float, i_factor: float, w_factor: float):
+    """``robot`` with its platform's mass times ``m_factor``, the platform's
+    inertia tensor times ``i_factor`` and each wheel's mass and inertia
+    tensor times ``w_factor`` (a scaled tensor stays physical)."""
+    from dataclasses import replace
+
+    platform = replace(
+        robot.platform,
+        mass=robot.platform.mass * m_factor,
+        inertia=tuple(i_factor * c for c in robot.platform.inertia),
+    )
+    wheels = {
+        side: replace(w, mass=w.mass * w_factor, inertia=tuple(w_factor * c for c in w.inertia))
+        for side, w in (("right_wheel", robot.right_wheel), ("left_wheel", robot.left_wheel))
+    }
+    return replace(robot, platform=platform, **wheels)
+
+
+def _run_draw(job: dict) -> dict:
+    """One Monte Carlo sample (a worker's job): the drawn robot on the ideal
+    plant and on MuJoCo, the controller believing in the nominal robot."""
+    robot = _scaled_robot(job["robot"], job["M_factor"], job["I_factor"], job["I_w_factor"])
+    common = {**job, "robot": robot, "nominal_robot": job["robot"]}
+    ideal = _run_one({**common, "friction": None})
+    run = _run_one(common)
+    row = {"sample": job["sample"], **{k: job[k] for k in DRAWS}}
+    row["M"] = robot.platform.mass
+    row["I"] = robot.platform.inertia[2]
+    row["I_w"] = robot.right_wheel.inertia[1]
+    row.update({m: run[m] for m in METRIC_NAMES})
+    row.update(status=run["status"], t_stop=run["t_stop"], slip_max=run["slip_max"],
+               normal_min=run["normal_min"], tau_max=run["tau_max"])  # fmt: skip
+    row.update({f"ideal_{m}": ideal[m] for m in METRIC_NAMES})
+    row["ideal_status"] = ideal["status"]
+    return row
+
+
+def _check_range(name: str, value, unit: str) -> tuple[float, float]:
+    """``(lo, hi)`` with ``0 < lo <= hi``, both finite; else a ValueError."""
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {value!r} is invalid: give (lo, hi) ({unit})") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
+        raise ValueError(
+            f"{name} = {value!r} is invalid: must be finite with 0 < lo <= hi ({unit})"
+        )
+    return lo, hi
+
+
+def slip_monte_carlo(
+    controller: str = "oasmc",
+    samples: int = 16,
+    *,
+    friction: Sequence[float] = (0.5, 5.0),
+    spread: float = 0.1,
+    seed: int = 0,
+    scenario: str = "sim1",
+    t_final: float = 2.0,
+    sample_time: float = 0.005,
+    timestep: float = 1e-3,
+    robot=None,
+    jobs: int | None = None,
+    progress=None,
+):
+    """The slip study as a Monte Carlo: random floors and robots on MuJoCo.
+
+    Each sample draws the floor's friction log-uniform in ``friction`` and
+    three factors uniform in ``[1 - spread, 1 + spread]`` on the nominal
+    robot's platform mass, platform inertia tensor and wheels' mass and
+    inertia tensors (:data:`DRAWS`), all from one generator seeded with
+    ``seed`` before any run, so the table depends on the seed only (not on
+    ``jobs``). The drawn robot then runs the scenario's path (without its
+    events, module doc) on the ideal plant and on MuJoCo, with the
+    controller's model the *nominal* robot: how a controller tuned for one
+    robot does on another, on a floor that may let it slip.
+
+    Parameters
+    ----------
+    controller : {"oasmc", "asmc"}
+    samples : int
+        Number of draws, ``>= 1``.
+    friction : (float, float)
+        ``(lo, hi)``: the friction coefficients' range (-), ``0 < lo <= hi``.
+    spread : float
+        Relative half-width of the mass factors (-), ``0 <= spread < 1``.
+    seed : int
+        Seed of the generator (``numpy.random.default_rng``).
+    scenario, t_final, sample_time, timestep, robot, jobs, progress
+        As for :func:`slip_study` (``t_final`` in s, 2 s by default: sim1's
+        start and hard braking, where the slip happens).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per sample, in order: ``sample``, the draws (:data:`DRAWS`),
+        the drawn ``M`` (kg), ``I`` (kg m^2, the platform's about z) and
+        ``I_w`` (kg m^2, a wheel's about its axle), the five Table 3
+        integrals on MuJoCo, ``status``, ``t_stop``, ``slip_max`` (m/s),
+        ``normal_min`` (N), ``tau_max`` (N m), ``ideal_<metric>`` and
+        ``ideal_status`` (the same robot on the ideal plant), ``dev_<metric>``
+        (relative to it) and ``within`` (all five within
+        :data:`TOLERANCE`, both runs ok).
+    """
+    import pandas as pd
+
+    from wmr_control.loop.controller import CONTROLLERS
+    from wmr_control.loop.scenarios import get_scenario
+
+    sc = get_scenario(scenario)
+    if controller not in CONTROLLERS:
+        raise ValueError(
+            f"controller = {controller!r} is invalid: allowed values are {CONTROLLERS}"
+        )
+    if not (isinstance(samples, int) and not isinstance(samples, bool) and samples >= 1):
+        raise ValueError(f"samples = {samples!r} is invalid: must be an integer >= 1")
+    lo, hi = _check_range("friction", friction, "-")
+    ok = isinstance(spread, (int, float)) and not isinstance(spread, bool)
+    if not (ok and math.isfinite(spread) and 0 <= spread < 1):
+        raise ValueError(f"spread = {spread!r} is invalid: must be a number with 0 <= spread < 1")
+    if not (isinstance(seed, int) and not isinstance(seed, bool)):
+        raise ValueError(f"seed = {seed!r} is invalid: must be an integer")
+    t_final = _check_t_final(t_final, sample_time)
+    robot = _robot(robot)
+    rng = np.random.default_rng(seed)
+    draws = {"friction": np.exp(rng.uniform(math.log(lo), math.log(hi), size=samples))}
+    for key in DRAWS[1:]:
+        draws[key] = rng.uniform(1 - spread, 1 + spread, size=samples)
+    common = dict(scenario=sc.name, controller=controller, t_final=t_final,
+                  sample_time=float(sample_time), timestep=float(timestep),
+                  robot=robot)  # fmt: skip
+    job_list = [
+        {**common, "sample": k, **{key: float(draws[key][k]) for key in DRAWS}}
+        for k in range(samples)
+    ]
+    table = pd.DataFrame(_run_all(_run_draw, job_list, jobs, progress))
+    for m in METRIC_NAMES:
+        table[f"dev_{m}"] = table[m] / table[f"ideal_{m}"] - 1
+    devs = table[[f"dev_{m}" for m in METRIC_NAMES]].abs()
+    both_ok = (table["status"] == "ok") & (table["ideal_status"] == "ok")
+    table["within"] = (devs <= TOLERANCE).all(axis=1) & both_ok
+    return table
 
 
 def _runs(table, controller):
