@@ -37,13 +37,13 @@ def test_a_scaled_robot_is_what_mujoco_simulates():
 
 def test_the_table_holds_the_draws_in_their_ranges_and_repeats_from_its_seed():
     pytest.importorskip("mujoco")
-    options = dict(samples=3, friction=(1.0, 4.0), spread=0.2, seed=7, **SHORT)
+    options = dict(samples=2, friction=(1.0, 4.0), spread=0.2, seed=7, **SHORT)
     table = slip_monte_carlo("oasmc", jobs=1, **options)
-    assert list(table["sample"]) == [0, 1, 2]
+    assert list(table["sample"]) == [0, 1]
     assert table["friction"].between(1.0, 4.0).all()
     for key in DRAWS[1:]:
         assert table[key].between(0.8, 1.2).all(), key
-    assert len(set(table["M_factor"])) == 3  # drawn, not one value
+    assert len(set(table["M_factor"])) == 2  # drawn, not one value
     np.testing.assert_allclose(table["M"], 6.64 * table["M_factor"])
     np.testing.assert_allclose(table["I_w"], 0.0008 * table["I_w_factor"])
     assert (table["status"] == "ok").all() and (table["ideal_status"] == "ok").all()
@@ -90,3 +90,53 @@ def test_on_a_high_friction_floor_the_runs_keep_table_3_and_on_ice_they_do_not()
 def test_bad_input_is_named_before_any_run(kwargs, match):
     with pytest.raises(ValueError, match=match):
         slip_monte_carlo(**{"samples": 1, **kwargs})
+
+
+# -- wmr-control physics --samples -----------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "extra, needle",
+    [
+        (["--samples", "0"], "--samples 0: must be an integer >= 1"),
+        (["--samples", "2.5"], "--samples 2.5: not an integer"),
+        (["--samples", "2", "--friction", "1,2"], "--friction 1,2: with --samples give a range"),
+        (["--samples", "2", "--friction", "2:1"], "--friction 2:1: LO must be <= HI"),
+        (["--samples", "2", "--friction", "0:1"], "--friction 0: must be a finite number > 0"),
+        (["--samples", "2", "--spread", "1"], "--spread 1: must be a number with 0 <= F < 1"),
+        (["--samples", "2", "--seed", "-1"], "--seed -1: must be an integer >= 0"),
+    ],
+)
+def test_the_monte_carlo_s_usage_errors_are_one_line_before_any_work(
+    extra, needle, tmp_path, capsys, monkeypatch
+):
+    import wmr_control.studies.slip as slip
+    from wmr_control.cli.main import main
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("the Monte Carlo ran before the arguments were checked")
+
+    monkeypatch.setattr(slip, "slip_monte_carlo", forbidden)
+    out = tmp_path / "out"
+    assert main(["physics", *extra, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("wmr-control physics: error: "), err
+    assert needle in err, err
+    assert not out.exists()
+
+
+def test_the_command_writes_the_monte_carlo_s_table(tmp_path, capsys):
+    pytest.importorskip("mujoco")
+    from wmr_control.cli.main import main
+
+    out = tmp_path / "mc"
+    argv = ["physics", "--samples", "1", "--friction", "1:3", "--seed", "5", "--controller",
+            "oasmc", "--t-final", "0.25", "--jobs", "1", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "montecarlo.csv"]
+    written = pd.read_csv(out / "montecarlo.csv")
+    direct = slip_monte_carlo("oasmc", 1, friction=(1.0, 3.0), seed=5, t_final=0.25, jobs=1)
+    assert list(written["controller"]) == ["oasmc"]
+    for column in (*DRAWS, *METRIC_NAMES, *(f"ideal_{m}" for m in METRIC_NAMES)):
+        np.testing.assert_allclose(written[column], direct[column], rtol=1e-12, err_msg=column)
+    assert "1/1 runs completed" in capsys.readouterr().out

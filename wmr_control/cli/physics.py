@@ -9,9 +9,13 @@ from the ideal plant's, the largest slip, the least wheel load, the largest
 torque, the status), ``lowest_friction.csv`` (per controller, the lowest
 friction from which on every entry stays within 10 % of the ideal plant's),
 ``slip_path.png``, ``slip_slip.png``, ``slip_torques.png`` and
-``manifest.json``. The scenario's events act on the derived plant's
-parameters only, so both plants run without them. Needs the ``physics``
-extra (``pip install "wmr-control[physics]"``).
+``manifest.json``. With ``--samples N`` it runs instead a Monte Carlo of N
+random floors and robots per controller (friction log-uniform in
+``--friction LO:HI``, the platform's mass and inertia and the wheels'
+inertia within ``--spread`` of the robot's, seeded by ``--seed``), each on
+the ideal plant and on MuJoCo, and writes ``montecarlo.csv``. The
+scenario's events act on the derived plant's parameters only, so both
+plants run without them. Needs the ``physics`` extra (``pip install "wmr-control[physics]"``).
 """
 
 from __future__ import annotations
@@ -20,7 +24,11 @@ import argparse
 import math
 import sys
 
-__all__ = ["add_parser", "parse_frictions", "run"]
+__all__ = ["add_parser", "parse_friction_range", "parse_frictions", "run"]
+
+#: The Monte Carlo's defaults: friction range (-) and final time (s).
+MC_FRICTION = "0.5:5"
+MC_T_FINAL = 2.0
 
 
 def add_parser(subparsers) -> None:
@@ -35,11 +43,21 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument(
         "--friction",
-        default="1.0,0.5,0.2,0.1",
+        default=DEFAULT_FRICTION,
         metavar="MU",
-        help="comma-separated floor friction coefficients, each > 0 (default 1.0,0.5,0.2,0.1)",
+        help="comma-separated floor friction coefficients, each > 0 (default 1.0,0.5,0.2,0.1); "
+        "with --samples a range LO:HI (default 0.5:5)",
     )
-    p.add_argument("--t-final", default=None, metavar="S", help="final time (s), default 20")
+    p.add_argument(
+        "--samples", default=None, metavar="N", help="Monte Carlo: N random floors and robots"
+    )
+    p.add_argument(
+        "--spread", default="0.1", metavar="F", help="Monte Carlo: mass factors' half-width, 0.1"
+    )
+    p.add_argument("--seed", default="0", metavar="N", help="Monte Carlo: the draws' seed, 0")
+    p.add_argument(
+        "--t-final", default=None, metavar="S", help="final time (s), default 20 (2 with --samples)"
+    )
     p.add_argument(
         "--sample-time", default="0.005", metavar="S", help="controller sample time (s), 0.005"
     )
@@ -52,6 +70,21 @@ def add_parser(subparsers) -> None:
     p.add_argument("--jobs", default=None, metavar="N", help="worker processes (default: CPUs)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.set_defaults(func=run)
+
+
+#: ``--friction``'s default, the study's list.
+DEFAULT_FRICTION = "1.0,0.5,0.2,0.1"
+
+
+def _fraction(text: str) -> float:
+    """``--spread``: a number with ``0 <= F < 1``."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise _usage(f"--spread {text}: not a number") from None
+    if not (math.isfinite(value) and 0 <= value < 1):
+        raise _usage(f"--spread {text}: must be a number with 0 <= F < 1 (-)")
+    return value
 
 
 def _usage(message: str):
@@ -85,6 +118,31 @@ def parse_frictions(text: str) -> list[float]:
     return values
 
 
+def parse_friction_range(text: str) -> tuple[float, float]:
+    """A friction range from ``"0.5:5"``: both finite, ``0 < LO <= HI``.
+
+    >>> parse_friction_range("0.5:5")
+    (0.5, 5.0)
+    """
+    parts = str(text).split(":")
+    if len(parts) != 2:
+        raise _usage(f"--friction {text}: with --samples give a range LO:HI, e.g. 0.5:5")
+    lo, hi = (_positive(part.strip(), "--friction", "-") for part in parts)
+    if lo > hi:
+        raise _usage(f"--friction {text}: LO must be <= HI")
+    return lo, hi
+
+
+def _integer(text: str, option: str, low: int) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise _usage(f"{option} {text}: not an integer") from None
+    if value < low:
+        raise _usage(f"{option} {text}: must be an integer >= {low}")
+    return value
+
+
 def run(args: argparse.Namespace) -> int:
     from wmr_control.cli.main import CONTROLLERS, SCENARIOS, name_list
     from wmr_control.core.atomic import check_folder_free, check_output_path
@@ -92,12 +150,21 @@ def run(args: argparse.Namespace) -> int:
     if args.scenario not in SCENARIOS:
         raise _usage(f"--scenario {args.scenario}: allowed names are {', '.join(SCENARIOS)}")
     controllers = name_list(args.controller, "--controller", CONTROLLERS)
-    frictions = parse_frictions(args.friction)
+    mc_samples = None if args.samples is None else _integer(args.samples, "--samples", 1)
+    if mc_samples is None:
+        frictions = parse_frictions(args.friction)
+    else:
+        friction_range = parse_friction_range(
+            MC_FRICTION if args.friction == DEFAULT_FRICTION else args.friction
+        )
+        frictions = list(friction_range)
+        spread = _fraction(args.spread)
+        seed = _integer(args.seed, "--seed", 0)
     sample_time = _positive(args.sample_time, "--sample-time", "s")
     timestep = _positive(args.timestep, "--timestep", "s")
     from wmr_control.loop.scenarios import get_scenario
 
-    t_final = get_scenario(args.scenario).t_final
+    t_final = get_scenario(args.scenario).t_final if mc_samples is None else MC_T_FINAL
     if args.t_final is not None:
         t_final = _positive(args.t_final, "--t-final", "s")
     samples = t_final / sample_time
@@ -144,6 +211,10 @@ def run(args: argparse.Namespace) -> int:
     def progress(done, total):
         print(f"  run {done}/{total}", file=sys.stderr, flush=True)
 
+    if mc_samples is not None:
+        return _monte_carlo(args, out, controllers, friction_range, spread, seed, mc_samples,
+                            t_final, sample_time, timestep, robot, jobs, progress)  # fmt: skip
+
     table = slip_study(
         args.scenario,
         controllers,
@@ -182,4 +253,37 @@ def run(args: argparse.Namespace) -> int:
         print(f"{failed} run(s) failed (status column of slip.csv)", file=sys.stderr)
     print(f"written to {out}/: slip.csv, lowest_friction.csv, slip_path.png, slip_slip.png, "
           "slip_torques.png")  # fmt: skip
+    return 0
+
+
+def _monte_carlo(args, out, controllers, friction, spread, seed, samples, t_final,
+                 sample_time, timestep, robot, jobs, progress) -> int:  # fmt: skip
+    """``--samples``: the Monte Carlo per controller, into ``montecarlo.csv``."""
+    import pandas as pd
+
+    from wmr_control.core.atomic import ResultFolder
+    from wmr_control.studies.slip import slip_monte_carlo
+
+    tables = []
+    for controller in controllers:
+        table = slip_monte_carlo(
+            controller, samples, friction=friction, spread=spread, seed=seed,
+            scenario=args.scenario, t_final=t_final, sample_time=sample_time,
+            timestep=timestep, robot=robot, jobs=jobs, progress=progress,
+        )  # fmt: skip
+        tables.append(table.assign(controller=controller))
+    table = pd.concat(tables, ignore_index=True)
+    table = table[["controller", *[c for c in table.columns if c != "controller"]]]
+    with ResultFolder(out) as folder:
+        folder.write_text("montecarlo.csv", table.to_csv(index=False))
+        folder.commit(settings={k: v for k, v in vars(args).items() if k != "func"})
+    print(f"Slip Monte Carlo, {args.scenario} path (no events), {samples} samples per "
+          f"controller, friction {friction[0]:g} to {friction[1]:g} (log-uniform), mass "
+          f"factors within {spread:g}, seed {seed}, t_final = {t_final:g} s:")  # fmt: skip
+    for controller, group in table.groupby("controller", sort=False):
+        ok = int((group["status"] == "ok").sum())
+        within = int(group["within"].sum())
+        print(f"  {controller}: {ok}/{len(group)} runs completed, {within} with every Table 3 "
+              "entry within 10 % of the ideal plant's")  # fmt: skip
+    print(f"written to {out}/: montecarlo.csv")
     return 0
