@@ -105,6 +105,8 @@ def test_bad_input_is_named_before_any_run(kwargs, match):
         (["--samples", "2", "--friction", "0:1"], "--friction 0: must be a finite number > 0"),
         (["--samples", "2", "--spread", "1"], "--spread 1: must be a number with 0 <= F < 1"),
         (["--samples", "2", "--seed", "-1"], "--seed -1: must be an integer >= 0"),
+        (["--seed", "3"], "--seed 3: needs --samples"),
+        (["--spread", "0.2"], "--spread 0.2: needs --samples"),
     ],
 )
 def test_the_monte_carlo_s_usage_errors_are_one_line_before_any_work(

@@ -43,7 +43,7 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument(
         "--friction",
-        default=DEFAULT_FRICTION,
+        default=None,
         metavar="MU",
         help="comma-separated floor friction coefficients, each > 0 (default 1.0,0.5,0.2,0.1); "
         "with --samples a range LO:HI (default 0.5:5)",
@@ -52,9 +52,9 @@ def add_parser(subparsers) -> None:
         "--samples", default=None, metavar="N", help="Monte Carlo: N random floors and robots"
     )
     p.add_argument(
-        "--spread", default="0.1", metavar="F", help="Monte Carlo: mass factors' half-width, 0.1"
+        "--spread", default=None, metavar="F", help="Monte Carlo: mass factors' half-width, 0.1"
     )
-    p.add_argument("--seed", default="0", metavar="N", help="Monte Carlo: the draws' seed, 0")
+    p.add_argument("--seed", default=None, metavar="N", help="Monte Carlo: the draws' seed, 0")
     p.add_argument(
         "--t-final", default=None, metavar="S", help="final time (s), default 20 (2 with --samples)"
     )
@@ -152,14 +152,15 @@ def run(args: argparse.Namespace) -> int:
     controllers = name_list(args.controller, "--controller", CONTROLLERS)
     mc_samples = None if args.samples is None else _integer(args.samples, "--samples", 1)
     if mc_samples is None:
-        frictions = parse_frictions(args.friction)
+        for option in ("spread", "seed"):
+            if getattr(args, option) is not None:
+                raise _usage(f"--{option} {getattr(args, option)}: needs --samples")
+        frictions = parse_frictions(DEFAULT_FRICTION if args.friction is None else args.friction)
     else:
-        friction_range = parse_friction_range(
-            MC_FRICTION if args.friction == DEFAULT_FRICTION else args.friction
-        )
+        friction_range = parse_friction_range(args.friction or MC_FRICTION)
         frictions = list(friction_range)
-        spread = _fraction(args.spread)
-        seed = _integer(args.seed, "--seed", 0)
+        spread = _fraction("0.1" if args.spread is None else args.spread)
+        seed = _integer("0" if args.seed is None else args.seed, "--seed", 0)
     sample_time = _positive(args.sample_time, "--sample-time", "s")
     timestep = _positive(args.timestep, "--timestep", "s")
     from wmr_control.loop.scenarios import get_scenario

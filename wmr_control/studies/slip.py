@@ -15,6 +15,10 @@ Table 3 but its event-free twin.
 friction from which on (it and every higher tested one) every Table 3
 entry stays within :data:`TOLERANCE` (10 %) of the ideal plant's.
 :func:`figures` draws the path, the wheels' slip and the torques.
+:func:`slip_monte_carlo` runs the study as a Monte Carlo over the floor's
+friction and the robot's masses, in worker processes (not on Dask: the
+batch Monte Carlo's cluster path varies a compiled loop's parameters,
+which the MuJoCo plant has not).
 """
 
 from __future__ import annotations
