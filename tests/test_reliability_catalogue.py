@@ -8,6 +8,9 @@ every file the rows name (:func:`run_files`; the slow tests included)::
         tests/test_properties.py tests/test_cache.py tests/test_batch.py \\
         tests/test_montecarlo.py tests/test_cluster.py tests/test_bound_cli.py \\
         tests/test_c_security.py tests/test_urdf_numbers.py tests/test_processes.py \\
+        tests/test_batch_checks.py tests/test_sensor_limits.py \\
+        tests/test_cluster_handshake.py tests/test_montecarlo_format.py \\
+        tests/test_c_python_agree.py \\
         -q -p no:warnings -rA | grep -E "^(PASSED|FAILED|ERROR) " > run.txt
     python tests/test_reliability_catalogue.py run.txt docs/reliability.md
 
@@ -1612,6 +1615,93 @@ for inp, what, out, test in (
     ),
 ):
     row(G10, inp, what, out, test)
+
+TBC, TCA, TSL, TCH, TMF = (
+    "test_batch_checks.py",
+    "test_c_python_agree.py",
+    "test_sensor_limits.py",
+    "test_cluster_handshake.py",
+    "test_montecarlo_format.py",
+)
+for inp, what, out, test in (
+    (
+        "a declared law whose command is sqrt(-1), log 0, 1/0 or 0/0 at the start, in `run_batch`",
+        "the run fails naming the signal and t = 0 (was: status 'ok', the command saturated to 15 N m)",
+        S,
+        f"{TBC}::test_a_non_finite_command_fails_the_run_naming_signal_and_time",
+    ),
+    (
+        "the same laws in the Python loop",
+        "the same refusal, the same signal",
+        S,
+        f"{TBC}::test_the_python_loop_fails_the_same_run",
+    ),
+    (
+        "a command that turns NaN after the start and stays so",
+        "the run fails naming the signal (at the run's end)",
+        S,
+        f"{TBC}::test_a_command_that_turns_nan_later_is_not_reported_ok",
+    ),
+    (
+        "a declared NaN law in `monte_carlo`",
+        "every run's status names the signal; none is 'ok'",
+        S,
+        f"{TBC}::test_a_declared_nan_law_fails_in_monte_carlo",
+    ),
+    (
+        "`run_batch(max_rhs_calls=0, -5, 2.5, True)`, `t_final=True`, `rtol=False`, `x0='abc'`, ragged `x0`",
+        "ValueError or TypeError naming the setting",
+        R,
+        f"{TBC}::test_bad_run_settings_are_refused_by_name",
+    ),
+    (
+        "the same settings for a sampled batch",
+        "the same refusals",
+        R,
+        f"{TBC}::test_a_sampled_batch_refuses_the_same_settings",
+    ),
+    (
+        "`Sensors(encoder_counts=10**400)`, `2**70`, `2**32 + 1`",
+        "ValueError: 'must be at most 4294967296 (2^32) counts per revolution' (was: a raw OverflowError; a guard failure at 0.57 s)",
+        R,
+        f"{TSL}::test_encoder_counts_past_the_limit_are_refused",
+    ),
+    (
+        "`montecarlo --scheduler` at a port that accepts and never speaks Dask",
+        "UsageError in one line within the connect limit (was: a hang past every timeout)",
+        C,
+        f"{TCH}::test_a_port_that_is_not_a_scheduler_is_refused_in_one_line",
+    ),
+    (
+        "`montecarlo --format parquet` without pyarrow",
+        "one line naming the extra and `--format csv`, exit 2, no folder made",
+        C,
+        f"{TMF}::test_an_explicit_parquet_without_pyarrow_is_still_one_line_exit_2",
+    ),
+):
+    row(G7, inp, what, out, test)
+
+for inp, what, out, test in (
+    (
+        "4 000 inputs with one or two of ±0, denormals, ±1e308, ±inf, NaN into the C and the Python step",
+        "the same status code in every case (was: 59 and 50 differences for the OASMC and the ASMC)",
+        A,
+        f"{TCA}::test_status_codes_agree_at_extreme_inputs",
+    ),
+    (
+        "a sampled run with the C controller in the loop",
+        "the loop's Python update is the C library's arithmetic, to the bit",
+        A,
+        f"{TCA}::test_the_loop_runs_the_arithmetic_of_the_c_library",
+    ),
+    (
+        "a parameter rule given a string bound or matrix",
+        "TypeError naming the rule; nothing reaches SymPy's parser",
+        R,
+        f"{TCA}::test_a_rule_refuses_a_string_for_sympy",
+    ),
+):
+    row(G8, inp, what, out, test)
 
 # -- rows still to come -------------------------------------------------------------
 # Later fixes of issue 26 add their rows here, in the group they belong to (the
