@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import sys
 
 import pytest
@@ -11,7 +12,13 @@ from wmr_control.cli.main import main
 
 @pytest.mark.slow  # a Monte Carlo run: the batch engine compiles on a cold cache
 def test_montecarlo_without_pyarrow_writes_csv_with_a_note(tmp_path, capsys, monkeypatch):
-    monkeypatch.setitem(sys.modules, "pyarrow", None)  # as if not installed
+    # as if not installed, for the command's choice (pandas, once it has
+    # imported pyarrow, keeps using it; hiding the module from it would fail
+    # in pandas, not in the command)
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "pyarrow" else real(name, *a)
+    )
     out = tmp_path / "mc"
     argv = ["montecarlo", "--scenario", "sim1", "--controller", "asmc", "--samples", "4"]
     assert main([*argv, "--seed", "0", "--t-final", "0.5", "--out", str(out)]) == 0

@@ -146,12 +146,10 @@ def _check(args: argparse.Namespace) -> tuple[list, object]:
     if out.exists():
         check_folder_free(out)
     if args.format is None:  # the README's command runs after the core install
-        try:
-            import pyarrow  # noqa: F401  (the writer needs it anyway)
+        import importlib.util
 
-            args.format = "parquet"
-        except ImportError:
-            args.format = "csv"
+        args.format = "parquet" if importlib.util.find_spec("pyarrow") is not None else "csv"
+        if args.format == "csv":
             print(
                 "note: pyarrow is not installed: writing montecarlo.csv (pip install "
                 '"wmr-control[parquet]" for .parquet)',
