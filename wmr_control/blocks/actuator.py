@@ -40,9 +40,7 @@ def actuator_spec() -> BlockSpec:
     return BlockSpec("act", ACTUATOR_PARAMS, _declare, key=("actuator",))
 
 
-def actuator_saturation(
-    params: dict | None = None, *, name: str = "act"
-) -> ct.NonlinearIOSystem:
+def actuator_saturation(params: dict | None = None, *, name: str = "act") -> ct.NonlinearIOSystem:
     """Static saturation of the commanded wheel torques.
 
     Inputs ``tau_R_cmd, tau_L_cmd``; outputs ``tau_R, tau_L`` (N m); parameter

@@ -160,9 +160,7 @@ def kinematic_spec() -> BlockSpec:
     return BlockSpec("kin", KINEMATIC_PARAMS, _declare, key=("kinematic",))
 
 
-def kinematic_controller(
-    params: dict | None = None, *, name: str = "kin"
-) -> ct.NonlinearIOSystem:
+def kinematic_controller(params: dict | None = None, *, name: str = "kin") -> ct.NonlinearIOSystem:
     """The kinematic adaptive SMC, with the posture error (47)–(48) in front.
 
     Parameters
