@@ -12,7 +12,6 @@ Table 3 integral per controller) and writes, into ``--out``: the table
 from __future__ import annotations
 
 import argparse
-import io
 import sys
 
 __all__ = ["add_parser", "run"]
@@ -341,11 +340,7 @@ def _write(args, out, folder, tables) -> None:
     write_table(table, folder.stage_path(name))
     folder.write_text("summary.csv", stats.to_csv(index=False))
     written = [name, "summary.csv"]
-    for key, fig in figures(table).items():
-        png = io.BytesIO()
-        fig.savefig(png, format="png", dpi=120)
-        folder.write_bytes(f"montecarlo_{key}.png", png.getvalue())
-        written.append(f"montecarlo_{key}.png")
+    written += folder.write_figures(figures(table), "montecarlo", dpi=120)
     # Files of a previous run that this one did not write: removed.
     for old in RESULT_FILES:
         if old not in written and (out / old).exists():

@@ -200,9 +200,7 @@ def run(args: argparse.Namespace) -> int:
     from wmr_control.cli.main import file_backend
 
     file_backend()
-    import io
 
-    import matplotlib.pyplot as plt
     import pandas as pd
 
     from wmr_control.core.atomic import ResultFolder
@@ -233,11 +231,7 @@ def run(args: argparse.Namespace) -> int:
     with ResultFolder(out) as folder:
         folder.write_text("slip.csv", public.to_csv(index=False))
         folder.write_text("lowest_friction.csv", lowest.to_csv(index=False))
-        for key, fig in figs.items():
-            png = io.BytesIO()
-            fig.savefig(png, format="png", dpi=110)
-            plt.close(fig)
-            folder.write_bytes(f"slip_{key}.png", png.getvalue())
+        folder.write_figures(figs, "slip")
         settings = {k: v for k, v in vars(args).items() if k != "func"}
         folder.commit(settings=settings)
     with pd.option_context("display.width", 160, "display.float_format", "{:.4g}".format):

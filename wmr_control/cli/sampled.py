@@ -160,9 +160,6 @@ def run(args: argparse.Namespace) -> int:
     from wmr_control.cli.main import file_backend
 
     file_backend()
-    import io
-
-    import matplotlib.pyplot as plt
 
     from wmr_control.core.atomic import ResultFolder
     from wmr_control.core.signals import METRIC_NAMES
@@ -189,11 +186,7 @@ def run(args: argparse.Namespace) -> int:
     with ResultFolder(out) as folder:
         folder.write_text("rates.csv", public.to_csv(index=False))
         folder.write_text("minimum_rates.csv", minimum.to_csv(index=False))
-        for key, fig in figs.items():
-            png = io.BytesIO()
-            fig.savefig(png, format="png", dpi=110)
-            plt.close(fig)
-            folder.write_bytes(f"rates_{key}.png", png.getvalue())
+        folder.write_figures(figs, "rates")
         settings = {k: v for k, v in vars(args).items() if k != "func"}
         folder.commit(settings=settings)
     import pandas as pd

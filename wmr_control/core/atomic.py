@@ -403,6 +403,22 @@ class ResultFolder:
     def write_json(self, name: str, payload) -> Path:
         return atomic_write_json(self.stage_path(name), payload)
 
+    def write_figures(self, figures: Mapping, prefix: str, dpi: int = 110) -> list[str]:
+        """Each Matplotlib figure of ``{key: figure}`` as ``<prefix>_<key>.png``
+        (closed once written); returns the names."""
+        import io
+
+        import matplotlib.pyplot as plt
+
+        names = []
+        for key, fig in figures.items():
+            png = io.BytesIO()
+            fig.savefig(png, format="png", dpi=dpi)
+            plt.close(fig)
+            names.append(f"{prefix}_{key}.png")
+            self.write_bytes(names[-1], png.getvalue())
+        return names
+
     # -- commit -----------------------------------------------------------
     def commit(self, *, settings: Mapping | None = None, versions: Mapping | None = None) -> dict:
         """Move the staged files into the folder, the manifest last.
