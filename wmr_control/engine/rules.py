@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sm
 
-from symbolic.program import Program, Stage, program_source
+from symbolic.program import Program, Stage
 
 __all__ = ["Hypot", "RuleForm", "condition_number", "field_symbol", "holds", "rule_form"]
 
@@ -241,15 +241,15 @@ _LOCK = threading.Lock()
 
 
 def _function(key, form: RuleForm, args: tuple):
-    """The Python function of a form (made once per ``key``, in memory)."""
+    """The Python function of a form (made once per ``key``): the program
+    printed from SymPy and imported through the verified code cache, as every
+    generated program is (no ``exec`` of a string)."""
     found = _FUNCTIONS.get(key)
     if found is None:
+        from wmr_control.engine.cache import cache_dir, python_function
         from wmr_control.engine.ieee import ieee_step
 
-        namespace: dict = {}
-        source = program_source(_program(form, args), catch_zero_division=True)
-        exec(compile(source, f"<parameter rule {key[0]}>", "exec"), namespace)  # noqa: S102
-        found = ieee_step(namespace["rule"])
+        found = ieee_step(python_function(_program(form, args), cache_dir()))
         with _LOCK:
             _FUNCTIONS[key] = found
     return found
