@@ -8,6 +8,7 @@ what is measured.
 from __future__ import annotations
 
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -56,34 +57,39 @@ def test_a_pool_works_and_its_workers_ignore_ctrl_c():
 
 
 def test_the_workers_of_a_killed_parent_exit(tmp_path):
-    pids_file = tmp_path / "pids"
     script = textwrap.dedent(
-        f"""
-        import os, time
+        """
+        import os, sys, time
         from wmr_control.core.processes import worker_pool
 
         def pid(_):
-            time.sleep(0.2)
             return os.getpid()
 
         if __name__ == "__main__":
             pool = worker_pool(2)
             pids = sorted(set(pool.map(pid, range(6))))
-            open({str(pids_file)!r} + ".tmp", "w").write(" ".join(map(str, pids)))
-            os.replace({str(pids_file)!r} + ".tmp", {str(pids_file)!r})
-            time.sleep(600)
+            print(" ".join(map(str, pids)), file=sys.stderr, flush=True)
+            time.sleep(600)  # until killed
         """
     )
     path = tmp_path / "parent.py"
     path.write_text(script)
-    parent = subprocess.Popen([sys.executable, str(path)], stdout=subprocess.PIPE)
+    parent = subprocess.Popen(
+        [sys.executable, str(path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
     try:
-        _wait_for(pids_file.exists, "the parent's pool to start")
-        workers = [int(p) for p in pids_file.read_text().split()]
+        workers = [int(p) for p in parent.stderr.readline().split()]  # the pool has started
         assert workers and all(_alive(p) for p in workers)
+        exits = [os.pidfd_open(p) for p in workers]  # readable once that process has exited
         parent.kill()  # SIGKILL: no handler of the parent runs
         parent.wait()
-        _wait_for(lambda: not any(_alive(p) for p in workers), "the orphaned workers to exit")
+        pending = list(exits)
+        while pending:  # an event per worker; DEADLINE only turns a hang into a failure
+            ready, _, _ = select.select(pending, [], [], DEADLINE)
+            assert ready, f"the orphaned workers {workers} did not exit within {DEADLINE:g} s"
+            pending = [fd for fd in pending if fd not in ready]
+        for fd in exits:
+            os.close(fd)
         # and they held the parent's stdout: a reader reaches its end
         assert parent.stdout.read() == b""
     finally:
