@@ -81,6 +81,15 @@ def register(subparsers) -> None:
         choice.help = plain_text(choice.help)
 
 
+def add_scenario_and_controllers(parser: argparse.ArgumentParser, scenario_help: str) -> None:
+    """``--scenario NAME`` (default sim1) and ``--controller NAMES`` (default
+    both paper controllers) of a study command."""
+    parser.add_argument("--scenario", default="sim1", metavar="NAME", help=scenario_help)
+    parser.add_argument(
+        "--controller", default="oasmc,asmc", metavar="NAMES", help="comma-separated: oasmc, asmc"
+    )
+
+
 def robot_option(path):
     """The robot of a ``--urdf FILE`` option (None without one); a file that
     is missing or cannot be a differential drive is a one-line usage error."""

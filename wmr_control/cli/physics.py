@@ -32,15 +32,14 @@ MC_T_FINAL = 2.0
 
 
 def add_parser(subparsers) -> None:
+    from wmr_control.cli.commands import add_scenario_and_controllers
+
     p = subparsers.add_parser(
         "physics",
         help="slip study: Table 3 on the MuJoCo plant against floor friction",
         description=__doc__.split("\n\n")[1] if __doc__ else None,
     )
-    p.add_argument("--scenario", default="sim1", metavar="NAME", help="sim1 or sim2 (its path)")
-    p.add_argument(
-        "--controller", default="oasmc,asmc", metavar="NAMES", help="comma-separated: oasmc, asmc"
-    )
+    add_scenario_and_controllers(p, "sim1 or sim2 (its path)")
     p.add_argument(
         "--friction",
         default=None,

@@ -22,15 +22,14 @@ __all__ = ["add_parser", "run", "parse_rates", "parse_encoders"]
 
 
 def add_parser(subparsers) -> None:
+    from wmr_control.cli.commands import add_scenario_and_controllers
+
     p = subparsers.add_parser(
         "sampled",
         help="rate study: Table 3 of the sampled-data loop against sample rate and encoder",
         description=__doc__.split("\n\n")[1] if __doc__ else None,
     )
-    p.add_argument("--scenario", default="sim1", metavar="NAME", help="sim1 or sim2")
-    p.add_argument(
-        "--controller", default="oasmc,asmc", metavar="NAMES", help="comma-separated: oasmc, asmc"
-    )
+    add_scenario_and_controllers(p, "sim1 or sim2")
     p.add_argument(
         "--rates",
         default="50,100,200,500,1000,2000",
